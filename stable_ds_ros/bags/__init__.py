@@ -1,0 +1,1 @@
+"""stable_ds_ros.bags."""
