@@ -82,6 +82,5 @@ setup(
     maintainer_email="stable-ds-ros@example.org",
     description="Neural learning of stable dynamical systems with learned Lyapunov candidates",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": console_scripts},
 )
