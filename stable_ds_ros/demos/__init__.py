@@ -109,24 +109,12 @@ def extract_demonstrations_with_report(
             raise ValueError(f"{where}: split='markers' but the bag has no messages on "
                              f"{marker_topic}")
         hz = uniform_rate(stream.times) if rate is None else float(rate)
-        grid, raw = resample(stream.times, stream.positions, hz)
-        x, v = smooth_and_differentiate(raw, hz, smoothing)
-        speed = np.linalg.norm(v, axis=1)
-        if stream.report.markers and split != "rests":
-            log_grid = np.interp(grid, stream.times, stream.log_times)
-            ranges = [(int(np.searchsorted(log_grid, a)), int(np.searchsorted(log_grid, b)))
-                      for a, b in split_at_markers(stream.report.markers, log_grid, where)]
-        elif split == "none":
-            ranges = [(0, len(grid))]
-        else:
-            ranges = split_at_rests(speed, hz, rest_speed, rest_duration)
-        for start, stop in ranges:
-            trimmed = trim_rests(speed[start:stop], rest_speed)
-            if trimmed is None or trimmed[1] - trimmed[0] < min_samples:
+        for window in _windows(stream, split, hz, smoothing, rest_speed, rest_duration, where):
+            piece = _movement(stream, window, hz, smoothing, rest_speed, min_samples)
+            if piece is None:
                 report.too_short += 1
-                continue
-            a, b = start + trimmed[0], start + trimmed[1]
-            pieces.append((grid[a:b] - grid[a], x[a:b], v[a:b]))
+            else:
+                pieces.append(piece)
     if not pieces:
         raise ValueError(f"no demonstration of at least {min_samples} samples found in "
                          f"{[s.bag for s in report.streams]} (rest_speed={rest_speed})")
@@ -143,6 +131,41 @@ def extract_demonstrations_with_report(
         demos.append(Demonstration(times, x, v))
         report.samples.append(len(times))
     return demos, report
+
+
+def _windows(stream, split, hz, smoothing, rest_speed, rest_duration, where
+             ) -> list[tuple[float, float]]:
+    """Stamp-time windows ``(t_start, t_stop)`` of the demonstrations in one stream."""
+    times = stream.times
+    if stream.report.markers and split != "rests":
+        # Markers carry log times; map them onto the samples' stamp clock.
+        log_times = np.maximum.accumulate(stream.log_times)
+        return [(float(np.interp(a, log_times, times)), float(np.interp(b, log_times, times)))
+                for a, b in split_at_markers(stream.report.markers, log_times, where)]
+    if split == "none":
+        return [(float(times[0]), float(times[-1]))]
+    grid, raw = resample(times, stream.positions, hz)
+    _, v = smooth_and_differentiate(raw, hz, smoothing)
+    ranges = split_at_rests(np.linalg.norm(v, axis=1), hz, rest_speed, rest_duration)
+    return [(float(grid[a]), float(grid[b - 1])) for a, b in ranges]
+
+
+def _movement(stream, window, hz, smoothing, rest_speed, min_samples):
+    """``(times, x, v)`` of the movement inside ``window``, rests trimmed; None if too short.
+
+    Resampling and smoothing run on the window alone, so neighbouring demonstrations and the
+    moves between them never leak into its ends.
+    """
+    inside = (stream.times >= window[0]) & (stream.times <= window[1])
+    if np.count_nonzero(inside) < max(min_samples, 2):
+        return None
+    grid, raw = resample(stream.times[inside], stream.positions[inside], hz)
+    x, v = smooth_and_differentiate(raw, hz, smoothing)
+    trimmed = trim_rests(np.linalg.norm(v, axis=1), rest_speed)
+    if trimmed is None or trimmed[1] - trimmed[0] < min_samples:
+        return None
+    a, b = trimmed
+    return grid[a:b] - grid[a], x[a:b], v[a:b]
 
 
 def _read(bag, topic, source, joints, kinematics, marker_topic):
