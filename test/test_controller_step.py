@@ -1,0 +1,215 @@
+"""ArmController (ROS-free step) and SimulatedArm: convergence, safety, limits, model swaps."""
+import math
+
+import numpy as np
+import pytest
+
+from stable_ds_ros.robot import ArmKinematics
+from stable_ds_ros.robot.control import (
+    CONVERGED,
+    HALT_STALE_STATE,
+    INVALID_STATE,
+    JOINT_LIMIT,
+    MODEL_ERROR,
+    WAITING_FOR_STATE,
+    ArmController,
+    ControllerConfig,
+    check_model,
+)
+from stable_ds_ros.robot.sim import SimulatedArm
+
+
+class LinearDS:
+    """Stand-in for a learned model: x' = -k (x - x*), L = |x - x*|^2."""
+
+    def __init__(self, target, gain=2.0):
+        self.target = np.asarray(target, dtype=float)
+        self.gain = gain
+
+    def velocity(self, X):
+        return -self.gain * (np.atleast_2d(X) - self.target)
+
+    def lyapunov(self, X):
+        return np.sum((np.atleast_2d(X) - self.target) ** 2, axis=1)
+
+
+class NaNDS(LinearDS):
+    def velocity(self, X):
+        return np.full_like(np.atleast_2d(X), np.nan)
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return ArmKinematics()
+
+
+@pytest.fixture(scope="module")
+def push_kin():
+    return ArmKinematics(velocity_limit=50.0, null_space_gain=0.0)
+
+
+def _run(ctrl, sim, seconds, t0=0.0):
+    """Step controller and simulated arm together at the controller rate; return the outputs."""
+    dt = 1.0 / ctrl.config.rate
+    outs = []
+    for k in range(int(round(seconds / dt))):
+        now = t0 + k * dt
+        ctrl.update_state(sim.names, sim.positions, now)
+        out = ctrl.step(now)
+        if out.command:
+            sim.command(ctrl.kinematics.joints, out.q_target)
+        sim.step(dt)
+        outs.append(out)
+    return outs
+
+
+def test_no_command_before_a_state(kin):
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home())))
+    out = ctrl.step(0.0)
+    assert out.status == WAITING_FOR_STATE and not out.command and out.q_target is None
+
+
+def test_hand_reaches_target_from_random_starts(kin, push_kin):
+    rng = np.random.default_rng(0)
+    target = kin.forward(kin.home())
+    ctrl = ArmController(kin, LinearDS(target), ControllerConfig(goal_tolerance=0.005))
+    for _ in range(5):
+        sim = SimulatedArm(push_kin, time_constant=0.05)
+        sim.push(rng.uniform(-0.05, 0.05, size=3))
+        ctrl.reset()
+        outs = _run(ctrl, sim, 4.0)
+        assert np.linalg.norm(sim.hand() - target) < 0.01
+        assert outs[-1].status == CONVERGED
+        for out in outs:
+            assert kin.within_limits(out.q_target)
+            assert np.linalg.norm(out.velocity) <= ctrl.config.max_speed + 1e-12
+
+
+def test_push_mid_motion_is_recovered(kin, push_kin):
+    target = kin.forward(kin.home())
+    ctrl = ArmController(kin, LinearDS(target))
+    sim = SimulatedArm(push_kin)
+    sim.push([0.05, -0.04, 0.03])
+    _run(ctrl, sim, 0.5)
+    moved = sim.push([0.0, 0.0, 0.06])
+    assert np.linalg.norm(moved - [0.0, 0.0, 0.06]) < 1e-3
+    assert np.linalg.norm(sim.hand() - target) > 0.04
+    _run(ctrl, sim, 4.0, t0=0.5)
+    assert np.linalg.norm(sim.hand() - target) < 0.01
+
+
+def test_stale_state_halts_with_zero_velocity(kin):
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05), ControllerConfig(state_timeout=0.1))
+    sim = SimulatedArm(kin)
+    _run(ctrl, sim, 0.2)
+    moving = ctrl.step(0.2)
+    assert moving.command and np.linalg.norm(moving.velocity) > 0
+    last_target = moving.q_target.copy()
+    out = ctrl.step(0.2 + 0.11)
+    assert out.status == HALT_STALE_STATE and out.command
+    assert not out.velocity.any() and not out.qdot.any()
+    np.testing.assert_array_equal(out.q_target, last_target)
+    # Fresh state again: motion resumes.
+    ctrl.update_state(sim.names, sim.positions, 0.4)
+    assert ctrl.step(0.4).status != HALT_STALE_STATE
+
+
+def test_nan_state_is_ignored_and_reported(kin):
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.03))
+    sim = SimulatedArm(kin)
+    _run(ctrl, sim, 0.1)
+    before = ctrl.q_meas.copy()
+    bad = sim.positions.copy()
+    bad[sim.names.index("r_elbow")] = math.nan
+    assert not ctrl.update_state(sim.names, bad, 0.1)
+    bad[sim.names.index("r_elbow")] = math.inf
+    assert not ctrl.update_state(sim.names, bad, 0.1)
+    out = ctrl.step(0.1)
+    assert out.status == INVALID_STATE and "r_elbow" in out.message
+    assert ctrl.invalid_states == 2
+    np.testing.assert_array_equal(ctrl.q_meas, before)
+    assert np.isfinite(out.q_target).all() and np.isfinite(out.velocity).all()
+    # A state lacking chain joints is refused the same way.
+    assert not ctrl.update_state(["l_knee"], [0.0], 0.1)
+    assert "lacks joints" in ctrl.last_invalid
+
+
+def test_nan_state_before_any_valid_one_gives_no_command(kin):
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home())))
+    names = list(kin.joints)
+    assert not ctrl.update_state(names, [math.nan] * kin.n, 0.0)
+    out = ctrl.step(0.0)
+    assert out.status == INVALID_STATE and not out.command
+
+
+def test_targets_stay_in_limits_when_the_field_pulls_out_of_reach(kin):
+    far = kin.forward(kin.home()) + np.array([0.0, 1.0, 0.0])  # a metre away: unreachable
+    ctrl = ArmController(kin, LinearDS(far, gain=5.0), ControllerConfig(max_speed=0.3))
+    sim = SimulatedArm(kin)
+    outs = _run(ctrl, sim, 3.0)
+    assert all(kin.within_limits(o.q_target) for o in outs)
+    assert any(o.status == JOINT_LIMIT for o in outs)
+    assert all(np.linalg.norm(o.velocity) <= 0.3 + 1e-12 for o in outs)
+
+
+def test_model_error_gives_zero_velocity(kin):
+    target = kin.forward(kin.home())
+    ctrl = ArmController(kin, LinearDS(target))
+    ctrl.model = NaNDS(target)  # bypass the check to simulate a model failing at run time
+    ctrl.update_state(list(kin.joints), kin.home(), 0.0)
+    out = ctrl.step(0.0)
+    assert out.status == MODEL_ERROR and not out.velocity.any()
+
+
+def test_set_model_refuses_bad_models_and_keeps_the_old(kin):
+    good = LinearDS(kin.forward(kin.home()))
+    ctrl = ArmController(kin, good)
+    with pytest.raises(ValueError, match=r"target must have shape \(3,\), got \(2,\)"):
+        ctrl.set_model(LinearDS(np.zeros(2)))
+    with pytest.raises(ValueError, match="must be finite"):
+        ctrl.set_model(NaNDS(np.zeros(3)))
+    with pytest.raises(TypeError, match="velocity"):
+        check_model(object())
+    assert ctrl.model is good
+
+
+def test_lyapunov_and_predicted_path(kin):
+    target = kin.forward(kin.home())
+    ctrl = ArmController(kin, LinearDS(target))
+    x0 = target + 0.05
+    assert ctrl.lyapunov(x0) == pytest.approx(3 * 0.05**2)
+    path = ctrl.predict_path(x0, horizon=5.0, dt=0.02)
+    assert np.linalg.norm(path[-1] - target) <= ctrl.config.goal_tolerance
+    assert np.all(np.diff(np.linalg.norm(path - target, axis=1)) < 0)
+
+
+def test_config_and_sim_validation(kin):
+    with pytest.raises(ValueError, match="rate must be finite and > 0"):
+        ControllerConfig(rate=0.0)
+    with pytest.raises(TypeError, match="max_speed must be a number"):
+        ControllerConfig(max_speed="fast")
+    with pytest.raises(ValueError, match="time_constant"):
+        SimulatedArm(kin, time_constant=-1.0)
+    sim = SimulatedArm(kin)
+    with pytest.raises(ValueError, match=r"unknown joints \['tail'\]"):
+        sim.command(["tail"], [0.0])
+    with pytest.raises(ValueError, match="displacement"):
+        sim.push([0.0, 0.0])
+
+
+def test_sim_arm_lag_limits_and_offsets(kin):
+    sim = SimulatedArm(kin, time_constant=0.1, initial={"r_elbow": 1.0})
+    i = sim.names.index("r_elbow")
+    assert sim.positions[i] == 1.0
+    sim.command(["r_elbow"], [5.0])  # beyond the limit: clipped
+    for _ in range(300):
+        sim.step(0.01)
+    assert sim.positions[i] == pytest.approx(kin.upper[kin.joints.index("r_elbow")])
+    sim.command(["r_elbow"], [1.7])
+    start = sim.positions[i]
+    sim.step(0.1)  # one time constant: 63 % of the way
+    assert (start - sim.positions[i]) / (start - 1.7) == pytest.approx(1 - math.exp(-1), rel=1e-6)
+    sim.offset(["r_elbow"], [-10.0])
+    assert sim.positions[i] == kin.lower[kin.joints.index("r_elbow")]
+    n_taken = sim.command(["r_elbow", "r_wrist_yaw"], [math.nan, 0.1])
+    assert n_taken == 1 and np.isfinite(sim.targets).all()
