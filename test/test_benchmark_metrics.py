@@ -1,0 +1,172 @@
+"""benchmarks/lasa_table.py: its metric code agrees with the library's and with the paper's formulas."""
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stable_ds_ros.learning import metrics
+from stable_ds_ros.learning.demonstration import Demonstration, stack
+from stable_ds_ros.learning.seds import fit_seds
+
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "lasa_table.py"
+_spec = importlib.util.spec_from_file_location("lasa_table", _PATH)
+lasa_table = importlib.util.module_from_spec(_spec)
+sys.modules["lasa_table"] = lasa_table      # dataclasses look their module up there
+_spec.loader.exec_module(lasa_table)
+
+
+class LinearField:
+    """Stand-in model ``v = A (x - x*)`` with candidate ``L = (x - x*)^T P (x - x*)``."""
+
+    def __init__(self, A, target, P=None):
+        self.A = np.asarray(A, dtype=float)
+        self.target = np.asarray(target, dtype=float)
+        self.P = np.eye(len(self.target)) if P is None else np.asarray(P, dtype=float)
+
+    def velocity(self, X):
+        return (np.asarray(X) - self.target) @ self.A.T
+
+    def lyapunov(self, X):
+        E = np.asarray(X) - self.target
+        return np.einsum("ni,ij,nj->n", E, self.P, E)
+
+    def lyapunov_gradient(self, X):
+        return 2.0 * (np.asarray(X) - self.target) @ self.P
+
+
+def _spiral_demos(n=80):
+    """Demonstrations that follow ``x' = A x`` exactly, A a stable spiral."""
+    A = np.array([[-1.0, 3.0], [-3.0, -1.0]])
+    demos = []
+    for x0 in ([4.0, 0.0], [0.0, -5.0], [-3.0, 3.0]):
+        t = np.linspace(0.0, 4.0, n)
+        # closed form of the linear flow: exp(A t) x0
+        vals, vecs = np.linalg.eig(A)
+        coef = np.linalg.solve(vecs, np.asarray(x0, dtype=complex))
+        pos = np.real((vecs[None] * (coef * np.exp(np.outer(t, vals)))[:, None, :]).sum(axis=2))
+        demos.append(Demonstration(t, pos, pos @ A.T))
+    return demos, A
+
+
+def _protocol():
+    return lasa_table.Protocol(n_starts=30, start_horizon=3.0)
+
+
+def test_evaluate_matches_library_functions():
+    demos, A = _spiral_demos()
+    target = np.zeros(2)
+    model = LinearField(0.7 * A + np.array([[0.0, 0.5], [0.0, 0.0]]), target)
+    X, V = stack(demos)
+    region = np.array([[-6.0, -6.0], [6.0, 6.0]])
+    protocol = _protocol()
+    starts = lasa_table.random_starts(region, protocol.n_starts, "Spiral", 0)
+    out = lasa_table.evaluate(model, demos, target, region, starts, protocol)
+    assert out["violation"] == metrics.violation(model.lyapunov_gradient, X, V)
+    assert out["violation_fraction"] == metrics.violation_fraction(model.lyapunov_gradient, X, V)
+    assert out["e_velo"] == metrics.e_velo(model.velocity, demos)
+    assert out["e_traj"] == metrics.e_traj(model.velocity, demos, horizon=protocol.traj_horizon)
+    dt = np.mean([np.mean(np.diff(d.times)) for d in demos])
+    n_steps = int(np.ceil(protocol.start_horizon * 4.0 / dt))
+    final = metrics.convergence(model.velocity, starts, target, dt, n_steps, out["tolerance"])
+    assert out["reached"] == np.mean(final <= out["tolerance"])
+    np.testing.assert_allclose(out["tolerance"], 0.01 * np.linalg.norm([12.0, 12.0]))
+
+
+def test_measures_follow_the_paper_formulas():
+    demos, A = _spiral_demos(400)
+    target = np.zeros(2)
+    X, V = stack(demos)
+    region = np.array([[-6.0, -6.0], [6.0, 6.0]])
+    protocol = _protocol()
+    starts = lasa_table.random_starts(region, protocol.n_starts, "Spiral", 1)
+    exact = lasa_table.evaluate(LinearField(A, target), demos, target, region, starts, protocol)
+    # the data follow the field: no velocity error, reproductions on the demonstrations
+    assert exact["e_velo"] < 1e-4     # only the eps of Eq. 16 remains
+    # (what remains is the gap between samples: min over the discrete x(l) of Eq. 17)
+    assert exact["e_traj"] < 2e-3
+    assert exact["reached"] == 1.0 and exact["reached_half_horizon"] == 1.0
+    # L_q is never violated by a contracting spiral (grad L^T v = 2 x^T A x < 0)
+    assert exact["violation"] == 0.0 and exact["violation_fraction"] == 0.0
+    # Eq. 16 by hand for a field at half the speed: cosine term 0, magnitude term 1/4
+    slow = lasa_table.evaluate(LinearField(0.5 * A, target), demos, target, region, starts,
+                               protocol)
+    speed2 = np.sum(V * V, axis=1)
+    keep = speed2 > 0
+    by_hand = np.mean(np.sqrt(0.4 * 0.25 * speed2[keep] / (speed2[keep] + 1e-6)))
+    np.testing.assert_allclose(slow["e_velo"], by_hand, rtol=1e-6)
+    # a stretched candidate the spiral data violate in part: Eq. 11-12 by hand
+    P = np.diag([1.0, 12.0])
+    skew = lasa_table.evaluate(LinearField(A, target, P), demos, target, region, starts,
+                               protocol)
+    dot = np.einsum("ni,ni->n", 2.0 * X @ P, V)
+    assert skew["violation_fraction"] == pytest.approx(np.mean(dot > 0))
+    assert 0.1 < skew["violation_fraction"] < 0.9
+    cos = dot / np.maximum(np.linalg.norm(2.0 * X @ P, axis=1) * np.linalg.norm(V, axis=1),
+                           1e-300)
+    assert skew["violation"] == pytest.approx(np.mean(np.maximum(cos, 0.0)))
+    # an expanding field: nothing reaches x*
+    grown = lasa_table.evaluate(LinearField(np.eye(2), target), demos, target, region,
+                                starts, protocol)
+    assert grown["reached"] == 0.0 and grown["reached_half_horizon"] == 0.0
+    assert grown["final_distance_max"] > 6.0
+
+def test_seds_is_judged_with_its_quadratic_energy():
+    demos, _ = _spiral_demos(40)
+    target = np.zeros(2)
+    model = fit_seds(demos, target=target, n_components=2, max_iter=30)
+    X, V = stack(demos)
+    region = np.array([[-6.0, -6.0], [6.0, 6.0]])
+    protocol = _protocol()
+    starts = lasa_table.random_starts(region, 10, "Spiral", 0)
+    out = lasa_table.evaluate(model, demos, target, region, starts, protocol)
+    lq = LinearField(np.zeros((2, 2)), target)
+    assert out["violation"] == pytest.approx(metrics.violation(lq.lyapunov_gradient, X, V))
+    assert out["reached"] == 1.0
+
+
+def test_random_starts_are_shared_and_inside_omega():
+    region = np.array([[-1.0, 2.0], [3.0, 5.0]])
+    a = lasa_table.random_starts(region, 50, "Angle", 3)
+    b = lasa_table.random_starts(region, 50, "Angle", 3)
+    c = lasa_table.random_starts(region, 50, "Angle", 4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+    assert np.all((a >= region[0]) & (a <= region[1]))
+
+
+def test_aggregate_means_over_shapes_then_seeds():
+    records = []
+    for seed in range(3):
+        for shape, base in (("A", 1.0), ("B", 3.0)):
+            records.append({"shape": shape, "method": "lq", "seed": seed, "ok": True,
+                            "time": base + seed, "violation": 0.0, "violation_fraction": 0.0,
+                            "e_velo": base, "e_traj": base * seed, "reached": 1.0,
+                            "reached_half_horizon": 1.0})
+    records.append({"shape": "A", "method": "lq", "seed": 9, "ok": False, "error": "X: y"})
+    group = lasa_table.aggregate(records, ["A", "B"], "all run shapes (2)")
+    entry = group["methods"]["lq"]
+    assert entry["failed"] == 1 and entry["fits"] == 7
+    # per seed means over the two shapes: e_traj = 2 * seed -> 0, 2, 4
+    assert entry["e_traj"]["mean"] == pytest.approx(2.0)
+    assert entry["e_traj"]["std"] == pytest.approx(np.std([0.0, 2.0, 4.0]))
+    assert entry["time_per_fit"]["median"] == pytest.approx(np.median([1, 2, 3, 3, 4, 5]))
+    assert entry["reached_all"]
+    single = lasa_table.aggregate(records, ["B"], "B")["methods"]["lq"]
+    assert single["e_traj"]["mean"] == pytest.approx(3.0)
+
+
+def test_shape_list_and_arguments():
+    shapes = lasa_table.single_pattern_shapes()
+    assert len(shapes) == 26
+    assert "Angle" in shapes and "JShape_2" in shapes
+    assert not any(s.startswith("Multi_Models") for s in shapes)
+    quick = lasa_table.parse_args(["--quick"])
+    assert quick.shapes == ["Angle", "JShape_2"] and quick.seed_list == [0, 1, 2]
+    full = lasa_table.parse_args([])
+    assert len(full.shapes) == 26 and full.seeds == 10
+    with pytest.raises(SystemExit):
+        lasa_table.parse_args(["--shapes", "NoSuchShape"])
+    with pytest.raises(SystemExit):
+        lasa_table.parse_args(["--seeds", "0"])
