@@ -111,6 +111,7 @@ class BagPlayer(Node):
             self._clock_type = Clock
             self._clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.published = 0
+        self._last_clock = 0
 
     def wait_for_subscribers(self) -> None:
         """Block until every publisher has ``options.wait_for_subscribers`` subscriptions."""
@@ -128,8 +129,10 @@ class BagPlayer(Node):
             time.sleep(0.01)  # polling the graph; discovery runs in the middleware's threads
 
     def _publish_clock(self, bag_ns: int) -> None:
+        # ticks are computed from wall time in floating point; never let /clock step back
+        self._last_clock = max(self._last_clock, int(bag_ns))
         msg = self._clock_type()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
+        msg.clock.sec, msg.clock.nanosec = divmod(self._last_clock, 1_000_000_000)
         self._clock_pub.publish(msg)
 
     def play_once(self, start: float) -> float:
@@ -145,7 +148,7 @@ class BagPlayer(Node):
             wall = start + (log_ns - first) * 1e-9 / rate
             while period is not None and next_clock < wall:
                 _wait_until(next_clock)
-                self._publish_clock(first + int((next_clock - start) * rate * 1e9))
+                self._publish_clock(first + round((next_clock - start) * rate * 1e9))
                 next_clock += period
             _wait_until(wall)
             if self._clock_pub is not None:
@@ -202,9 +205,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """``(own, ros)``: our options, and the ``--ros-args ... [--]`` sections for rclpy.
+
+    ``rclpy.utilities.remove_ros_args`` would also take every ``a:=b`` word as a (deprecated)
+    global remap rule, which is exactly the syntax of our ``--remap``.
+    """
+    own, ros, inside = [], [], False
+    for word in argv:
+        if word == "--ros-args":
+            inside = True
+            ros.append(word)
+        elif inside and word == "--":
+            inside = False
+        elif inside:
+            ros.append(word)
+        else:
+            own.append(word)
+    return own, ros
+
+
 def main(argv: list[str] | None = None) -> int:
-    args_in = sys.argv if argv is None else ["bag_play", *argv]
-    args = build_parser().parse_args(rclpy.utilities.remove_ros_args(args_in)[1:])
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(own)
     try:
         options = PlayOptions(rate=args.rate, loop=args.loop, topics=args.topics,
                               remap=parse_remaps(args.remap), clock_hz=args.clock,
@@ -215,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stable-ds-bag-play: error: {exc}", file=sys.stderr)
         return 2
     refused = set_realtime_priority(args.priority) if args.priority > 0 else ""
-    rclpy.init(args=args_in)
+    rclpy.init(args=["bag_play", *ros_args])
     node = None
     try:
         node = BagPlayer(reader, options)
