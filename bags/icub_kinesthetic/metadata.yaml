@@ -62,5 +62,5 @@ rosbag2_bagfile_information:
     duration:
       nanoseconds: 37810186240
     message_count: 3788
-  custom_data: null
+  custom_data: {}
   ros_distro: jazzy

@@ -88,7 +88,7 @@ def bag_information(topics: list[TopicInfo], files: list[FileInfo], storage: str
             "duration": {"nanoseconds": f.duration_ns},
             "message_count": f.message_count,
         } for f in files],
-        "custom_data": None,
+        "custom_data": {},  # an empty map decodes in yaml-cpp, rosbags and PyYAML alike
         "ros_distro": ROS_DISTRO,
     }
 

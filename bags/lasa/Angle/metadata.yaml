@@ -62,5 +62,5 @@ rosbag2_bagfile_information:
     duration:
       nanoseconds: 30756676865
     message_count: 9388
-  custom_data: null
+  custom_data: {}
   ros_distro: jazzy

@@ -62,5 +62,5 @@ rosbag2_bagfile_information:
     duration:
       nanoseconds: 36711720449
     message_count: 8862
-  custom_data: null
+  custom_data: {}
   ros_distro: jazzy

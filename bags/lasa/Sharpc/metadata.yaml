@@ -62,5 +62,5 @@ rosbag2_bagfile_information:
     duration:
       nanoseconds: 39580169729
     message_count: 8680
-  custom_data: null
+  custom_data: {}
   ros_distro: jazzy

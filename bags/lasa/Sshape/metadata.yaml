@@ -62,5 +62,5 @@ rosbag2_bagfile_information:
     duration:
       nanoseconds: 42321980161
     message_count: 8530
-  custom_data: null
+  custom_data: {}
   ros_distro: jazzy
