@@ -17,7 +17,7 @@ from typing import BinaryIO, Iterator
 from .errors import BagError
 
 MAGIC = b"\x89MCAP0\r\n"
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
 OP_STATISTICS, OP_DATA_END = 0x0B, 0x0F
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 _RECORD_LIMIT = 1 << 31
@@ -40,14 +40,15 @@ class Channel:
 
 @dataclass
 class Summary:
-    """What the summary section (or a full scan) tells about one MCAP file."""
+    """What the summary section (or a full scan) tells about one MCAP file.
 
-    profile: str
+    ``problem`` is empty for a whole file and says where it was cut off otherwise.
+    """
+
     channels: dict[int, Channel]
     message_count: int | None = None
     start_ns: int | None = None
     end_ns: int | None = None
-    complete: bool = True
     problem: str = ""
 
 
@@ -157,7 +158,7 @@ class McapFile:
                            f"outside the file's {self.size} bytes (corrupted)")
         schemas: dict[int, tuple[str, str]] = {}
         channels: dict[int, Channel] = {}
-        summary = Summary(profile="", channels=channels)
+        summary = Summary(channels=channels)
         stream.seek(summary_start)
         for offset, opcode, body in self._records(stream, summary_start, footer_at):
             where = f"{self.path}: record at byte {offset}"
@@ -170,38 +171,27 @@ class McapFile:
                 summary.message_count = cursor.u64()
                 cursor.take(2 + 4 + 4 + 4 + 4)
                 summary.start_ns, summary.end_ns = cursor.u64(), cursor.u64()
-        stream.seek(len(MAGIC))
-        summary.profile = self._profile(stream)
         return summary
-
-    def _profile(self, stream: BinaryIO) -> str:
-        for offset, opcode, body in self._records(stream, len(MAGIC), self.size, limit=1):
-            if opcode != OP_HEADER:
-                raise BagError(f"{self.path}: first record at byte {offset} is not an MCAP header")
-            return _Cursor(body, f"{self.path}: header").string()
-        return ""
 
     def _scan(self, stream: BinaryIO, problem: str) -> Summary:
         """Collect channels and counts by reading the whole file (no usable summary)."""
         if problem and not self.recover:
             raise BagError(problem + "; open with recover=True to read the complete part")
-        summary = Summary(profile="", channels={}, complete=not problem, problem=problem)
+        summary = Summary(channels={}, problem=problem)
         count, start, end = 0, None, None
         for _channel, log_time, _data in self._messages(summary):
             count += 1
             start = log_time if start is None else min(start, log_time)
             end = log_time if end is None else max(end, log_time)
         summary.message_count, summary.start_ns, summary.end_ns = count, start, end
-        stream.seek(len(MAGIC))
-        summary.profile = self._profile(stream)
         return summary
 
     # -- records ---------------------------------------------------------------------------
-    def _records(self, stream: BinaryIO, start: int, end: int, limit: int | None = None,
-                 stop_at_cut: bool = False) -> Iterator[tuple[int, int, bytes]]:
+    def _records(self, stream: BinaryIO, start: int, end: int, stop_at_cut: bool = False
+                 ) -> Iterator[tuple[int, int, bytes]]:
         """Yield ``(offset, opcode, body)`` of the records in ``[start, end)``."""
-        offset, seen = start, 0
-        while offset < end and (limit is None or seen < limit):
+        offset = start
+        while offset < end:
             head = stream.read(9)
             if len(head) < 9:
                 if stop_at_cut:
@@ -221,7 +211,6 @@ class McapFile:
                                f"{len(body)} are there")
             yield offset, opcode, body
             offset += 9 + length
-            seen += 1
 
     @staticmethod
     def _add_schema(cursor: _Cursor, schemas: dict) -> None:
