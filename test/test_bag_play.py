@@ -94,3 +94,26 @@ def test_remap_syntax_is_checked():
     assert parse_remaps(["/a:=/b"]) == {"/a": "/b"}
     with pytest.raises(ValueError, match=r"--remap expects /old_topic:=/new_topic, got 'a=b'"):
         parse_remaps(["a=b"])
+
+
+def test_loop_replays_the_bag_again(small_bag, ros):
+    node, executor = ros
+    received = []
+    node.create_subscription(type(joint_state([], [], 0)), "/joint_states",
+                             lambda raw: received.append(raw),
+                             QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    player = subprocess.Popen([sys.executable, "-m", "stable_ds_ros.nodes.bag_play", str(small_bag),
+                               "--topics", "/joint_states", "--rate", "20", "--loop",
+                               "--wait-for-subscribers", "1"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for _ in range(600):
+            executor.spin_once(timeout_sec=0.05)
+            if len(received) >= 2 * N + 5 or player.poll() is not None:
+                break
+        assert player.poll() is None, player.stderr.read()  # --loop never ends by itself
+    finally:
+        player.terminate()
+        player.communicate(timeout=30)
+    recorded = [data for _, data, _ in BagReader(small_bag).raw_messages(["/joint_states"])]
+    assert received[:N] == recorded and received[N:2 * N] == recorded

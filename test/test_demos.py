@@ -150,3 +150,18 @@ def test_an_empty_bag(tmp_path):
         bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
     with pytest.raises(ValueError, match=r"no usable samples on /joint_states \(0 messages"):
         _extract(tmp_path / "bag")
+
+
+def test_one_demonstration_per_bag_over_several_bags(tmp_path):
+    starts = [A, C, A + [0.0, 0.05, 0.0]]
+    paths = []
+    for i, start in enumerate(starts):
+        paths.append(tmp_path / f"bag{i}")
+        write_joint_bag(paths[-1], [smooth_move(start, B + 0.002 * i, 120)], names=("jx", "jy", "jz"))
+    demos, report = _extract(paths)
+    assert len(demos) == 3 and [s.bag for s in report.streams] == [str(p) for p in paths]
+    for demo, start in zip(demos, starts):
+        np.testing.assert_allclose(demo.positions[0], start, atol=1e-3)
+        np.testing.assert_allclose(demo.positions[-1], report.target, atol=1e-12)
+    with pytest.raises(ValueError, match=r"bags is empty"):
+        _extract([])
