@@ -477,6 +477,8 @@ def _level_panel(ax, model, demos, region, title):
     for d in demos:
         ax.plot(d.positions[:, 0], d.positions[:, 1], ".", color="tab:red", ms=1.5)
     ax.plot(*model.target, "k*", ms=9)
+    ax.set_xlim(region[0, 0], region[1, 0])
+    ax.set_ylim(region[0, 1], region[1, 1])
     ax.set_title(title, fontsize=9)
     ax.set_aspect("equal")
     ax.tick_params(labelsize=7)
@@ -520,8 +522,9 @@ def make_figures(out: Path, protocol: Protocol, methods: list[str]) -> list[str]
         else:
             name = "L_q (SEDS energy)" if method == "seds" else f"candidate {LABELS[method]}"
             _level_panel(axes[1, col], model, demos, region, name)
-    fig.suptitle("Fig. 5-like: J-2-shape, seed 0. Row 1: field, reproductions (black), random "
-                 "starts (blue); row 2: level sets of the candidate", fontsize=9)
+    fig.suptitle("Fig. 5-like: J-2-shape, seed 0\nrow 1: field (grey), demonstrations (red), "
+                 "reproductions (black), random starts (blue); row 2: level sets of the "
+                 "candidate", fontsize=9)
     fig.tight_layout()
     path = folder / "fig5_jshape2.png"
     fig.savefig(path, dpi=110)
