@@ -169,3 +169,30 @@ def test_crash_mid_write_leaves_the_written_part_readable(tmp_path):
     # every complete chunk is there, in order, and nothing after the kill
     assert 1000 < len(positions) <= 1501
     assert positions == [float(k) for k in range(len(positions))]
+
+
+def test_mcap_files_follow_the_ros2_profile(tmp_path):
+    """The mcap package (its own parser, CRC checks on) sees what rosbag2's MCAP plugin expects."""
+    from mcap.reader import make_reader
+    from mcap.stream_reader import StreamReader
+
+    _write(tmp_path / "bag", _sample_messages(150), chunk_size=2048)
+    path = tmp_path / "bag" / "bag_0.mcap"
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        schemas = {s.id: s for s in summary.schemas.values()}
+        for channel in summary.channels.values():
+            schema = schemas[channel.schema_id]
+            assert channel.message_encoding == "cdr" and schema.encoding == "ros2msg"
+            assert yaml.safe_load(channel.metadata["offered_qos_profiles"])[0]["depth"] == 10
+            assert channel.metadata["topic_type_hash"].startswith("RIHS01_")
+        assert {s.name for s in schemas.values()} == {"sensor_msgs/msg/JointState",
+                                                      "std_msgs/msg/String"}
+        assert summary.statistics.message_count == 152
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        info = yaml.safe_load(metadata["rosbag2"]["serialized_metadata"])
+        assert info["message_count"] == 152 and metadata["rosbag2"]["ROS_DISTRO"] == "jazzy"
+    with open(path, "rb") as stream:
+        assert sum(1 for _ in StreamReader(stream, validate_crcs=True).records) > 152
