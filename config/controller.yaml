@@ -1,0 +1,29 @@
+# Parameters of the controller node (stable_ds_controller); load with
+#   ros2 run stable_ds_ros controller --ros-args --params-file config/controller.yaml
+stable_ds_controller:
+  ros__parameters:
+    model_path: ""                # StableDS .npz (metres, base frame); set at run time to reload
+    rate: 100.0                   # control loop [Hz]
+    joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
+             r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]
+    urdf_path: ""                 # empty: iCub of example-robot-data
+    ee_frame: r_hand
+    base_frame: root_link
+    joint_velocity_limit: 1.0     # [rad/s]; the URDF's are placeholders
+    max_speed: 0.15               # hand speed clamp [m/s]
+    goal_tolerance: 0.005         # CONVERGED within [m]
+    state_timeout: 0.1            # older joint states halt the arm [s]
+    max_tracking_error: 0.05      # re-anchor the joint reference beyond this drift [rad]
+    hold_orientation: false
+    status_rate: 10.0             # [Hz]; state changes are published at once
+    marker_rate: 2.0              # [Hz]
+    prediction_horizon: 3.0       # [s]
+    prediction_dt: 0.05           # [s]
+    joint_states_topic: /joint_states
+    velocity_command_topic: ~/velocity_command
+    joint_command_topic: ~/joint_command
+    forward_command_topic: /forward_position_controller/commands   # "" disables
+    trajectory_topic: ""          # e.g. /joint_trajectory_controller/joint_trajectory
+    trajectory_time_from_start: 0.05
+    status_topic: ~/status
+    markers_topic: ~/markers

@@ -1,0 +1,315 @@
+"""Controller node: ``/joint_states`` -> learned DS at the hand -> joint targets (stable_ds_controller).
+
+Thin ROS shell around :class:`stable_ds_ros.robot.control.ArmController`: parameters, topics,
+a timer at ``rate``, model hot-reload through the ``model_path`` parameter.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Point, TwistStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from stable_ds_ros.nodes._params import declare_all, describe
+from stable_ds_ros.robot.control import (
+    HALT_STALE_STATE,
+    ArmController,
+    ControllerConfig,
+    check_model,
+)
+from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
+
+NODE_NAME = "stable_ds_controller"
+NO_MODEL = "NO_MODEL"
+
+# Parameters that map one-to-one onto ControllerConfig fields and may change at run time.
+_CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error")
+
+
+def load_model(path: str):
+    """Load and check a StableDS model file; raises ValueError naming the file on any problem."""
+    from stable_ds_ros.learning import StableDS
+
+    if not path:
+        raise ValueError("model_path is empty")
+    try:
+        model = StableDS.load(path)
+        return check_model(model)
+    except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
+        raise ValueError(f"model_path {path!r} refused: {type(exc).__name__}: {exc}") from exc
+
+
+def _parameter_spec() -> dict:
+    return {
+        "model_path": ("", describe("StableDS .npz model file (metres, base frame); setting it reloads the "
+                                    "model, a bad file is refused and the old model keeps running")),
+        "rate": (100.0, describe("control loop rate [Hz]", read_only=True, float_range=(1.0, 1000.0))),
+        "joints": (list(DEFAULT_ARM_JOINTS), describe("joints of the kinematic chain, in command order",
+                                                      read_only=True)),
+        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
+        "ee_frame": ("r_hand", describe("end-effector frame", read_only=True)),
+        "base_frame": ("root_link", describe("frame of the model, commands and markers", read_only=True)),
+        "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]", float_range=(0.01, 10.0))),
+        "max_speed": (0.15, describe("hand speed clamp [m/s]", float_range=(0.001, 2.0))),
+        "goal_tolerance": (0.005, describe("distance to target counted as CONVERGED [m]",
+                                           float_range=(1e-4, 0.5))),
+        "state_timeout": (0.1, describe("joint state age that halts the arm [s]", float_range=(0.005, 10.0))),
+        "max_tracking_error": (0.05, describe("joint drift from the integrated reference that restarts it "
+                                              "from the measurement [rad]", float_range=(1e-3, 3.0))),
+        "hold_orientation": (False, describe("hold the hand orientation of the first state", read_only=True)),
+        "status_rate": (10.0, describe("status publishing rate [Hz]; changes are published at once",
+                                       read_only=True, float_range=(0.1, 1000.0))),
+        "marker_rate": (2.0, describe("predicted-path MarkerArray rate [Hz]", read_only=True,
+                                      float_range=(0.1, 100.0))),
+        "prediction_horizon": (3.0, describe("predicted path length [s]", float_range=(0.1, 30.0))),
+        "prediction_dt": (0.05, describe("predicted path step [s]", float_range=(0.001, 1.0))),
+        "joint_states_topic": ("/joint_states", describe("joint state input topic", read_only=True)),
+        "velocity_command_topic": ("~/velocity_command", describe("TwistStamped DS velocity at the hand",
+                                                                  read_only=True)),
+        "joint_command_topic": ("~/joint_command", describe("JointState joint targets (position, velocity)",
+                                                            read_only=True)),
+        "forward_command_topic": ("/forward_position_controller/commands",
+                                  describe("Float64MultiArray targets for a ros2_control forward position "
+                                           "controller; empty disables", read_only=True)),
+        "trajectory_topic": ("", describe("one-point JointTrajectory for a joint trajectory controller; "
+                                          "empty disables", read_only=True)),
+        "trajectory_time_from_start": (0.05, describe("time_from_start of the trajectory point [s]",
+                                                      float_range=(0.001, 10.0))),
+        "status_topic": ("~/status", describe("std_msgs/String with a JSON status", read_only=True)),
+        "markers_topic": ("~/markers", describe("MarkerArray of target, hand and predicted path",
+                                                read_only=True)),
+    }
+
+
+class ControllerNode(Node):
+    """Learned-DS servo: subscribes joint states, publishes velocity, joint targets, status, markers."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        p = declare_all(self, _parameter_spec())
+        self._p = p
+        self.kinematics = ArmKinematics(
+            urdf_path=p["urdf_path"] or None,
+            joints=list(p["joints"]),
+            ee_frame=p["ee_frame"],
+            base_frame=p["base_frame"],
+            velocity_limit=p["joint_velocity_limit"],
+        )
+        self.config = ControllerConfig(
+            rate=p["rate"], hold_orientation=p["hold_orientation"],
+            **{name: p[name] for name in _CONFIG_PARAMS},
+        )
+        self.controller: ArmController | None = None
+        self.model_path = ""
+        self._pending_model = None
+        if p["model_path"]:
+            try:
+                self._install(load_model(p["model_path"]), p["model_path"])
+            except ValueError as exc:
+                self.get_logger().error(f"{exc}; running without a model (no commands)")
+
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        self.pub_twist = self.create_publisher(TwistStamped, p["velocity_command_topic"], 10)
+        self.pub_joint = self.create_publisher(JointState, p["joint_command_topic"], 10)
+        self.pub_forward = (self.create_publisher(Float64MultiArray, p["forward_command_topic"], 10)
+                            if p["forward_command_topic"] else None)
+        self.pub_traj = (self.create_publisher(JointTrajectory, p["trajectory_topic"], 10)
+                         if p["trajectory_topic"] else None)
+        self.pub_status = self.create_publisher(String, p["status_topic"], 10)
+        self.pub_markers = self.create_publisher(MarkerArray, p["markers_topic"], 1)
+        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, 10)
+
+        self._last_status = ""
+        self._last_status_time = -math.inf
+        self._last_out = None
+        self._status_period = 1.0 / p["status_rate"]
+        self._joint_names = list(self.kinematics.joints)
+        self.create_timer(1.0 / self.config.rate, self._on_timer)
+        self.create_timer(1.0 / p["marker_rate"], self._publish_markers)
+        self.get_logger().info(
+            f"controlling {self._joint_names} at {self.config.rate} Hz, model "
+            f"{self.model_path or '(none)'}"
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _install(self, model, path: str) -> None:
+        if self.controller is None:
+            self.controller = ArmController(self.kinematics, model, self.config)
+        else:
+            self.controller.set_model(model)
+        self.model_path = path
+
+    def _validate_parameters(self, params) -> SetParametersResult:
+        """Check a batch of changes; load a new model here so a bad file is refused up front."""
+        self._pending_model = None
+        for param in params:
+            if param.name == "model_path":
+                try:
+                    self._pending_model = (load_model(param.value), param.value)
+                except ValueError as exc:
+                    self.get_logger().error(str(exc))
+                    return SetParametersResult(successful=False, reason=str(exc))
+            elif param.name in _CONFIG_PARAMS or param.name == "joint_velocity_limit":
+                if not (isinstance(param.value, float) and math.isfinite(param.value) and param.value > 0):
+                    return SetParametersResult(successful=False,
+                                               reason=f"{param.name} must be a finite float > 0, got {param.value!r}")
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params) -> None:
+        changes = {}
+        for param in params:
+            if param.name == "model_path" and self._pending_model is not None:
+                model, path = self._pending_model
+                self._install(model, path)
+                self.get_logger().info(f"model reloaded from {path}")
+            elif param.name in _CONFIG_PARAMS:
+                changes[param.name] = param.value
+            elif param.name == "joint_velocity_limit":
+                self.kinematics.velocity_limit = param.value
+        self._pending_model = None
+        if changes:
+            fields = {name: getattr(self.config, name) for name in ControllerConfig.__dataclass_fields__}
+            fields.update(changes)
+            self.config = ControllerConfig(**fields)
+            if self.controller is not None:
+                self.controller.config = self.config
+
+    # ------------------------------------------------------------------ loop
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if self.controller is None:
+            return
+        if not self.controller.update_state(msg.name, msg.position, self._now()):
+            self.get_logger().warning(f"joint state ignored: {self.controller.last_invalid}",
+                                      throttle_duration_sec=1.0)
+
+    def _on_timer(self) -> None:
+        now = self._now()
+        if self.controller is None:
+            self._status(now, {"state": NO_MODEL, "message": "no model loaded (set model_path)"})
+            return
+        out = self.controller.step(now)
+        self._last_out = out
+        if out.command:
+            self._publish_commands(out)
+        if out.status == HALT_STALE_STATE and self._last_status != HALT_STALE_STATE:
+            self.get_logger().warning(out.message)
+        self._status(now, out)
+
+    def _publish_commands(self, out) -> None:
+        stamp = self.get_clock().now().to_msg()
+        twist = TwistStamped()
+        twist.header.stamp = stamp
+        twist.header.frame_id = self.kinematics.base_frame
+        twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = (float(c) for c in out.velocity)
+        self.pub_twist.publish(twist)
+        positions = out.q_target.tolist()
+        velocities = out.qdot.tolist()
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = self._joint_names
+        js.position = positions
+        js.velocity = velocities
+        self.pub_joint.publish(js)
+        if self.pub_forward is not None:
+            self.pub_forward.publish(Float64MultiArray(data=positions))
+        if self.pub_traj is not None:
+            traj = JointTrajectory()
+            traj.header.stamp = stamp
+            traj.joint_names = self._joint_names
+            seconds = self.get_parameter("trajectory_time_from_start").value
+            point = JointTrajectoryPoint(positions=positions, velocities=velocities,
+                                         time_from_start=Duration(sec=int(seconds),
+                                                                  nanosec=int((seconds % 1.0) * 1e9)))
+            traj.points = [point]
+            self.pub_traj.publish(traj)
+
+    def _status(self, now: float, out) -> None:
+        state = out["state"] if isinstance(out, dict) else out.status
+        if state == self._last_status and now - self._last_status_time < self._status_period:
+            return
+        self._last_status, self._last_status_time = state, now
+        if isinstance(out, dict):
+            body = dict(out)
+        else:
+            body = {
+                "state": out.status,
+                "message": out.message,
+                "position": None if out.position is None else out.position.tolist(),
+                "distance": None if math.isnan(out.distance) else out.distance,
+                "lyapunov": None,
+                "manipulability": None if math.isnan(out.manipulability) else out.manipulability,
+                "speed": float(np.linalg.norm(out.velocity)),
+            }
+            if out.position is not None:
+                value = self.controller.lyapunov(out.position)
+                body["lyapunov"] = None if math.isnan(value) else value
+        body["stamp"] = now
+        body["model_path"] = self.model_path
+        body["invalid_states"] = 0 if self.controller is None else self.controller.invalid_states
+        self.pub_status.publish(String(data=json.dumps(body)))
+
+    def _publish_markers(self) -> None:
+        if self.controller is None or self._last_out is None or self._last_out.position is None:
+            return
+        stamp = self.get_clock().now().to_msg()
+        frame = self.kinematics.base_frame
+
+        def marker(mid: int, kind: int, scale: float, rgb: tuple[float, float, float]) -> Marker:
+            m = Marker()
+            m.header.stamp = stamp
+            m.header.frame_id = frame
+            m.ns = "stable_ds"
+            m.id = mid
+            m.type = kind
+            m.action = Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = scale
+            m.color.r, m.color.g, m.color.b = rgb
+            m.color.a = 1.0
+            return m
+
+        target = marker(0, Marker.SPHERE, 0.02, (0.1, 0.8, 0.1))
+        target.pose.position = Point(x=float(self.controller.target[0]), y=float(self.controller.target[1]),
+                                     z=float(self.controller.target[2]))
+        hand = marker(1, Marker.SPHERE, 0.015, (0.2, 0.4, 1.0))
+        x = self._last_out.position
+        hand.pose.position = Point(x=float(x[0]), y=float(x[1]), z=float(x[2]))
+        path = marker(2, Marker.LINE_STRIP, 0.004, (1.0, 0.5, 0.0))
+        pred = self.controller.predict_path(x, self.get_parameter("prediction_horizon").value,
+                                            self.get_parameter("prediction_dt").value)
+        path.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pred]
+        self.pub_markers.publish(MarkerArray(markers=[target, hand, path]))
+
+
+def main(args=None) -> None:
+    """Run the controller until shutdown."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

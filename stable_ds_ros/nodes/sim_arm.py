@@ -1,0 +1,135 @@
+"""Simulated arm node (stable_ds_sim_arm): follows joint targets with a lag, publishes /joint_states.
+
+Thin ROS shell around :class:`stable_ds_ros.robot.sim.SimulatedArm`. Perturbations arrive on
+``~/push`` (``geometry_msgs/Vector3Stamped``, a hand displacement in the base frame, metres) and
+``~/joint_offset`` (``sensor_msgs/JointState``, position offsets in radians).
+"""
+from __future__ import annotations
+
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from stable_ds_ros.nodes._params import declare_all, describe
+from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
+from stable_ds_ros.robot.sim import SimulatedArm
+
+NODE_NAME = "stable_ds_sim_arm"
+_HOME = [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]
+
+
+def _parameter_spec() -> dict:
+    return {
+        "rate": (100.0, describe("simulation and /joint_states rate [Hz]", read_only=True,
+                                 float_range=(1.0, 2000.0))),
+        "time_constant": (0.05, describe("first-order lag of every joint [s]", float_range=(0.001, 10.0))),
+        "max_velocity": (3.0, describe("joint speed cap of the simulated motors [rad/s]",
+                                       float_range=(0.01, 100.0))),
+        "initial_joints": (list(DEFAULT_ARM_JOINTS), describe("joints given an initial position",
+                                                              read_only=True)),
+        "initial_positions": (list(_HOME), describe("initial positions of initial_joints [rad]",
+                                                    read_only=True)),
+        "joints": (list(DEFAULT_ARM_JOINTS), describe("chain moved by ~/push", read_only=True)),
+        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
+        "ee_frame": ("r_hand", describe("frame displaced by ~/push", read_only=True)),
+        "base_frame": ("root_link", describe("frame of ~/push displacements", read_only=True)),
+        "command_topic": ("/stable_ds_controller/joint_command",
+                          describe("sensor_msgs/JointState position targets", read_only=True)),
+        "joint_states_topic": ("/joint_states", describe("joint state output topic", read_only=True)),
+    }
+
+
+class SimArmNode(Node):
+    """Publishes the state of a :class:`SimulatedArm` and feeds it commands and perturbations."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        p = declare_all(self, _parameter_spec())
+        joints, positions = list(p["initial_joints"]), list(p["initial_positions"])
+        if len(joints) != len(positions):
+            raise ValueError(f"initial_joints ({len(joints)}) and initial_positions ({len(positions)}) "
+                             f"must have equal length")
+        # Pushes are solved to convergence in one go: no speed limit, no posture pull.
+        kinematics = ArmKinematics(urdf_path=p["urdf_path"] or None, joints=list(p["joints"]),
+                                   ee_frame=p["ee_frame"], base_frame=p["base_frame"],
+                                   velocity_limit=100.0, null_space_gain=0.0)
+        self.arm = SimulatedArm(kinematics, time_constant=p["time_constant"],
+                                initial=dict(zip(joints, positions)), max_velocity=p["max_velocity"])
+        self.dt = 1.0 / p["rate"]
+        self.add_on_set_parameters_callback(self._on_set)
+        self.pub_state = self.create_publisher(JointState, p["joint_states_topic"], 10)
+        self.create_subscription(JointState, p["command_topic"], self._on_command, 10)
+        self.create_subscription(Vector3Stamped, "~/push", self._on_push, 10)
+        self.create_subscription(JointState, "~/joint_offset", self._on_offset, 10)
+        self._names = list(self.arm.names)
+        self.create_timer(self.dt, self._on_timer)
+        self.get_logger().info(f"simulating {len(self._names)} joints at {p['rate']} Hz, "
+                               f"tau {p['time_constant']} s; commands from {p['command_topic']}")
+
+    def _on_set(self, params) -> SetParametersResult:
+        for param in params:
+            if param.name == "time_constant":
+                self.arm.time_constant = float(param.value)
+            elif param.name == "max_velocity":
+                self.arm.max_velocity = float(param.value)
+        return SetParametersResult(successful=True)
+
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            taken = self.arm.command(msg.name, msg.position)
+        except ValueError as exc:
+            self.get_logger().error(f"joint command ignored: {exc}", throttle_duration_sec=1.0)
+            return
+        if taken < len(msg.name):
+            self.get_logger().warning("joint command had non-finite positions; those were dropped",
+                                      throttle_duration_sec=1.0)
+
+    def _on_push(self, msg: Vector3Stamped) -> None:
+        want = [msg.vector.x, msg.vector.y, msg.vector.z]
+        if msg.header.frame_id and msg.header.frame_id != self.arm.kinematics.base_frame:
+            self.get_logger().error(f"push ignored: frame_id {msg.header.frame_id!r}, expected "
+                                    f"{self.arm.kinematics.base_frame!r} or empty")
+            return
+        try:
+            moved = self.arm.push(want)
+        except ValueError as exc:
+            self.get_logger().error(f"push ignored: {exc}")
+            return
+        self.get_logger().info(f"pushed hand by {[round(float(m), 4) for m in moved]} m (asked {want})")
+
+    def _on_offset(self, msg: JointState) -> None:
+        try:
+            self.arm.offset(msg.name, msg.position)
+        except ValueError as exc:
+            self.get_logger().error(f"joint offset ignored: {exc}")
+
+    def _on_timer(self) -> None:
+        self.arm.step(self.dt)
+        msg = JointState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.name = self._names
+        msg.position = self.arm.positions.tolist()
+        msg.velocity = self.arm.velocities.tolist()
+        self.pub_state.publish(msg)
+
+
+def main(args=None) -> None:
+    """Run the simulated arm until shutdown."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimArmNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
