@@ -101,8 +101,8 @@ def extract_demonstrations_with_report(
     pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     for bag in check_bag_paths(bags):
         use_markers = split in ("auto", "markers")
-        stream = _read(bag, topic, source, joints, kinematics, marker_topic if use_markers
-                       else None)
+        stream, kinematics = _read(bag, topic, source, joints, kinematics,
+                                   marker_topic if use_markers else None)
         report.streams.append(stream.report)
         where = f"{stream.report.bag}: {topic}"
         if split == "markers" and not stream.report.markers:
@@ -169,17 +169,20 @@ def _movement(stream, window, hz, smoothing, rest_speed, min_samples):
 
 
 def _read(bag, topic, source, joints, kinematics, marker_topic):
-    """Read one bag's stream; joint positions become hand positions through ``kinematics``."""
+    """One bag's stream, joint positions turned into hand positions; and the kinematics used.
+
+    The default :class:`ArmKinematics` is built on the first JointState bag and reused.
+    """
     reader = bag if isinstance(bag, BagReader) else BagReader(bag)
     if reader.check_topic(topic, source_types(source)) != JOINT_STATE:
-        return read_stream(reader, topic, source, marker_topic=marker_topic)
+        return read_stream(reader, topic, source, marker_topic=marker_topic), kinematics
     if kinematics is None:
         from ..robot.kinematics import ArmKinematics
         kinematics = ArmKinematics(joints=joints)
-    names = tuple(kinematics.joints)
-    stream = read_stream(reader, topic, source, joints=names, marker_topic=marker_topic)
+    stream = read_stream(reader, topic, source, joints=tuple(kinematics.joints),
+                         marker_topic=marker_topic)
     stream.positions = np.array([kinematics.forward(q) for q in stream.positions])
-    return stream
+    return stream, kinematics
 
 
 def extract_demonstrations(bags, source: str = "joint_states", topic: str = "/joint_states",
