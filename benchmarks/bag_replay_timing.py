@@ -99,7 +99,8 @@ def main() -> int:
                         f"{worst:>8.3f}")
     header = ("rate    clock   sent received  dt[ms]  err_p50  err_p95  err_p99  err_max   "
               "(inter-arrival error, ms)")
-    policy = f"SCHED_FIFO {args.priority}" if args.priority else "normal (SCHED_OTHER)"
+    policy = (f"SCHED_FIFO {args.priority}" if args.priority else
+              f"normal (SCHED_OTHER), nice {os.nice(0)}")
     load = os.getloadavg()[0]
     table = "\n".join([f"bag: {args.bag}", f"scheduling: {policy}; load average {load:.2f} on "
                        f"{os.cpu_count()} cores", header, *rows])
