@@ -9,7 +9,6 @@ Run: ``.venv/bin/python benchmarks/bag_read_throughput.py [--messages 50000]``.
 from __future__ import annotations
 
 import argparse
-import os
 import sqlite3
 import sys
 import tempfile
@@ -20,10 +19,10 @@ import numpy as np
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
+from results_log import machine_line, publish
 from stable_ds_ros.bags import BagReader, BagWriter
 from stable_ds_ros.bags.cdr import canonical_cdr
 
-RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "bag_read_throughput.txt"
 NAMES = ["torso_yaw", "torso_roll", "torso_pitch", "r_shoulder_pitch", "r_shoulder_roll",
          "r_shoulder_yaw", "r_elbow", "r_wrist_prosup", "r_wrist_pitch", "r_wrist_yaw"]
 
@@ -90,13 +89,8 @@ def main() -> int:
             rows.append(f"{storage:>8} {codec:>5} {n_msg:>8d} {size:>8.2f} "
                         f"{n_raw / raw_s:>12,.0f} {n_msg / msg_s:>14,.0f}")
     header = f"{'storage':>8} {'codec':>5} {'messages':>8} {'MB':>8} {'raw msg/s':>12} {'rclpy msg/s':>14}"
-    load = os.getloadavg()[0]
-    table = "\n".join([f"JointState (10 joints), best of {args.repeat}; load average {load:.2f} "
-                       f"on {os.cpu_count()} cores", header, *rows])
-    print(table)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    with RESULTS.open("a", encoding="utf-8") as stream:
-        stream.write(time.strftime("%Y-%m-%d %H:%M:%S UTC\n", time.gmtime()) + table + "\n\n")
+    publish("bag_read_throughput", "\n".join(
+        [f"JointState (10 joints), best of {args.repeat}; {machine_line()}", header, *rows]))
     return 0
 
 

@@ -23,12 +23,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from results_log import machine_line, publish
 from stable_ds_ros.bags import BagReader
 from stable_ds_ros.nodes.bag_play import set_realtime_priority
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "icub_kinesthetic"
-RESULTS = ROOT / "benchmarks" / "results" / "bag_replay_timing.txt"
 
 
 def measure(bag: Path, rate: float, priority: int, topic: str = "/joint_states") -> dict:
@@ -101,13 +101,8 @@ def main() -> int:
               "(inter-arrival error, ms)")
     policy = (f"SCHED_FIFO {args.priority}" if args.priority else
               f"normal (SCHED_OTHER), nice {os.nice(0)}")
-    load = os.getloadavg()[0]
-    table = "\n".join([f"bag: {args.bag}", f"scheduling: {policy}; load average {load:.2f} on "
-                       f"{os.cpu_count()} cores", header, *rows])
-    print(table)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    with RESULTS.open("a", encoding="utf-8") as stream:
-        stream.write(time.strftime("%Y-%m-%d %H:%M:%S UTC\n", time.gmtime()) + table + "\n\n")
+    publish("bag_replay_timing", "\n".join(
+        [f"bag: {args.bag}", f"scheduling: {policy}; {machine_line()}", header, *rows]))
     return 0
 
 

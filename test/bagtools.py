@@ -2,24 +2,18 @@
 from __future__ import annotations
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from stable_ds_ros.bags import BagWriter
+from stable_ds_ros.bags import BagWriter, to_time
 
 T0_NS = 1_700_000_000 * 1_000_000_000
 
 
-def stamp(ns: int) -> Time:
-    sec, nsec = divmod(int(ns), 1_000_000_000)
-    return Time(sec=sec, nanosec=nsec)
-
-
 def joint_state(names, positions, stamp_ns: int) -> JointState:
     msg = JointState()
-    msg.header.stamp = stamp(stamp_ns)
+    msg.header.stamp = to_time(stamp_ns)
     msg.name = list(names)
     msg.position = [float(p) for p in positions]
     return msg
@@ -82,11 +76,11 @@ def write_pose_bag(path, positions, rate=100.0, kind="pose"):
             ns = T0_NS + k * dt
             if kind == "pose":
                 msg = PoseStamped()
-                msg.header.stamp = stamp(ns)
+                msg.header.stamp = to_time(ns)
                 msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, p)
                 bag.write("/pose", msg, ns)
             else:
                 msg = PointStamped()
-                msg.header.stamp = stamp(ns)
+                msg.header.stamp = to_time(ns)
                 msg.point.x, msg.point.y, msg.point.z = map(float, p)
                 bag.write("/point", msg, ns)

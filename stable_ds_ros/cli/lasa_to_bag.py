@@ -23,19 +23,13 @@ MARKER_TOPIC = "/demonstration"
 def write_lasa_bag(shape: str, out, n_demos: int | None = None, rest: float = 0.5,
                    frame_id: str = "lasa", start_time: float = 1_700_000_000.0) -> Path:
     """Write the demonstrations of LASA ``shape`` as a bag at ``out`` (must not exist)."""
-    from builtin_interfaces.msg import Time
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import String
 
-    from ..bags import BagWriter
+    from ..bags import BagWriter, to_time
 
     demos = load_lasa(shape, n_demos=n_demos)
     t = start_time
-
-    def stamp(seconds: float) -> tuple[int, Time]:
-        ns = int(round(seconds * 1e9))
-        sec, nsec = divmod(ns, 1_000_000_000)
-        return ns, Time(sec=sec, nanosec=nsec)
 
     with BagWriter(out) as bag:
         bag.add_topic(POSE_TOPIC, "geometry_msgs/msg/PoseStamped")
@@ -48,16 +42,16 @@ def write_lasa_bag(shape: str, out, n_demos: int | None = None, rest: float = 0.
                                      np.repeat(positions[-1:], rests, axis=0)])
             times = t + np.r_[np.arange(rests) * dt, rest + demo.times - demo.times[0],
                               rest + demo.times[-1] - demo.times[0] + (1 + np.arange(rests)) * dt]
-            bag.write(MARKER_TOPIC, String(data="start"), stamp(times[0])[0])
-            for when, point in zip(times, padded):
-                ns, header_stamp = stamp(when)
+            stamps_ns = np.round(times * 1e9).astype(np.int64)
+            bag.write(MARKER_TOPIC, String(data="start"), int(stamps_ns[0]))
+            for ns, point in zip(stamps_ns.tolist(), padded):
                 msg = PoseStamped()
-                msg.header.stamp = header_stamp
+                msg.header.stamp = to_time(ns)
                 msg.header.frame_id = frame_id
                 msg.pose.position.x, msg.pose.position.y = float(point[0]), float(point[1])
                 msg.pose.orientation.w = 1.0
                 bag.write(POSE_TOPIC, msg, ns)
-            bag.write(MARKER_TOPIC, String(data="stop"), stamp(times[-1])[0] + 1)
+            bag.write(MARKER_TOPIC, String(data="stop"), int(stamps_ns[-1]) + 1)
             t = times[-1] + rest
     return Path(out)
 

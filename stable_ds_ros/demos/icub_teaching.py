@@ -150,11 +150,10 @@ def teaching_session(seed: int = 0, cfg: TeachingConfig = TeachingConfig(), kine
 def write_teaching_bag(out, seed: int = 0, cfg: TeachingConfig = TeachingConfig(),
                        start_time: float = 1_700_000_000.0) -> Path:
     """Write the session of ``seed`` as a rosbag2 bag at ``out``; return its path."""
-    from builtin_interfaces.msg import Time
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from ..bags import BagWriter
+    from ..bags import BagWriter, to_time
 
     times, q, markers, kin = teaching_session(seed, cfg)
     rng = np.random.default_rng([seed, 1])
@@ -177,8 +176,7 @@ def write_teaching_bag(out, seed: int = 0, cfg: TeachingConfig = TeachingConfig(
                 continue
             k = item
             msg = JointState()
-            sec, nsec = divmod(int(stamps_ns[k]), 1_000_000_000)
-            msg.header.stamp = Time(sec=sec, nanosec=nsec)
+            msg.header.stamp = to_time(stamps_ns[k])
             msg.header.frame_id = ""
             msg.name = names
             msg.position = np.r_[torso + rng.normal(0.0, cfg.encoder_noise, 3),

@@ -6,7 +6,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..bags import BagReader
+from ..bags import BagReader, to_ns
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -57,11 +57,6 @@ class Stream:
     log_times: np.ndarray
     positions: np.ndarray
     report: StreamReport
-
-
-def _stamp_ns(message) -> int:
-    stamp = message.header.stamp
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class _JointPicker:
@@ -134,7 +129,7 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
         if not np.all(np.isfinite(row)):
             report.nan_dropped += 1
             continue
-        stamp = _stamp_ns(message)
+        stamp = to_ns(message.header.stamp)
         if stamp == 0:
             stamp = log_time
             report.log_time_fallbacks += 1

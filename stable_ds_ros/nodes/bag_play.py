@@ -18,7 +18,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from ..bags import BagError, BagReader, message_class
+from ..bags import BagError, BagReader, message_class, to_time
 
 #: Sleep until this long before a deadline, then spin; covers the OS timer's lateness.
 _SPIN_MARGIN = 0.0005
@@ -131,9 +131,7 @@ class BagPlayer(Node):
     def _publish_clock(self, bag_ns: int) -> None:
         # ticks are computed from wall time in floating point; never let /clock step back
         self._last_clock = max(self._last_clock, int(bag_ns))
-        msg = self._clock_type()
-        msg.clock.sec, msg.clock.nanosec = divmod(self._last_clock, 1_000_000_000)
-        self._clock_pub.publish(msg)
+        self._clock_pub.publish(self._clock_type(clock=to_time(self._last_clock)))
 
     def play_once(self, start: float) -> float:
         """Replay the bag once from wall time ``start`` (monotonic); return when it ended."""
