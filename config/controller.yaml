@@ -7,6 +7,8 @@ stable_ds_controller:
     joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
              r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]
     urdf_path: ""                 # empty: iCub of example-robot-data
+    rest_positions: [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]   # null-space posture [rad]
+    null_space_gain: 0.5
     ee_frame: r_hand
     base_frame: root_link
     joint_velocity_limit: 1.0     # [rad/s]; the URDF's are placeholders

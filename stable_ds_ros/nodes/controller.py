@@ -57,6 +57,11 @@ def _parameter_spec() -> dict:
         "joints": (list(DEFAULT_ARM_JOINTS), describe("joints of the kinematic chain, in command order",
                                                       read_only=True)),
         "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
+        "rest_positions": ([-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0],
+                           describe("posture the null-space term pulls toward, one value per joint [rad]",
+                                    read_only=True)),
+        "null_space_gain": (0.5, describe("gain of the null-space pull toward rest_positions [1/s]",
+                                          read_only=True, float_range=(0.0, 100.0))),
         "ee_frame": ("r_hand", describe("end-effector frame", read_only=True)),
         "base_frame": ("root_link", describe("frame of the model, commands and markers", read_only=True)),
         "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]", float_range=(0.01, 10.0))),
@@ -104,6 +109,8 @@ class ControllerNode(Node):
             ee_frame=p["ee_frame"],
             base_frame=p["base_frame"],
             velocity_limit=p["joint_velocity_limit"],
+            rest=list(p["rest_positions"]),
+            null_space_gain=p["null_space_gain"],
         )
         self.config = ControllerConfig(
             rate=p["rate"], hold_orientation=p["hold_orientation"],
@@ -114,7 +121,7 @@ class ControllerNode(Node):
         self._pending_model = None
         if p["model_path"]:
             try:
-                self._install(load_model(p["model_path"]), p["model_path"])
+                self.set_model(load_model(p["model_path"]), p["model_path"])
             except ValueError as exc:
                 self.get_logger().error(f"{exc}; running without a model (no commands)")
 
@@ -144,7 +151,8 @@ class ControllerNode(Node):
         )
 
     # ------------------------------------------------------------------ parameters
-    def _install(self, model, path: str) -> None:
+    def set_model(self, model, path: str) -> None:
+        """Use ``model`` (already checked) from now on; ``path`` labels it in the status."""
         if self.controller is None:
             self.controller = ArmController(self.kinematics, model, self.config)
         else:
@@ -172,7 +180,7 @@ class ControllerNode(Node):
         for param in params:
             if param.name == "model_path" and self._pending_model is not None:
                 model, path = self._pending_model
-                self._install(model, path)
+                self.set_model(model, path)
                 self.get_logger().info(f"model reloaded from {path}")
             elif param.name in _CONFIG_PARAMS:
                 changes[param.name] = param.value

@@ -108,11 +108,12 @@ class SimulatedArm:
         self.velocities = (new - self.positions) / dt
         self.positions = new
 
-    def push(self, displacement: Sequence[float], iterations: int = 20) -> np.ndarray:
+    def push(self, displacement: Sequence[float], iterations: int = 100, max_step: float = 0.01) -> np.ndarray:
         """Displace the hand by ``displacement`` (3,) [m] in the base frame (as far as reachable).
 
         The chain's joints and their targets move together, as when a person moves a compliant
-        arm: the controller then sees the hand somewhere else.
+        arm: the controller then sees the hand somewhere else. The displacement is solved by
+        repeated IK steps of at most ``max_step`` [m]; the closest configuration found is kept.
 
         Returns
         -------
@@ -126,15 +127,21 @@ class SimulatedArm:
         q = self.positions[self._chain]
         start = kin.forward(q)
         goal = start + d
+        best_q, best_err = q, float(np.linalg.norm(d))
         for _ in range(iterations):
             error = goal - kin.forward(q)
-            if np.linalg.norm(error) < 1e-5:
+            norm = float(np.linalg.norm(error))
+            if norm < best_err:
+                best_q, best_err = q, norm
+            if norm < 1e-5:
                 break
-            # Unit step: the task "velocity" is the whole error; limits are kept by ik_step.
+            if norm > max_step:
+                error *= max_step / norm
+            # Unit "time" step: the task velocity is the displacement itself; ik_step keeps limits.
             q = kin.ik_step(q, error, 1.0)
-        self.positions[self._chain] = q
-        self.targets[self._chain] = q
-        return kin.forward(q) - start
+        self.positions[self._chain] = best_q
+        self.targets[self._chain] = best_q
+        return kin.forward(best_q) - start
 
     def offset(self, names: Sequence[str], offsets: Sequence[float]) -> None:
         """Add ``offsets`` [rad] to the named joints (and their targets), within limits."""
