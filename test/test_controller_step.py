@@ -38,6 +38,15 @@ class NaNDS(LinearDS):
         return np.full_like(np.atleast_2d(X), np.nan)
 
 
+# A posture well inside the joint limits: boxes around its hand position are mostly reachable.
+CENTRAL = dict(zip(ArmKinematics().joints, [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]))
+
+
+@pytest.fixture(scope="module")
+def central_kin():
+    return ArmKinematics(rest=list(CENTRAL.values()))
+
+
 @pytest.fixture(scope="module")
 def kin():
     return ArmKinematics()
@@ -69,12 +78,13 @@ def test_no_command_before_a_state(kin):
     assert out.status == WAITING_FOR_STATE and not out.command and out.q_target is None
 
 
-def test_hand_reaches_target_from_random_starts(kin, push_kin):
+def test_hand_reaches_target_from_random_starts(central_kin, push_kin):
+    kin = central_kin
     rng = np.random.default_rng(0)
-    target = kin.forward(kin.home())
+    target = kin.forward(kin.rest)
     ctrl = ArmController(kin, LinearDS(target), ControllerConfig(goal_tolerance=0.005))
     for _ in range(5):
-        sim = SimulatedArm(push_kin, time_constant=0.05)
+        sim = SimulatedArm(push_kin, time_constant=0.05, initial=CENTRAL)
         sim.push(rng.uniform(-0.05, 0.05, size=3))
         ctrl.reset()
         outs = _run(ctrl, sim, 4.0)
@@ -85,10 +95,11 @@ def test_hand_reaches_target_from_random_starts(kin, push_kin):
             assert np.linalg.norm(out.velocity) <= ctrl.config.max_speed + 1e-12
 
 
-def test_push_mid_motion_is_recovered(kin, push_kin):
-    target = kin.forward(kin.home())
+def test_push_mid_motion_is_recovered(central_kin, push_kin):
+    kin = central_kin
+    target = kin.forward(kin.rest)
     ctrl = ArmController(kin, LinearDS(target))
-    sim = SimulatedArm(push_kin)
+    sim = SimulatedArm(push_kin, initial=CENTRAL)
     sim.push([0.05, -0.04, 0.03])
     _run(ctrl, sim, 0.5)
     moved = sim.push([0.0, 0.0, 0.06])
