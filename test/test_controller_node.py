@@ -1,0 +1,170 @@
+"""Controller node in-process: parameters, model hot-reload, every output topic, no early commands."""
+import json
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from geometry_msgs.msg import TwistStamped
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from stable_ds_ros.learning import LearnerConfig, learn
+from stable_ds_ros.nodes.controller import ControllerNode
+from stable_ds_ros.nodes.sim_arm import SimArmNode
+from test_closed_loop import TARGET, TARGET_POSTURE, reaching_demos
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.fixture(scope="module")
+def model_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("models")
+    paths = {}
+    for name, shift in (("a", 0.0), ("b", 0.01)):
+        model = learn(reaching_demos(TARGET + shift), candidate="quadratic",
+                      config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
+        paths[name] = (folder / f"{name}.npz", model.target)
+        model.save(paths[name][0])
+    corrupt = folder / "corrupt.npz"
+    corrupt.write_bytes(b"not a zip file")
+    paths["corrupt"] = (corrupt, None)
+    return paths
+
+
+@pytest.fixture()
+def ros():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
+
+    def add(node):
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+
+    def spin_until(condition, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not condition():
+            executor.spin_once(timeout_sec=0.02)
+        return condition()
+
+    yield context, add, spin_until
+    executor.shutdown()
+    for node in nodes:
+        node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def _controller(context, model_path="", **overrides):
+    params = [Parameter("model_path", value=str(model_path)),
+              Parameter("rest_positions", value=[float(v) for v in TARGET_POSTURE])]
+    params += [Parameter(k, value=v) for k, v in overrides.items()]
+    return ControllerNode(context=context, parameter_overrides=params)
+
+
+def _sim(context):
+    return SimArmNode(context=context, parameter_overrides=[
+        Parameter("initial_positions", value=[float(v) for v in TARGET_POSTURE])])
+
+
+class Recorder:
+    def __init__(self, node, topics):
+        self.msgs = {name: [] for name, _ in topics}
+        for name, kind in topics:
+            node.create_subscription(kind, name, self.msgs[name].append, 20)
+
+
+def test_parameters_are_described_with_ranges(ros, model_files):
+    context, add, _ = ros
+    node = add(_controller(context, model_files["a"][0]))
+    for name in node._parameters:
+        if name == "use_sim_time":
+            continue
+        assert node.describe_parameter(name).description, f"{name} has no description"
+    rate, speed, path = node.describe_parameters(["rate", "max_speed", "model_path"])
+    assert rate.read_only and rate.floating_point_range[0].to_value == 1000.0
+    assert not speed.read_only and speed.floating_point_range[0].from_value > 0
+    assert not path.read_only
+
+
+def test_parameter_changes_are_validated(ros, model_files):
+    context, add, _ = ros
+    node = add(_controller(context, model_files["a"][0]))
+    assert not node.set_parameters([Parameter("rate", value=50.0)])[0].successful
+    assert not node.set_parameters([Parameter("max_speed", value=50.0)])[0].successful
+    assert not node.set_parameters([Parameter("state_timeout", value=-1.0)])[0].successful
+    assert node.controller.config.max_speed == 0.15
+    assert node.set_parameters([Parameter("max_speed", value=0.05)])[0].successful
+    assert node.controller.config.max_speed == 0.05
+    assert node.set_parameters([Parameter("joint_velocity_limit", value=0.3)])[0].successful
+    np.testing.assert_allclose(node.kinematics.velocity_limit, 0.3)
+
+
+def test_model_path_hot_reload_refuses_bad_files(ros, model_files):
+    context, add, _ = ros
+    (path_a, target_a), (path_b, target_b) = model_files["a"], model_files["b"]
+    node = add(_controller(context, path_a))
+    np.testing.assert_allclose(node.controller.target, target_a)
+    assert node.set_parameters([Parameter("model_path", value=str(path_b))])[0].successful
+    np.testing.assert_allclose(node.controller.target, target_b)
+    running = node.controller.model
+    for bad in (model_files["corrupt"][0], path_a.with_name("missing.npz"), ""):
+        result = node.set_parameters([Parameter("model_path", value=str(bad))])[0]
+        assert not result.successful and ("refused" in result.reason or "empty" in result.reason)
+        assert node.controller.model is running
+    assert node.get_parameter("model_path").value == str(path_b)
+    assert node.model_path == str(path_b)
+
+
+def test_all_outputs_are_published(ros, model_files):
+    context, add, spin_until = ros
+    ctrl = add(_controller(context, model_files["a"][0], trajectory_topic="/jtc/joint_trajectory",
+                           marker_rate=20.0))
+    add(_sim(context))
+    probe = add(rclpy.create_node("probe", context=context))
+    rec = Recorder(probe, [
+        ("/stable_ds_controller/joint_command", JointState),
+        ("/forward_position_controller/commands", Float64MultiArray),
+        ("/jtc/joint_trajectory", JointTrajectory),
+        ("/stable_ds_controller/velocity_command", TwistStamped),
+        ("/stable_ds_controller/markers", MarkerArray),
+        ("/stable_ds_controller/status", String),
+    ])
+    assert spin_until(lambda: all(len(m) >= 2 for m in rec.msgs.values()), 10.0), \
+        {k: len(v) for k, v in rec.msgs.items()}
+    joints = list(ctrl.kinematics.joints)
+    cmd = rec.msgs["/stable_ds_controller/joint_command"][-1]
+    assert list(cmd.name) == joints and len(cmd.position) == len(cmd.velocity) == len(joints)
+    fwd = rec.msgs["/forward_position_controller/commands"][-1]
+    assert len(fwd.data) == len(joints)
+    traj = rec.msgs["/jtc/joint_trajectory"][-1]
+    assert list(traj.joint_names) == joints and len(traj.points) == 1
+    assert traj.points[0].time_from_start.nanosec == 50_000_000
+    markers = rec.msgs["/stable_ds_controller/markers"][-1].markers
+    assert [m.id for m in markers] == [0, 1, 2]
+    assert markers[0].pose.position.x == pytest.approx(TARGET[0])
+    assert len(markers[2].points) >= 1 and markers[2].header.frame_id == "root_link"
+    status = json.loads(rec.msgs["/stable_ds_controller/status"][-1].data)
+    assert {"state", "position", "distance", "lyapunov", "manipulability"} <= set(status)
+    assert status["state"] in ("MOVING", "CONVERGED") and status["lyapunov"] is not None
+
+
+def test_no_command_without_state_or_model(ros, model_files):
+    context, add, spin_until = ros
+    probe = add(rclpy.create_node("probe", context=context))
+    rec = Recorder(probe, [("/stable_ds_controller/joint_command", JointState),
+                           ("/stable_ds_controller/status", String)])
+    ctrl = add(_controller(context, ""))
+    states = lambda: [json.loads(m.data)["state"] for m in rec.msgs["/stable_ds_controller/status"]]  # noqa: E731
+    assert spin_until(lambda: "NO_MODEL" in states())
+    assert ctrl.set_parameters([Parameter("model_path", value=str(model_files["a"][0]))])[0].successful
+    assert spin_until(lambda: "WAITING_FOR_STATE" in states())
+    assert not rec.msgs["/stable_ds_controller/joint_command"]
+    add(_sim(context))
+    assert spin_until(lambda: len(rec.msgs["/stable_ds_controller/joint_command"]) > 0)
