@@ -210,6 +210,8 @@ class ArmKinematics:
         self._p_b = base.translation.copy()
         self._base_identity = self._base_fixed and np.allclose(self._R_b, np.eye(3)) and not self._p_b.any()
         self._q_model = np.zeros(self.model.nq)
+        self._select_names: list[str] | None = None
+        self._select_index: list[int] = []
 
         self.velocity_limit = velocity_limit
         self.rest = self.clip(
@@ -271,11 +273,16 @@ class ArmKinematics:
         """
         if len(names) != len(positions):
             raise ValueError(f"names and positions must have equal length, got {len(names)} and {len(positions)}")
-        index = {name: i for i, name in enumerate(names)}
-        missing = [j for j in self.joints if j not in index]
-        if missing:
-            raise ValueError(f"joint state lacks joints {missing}")
-        return np.array([positions[index[j]] for j in self.joints], dtype=float)
+        names = list(names)
+        if names != self._select_names:
+            # Joint states usually repeat one name list: build the lookup once per list.
+            index = {name: i for i, name in enumerate(names)}
+            missing = [j for j in self.joints if j not in index]
+            if missing:
+                raise ValueError(f"joint state lacks joints {missing}")
+            self._select_names = names
+            self._select_index = [index[j] for j in self.joints]
+        return np.array([positions[i] for i in self._select_index], dtype=float)
 
     # ------------------------------------------------------------------ kinematics
     def _update(self, q: np.ndarray) -> np.ndarray:

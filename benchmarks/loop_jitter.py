@@ -1,0 +1,157 @@
+"""Loop period jitter of the controller at 100 Hz over DDS (controller and sim arm as processes).
+
+Starts ``stable_ds_ros.nodes.sim_arm`` and ``stable_ds_ros.nodes.controller`` as separate
+processes with a model fitted by ``learn()`` on synthetic reaches, pushes the hand every 3 s so
+the arm keeps moving, and records every ``~/joint_command``: its header stamp (the controller's
+clock when the loop published) and its arrival time here. Jitter is ``|period - 1/rate|``.
+
+Run: ``.venv/bin/python benchmarks/loop_jitter.py [--duration 60]``.
+Writes ``benchmarks/results/loop_jitter.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from controller_step import TARGET_POSTURE, synthetic_model  # noqa: E402
+
+from stable_ds_ros.robot import ArmKinematics  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "loop_jitter.md"
+
+
+def _floats(values) -> str:
+    return "[" + ", ".join(f"{float(v):.6f}" for v in values) + "]"
+
+
+def jitter_row(label: str, times_s: np.ndarray, period: float) -> tuple[str, dict]:
+    periods = np.diff(times_s)
+    jitter_ms = np.abs(periods - period) * 1e3
+    return label, {
+        "period_mean": periods.mean() * 1e3,
+        "median": np.median(jitter_ms),
+        "p99": np.percentile(jitter_ms, 99),
+        "max": jitter_ms.max(),
+        "late": int(np.sum(periods > 1.5 * period)),
+        "n": len(periods),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="measured seconds")
+    ap.add_argument("--rate", type=float, default=100.0, help="controller rate [Hz]")
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+
+    kin = ArmKinematics()
+    target = kin.forward(np.array(TARGET_POSTURE))
+    tmp = Path(tempfile.mkdtemp(prefix="loop_jitter_"))
+    model = synthetic_model(target, 100)
+    model_path = model.save(tmp / "reach.npz")
+    params = tmp / "params.yaml"
+    params.write_text(
+        "stable_ds_controller:\n  ros__parameters:\n"
+        f"    model_path: '{model_path}'\n    rate: {args.rate}\n"
+        f"    rest_positions: {_floats(TARGET_POSTURE)}\n"
+        "stable_ds_sim_arm:\n  ros__parameters:\n"
+        f"    initial_positions: {_floats(TARGET_POSTURE)}\n"
+    )
+    procs = [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file", str(params)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for mod in ("stable_ds_ros.nodes.sim_arm", "stable_ds_ros.nodes.controller")]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("loop_jitter_probe", context=context)
+    stamps, arrivals = [], []
+
+    def on_command(msg: JointState) -> None:
+        arrivals.append(time.perf_counter())
+        stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+
+    node.create_subscription(JointState, "/stable_ds_controller/joint_command", on_command, 100)
+    push = node.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    rng = np.random.default_rng(0)
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(stamps) < 100 and time.monotonic() < deadline:  # startup and discovery
+            executor.spin_once(timeout_sec=0.05)
+        if len(stamps) < 100:
+            raise RuntimeError("no joint commands from the controller within 60 s")
+        stamps.clear()
+        arrivals.clear()
+        start = time.monotonic()
+        next_push = start
+        while time.monotonic() - start < args.duration:
+            if time.monotonic() >= next_push:
+                msg = Vector3Stamped()
+                msg.header.frame_id = "root_link"
+                msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in rng.uniform(-0.03, 0.03, 3))
+                push.publish(msg)
+                next_push += 3.0
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+    period = 1.0 / args.rate
+    rows = [jitter_row("publish stamps (controller loop)", np.array(stamps), period),
+            jitter_row("arrival at a subscriber (loop + DDS)", np.array(arrivals), period)]
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    lines = [
+        f"# Controller loop jitter at {args.rate:g} Hz over {args.duration:g} s (DDS, separate processes)",
+        "",
+        f"Command: `python benchmarks/loop_jitter.py {' '.join(argv or sys.argv[1:])}`".rstrip() + "",
+        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs shared with other work, load average "
+        f"{load:.2f} at the end; default scheduling (no real-time priority); rclpy SingleThreadedExecutor "
+        f"timer; RMW {os.environ.get('RMW_IMPLEMENTATION', 'default (Fast DDS)')}.",
+        "",
+        "| series | mean period [ms] | median jitter [ms] | p99 jitter [ms] | max jitter [ms] | periods > 1.5 T | n |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for label, s in rows:
+        lines.append(f"| {label} | {s['period_mean']:.3f} | {s['median']:.3f} | {s['p99']:.3f} | "
+                     f"{s['max']:.3f} | {s['late']} | {s['n']} |")
+    p99 = rows[0][1]["p99"]
+    lines += ["", f"Target: p99 jitter <= 2 ms. Measured on the controller's publish stamps: {p99:.3f} ms -> "
+                  f"{'met' if p99 <= 2.0 else 'NOT met'}."]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if not args.no_write:
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(text)
+        print(f"wrote {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
