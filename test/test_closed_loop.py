@@ -222,7 +222,9 @@ def test_push_mid_motion_is_recovered(system):
     assert system.spin_until(lambda: p.distance() < 0.6 * start, 3.0)
     before = p.distance()
     assert before > 0.01, "the hand arrived before the push; the test would not test a push"
-    p.push([0.0, -0.03, 0.02])
+    # Back toward where it came from (a reachable direction), 2.5 cm.
+    away = (p.hand - TARGET) / np.linalg.norm(p.hand - TARGET)
+    p.push(0.025 * away)
     assert system.spin_until(lambda: p.distance() > before + 0.01, 1.5), "push did not move the hand"
     assert system.settle(), f"not recovered: {p.distance():.4f} m from target, status {p.status}"
 

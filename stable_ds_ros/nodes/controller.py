@@ -5,6 +5,7 @@ a timer at ``rate``, model hot-reload through the ``model_path`` parameter.
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
 
@@ -25,6 +26,7 @@ from stable_ds_ros.robot.control import (
     HALT_STALE_STATE,
     ArmController,
     ControllerConfig,
+    PathPredictor,
     check_model,
 )
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
@@ -76,8 +78,9 @@ def _parameter_spec() -> dict:
                                        read_only=True, float_range=(0.1, 1000.0))),
         "marker_rate": (2.0, describe("predicted-path MarkerArray rate [Hz]", read_only=True,
                                       float_range=(0.1, 100.0))),
-        "prediction_horizon": (3.0, describe("predicted path length [s]", float_range=(0.1, 30.0))),
-        "prediction_dt": (0.05, describe("predicted path step [s]", float_range=(0.001, 1.0))),
+        "prediction_horizon": (3.0, describe("predicted path length [s]", read_only=True,
+                                             float_range=(0.1, 30.0))),
+        "prediction_dt": (0.05, describe("predicted path step [s]", read_only=True, float_range=(0.001, 1.0))),
         "joint_states_topic": ("/joint_states", describe("joint state input topic", read_only=True)),
         "velocity_command_topic": ("~/velocity_command", describe("TwistStamped DS velocity at the hand",
                                                                   read_only=True)),
@@ -117,6 +120,10 @@ class ControllerNode(Node):
             **{name: p[name] for name in _CONFIG_PARAMS},
         )
         self.controller: ArmController | None = None
+        self.predictor: PathPredictor | None = None
+        # Predicted-path steps per control period: one full rollout per marker period.
+        steps = max(1, int(round(p["prediction_horizon"] / p["prediction_dt"])))
+        self._predict_chunk = max(1, math.ceil(steps * p["marker_rate"] / p["rate"]))
         self.model_path = ""
         self._pending_model = None
         if p["model_path"]:
@@ -157,6 +164,7 @@ class ControllerNode(Node):
             self.controller = ArmController(self.kinematics, model, self.config)
         else:
             self.controller.set_model(model)
+        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"], self._p["prediction_dt"])
         self.model_path = path
 
     def _validate_parameters(self, params) -> SetParametersResult:
@@ -217,6 +225,11 @@ class ControllerNode(Node):
         if out.status == HALT_STALE_STATE and self._last_status != HALT_STALE_STATE:
             self.get_logger().warning(out.message)
         self._status(now, out)
+        if out.position is not None:
+            # A few rollout steps per period instead of a whole rollout in the marker callback.
+            if self.predictor.idle:
+                self.predictor.restart(out.position)
+            self.predictor.advance(self._predict_chunk)
 
     def _publish_commands(self, out) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -298,9 +311,8 @@ class ControllerNode(Node):
         x = self._last_out.position
         hand.pose.position = Point(x=float(x[0]), y=float(x[1]), z=float(x[2]))
         path = marker(2, Marker.LINE_STRIP, 0.004, (1.0, 0.5, 0.0))
-        pred = self.controller.predict_path(x, self.get_parameter("prediction_horizon").value,
-                                            self.get_parameter("prediction_dt").value)
-        path.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pred]
+        pred = self.predictor.path if self.predictor.path is not None else x[None, :]
+        path.points = [Point(x=a, y=b, z=c) for a, b, c in pred.tolist()]
         self.pub_markers.publish(MarkerArray(markers=[target, hand, path]))
 
 
@@ -310,6 +322,9 @@ def main(args=None) -> None:
     node = None
     try:
         node = ControllerNode()
+        # Everything built so far (model, Pinocchio data, messages types) lives for the whole run:
+        # keep it out of the collector's scans so full collections stay short inside the loop.
+        gc.freeze()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

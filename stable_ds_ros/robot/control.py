@@ -268,26 +268,74 @@ class ArmController:
         except (AttributeError, ValueError, TypeError):
             return math.nan
 
+    def euler_step(self, x: np.ndarray, dt: float) -> np.ndarray | None:
+        """One Euler step of the speed-clamped DS from ``x`` (3,); None if the model fails there."""
+        v = self.model.velocity(x[None, :])[0]
+        if not np.isfinite(v).all():
+            return None
+        speed = math.sqrt(float(v @ v))
+        if speed > self.config.max_speed:
+            v = v * (self.config.max_speed / speed)
+        return x + dt * v
+
     def predict_path(self, x0: np.ndarray, horizon: float, dt: float) -> np.ndarray:
         """Euler rollout of the clamped DS from ``x0`` (3,); returns (k+1, 3), k = horizon/dt.
 
         Stops early once within the goal tolerance.
         """
+        predictor = PathPredictor(self, horizon, dt)
+        predictor.restart(x0)
+        predictor.advance(predictor.steps)
+        return predictor.path
+
+
+class PathPredictor:
+    """Predicted hand path, computed a few steps per control period to keep the loop on time.
+
+    Parameters
+    ----------
+    controller : ArmController
+    horizon, dt : float
+        Path length and step [s]; ``steps = round(horizon / dt)``.
+    """
+
+    def __init__(self, controller: ArmController, horizon: float, dt: float) -> None:
         if not (horizon > 0 and dt > 0):
             raise ValueError(f"horizon and dt must be > 0, got {horizon} and {dt}")
-        steps = max(1, int(round(horizon / dt)))
-        path = np.empty((steps + 1, 3))
-        path[0] = x0
-        x = np.asarray(x0, dtype=float).copy()
-        for k in range(steps):
-            v = self.model.velocity(x[None, :])[0]
-            if not np.isfinite(v).all():
-                return path[: k + 1]
-            speed = math.sqrt(float(v @ v))
-            if speed > self.config.max_speed:
-                v = v * (self.config.max_speed / speed)
-            x = x + dt * v
-            path[k + 1] = x
-            if np.linalg.norm(x - self.target) <= self.config.goal_tolerance:
-                return path[: k + 2]
-        return path
+        self.controller = controller
+        self.dt = float(dt)
+        self.steps = max(1, int(round(horizon / dt)))
+        self._buffer = np.empty((self.steps + 1, 3))
+        self._k = -1  # idle
+        self.path: np.ndarray | None = None
+        """Latest finished path, shape (k+1, 3), or None."""
+
+    @property
+    def idle(self) -> bool:
+        """True if no rollout is in progress."""
+        return self._k < 0
+
+    def restart(self, x0: np.ndarray) -> None:
+        """Start a new rollout from ``x0`` (3,)."""
+        self._buffer[0] = x0
+        self._k = 0
+
+    def advance(self, n: int) -> bool:
+        """Compute up to ``n`` more steps; True once the rollout is finished (then :attr:`path`)."""
+        if self._k < 0:
+            return True
+        ctrl = self.controller
+        for _ in range(n):
+            x = ctrl.euler_step(self._buffer[self._k], self.dt)
+            if x is None:
+                return self._finish(self._k + 1)
+            self._k += 1
+            self._buffer[self._k] = x
+            if self._k == self.steps or np.linalg.norm(x - ctrl.target) <= ctrl.config.goal_tolerance:
+                return self._finish(self._k + 1)
+        return False
+
+    def _finish(self, length: int) -> bool:
+        self.path = self._buffer[:length].copy()
+        self._k = -1
+        return True
