@@ -1,4 +1,17 @@
-"""Learning stable dynamical systems (numpy, scipy, osqp; never rclpy)."""
-from .demonstration import Demonstration
+"""Learning stable dynamical systems (numpy, scipy, osqp; never rclpy).
 
-__all__ = ["Demonstration"]
+Neumann, Lemme & Steil (IROS 2013): an ELM vector field (Eq. 3-4) whose read-out is stabilised
+by sampled Lyapunov constraints (Eq. 6-7, Alg. 1) of a candidate L_q, L_P (Eq. 8-10) or a
+learned L_ELM (Eq. 13-15, Alg. 2).
+"""
+from .config import LearnerConfig
+from .demonstration import Demonstration
+from .lyapunov import ElmCandidate, MatrixCandidate, QuadraticCandidate
+from .lyapunov_fit import fit_lyapunov
+from .modelfile import ModelFileError
+from .qp import ConstraintError
+from .stable_ds import StableDS, fit_elm, fit_stable_ds, learn
+
+__all__ = ["ConstraintError", "Demonstration", "ElmCandidate", "LearnerConfig",
+           "MatrixCandidate", "ModelFileError", "QuadraticCandidate", "StableDS", "fit_elm",
+           "fit_lyapunov", "fit_stable_ds", "learn"]

@@ -1,0 +1,185 @@
+"""Extreme learning machine: fixed random input layer, Fermi activation (Eq. 3), ridge read-out (Eq. 4).
+
+Inputs are mapped to the unit box of Omega before the random layer (``Normalizer``), so one
+weight range serves data in millimetres (LASA) and metres (iCub) alike; the mapping is part of
+the layer and is saved with every model.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import expit
+
+
+def fermi(a: np.ndarray) -> np.ndarray:
+    """Fermi activation ``f(a) = 1 / (1 + exp(-a))`` of Eq. 3 (``f' = f (1 - f)``)."""
+    return expit(a)
+
+
+def as_points(X, n_dims: int, name: str = "X") -> np.ndarray:
+    """``X`` as a finite float array ``(n, n_dims)``; a single point ``(n_dims,)`` is promoted."""
+    array = np.asarray(X, dtype=float)
+    if array.ndim == 1 and array.shape[0] == n_dims:
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] != n_dims:
+        raise ValueError(f"{name} must have shape (n, {n_dims}), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return array
+
+
+@dataclass(frozen=True)
+class Normalizer:
+    """Affine map of the box ``[lower, upper]`` onto ``[-1, 1]^d``: ``x_n = (x - offset) * scale``."""
+
+    offset: np.ndarray
+    scale: np.ndarray
+
+    @classmethod
+    def from_box(cls, region: np.ndarray) -> "Normalizer":
+        region = np.asarray(region, dtype=float)
+        half = 0.5 * (region[1] - region[0])
+        if np.any(half <= 0):
+            raise ValueError(f"region must have positive extent in every dimension, got {region}")
+        return cls(offset=0.5 * (region[0] + region[1]), scale=1.0 / half)
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.offset) * self.scale
+
+
+@dataclass(frozen=True)
+class InputLayer:
+    """The fixed random part of an ELM: ``a = W^inp x_n + b`` and ``h = f(a)`` (Eq. 3).
+
+    Attributes
+    ----------
+    weights : ndarray, shape (R, d)
+        ``W^inp``, acting on unit-box coordinates.
+    biases : ndarray, shape (R,)
+    normalizer : Normalizer
+    """
+
+    weights: np.ndarray
+    biases: np.ndarray
+    normalizer: Normalizer
+
+    @property
+    def n_hidden(self) -> int:
+        return int(self.weights.shape[0])
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.weights.shape[1])
+
+    def preactivation(self, X: np.ndarray) -> np.ndarray:
+        """``W^inp x_n + b`` for ``X`` of shape (n, d); returns (n, R)."""
+        return self.normalizer(X) @ self.weights.T + self.biases
+
+    def hidden(self, X: np.ndarray) -> np.ndarray:
+        """Hidden states ``h(x)`` of Eq. 3, shape (n, R)."""
+        return fermi(self.preactivation(X))
+
+    def hidden_gradient(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hidden states and their input gradients (Eq. 15).
+
+        Returns
+        -------
+        h : ndarray, shape (n, R)
+        dh : ndarray, shape (n, d, R)
+            ``dh[k, i, j] = f'(a_j(x_k)) W^inp_ji scale_i``, the derivative of ``h_j`` with
+            respect to the original coordinate ``x_i`` (chain rule through the normaliser).
+        """
+        h = self.hidden(X)
+        slope = h * (1.0 - h)
+        dh = slope[:, None, :] * (self.weights.T * self.normalizer.scale[:, None])[None, :, :]
+        return h, dh
+
+    def hidden_fast(self, X: np.ndarray, out_offset: np.ndarray | None = None):
+        """Hidden states in float32 for scoring many candidate points (Alg. 1 and 2).
+
+        The normaliser is folded into the weights and ``f(a) = (1 + tanh(a / 2)) / 2`` is
+        evaluated in place, about four times faster than float64 ``expit``; the chosen
+        constraint rows are always recomputed exactly in float64.
+
+        Parameters
+        ----------
+        X : ndarray, shape (n, d)
+        out_offset : ndarray, shape (d,), optional
+            If given, also return ``(x_n - out_offset) @ W^inp^T`` (float32, (n, R)), the
+            directional factor of the radial derivative in Alg. 2.
+        """
+        W = (self.weights * self.normalizer.scale[None, :]).astype(np.float32)
+        b = (self.biases - W.astype(float) @ self.normalizer.offset).astype(np.float32)
+        X32 = X.astype(np.float32)
+        h = X32 @ W.T
+        h += b
+        h *= 0.5
+        np.tanh(h, out=h)
+        h *= 0.5
+        h += 0.5
+        if out_offset is None:
+            return h
+        direction = (self.normalizer(X) - out_offset).astype(np.float32) @ \
+            self.weights.T.astype(np.float32)
+        return h, direction
+
+    def to_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        return {f"{prefix}weights": self.weights, f"{prefix}biases": self.biases,
+                f"{prefix}offset": self.normalizer.offset, f"{prefix}scale": self.normalizer.scale}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, prefix: str) -> "InputLayer":
+        weights = np.asarray(arrays[f"{prefix}weights"], dtype=float)
+        biases = np.asarray(arrays[f"{prefix}biases"], dtype=float)
+        offset = np.asarray(arrays[f"{prefix}offset"], dtype=float)
+        scale = np.asarray(arrays[f"{prefix}scale"], dtype=float)
+        d = weights.shape[1] if weights.ndim == 2 else -1
+        if (weights.ndim != 2 or biases.shape != (weights.shape[0],) or offset.shape != (d,)
+                or scale.shape != (d,)):
+            raise ValueError(f"inconsistent input layer arrays '{prefix}*': weights "
+                             f"{weights.shape}, biases {biases.shape}, offset {offset.shape}, "
+                             f"scale {scale.shape}")
+        return cls(weights, biases, Normalizer(offset, scale))
+
+
+def random_input_layer(region: np.ndarray, n_hidden: int, weight_range: float,
+                       bias_range: float, rng: np.random.Generator) -> InputLayer:
+    """Draw ``W^inp ~ U[-weight_range, weight_range]^{R x d}``, ``b ~ U[-bias_range, bias_range]^R``.
+
+    Parameters
+    ----------
+    region : ndarray, shape (2, d)
+        Omega as ``[lower; upper]``; inputs are mapped from it to the unit box.
+    """
+    region = np.asarray(region, dtype=float)
+    d = region.shape[1]
+    weights = rng.uniform(-weight_range, weight_range, size=(n_hidden, d))
+    biases = rng.uniform(-bias_range, bias_range, size=n_hidden)
+    return InputLayer(weights, biases, Normalizer.from_box(region))
+
+
+def ridge_readout(H: np.ndarray, Y: np.ndarray, ridge: float) -> np.ndarray:
+    """Ridge regression read-out of Eq. 4: ``argmin_W ||W H^T - Y^T||^2 / N + ridge ||W||^2``.
+
+    Decision: the squared error is averaged over the N samples, as Eq. 13 writes it for L_ELM,
+    so that eps_RR = 1e-8 regularises the same way whether a data set has 700 or 7000 samples
+    (summed over 7000 LASA samples it would be 7000 times weaker, leaving the Gram matrix
+    with a condition number near 1e12 and the field far from the data hundreds of times faster
+    than the demonstrations).
+
+    Parameters
+    ----------
+    H : ndarray, shape (N, R)
+        Hidden states of the training inputs.
+    Y : ndarray, shape (N, m)
+        Targets.
+
+    Returns
+    -------
+    ndarray, shape (m, R)
+    """
+    n = H.shape[0]
+    gram = H.T @ H / n
+    gram[np.diag_indices_from(gram)] += ridge
+    return np.linalg.solve(gram, H.T @ Y / n).T

@@ -1,0 +1,239 @@
+"""Fitting the Lyapunov candidates: L_P by SQP (Eq. 9-10) and L_ELM by Alg. 2 (Eq. 13-15)."""
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .config import LearnerConfig
+from .demonstration import Demonstration, check_demonstrations, stack
+from .elm import InputLayer, random_input_layer
+from .lyapunov import ElmCandidate, MatrixCandidate, QuadraticCandidate
+from .qp import SampledConstraintQP
+from .region import check_region, default_region, enlarge
+from .sampling import Candidates, Scored, draw_candidates, sampling_loop
+
+Progress = Callable[[str, int, int, float], None]
+
+
+def _symmetric(params: np.ndarray, d: int) -> np.ndarray:
+    P = np.zeros((d, d))
+    P[np.triu_indices(d)] = params
+    return P + np.triu(P, 1).T
+
+
+def matrix_violation(P: np.ndarray, D: np.ndarray, V: np.ndarray) -> float:
+    """M(L_P) of Eq. 10: mean ramp of ``(x - x*)^T P v`` over the data (``D = X - x*``)."""
+    return float(np.mean(np.maximum(np.einsum("ni,ij,nj->n", D, P, V), 0.0)))
+
+
+def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: np.ndarray,
+                         alpha: float, rng: np.random.Generator, restarts: int = 4) -> MatrixCandidate:
+    """L_P with ``P = argmin M(L_P)`` over symmetric P with eigenvalues in [alpha, 1] (Eq. 9-10).
+
+    Solved by successive quadratic programming with quasi-Newton updates (scipy SLSQP), as in the
+    paper, from the identity and ``restarts`` random feasible starts; the best is kept.
+
+    Decision: Eq. 10 is evaluated in the unit-box coordinates of Omega, positions relative to
+    x* and velocities scaled to a largest speed of 1, so that the eigenvalue bounds mean the same
+    for data in millimetres or metres. The returned ``P`` acts on original coordinates
+    (``S P_unit S`` with ``S`` the box scaling).
+    """
+    d = X.shape[1]
+    scale = 2.0 / (region[1] - region[0])
+    D = (X - target) * scale
+    Vs = V * scale
+    Vs = Vs / max(np.max(np.linalg.norm(Vs, axis=1)), 1e-300)
+    iu = np.triu_indices(d)
+    weight = np.where(iu[0] == iu[1], 1.0, 2.0)
+
+    def objective(params):
+        P = _symmetric(params, d)
+        s = np.einsum("ni,ij,nj->n", D, P, Vs)
+        active = s > 0
+        grad_full = (D[active].T @ Vs[active]) / len(s)
+        grad_full = 0.5 * (grad_full + grad_full.T)
+        return float(np.mean(np.maximum(s, 0.0))), grad_full[iu] * weight
+
+    constraints = [{"type": "ineq", "fun": lambda p: np.linalg.eigvalsh(_symmetric(p, d)) - alpha},
+                   {"type": "ineq", "fun": lambda p: 1.0 - np.linalg.eigvalsh(_symmetric(p, d))}]
+    starts = [np.eye(d)]
+    for _ in range(restarts):
+        Q, _ = np.linalg.qr(rng.normal(size=(d, d)))
+        starts.append(Q @ np.diag(rng.uniform(alpha, 1.0, d)) @ Q.T)
+    best_P, best_M = np.eye(d), matrix_violation(np.eye(d), D, Vs)
+    for start in starts:
+        result = minimize(objective, start[iu], jac=True, method="SLSQP",
+                          constraints=constraints, options={"maxiter": 200, "ftol": 1e-12})
+        P = _symmetric(result.x, d)
+        eig = np.linalg.eigvalsh(P)
+        if eig.min() < alpha - 1e-9 or eig.max() > 1 + 1e-9:
+            continue
+        M = matrix_violation(P, D, Vs)
+        if M < best_M:
+            best_P, best_M = P, M
+    P_orig = scale[:, None] * best_P * scale[None, :]
+    return MatrixCandidate(target, region, P_orig,
+                           info={"violation_unit": best_M, "P_unit": best_P.tolist()})
+
+
+def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: np.ndarray,
+                      config: LearnerConfig, rng: np.random.Generator,
+                      progress: Progress | None = None) -> ElmCandidate:
+    """L_ELM by Alg. 2: fit ``-grad L ~ v`` (Eq. 13) under constraints (a)-(d) of Eq. 14.
+
+    Decisions where the paper is ambiguous or misprinted:
+
+    * Eq. 13 is solved in the unit-box coordinates of Omega with velocities scaled to a largest
+      speed of 1 (gradients by Eq. 15 with respect to those coordinates), averaged over the
+      data with ``lyapunov_ridge`` on ``||W^out||^2`` as printed.
+    * (a) ``L(x*) = 0`` and (c) ``grad L(x*) = 0`` are equalities; (b) ``L(u) > 0`` and (d)
+      ``grad L(u)^T (u - x*) > 0`` (L-dot < 0 along ``x' = -(x - x*)``) are sampled, made strict
+      as ``>= gamma r^2`` with ``r`` the unit-box distance to x*.
+    * Alg. 2 as printed adds ``argmax L`` and ``argmin L-dot``; those are the best samples, not
+      the worst, and the loop condition reads inverted. We add the most violating samples
+      (``argmin L`` and ``argmax L-dot``) while fewer than ``p`` of the candidates satisfy (b)
+      resp. (d), and stop when both fractions exceed ``p``.
+    """
+    t0 = time.perf_counter()
+    d = X.shape[1]
+    layer = random_input_layer(region, config.lyapunov_n_hidden, config.weight_range,
+                               config.bias_range, rng)
+    scale = layer.normalizer.scale
+    Vs = V * scale
+    Vs = Vs / max(np.max(np.linalg.norm(Vs, axis=1)), 1e-300)
+    _, dh = layer.hidden_gradient(X)
+    F = (dh / scale[None, :, None]).reshape(-1, layer.n_hidden)  # Eq. 15 in unit-box coordinates
+    n = X.shape[0]
+    gram = F.T @ F / n
+    linear = F.T @ (-Vs.reshape(-1)) / n
+    h_star, dh_star = layer.hidden_gradient(target[None, :])
+    equalities = np.vstack([h_star, dh_star[0] / scale[:, None]])  # (a) and (c)
+    qp = SampledConstraintQP(gram, linear, config.lyapunov_ridge, equalities,
+                             eps=config.osqp_eps, name="L_ELM (Alg. 2)")
+    features = _CandidateFeatures(layer, target)
+    box = enlarge(region, config.sampling_margin)
+    result = sampling_loop(
+        qp, [_Positive(features, config.lyapunov_margin),
+             _Radial(features, config.lyapunov_margin)],
+        lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
+                                rng),
+        config.satisfaction, config.max_iterations, config.points_per_iteration,
+        None if progress is None else (lambda k, n, f: progress("lyapunov", k, n, f)))
+    w, k, fractions = result.readout, result.iterations, result.fractions
+    info = {"iterations": k, "draws": result.draws, "constraint_samples": qp.n_constraints,
+            "satisfaction_positive": fractions[0], "satisfaction_radial": fractions[1],
+            "seconds": time.perf_counter() - t0}
+    return ElmCandidate(target, region, layer, w, info)
+
+
+class _CandidateFeatures:
+    """Float32 features of one candidate draw, shared by constraints (b) and (d) of Eq. 14."""
+
+    def __init__(self, layer: InputLayer, target: np.ndarray):
+        self.layer = layer
+        self.target_unit = layer.normalizer(target[None, :])[0]
+        self._key, self._value = None, None
+
+    def of(self, cand: Candidates):
+        if self._key is not cand:
+            h, direction = self.layer.hidden_fast(cand.points, out_offset=self.target_unit)
+            radial = h * (1.0 - h)
+            radial *= direction  # rows of grad_n L(u)^T (u_n - x*_n), Eq. 15
+            self._key, self._value = cand, (h, radial)
+        return self._value
+
+    def radial_rows(self, points: np.ndarray) -> np.ndarray:
+        _, dh = self.layer.hidden_gradient(points)
+        offset = self.layer.normalizer(points) - self.target_unit
+        return np.einsum("nir,ni->nr", dh / self.layer.normalizer.scale[None, :, None], offset)
+
+
+class _Positive:
+    """(b) of Eq. 14, ``L(u) > 0``, as the sampled family ``-L(u) < 0``."""
+
+    index = 0
+
+    def __init__(self, features: _CandidateFeatures, gamma: float):
+        self.features, self.gamma = features, gamma
+
+    def prepare(self, cand: Candidates) -> Scored:
+        return Scored(cand.points, self.gamma * cand.radius ** 2, self.features.of(cand)[self.index])
+
+    def value(self, features, w):
+        return -(features @ w.astype(np.float32))
+
+    def rows(self, points, margin):
+        return self.features.layer.hidden(points), margin, np.full(points.shape[0], np.inf)
+
+
+class _Radial(_Positive):
+    """(d) of Eq. 14, L-dot < 0 along ``x' = -(x - x*)``: ``-grad L(u)^T (u - x*) < 0``."""
+
+    index = 1
+
+    def rows(self, points, margin):
+        return self.features.radial_rows(points), margin, np.full(points.shape[0], np.inf)
+
+
+def fit_lyapunov(demos: Sequence[Demonstration], target=None, kind: str = "elm",
+                 config: LearnerConfig | None = None, seed: int = 0, region=None,
+                 progress: Progress | None = None):
+    """Fit a Lyapunov candidate of ``kind`` "quadratic" (L_q), "matrix" (L_P) or "elm" (L_ELM).
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    target : array_like, shape (d,), optional
+        x*; the mean end point of the demonstrations when omitted.
+    kind : str
+    config : LearnerConfig, optional
+    seed : int
+        Seeds the random input layer and the candidate draws.
+    region : array_like, shape (2, d), optional
+        Omega as ``[lower; upper]``; by default the data's box enlarged by
+        ``config.region_margin``.
+    progress : callable, optional
+        Called as ``progress(stage, iteration, n_constraints, satisfaction)``.
+
+    Returns
+    -------
+    QuadraticCandidate, MatrixCandidate or ElmCandidate
+        With ``value(X)``, ``gradient(X)``, ``target``, ``region`` and ``info``.
+    """
+    config = LearnerConfig() if config is None else config
+    if not isinstance(config, LearnerConfig):
+        raise TypeError(f"config must be a LearnerConfig, got {type(config).__name__}")
+    demos = check_demonstrations(demos)
+    X, V = stack(demos)
+    target = resolve_target(demos, target)
+    region = (default_region(X, target, config.region_margin) if region is None
+              else check_region(region, X.shape[1], target))
+    check_region(region, X.shape[1], target)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
+    t0 = time.perf_counter()
+    if kind == "quadratic":
+        cand = QuadraticCandidate(target, region, info={})
+    elif kind == "matrix":
+        cand = fit_matrix_candidate(X, V, target, region, config.alpha, rng)
+    elif kind == "elm":
+        cand = fit_elm_candidate(X, V, target, region, config, rng, progress)
+    else:
+        raise ValueError(f"kind must be 'quadratic', 'matrix' or 'elm', got {kind!r}")
+    cand.info.setdefault("seconds", time.perf_counter() - t0)
+    return cand
+
+
+def resolve_target(demos: Sequence[Demonstration], target=None) -> np.ndarray:
+    """x* as given, or the mean end point of the demonstrations; validated as (d,) finite."""
+    d = demos[0].n_dims
+    if target is None:
+        return np.mean([demo.positions[-1] for demo in demos], axis=0)
+    target = np.asarray(target, dtype=float)
+    if target.shape != (d,):
+        raise ValueError(f"target must have shape ({d},) like the demonstrations, got {target.shape}")
+    if not np.all(np.isfinite(target)):
+        raise ValueError("target contains NaN or inf")
+    return target

@@ -1,0 +1,157 @@
+"""Measures of the paper: violation M (Eq. 12), E_velo (Eq. 16), E_traj (Eq. 17), and rollouts."""
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .demonstration import Demonstration, check_demonstrations, stack
+
+VectorField = Callable[[np.ndarray], np.ndarray]
+
+
+def violation(gradient: Callable[[np.ndarray], np.ndarray], X: np.ndarray, V: np.ndarray) -> float:
+    """M(L) of Eq. 12: mean ramp of ``grad L(x)^T v`` over the data, on unit vectors.
+
+    Decision: Eq. 12 depends on the scale of L and of the data (L_q's gradient grows with the
+    distance in millimetres, L_ELM's is fitted to velocities). We apply it to the unit vectors
+    ``grad L / |grad L|`` and ``v / |v|``, i.e. M is the mean positive cosine between the
+    gradient and the demonstrated velocity: 0 when no sample is violated, at most 1, and
+    comparable between candidates and data sets. Samples where either vector is zero count 0.
+    """
+    G = np.asarray(gradient(X), dtype=float)
+    num = np.einsum("ni,ni->n", G, V)
+    den = np.linalg.norm(G, axis=1) * np.linalg.norm(V, axis=1)
+    cos = np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+    return float(np.mean(np.maximum(cos, 0.0)))
+
+
+def violation_fraction(gradient: Callable[[np.ndarray], np.ndarray], X: np.ndarray,
+                       V: np.ndarray) -> float:
+    """Fraction of data samples with ``grad L(x)^T v > 0`` (Eq. 11)."""
+    return float(np.mean(np.einsum("ni,ni->n", np.asarray(gradient(X)), V) > 0))
+
+
+def e_velo(velocity: VectorField, demos: Sequence[Demonstration], r: float = 0.6,
+           q: float = 0.4, eps: float = 1e-6) -> float:
+    """E_velo of Eq. 16 (direction and magnitude error, r = 0.6, q = 0.4, eps = 1e-6).
+
+    Decision: samples whose demonstrated velocity is exactly zero (LASA's end points) are left
+    out: there the magnitude term divides by eps alone and one sample would dominate the mean.
+    Velocities are taken in the data's own units, as in the paper.
+    """
+    X, V = stack(demos)
+    speed = np.linalg.norm(V, axis=1)
+    keep = speed > 0
+    X, V, speed = X[keep], V[keep], speed[keep]
+    Vh = np.asarray(velocity(X), dtype=float)
+    cos_term = 1.0 - np.einsum("ni,ni->n", V, Vh) / (speed * np.linalg.norm(Vh, axis=1) + eps)
+    mag_term = np.einsum("ni,ni->n", V - Vh, V - Vh) / (speed * speed + eps)
+    return float(np.mean(np.sqrt(r * cos_term ** 2 + q * mag_term)))
+
+
+def rollout(velocity: VectorField, x0, dt: float, n_steps: int,
+            max_step: float | None = None) -> np.ndarray:
+    """Integrate ``x' = v(x)`` from every start with classical Runge-Kutta (RK4).
+
+    Parameters
+    ----------
+    velocity : callable
+        ``(n, d) -> (n, d)``.
+    x0 : array_like, shape (n, d) or (d,)
+    dt : float
+    n_steps : int
+    max_step : float, optional
+        Largest displacement of one step. Where ``|v| dt`` would exceed it, that start takes a
+        shorter step (``dt * max_step / (|v| dt)``). The system is autonomous, so this only
+        re-times the path; it keeps RK4 stable where a learned field is fast (far from the
+        data a ridge read-out with eps_RR = 1e-8 can be hundreds of times faster than the
+        demonstrations).
+
+    Returns
+    -------
+    ndarray, shape (n_steps + 1, n, d)
+    """
+    x = np.atleast_2d(np.asarray(x0, dtype=float))
+    if not dt > 0 or n_steps < 0:
+        raise ValueError(f"rollout needs dt > 0 and n_steps >= 0, got dt={dt}, n_steps={n_steps}")
+    if max_step is not None and not max_step > 0:
+        raise ValueError(f"max_step must be > 0, got {max_step}")
+    path = np.empty((n_steps + 1,) + x.shape)
+    path[0] = x
+    h = np.full((x.shape[0], 1), dt)
+    for k in range(n_steps):
+        k1 = velocity(x)
+        if max_step is not None:
+            speed = np.linalg.norm(k1, axis=1, keepdims=True)
+            h = np.minimum(dt, max_step / np.maximum(speed, 1e-300))
+        k2 = velocity(x + 0.5 * h * k1)
+        k3 = velocity(x + 0.5 * h * k2)
+        k4 = velocity(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        path[k + 1] = x
+    return path
+
+
+def resample_path(path: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points equally spaced in arc length along the polyline ``path`` (m, d)."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    if s[-1] == 0:
+        return np.repeat(path[:1], n, axis=0)
+    grid = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(grid, s, path[:, i]) for i in range(path.shape[1])])
+
+
+def reproduce(velocity: VectorField, demos: Sequence[Demonstration],
+              horizon: float = 3.0) -> list[np.ndarray]:
+    """Reproductions from each demonstration's start, over ``horizon`` times its duration.
+
+    The step is the demonstration's mean sampling interval, no step longer than five times the
+    demonstration's longest one; every reproduction is returned as its RK4 path ``(m, d)``.
+    """
+    demos = check_demonstrations(demos)
+    paths = []
+    for demo in demos:
+        dt = float(np.mean(np.diff(demo.times)))
+        steps = int(np.ceil(horizon * (demo.times[-1] - demo.times[0]) / dt))
+        max_step = 5.0 * float(np.max(np.linalg.norm(np.diff(demo.positions, axis=0), axis=1)))
+        paths.append(rollout(velocity, demo.positions[0], dt, steps, max_step)[:, 0, :])
+    return paths
+
+
+def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float = 3.0,
+           reproductions: Sequence[np.ndarray] | None = None) -> float:
+    """E_traj of Eq. 17: mean distance of the reproduction to its demonstration, over T.
+
+    Decisions (the paper leaves them open):
+
+    * the reproduction starts at the demonstration's first sample and runs ``horizon`` times
+      the demonstration's duration (RK4, the demonstration's mean step);
+    * "equidistantly sampled" means equally spaced in arc length, with as many points N^i as
+      the demonstration has samples, so a slow or fast reproduction is judged by its path;
+    * T is the mean arc length of the demonstrations, which makes E_traj dimensionless.
+    """
+    demos = check_demonstrations(demos)
+    if reproductions is None:
+        reproductions = reproduce(velocity, demos, horizon)
+    total, n_total = 0.0, 0
+    for demo, path in zip(demos, reproductions):
+        if not np.all(np.isfinite(path)):
+            path = path[: int(np.argmax(~np.all(np.isfinite(path), axis=1)))]
+            if path.shape[0] < 2:
+                return float("inf")
+        xr = resample_path(path, demo.n_samples)
+        dist = np.linalg.norm(xr[:, None, :] - demo.positions[None, :, :], axis=2).min(axis=1)
+        total += float(dist.sum())
+        n_total += demo.n_samples
+    T = float(np.mean([demo.length for demo in demos]))
+    return total / (T * n_total)
+
+
+def convergence(velocity: VectorField, starts: np.ndarray, target: np.ndarray, dt: float,
+                n_steps: int, max_step: float | None = None) -> np.ndarray:
+    """Final distance to ``target`` of rollouts from ``starts`` (n, d), inf where they diverged."""
+    final = rollout(velocity, starts, dt, n_steps, max_step)[-1]
+    dist = np.linalg.norm(final - target, axis=1)
+    return np.where(np.isfinite(dist), dist, np.inf)

@@ -1,0 +1,145 @@
+"""The one place that talks to OSQP: ridge regression under equalities and a growing set of
+sampled linear inequalities (the quadratic programs of Eq. 7 and Eq. 13-14).
+
+The objective ``||F w - y||^2 + ridge ||w||^2`` is rewritten with the Cholesky factor
+``C C^T = F^T F + ridge I`` and ``z = C^T w`` as ``||z - z0||^2`` (``z0 = C^{-1} F^T y``), so OSQP
+sees an identity Hessian however ill-conditioned the hidden layer is; each constraint row ``a``
+becomes ``C^{-1} a`` and is scaled to unit norm. Rows live in a preallocated dense block whose
+unused rows are inactive (bounds -inf, +inf); adding samples updates values and bounds of the
+existing workspace (``update`` + warm start) and only doubles the block when it is full.
+"""
+from __future__ import annotations
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from scipy.linalg import solve_triangular
+
+
+def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
+    """CSC matrix that stores every entry of ``block``, zeros included, so that later value
+    updates (``Ax = block.ravel(order="F")``) keep OSQP's sparsity pattern."""
+    m, n = block.shape
+    indices = np.tile(np.arange(m, dtype=np.int64), n)
+    indptr = np.arange(0, m * n + 1, m, dtype=np.int64)
+    return sp.csc_matrix((block.ravel(order="F"), indices, indptr), shape=(m, n))
+
+
+class ConstraintError(RuntimeError):
+    """The sampled-constraint QP has no solution, or OSQP failed on it."""
+
+
+class SampledConstraintQP:
+    """``min ||F w - y||^2 + ridge ||w||^2`` s.t. ``E w = 0`` and sampled rows ``l <= a^T w <= u``.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (n, n)
+        ``F^T F`` (the ridge is added here).
+    linear : ndarray, shape (n,)
+        ``F^T y``.
+    ridge : float
+    equalities : ndarray, shape (m_eq, n)
+        Rows of ``E`` (right-hand side zero).
+    eps : float
+        OSQP absolute and relative tolerance.
+    name : str
+        What the QP is for, used in error messages.
+    """
+
+    def __init__(self, gram: np.ndarray, linear: np.ndarray, ridge: float,
+                 equalities: np.ndarray, eps: float = 1e-7, name: str = "QP"):
+        n = gram.shape[0]
+        kkt = gram + ridge * np.eye(n)
+        self._chol = np.linalg.cholesky(kkt)  # lower C with C C^T = kkt
+        self._z0 = solve_triangular(self._chol, linear, lower=True)
+        self._eq = self._transform(np.atleast_2d(equalities))
+        self._rows = np.zeros((0, n))
+        self._lower = np.zeros(0)
+        self._upper = np.zeros(0)
+        self._capacity = 0
+        self._solver = None
+        self._eps = eps
+        self.name = name
+        self.n_solves = 0
+        self._z = self._z0.copy()
+
+    @property
+    def n_variables(self) -> int:
+        return int(self._z0.shape[0])
+
+    @property
+    def n_constraints(self) -> int:
+        """Sampled inequality rows so far (equalities not counted)."""
+        return int(self._rows.shape[0])
+
+    def unconstrained(self) -> np.ndarray:
+        """Ridge solution without any constraint (Eq. 4 / Eq. 13)."""
+        return solve_triangular(self._chol.T, self._z0, lower=False)
+
+    def _transform(self, rows: np.ndarray) -> np.ndarray:
+        return solve_triangular(self._chol, rows.T, lower=True).T
+
+    def add(self, rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        """Add sampled rows ``lower <= rows @ w <= upper`` (shape (k, n), (k,), (k,))."""
+        rows = self._transform(np.atleast_2d(rows))
+        norms = np.linalg.norm(rows, axis=1)
+        if np.any(norms == 0):
+            raise ConstraintError(f"{self.name}: a sampled constraint row is zero")
+        self._rows = np.vstack([self._rows, rows / norms[:, None]])
+        self._lower = np.r_[self._lower, np.asarray(lower, dtype=float) / norms]
+        self._upper = np.r_[self._upper, np.asarray(upper, dtype=float) / norms]
+
+    def _matrices(self):
+        n = self.n_variables
+        m_eq = self._eq.shape[0]
+        k = self.n_constraints
+        block = np.empty((m_eq + self._capacity, n))
+        block[:m_eq] = self._eq
+        block[m_eq:m_eq + k] = self._rows
+        # Unused rows keep a structurally dense placeholder so updates keep the sparsity.
+        block[m_eq + k:] = 1.0 / np.sqrt(n)
+        lower = np.full(m_eq + self._capacity, -np.inf)
+        upper = np.full(m_eq + self._capacity, np.inf)
+        lower[:m_eq] = upper[:m_eq] = 0.0
+        lower[m_eq:m_eq + k] = self._lower
+        upper[m_eq:m_eq + k] = self._upper
+        return block, lower, upper
+
+    def solve(self, iteration: int | None = None) -> np.ndarray:
+        """Solve with all rows so far; return ``w`` (n,).
+
+        Raises
+        ------
+        ConstraintError
+            Infeasible, or OSQP did not reach a solution; names the iteration and the count.
+        """
+        if self.n_constraints > self._capacity or self._solver is None:
+            self._capacity = max(32, 2 * self._capacity, self.n_constraints)
+            block, lower, upper = self._matrices()
+            self._solver = osqp.OSQP()
+            n = self.n_variables
+            self._solver.setup(P=sp.eye(n, format="csc"), q=-self._z0,
+                               A=_dense_csc(block), l=lower, u=upper,
+                               eps_abs=self._eps, eps_rel=self._eps, polishing=True,
+                               max_iter=20000, verbose=False, warm_starting=True)
+            self._solver.warm_start(x=self._z)
+        else:
+            block, lower, upper = self._matrices()
+            status = self._solver.update(Ax=block.ravel(order="F"), l=lower, u=upper)
+            if status not in (None, 0):
+                raise ConstraintError(f"{self.name}: OSQP refused the update (code {status})")
+        result = self._solver.solve(raise_error=False)
+        self.n_solves += 1
+        status = result.info.status
+        where = (f"at iteration {iteration} " if iteration is not None else "")
+        if "infeasible" in status:
+            raise ConstraintError(
+                f"{self.name}: constraints infeasible {where}with {self.n_constraints} sampled "
+                f"constraint(s) and {self._eq.shape[0]} equalities (OSQP status {status!r})")
+        if status not in ("solved", "solved inaccurate"):
+            raise ConstraintError(
+                f"{self.name}: OSQP failed {where}with {self.n_constraints} sampled "
+                f"constraint(s) (status {status!r})")
+        self._z = np.asarray(result.x, dtype=float)
+        return solve_triangular(self._chol.T, self._z, lower=False)

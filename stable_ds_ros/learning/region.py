@@ -1,0 +1,58 @@
+"""The region Omega (a box) where constraints are sampled, and uniform sampling in it."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def default_region(X: np.ndarray, target: np.ndarray, margin: float) -> np.ndarray:
+    """Bounding box of the data and the target, enlarged on every side by ``margin`` of its extent.
+
+    A dimension in which the data do not move (a planar demonstration in 3D) gets the extent
+    ``0.1 * largest extent``, so Omega never collapses.
+
+    Returns
+    -------
+    ndarray, shape (2, d)
+        ``[lower; upper]``.
+    """
+    points = np.vstack([X, target[None, :]])
+    lower, upper = points.min(axis=0), points.max(axis=0)
+    extent = upper - lower
+    if not np.any(extent > 0):
+        raise ValueError("the demonstrations do not move: all positions equal the target")
+    extent = np.where(extent > 0, extent, 0.1 * extent.max())
+    center = 0.5 * (lower + upper)
+    half = 0.5 * extent * (1.0 + 2.0 * margin)
+    return np.vstack([center - half, center + half])
+
+
+def check_region(region, n_dims: int, target: np.ndarray | None = None) -> np.ndarray:
+    """Validate a box ``(2, d)`` with lower < upper; the target, if given, must lie inside."""
+    region = np.asarray(region, dtype=float)
+    if region.shape != (2, n_dims):
+        raise ValueError(f"region must have shape (2, {n_dims}) as [lower; upper], got {region.shape}")
+    if not np.all(np.isfinite(region)):
+        raise ValueError("region contains NaN or inf")
+    if np.any(region[1] <= region[0]):
+        raise ValueError(f"region lower corner must be below the upper one, got {region.tolist()}")
+    if target is not None and (np.any(target < region[0]) or np.any(target > region[1])):
+        raise ValueError(f"target {target.tolist()} lies outside the region Omega "
+                         f"{region.tolist()}")
+    return region
+
+
+def sample_region(region: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points uniform in the box, shape (n, d)."""
+    return rng.uniform(region[0], region[1], size=(n, region.shape[1]))
+
+
+def unit_distance(U: np.ndarray, target: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Distance to ``target`` in the unit-box coordinates of ``region`` ([-1, 1]^d), shape (n,)."""
+    scale = 2.0 / (region[1] - region[0])
+    return np.linalg.norm((U - target) * scale, axis=1)
+
+
+def enlarge(region: np.ndarray, margin: float) -> np.ndarray:
+    """The box enlarged on every side by ``margin`` times its extent."""
+    extent = region[1] - region[0]
+    return np.vstack([region[0] - margin * extent, region[1] + margin * extent])

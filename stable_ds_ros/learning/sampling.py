@@ -1,0 +1,131 @@
+"""The sampling loop shared by Alg. 1 and Alg. 2: draw candidates, count, add the worst, re-solve."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+
+from .qp import SampledConstraintQP
+from .region import sample_region, unit_distance
+
+
+@dataclass
+class Candidates:
+    """One draw of N_C candidate points ``U``, outside the ball around x*.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, d)
+    radius : ndarray, shape (n,)
+        Unit-box distance of each point to x*.
+    """
+
+    points: np.ndarray
+    radius: np.ndarray
+
+
+def draw_candidates(box: np.ndarray, region: np.ndarray, target: np.ndarray, n: int,
+                    exclude_radius: float, rng: np.random.Generator) -> Candidates:
+    """Draw ``n`` uniform points of the sampling box S and drop those within ``exclude_radius``
+    of x*, the distance measured in the unit-box coordinates of Omega (``region``)."""
+    U = sample_region(box, n, rng)
+    r = unit_distance(U, target, region)
+    keep = r > exclude_radius
+    return Candidates(U[keep], r[keep])
+
+
+def most_violating(score: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the worst (largest) ``score`` of each of ``count`` slices, where positive.
+
+    With ``count == 1`` this is the ``argmax`` of Alg. 1 and Alg. 2; with more, each slice of
+    the (random, hence unordered) candidate set contributes its own worst point, so the points
+    added in one iteration are spread over the violating region instead of clustering.
+    """
+    slices = np.array_split(np.arange(score.shape[0]), count)
+    picks = [s[np.argmax(score[s])] for s in slices if s.size]
+    return np.array([i for i in picks if score[i] > 0], dtype=int)
+
+
+@dataclass
+class Scored:
+    """What a constraint family keeps of one draw: its points, margins and float32 features."""
+
+    points: np.ndarray
+    margin: np.ndarray
+    features: object
+
+
+class ConstraintFamily(Protocol):
+    """One sampled constraint of the form ``value(u) < 0`` (e.g. L-dot(u) < 0)."""
+
+    def prepare(self, cand: Candidates) -> Scored:
+        """Per-draw precomputation: the points it judges (usually the candidates), the
+        strictness margin ``m(u) > 0`` of each (added rows demand ``value(u) <= -m(u)``), and
+        float32 features."""
+
+    def value(self, features, w: np.ndarray) -> np.ndarray:
+        """``value(u)`` for every point, shape (n,); satisfied where negative."""
+
+    def rows(self, points: np.ndarray, margin: np.ndarray):
+        """Exact (float64) rows ``(A, lower, upper)`` of the QP for the chosen points."""
+
+
+@dataclass
+class LoopResult:
+    readout: np.ndarray
+    iterations: int
+    draws: int
+    fractions: list[float]
+
+
+def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
+                  draw: Callable[[], Candidates], satisfaction: float, max_iterations: int,
+                  points_per_iteration: int,
+                  progress: Callable[[int, int, float], None] | None = None) -> LoopResult:
+    """Alg. 1 / Alg. 2: add the most violating candidates until a fresh draw satisfies ``p``.
+
+    Each iteration evaluates every family on the current N_C candidates; where fewer than
+    ``satisfaction`` of them satisfy it, the most violating ones are added as constraints and
+    the QP is solved again. The stopping test of the paper (``nu / N_C > p``) is only accepted
+    on a freshly drawn set. A set that has become satisfied by the added constraints is
+    replaced by a new draw; until then it is scored again with its cached features, which costs
+    a matrix product instead of N_C new hidden-layer evaluations (the decision that makes
+    Alg. 1 and Alg. 2 run in well under a second per shape).
+
+    Raises
+    ------
+    ConstraintError
+        From the QP (infeasible or solver failure, with the iteration and constraint count), or
+        when ``max_iterations`` are used up without reaching ``satisfaction``.
+    """
+    from .qp import ConstraintError
+
+    w = qp.solve(iteration=0)
+    cand, caches, fresh, draws = None, None, False, 0
+    fractions: list[float] = []
+    for k in range(1, max_iterations + 1):
+        if cand is None:
+            cand = draw()
+            caches = [family.prepare(cand) for family in families]
+            fresh, draws = True, draws + 1
+        values = [family.value(cache.features, w) for family, cache in zip(families, caches)]
+        fractions = [float(np.mean(v < 0)) for v in values]
+        if progress is not None:
+            progress(k, qp.n_constraints, min(fractions))
+        if min(fractions) > satisfaction:
+            if fresh:
+                return LoopResult(w, k, draws, fractions)
+            cand = None
+            continue
+        fresh = False
+        for family, cache, v, fraction in zip(families, caches, values, fractions):
+            if fraction > satisfaction:
+                continue
+            idx = most_violating(v + cache.margin, points_per_iteration)
+            if idx.size:
+                qp.add(*family.rows(cache.points[idx], cache.margin[idx]))
+        w = qp.solve(iteration=k)
+    raise ConstraintError(
+        f"{qp.name}: satisfaction {min(fractions) if fractions else 0:.5f} <= p={satisfaction} "
+        f"after {max_iterations} iterations with {qp.n_constraints} sampled constraints")
