@@ -5,7 +5,8 @@ processes with a model fitted by ``learn()`` on synthetic reaches, pushes the ha
 the arm keeps moving, and records every ``~/joint_command``: its header stamp (the controller's
 clock when the loop published) and its arrival time here. Jitter is ``|period - 1/rate|``.
 
-Run: ``.venv/bin/python benchmarks/loop_jitter.py [--duration 60]``.
+Run: ``.venv/bin/python benchmarks/loop_jitter.py [--duration 60] [--realtime-priority 0 50]``
+(one run per priority; 0 is the default scheduler, >0 SCHED_FIFO for the controller loop).
 Writes ``benchmarks/results/loop_jitter.md``.
 """
 from __future__ import annotations
@@ -55,6 +56,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0, help="measured seconds")
     ap.add_argument("--rate", type=float, default=100.0, help="controller rate [Hz]")
+    ap.add_argument("--realtime-priority", type=int, nargs="+", default=[0, 50],
+                    help="controller SCHED_FIFO priorities to run, 0 = default scheduler (one run each)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -65,10 +68,34 @@ def main(argv=None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="loop_jitter_"))
     model = synthetic_model(target, 100)
     model_path = model.save(tmp / "reach.npz")
-    params = tmp / "params.yaml"
+    tables = []
+    for priority in args.realtime_priority:
+        tables += run(args, tmp, model_path, priority) + [""]
+    text = "\n".join([
+        f"# Controller loop jitter at {args.rate:g} Hz over {args.duration:g} s (DDS, separate processes)",
+        "",
+        f"Command: `python benchmarks/loop_jitter.py {' '.join(argv or sys.argv[1:])}`",
+        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs shared with other work; rclpy "
+        f"SingleThreadedExecutor timer; RMW {os.environ.get('RMW_IMPLEMENTATION', 'default (Fast DDS)')}. "
+        "Jitter = |period - 1/rate|; 'publish stamps' are the controller's header stamps (its loop), "
+        "'arrival' adds DDS delivery to another process.",
+        "",
+    ] + tables)
+    print(text)
+    if not args.no_write:
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(text)
+        print(f"wrote {RESULTS}")
+    return 0
+
+
+def run(args, tmp: Path, model_path: Path, priority: int) -> list[str]:
+    """One measurement with the controller at SCHED_FIFO ``priority`` (0: default); table lines."""
+    params = tmp / f"params_{priority}.yaml"
     params.write_text(
         "stable_ds_controller:\n  ros__parameters:\n"
         f"    model_path: '{model_path}'\n    rate: {args.rate}\n"
+        f"    realtime_priority: {priority}\n"
         f"    rest_positions: {_floats(TARGET_POSTURE)}\n"
         "stable_ds_sim_arm:\n  ros__parameters:\n"
         f"    initial_positions: {_floats(TARGET_POSTURE)}\n"
@@ -124,33 +151,24 @@ def main(argv=None) -> int:
     rows = [jitter_row("publish stamps (controller loop)", np.array(stamps), period),
             jitter_row("arrival at a subscriber (loop + DDS)", np.array(arrivals), period)]
     try:
-        load = os.getloadavg()[0]
+        load = f"{os.getloadavg()[0]:.2f}"
     except OSError:
-        load = float("nan")
+        load = "n/a"
+    mode = f"SCHED_FIFO priority {priority}" if priority else "default scheduler (SCHED_OTHER)"
     lines = [
-        f"# Controller loop jitter at {args.rate:g} Hz over {args.duration:g} s (DDS, separate processes)",
-        "",
-        f"Command: `python benchmarks/loop_jitter.py {' '.join(argv or sys.argv[1:])}`".rstrip() + "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs shared with other work, load average "
-        f"{load:.2f} at the end; default scheduling (no real-time priority); rclpy SingleThreadedExecutor "
-        f"timer; RMW {os.environ.get('RMW_IMPLEMENTATION', 'default (Fast DDS)')}.",
+        f"## Controller under {mode}; 1-min load average {load} at the end",
         "",
         "| series | mean period [ms] | median jitter [ms] | p99 jitter [ms] | max jitter [ms] | periods > 1.5 T | n |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for label, s in rows:
-        lines.append(f"| {label} | {s['period_mean']:.3f} | {s['median']:.3f} | {s['p99']:.3f} | "
-                     f"{s['max']:.3f} | {s['late']} | {s['n']} |")
+    for label, st in rows:
+        lines.append(f"| {label} | {st['period_mean']:.3f} | {st['median']:.3f} | {st['p99']:.3f} | "
+                     f"{st['max']:.3f} | {st['late']} | {st['n']} |")
     p99 = rows[0][1]["p99"]
-    lines += ["", f"Target: p99 jitter <= 2 ms. Measured on the controller's publish stamps: {p99:.3f} ms -> "
+    lines += ["", f"Target: p99 jitter <= 2 ms. Controller publish stamps: {p99:.3f} ms -> "
                   f"{'met' if p99 <= 2.0 else 'NOT met'}."]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if not args.no_write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(text)
-        print(f"wrote {RESULTS}")
-    return 0
+    print("\n".join(lines), flush=True)
+    return lines
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ stable_ds_controller:
     state_timeout: 0.1            # older joint states halt the arm [s]
     max_tracking_error: 0.05      # re-anchor the joint reference beyond this drift [rad]
     hold_orientation: false
+    realtime_priority: 0          # SCHED_FIFO priority of the loop (needs CAP_SYS_NICE); 0: default scheduler
     status_rate: 10.0             # [Hz]; state changes are published at once
     marker_rate: 2.0              # [Hz]
     prediction_horizon: 3.0       # [s]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import os
 
 import numpy as np
 import rclpy
@@ -74,6 +75,9 @@ def _parameter_spec() -> dict:
         "max_tracking_error": (0.05, describe("joint drift from the integrated reference that restarts it "
                                               "from the measurement [rad]", float_range=(1e-3, 3.0))),
         "hold_orientation": (False, describe("hold the hand orientation of the first state", read_only=True)),
+        "realtime_priority": (0, describe("SCHED_FIFO priority of the loop thread (1..99; 0 keeps the "
+                                          "default scheduler); needs CAP_SYS_NICE, else a warning",
+                                          read_only=True, int_range=(0, 99))),
         "status_rate": (10.0, describe("status publishing rate [Hz]; changes are published at once",
                                        read_only=True, float_range=(0.1, 1000.0))),
         "marker_rate": (2.0, describe("predicted-path MarkerArray rate [Hz]", read_only=True,
@@ -106,6 +110,8 @@ class ControllerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         p = declare_all(self, _parameter_spec())
         self._p = p
+        if p["realtime_priority"] > 0:
+            self._set_realtime(p["realtime_priority"])
         self.kinematics = ArmKinematics(
             urdf_path=p["urdf_path"] or None,
             joints=list(p["joints"]),
@@ -156,6 +162,14 @@ class ControllerNode(Node):
             f"controlling {self._joint_names} at {self.config.rate} Hz, model "
             f"{self.model_path or '(none)'}"
         )
+
+    def _set_realtime(self, priority: int) -> None:
+        """Run this thread (the one that will spin the loop) under SCHED_FIFO, if allowed."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            self.get_logger().info(f"loop thread runs SCHED_FIFO priority {priority}")
+        except (AttributeError, OSError) as exc:
+            self.get_logger().warning(f"realtime_priority {priority} not applied: {exc}")
 
     # ------------------------------------------------------------------ parameters
     def set_model(self, model, path: str) -> None:
