@@ -106,6 +106,17 @@ class SampledConstraintQP:
         upper[m_eq:m_eq + k] = self._upper
         return block, lower, upper
 
+    def _setup(self, capacity: int, warm: bool = True, max_iter: int = 20_000) -> None:
+        self._capacity = capacity
+        block, lower, upper = self._matrices()
+        n = self.n_variables
+        self._solver = osqp.OSQP()
+        self._solver.setup(P=sp.eye(n, format="csc"), q=-self._z0, A=_dense_csc(block),
+                           l=lower, u=upper, eps_abs=self._eps, eps_rel=self._eps,
+                           polishing=True, max_iter=max_iter, verbose=False, warm_starting=warm)
+        if warm:
+            self._solver.warm_start(x=self._z)
+
     def solve(self, iteration: int | None = None) -> np.ndarray:
         """Solve with all rows so far; return ``w`` (n,).
 
@@ -115,21 +126,17 @@ class SampledConstraintQP:
             Infeasible, or OSQP did not reach a solution; names the iteration and the count.
         """
         if self.n_constraints > self._capacity or self._solver is None:
-            self._capacity = max(32, 2 * self._capacity, self.n_constraints)
-            block, lower, upper = self._matrices()
-            self._solver = osqp.OSQP()
-            n = self.n_variables
-            self._solver.setup(P=sp.eye(n, format="csc"), q=-self._z0,
-                               A=_dense_csc(block), l=lower, u=upper,
-                               eps_abs=self._eps, eps_rel=self._eps, polishing=True,
-                               max_iter=20000, verbose=False, warm_starting=True)
-            self._solver.warm_start(x=self._z)
+            self._setup(max(32, 2 * self._capacity, self.n_constraints))
         else:
             block, lower, upper = self._matrices()
             status = self._solver.update(Ax=block.ravel(order="F"), l=lower, u=upper)
             if status not in (None, 0):
                 raise ConstraintError(f"{self.name}: OSQP refused the update (code {status})")
         result = self._solver.solve(raise_error=False)
+        if result.info.status in ("maximum iterations reached", "solved inaccurate"):
+            # A warm start from far away can stall ADMM; one cold, longer solve decides.
+            self._setup(self._capacity, warm=False, max_iter=200_000)
+            result = self._solver.solve(raise_error=False)
         self.n_solves += 1
         status = result.info.status
         where = (f"at iteration {iteration} " if iteration is not None else "")
@@ -137,7 +144,7 @@ class SampledConstraintQP:
             raise ConstraintError(
                 f"{self.name}: constraints infeasible {where}with {self.n_constraints} sampled "
                 f"constraint(s) and {self._eq.shape[0]} equalities (OSQP status {status!r})")
-        if status not in ("solved", "solved inaccurate"):
+        if status != "solved":
             raise ConstraintError(
                 f"{self.name}: OSQP failed {where}with {self.n_constraints} sampled "
                 f"constraint(s) (status {status!r})")
