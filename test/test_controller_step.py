@@ -224,3 +224,21 @@ def test_sim_arm_lag_limits_and_offsets(kin):
     assert sim.positions[i] == kin.lower[kin.joints.index("r_elbow")]
     n_taken = sim.command(["r_elbow", "r_wrist_yaw"], [math.nan, 0.1])
     assert n_taken == 1 and np.isfinite(sim.targets).all()
+
+
+def test_path_predictor_in_chunks_equals_one_rollout(kin):
+    from stable_ds_ros.robot.control import PathPredictor
+
+    target = kin.forward(kin.home())
+    ctrl = ArmController(kin, LinearDS(target, gain=0.5))
+    x0 = target + np.array([0.05, -0.02, 0.03])
+    whole = ctrl.predict_path(x0, horizon=2.0, dt=0.05)
+    predictor = PathPredictor(ctrl, horizon=2.0, dt=0.05)
+    predictor.restart(x0)
+    chunks = 0
+    while not predictor.advance(3):
+        chunks += 1
+        assert predictor.path is None  # nothing published until a rollout is complete
+    assert chunks == 40 // 3 and predictor.idle
+    np.testing.assert_array_equal(predictor.path, whole)
+    assert len(whole) == 41
