@@ -146,7 +146,8 @@ def evaluate(model, demos, target, region, starts, protocol: Protocol,
     Returns ``violation`` (M, library definition), ``violation_fraction`` (share of samples
     with grad L^T v > 0, Eq. 11-12 with a step), ``e_velo`` (Eq. 16), ``e_traj`` (Eq. 17),
     ``reached`` (share of random starts ending within the tolerance of x*),
-    ``reached_half_horizon`` (the same after half the horizon), ``final_distance_median``,
+    ``reached_half_horizon`` (the same after half the horizon), ``left_region`` (share of
+    starts whose rollout ends outside Omega or not finite), ``final_distance_median``,
     ``final_distance_max`` and ``tolerance``. M is None for a model without a candidate; SEDS is judged with
     its quadratic energy function L_q.
     """
@@ -169,7 +170,10 @@ def evaluate(model, demos, target, region, starts, protocol: Protocol,
         dist = np.where(np.isfinite(dist), dist, np.inf)
         half = np.linalg.norm(paths[n_steps // 2] - target, axis=1)
         half = np.where(np.isfinite(half), half, np.inf)
+        outside = np.any((paths[-1] < region[0]) | (paths[-1] > region[1])
+                         | ~np.isfinite(paths[-1]), axis=1)
     out["reached"] = float(np.mean(dist <= tol))
+    out["left_region"] = float(np.mean(outside))
     out["reached_half_horizon"] = float(np.mean(half <= tol))
     out["final_distance_median"] = float(np.median(dist))
     out["final_distance_max"] = float(np.max(dist))
@@ -208,15 +212,16 @@ def _finite(values):
 
 def _stats(values) -> dict:
     vals = _finite(values)
+    n_inf = sum(v is not None and not np.isfinite(v) for v in values)
     if not vals:
-        return {"mean": None, "std": None, "n": 0, "n_inf": len(values)}
+        return {"mean": None, "std": None, "n": 0, "n_inf": n_inf}
     return {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "n": len(vals),
-            "n_inf": len(values) - len(vals), "median": float(np.median(vals)),
+            "n_inf": n_inf, "median": float(np.median(vals)),
             "max": float(np.max(vals))}
 
 
 MEASURES = ("time", "violation", "violation_fraction", "e_velo", "e_traj", "reached",
-            "reached_half_horizon")
+            "reached_half_horizon", "left_region")
 
 
 def aggregate(records: list[dict], shapes: list[str], label: str) -> dict:
@@ -284,8 +289,8 @@ def _fmt(stat: dict, digits: int = 4, pct: bool = False) -> str:
 def table_markdown(group: dict) -> str:
     lines = [f"**{group['label']}** ({len(group['shapes'])} shape(s))", "",
              "| method | time [s] | median time [s] | M | M (fraction) | E_velo | E_traj "
-             "| reached target | reached at half horizon | failed fits |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| reached target | reached at half horizon | ended outside Omega | failed fits |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for method, e in group["methods"].items():
         reached = _fmt(e["reached"], pct=True)
         if e["reached_min"] is not None and e["reached_min"] < 1.0:
@@ -295,7 +300,8 @@ def table_markdown(group: dict) -> str:
             f"{e['time_per_fit'].get('median', float('nan')):.2f} | "
             f"{_fmt(e['violation'], 4)} | {_fmt(e['violation_fraction'], 4)} | "
             f"{_fmt(e['e_velo'], 4)} | {_fmt(e['e_traj'], 4)} | {reached} | "
-            f"{_fmt(e['reached_half_horizon'], pct=True)} | {e['failed']}/{e['fits']} |")
+            f"{_fmt(e['reached_half_horizon'], pct=True)} | {_fmt(e['left_region'], pct=True)} "
+            f"| {e['failed']}/{e['fits']} |")
     paper = PAPER_TABLE.get(group["label"])
     if paper:
         lines += ["", f"Paper, Table I, {group['label']} (matlab R2010a, 2+ GHz Intel):", "",
@@ -513,7 +519,15 @@ def make_figures(out: Path, protocol: Protocol, methods: list[str]) -> list[str]
     starts = random_starts(region, 12, "JShape_2", 0)
     fig, axes = plt.subplots(2, len(methods), figsize=(3.2 * len(methods), 6.4), squeeze=False)
     for col, method in enumerate(methods):
-        model = fit_method(method, demos, target, region, 0, protocol)
+        try:
+            model = fit_method(method, demos, target, region, 0, protocol)
+        except Exception as exc:  # noqa: BLE001 - a failed fit is shown, not hidden
+            for row in range(2):
+                axes[row, col].axis("off")
+            axes[0, col].text(0.5, 0.5, f"{LABELS[method]}: fit failed\n{type(exc).__name__}",
+                              ha="center", va="center", transform=axes[0, col].transAxes,
+                              fontsize=9)
+            continue
         _field_panel(axes[0, col], model, demos, region, LABELS[method], starts, protocol)
         if method == "elm":
             axes[1, col].axis("off")

@@ -87,6 +87,7 @@ def test_measures_follow_the_paper_formulas():
     # (what remains is the gap between samples: min over the discrete x(l) of Eq. 17)
     assert exact["e_traj"] < 2e-3
     assert exact["reached"] == 1.0 and exact["reached_half_horizon"] == 1.0
+    assert exact["left_region"] == 0.0
     # L_q is never violated by a contracting spiral (grad L^T v = 2 x^T A x < 0)
     assert exact["violation"] == 0.0 and exact["violation_fraction"] == 0.0
     # Eq. 16 by hand for a field at half the speed: cosine term 0, magnitude term 1/4
@@ -110,6 +111,7 @@ def test_measures_follow_the_paper_formulas():
     grown = lasa_table.evaluate(LinearField(np.eye(2), target), demos, target, region,
                                 starts, protocol)
     assert grown["reached"] == 0.0 and grown["reached_half_horizon"] == 0.0
+    assert grown["left_region"] == 1.0
     assert grown["final_distance_max"] > 6.0
 
 def test_seds_is_judged_with_its_quadratic_energy():
@@ -143,7 +145,7 @@ def test_aggregate_means_over_shapes_then_seeds():
             records.append({"shape": shape, "method": "lq", "seed": seed, "ok": True,
                             "time": base + seed, "violation": 0.0, "violation_fraction": 0.0,
                             "e_velo": base, "e_traj": base * seed, "reached": 1.0,
-                            "reached_half_horizon": 1.0})
+                            "reached_half_horizon": 1.0, "left_region": 0.0})
     records.append({"shape": "A", "method": "lq", "seed": 9, "ok": False, "error": "X: y"})
     group = lasa_table.aggregate(records, ["A", "B"], "all run shapes (2)")
     entry = group["methods"]["lq"]
