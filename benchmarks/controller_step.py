@@ -6,7 +6,8 @@ IK) and the node's whole timer callback (step + building and publishing every me
 subscribers). The model is fitted by ``learn()`` to synthetic reaches (R = 100 hidden neurons,
 the paper's size) unless ``--model`` names a StableDS file.
 
-Run: ``.venv/bin/python benchmarks/controller_step.py [--steps 20000] [--model reach.npz]``.
+Run: ``.venv/bin/python benchmarks/controller_step.py [--steps 20000] [--model reach.npz]
+[--realtime-priority 0 50]`` (one run per priority; 0 is the default scheduler, >0 SCHED_FIFO).
 Writes ``benchmarks/results/controller_step.md``.
 """
 from __future__ import annotations
@@ -50,13 +51,53 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20000, help="timed controller steps")
     ap.add_argument("--model", type=Path, default=None, help="StableDS .npz (default: fit one)")
     ap.add_argument("--n-hidden", type=int, default=100, help="R of the fitted model")
+    ap.add_argument("--realtime-priority", type=int, nargs="+", default=[0, 50],
+                    help="run once per priority: 0 = default scheduler, >0 = SCHED_FIFO for this process")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
 
     kin = ArmKinematics(rest=TARGET_POSTURE)
-    push_kin = ArmKinematics(velocity_limit=100.0, null_space_gain=0.0)
     target = kin.forward(np.array(TARGET_POSTURE))
     model = StableDS.load(args.model) if args.model else synthetic_model(target, args.n_hidden)
+    lines = [
+        "# Controller step, in-process (no DDS)",
+        "",
+        f"Command: `python benchmarks/controller_step.py {' '.join(argv or sys.argv[1:])}`",
+        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs shared with other work, "
+        f"Python {platform.python_version()}; model R = {model.layer.n_hidden}, "
+        f"{'file ' + str(args.model) if args.model else 'fitted by learn() on synthetic reaches'}.",
+        "",
+    ]
+    for priority in args.realtime_priority:
+        lines += measure(args, kin, model, priority) + [""]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(text)
+        print(f"wrote {RESULTS}")
+    return 0
+
+
+def _scheduler(priority: int) -> str:
+    if priority <= 0:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return "default scheduler (SCHED_OTHER)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO priority {priority}"
+    except (AttributeError, OSError) as exc:
+        return f"default scheduler (SCHED_FIFO {priority} refused: {exc})"
+
+
+def measure(args, kin: ArmKinematics, model, priority: int) -> list[str]:
+    """Time the step, its parts and the node callback under one scheduling mode; table lines."""
+    mode = _scheduler(priority)
+    try:
+        load = f"{os.getloadavg()[0]:.2f}"
+    except OSError:
+        load = "n/a"
+    push_kin = ArmKinematics(velocity_limit=100.0, null_space_gain=0.0)
     ctrl = ArmController(kin, model)
     rng = np.random.default_rng(0)
     initial = dict(zip(kin.joints, TARGET_POSTURE))
@@ -100,39 +141,30 @@ def main(argv=None) -> int:
             fn(i)
             ns[i] = clock() - t0
         parts[label] = stats_us(ns)
-
     node_stats = _node_callback(model, args.steps // 4)
+    _scheduler(0)
 
     rows = [("controller step (update_state + step)", stats_us(step_ns))] + list(parts.items())
-    if node_stats is not None:
-        rows.append(("node timer callback (step + publish all)", node_stats))
+    rows.append(("node timer callback (step + publish all)", node_stats))
     lines = [
-        "# Controller step, in-process (no DDS)",
+        f"## {mode}; 1-min load average {load} at the start",
         "",
-        f"Command: `{' '.join([Path(sys.executable).name, 'benchmarks/controller_step.py'] + (argv or sys.argv[1:]))}`",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs (shared), "
-        f"Python {platform.python_version()}; model R = {model.layer.n_hidden}, "
-        f"{'file ' + str(args.model) if args.model else 'fitted by learn() on synthetic reaches'}.",
         f"Statuses over the timed steps: {dict(sorted(statuses.items()))}",
         "",
         "| what | median [us] | p90 [us] | p99 [us] | max [us] | n |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    for label, s in rows:
-        lines.append(f"| {label} | {s['median']:.1f} | {s['p90']:.1f} | {s['p99']:.1f} | {s['max']:.1f} | {s['n']} |")
+    for label, st in rows:
+        lines.append(f"| {label} | {st['median']:.1f} | {st['p90']:.1f} | {st['p99']:.1f} | {st['max']:.1f} | {st['n']} |")
     step = stats_us(step_ns)
+    ok = step["median"] <= 100 and step["p99"] <= 300
     lines += ["", f"Targets: median <= 100 us, p99 <= 300 us. Measured: median {step['median']:.1f} us, "
-                  f"p99 {step['p99']:.1f} us -> {'met' if step['median'] <= 100 and step['p99'] <= 300 else 'NOT met'}."]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if not args.no_write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(text)
-        print(f"wrote {RESULTS}")
-    return 0
+                  f"p99 {step['p99']:.1f} us -> {'met' if ok else 'NOT met'}."]
+    print("\n".join(lines), flush=True)
+    return lines
 
 
-def _node_callback(model, steps: int) -> dict | None:
+def _node_callback(model, steps: int) -> dict:
     """Time ControllerNode's timer callback with a fed state; publishers have no subscribers."""
     import rclpy
 

@@ -238,6 +238,7 @@ class ArmKinematics:
         if not (np.isfinite(arr).all() and (arr > 0).all()):
             raise ValueError(f"velocity_limit must be finite and > 0, got {arr}")
         self._vmax = arr
+        self._inv_vmax = 1.0 / arr
 
     def home(self) -> np.ndarray:
         """Return the home posture of the chain, shape (n,), inside the limits."""
@@ -459,24 +460,27 @@ class ArmKinematics:
         qdot = _dls(J, task, qdot0, lam2, Ap if orientation is None else None)
         saturated = np.zeros(self.n, dtype=bool)
         if (qdot > hi).any() or (qdot < lo).any():
-            # Saturation in the null space: pin the worst offender to its bound, re-solve the rest.
+            # Saturation in the null space: pin the worst offender to its bound, re-solve the rest
+            # for what is left of the task. qdot keeps the pinned values of saturated joints.
+            free = np.ones(self.n, dtype=bool)
+            residual = task.copy()
             for _ in range(self.n):
                 excess = np.maximum(qdot - hi, lo - qdot)
+                excess *= self._inv_vmax
                 excess[saturated] = 0.0
-                worst = int(np.argmax(excess / self._vmax))
+                worst = int(excess.argmax())
                 if excess[worst] <= 1e-12:
                     break
+                value = hi[worst] if qdot[worst] > hi[worst] else lo[worst]
                 saturated[worst] = True
-                fixed = np.where(saturated, np.minimum(np.maximum(qdot, lo), hi), 0.0)
-                free = ~saturated
+                free[worst] = False
+                qdot[worst] = value
+                residual -= J[:, worst] * value
                 if not free.any():
-                    qdot = fixed
                     break
                 Jf = J[:, free]
-                residual = task - J[:, saturated] @ fixed[saturated]
                 Jfp = Jf[:3]
                 wf = float(np.sqrt(max(_det3(Jfp @ Jfp.T), 0.0)))
-                qdot = fixed
                 qdot[free] = _dls(Jf, residual, qdot0[free], max(lam2, self.damping(wf)), None)
             qdot = np.minimum(np.maximum(qdot, lo), hi)
         q_next = np.minimum(np.maximum(q + qdot * dt, self.lower), self.upper)
