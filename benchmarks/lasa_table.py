@@ -380,6 +380,25 @@ def machine() -> str:
             f"{platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")
 
 
+def provenance() -> dict:
+    """Git commit of the work tree and the library files that differ from it (if any)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+
+    def git(*cmd):
+        try:
+            return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True,
+                                  timeout=10, check=True).stdout
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    # porcelain lines are "XY path"; keep the leading status column
+    dirty = [line[3:] for line in git("status", "--porcelain", "stable_ds_ros").splitlines()
+             if line.strip()]
+    return {"commit": git("rev-parse", "--short", "HEAD").strip() or "unknown", "dirty": dirty}
+
+
 def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: float,
                    figures: list[str]):
     config = LearnerConfig()
@@ -389,7 +408,10 @@ def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: 
         "",
         f"Command: `{' '.join(['benchmarks/lasa_table.py'] + sys.argv[1:])}` "
         f"({len(records)} fits, {n_ok} succeeded, {wall / 60:.1f} min wall with "
-        f"--jobs {args.jobs}). Every run: `{Path(args.out) / 'lasa_table.json'}`.",
+        f"--jobs {args.jobs}). Every run: `{Path(args.out) / 'lasa_table.json'}`. Code: "
+        f"commit {args.provenance['commit']}"
+        + (f" with uncommitted changes to {', '.join(args.provenance['dirty'])}"
+           if args.provenance["dirty"] else "") + ".",
         "",
         "## Protocol (the same for every method)",
         "",
@@ -479,7 +501,10 @@ def _level_panel(ax, model, demos, region, title):
     gy = np.linspace(region[0, 1], region[1, 1], 120)
     GX, GY = np.meshgrid(gx, gy)
     L = model.lyapunov(np.c_[GX.ravel(), GY.ravel()]).reshape(GX.shape)
-    ax.contour(GX, GY, L, levels=25, cmap="viridis", linewidths=0.7)
+    # levels at quantiles of L over the panel: the same number of lines for every candidate,
+    # whatever its growth far from the data
+    levels = np.unique(np.quantile(L, np.linspace(0.005, 0.95, 25)))
+    ax.contour(GX, GY, L, levels=levels, cmap="viridis", linewidths=0.7)
     for d in demos:
         ax.plot(d.positions[:, 0], d.positions[:, 1], ".", color="tab:red", ms=1.5)
     ax.plot(*model.target, "k*", ms=9)
@@ -560,6 +585,8 @@ def parse_args(argv=None):
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (2 cores here)")
     parser.add_argument("--out", default=str(RESULTS), help="output folder")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--figures-only", action="store_true",
+                        help="only (re)draw the figures into <out>/figures")
     args = parser.parse_args(argv)
     known = lasa_shapes()
     if args.shapes is None:
@@ -582,6 +609,10 @@ def main(argv=None) -> int:
     protocol = Protocol()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.figures_only:
+        print("\n".join(make_figures(out, protocol, args.methods)))
+        return 0
+    args.provenance = provenance()
     tasks = [(shape, method, seed, asdict(protocol)) for shape in args.shapes
              for seed in args.seed_list for method in args.methods]
     print(f"lasa_table: {len(tasks)} fits ({len(args.shapes)} shapes x {len(args.methods)} "
@@ -615,6 +646,7 @@ def main(argv=None) -> int:
     groups = [aggregate(records, shapes, label) for label, shapes in groups_for(args.shapes)]
     figures = [] if args.no_figures else make_figures(out, protocol, args.methods)
     payload = {"command": sys.argv, "protocol": asdict(protocol), "machine": machine(),
+               "code": args.provenance,
                "wall_seconds": wall, "shapes": args.shapes, "methods": args.methods,
                "seeds": args.seed_list, "groups": groups, "runs": records}
     (out / "lasa_table.json").write_text(json.dumps(payload, indent=1, default=float))
