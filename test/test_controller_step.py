@@ -242,3 +242,36 @@ def test_path_predictor_in_chunks_equals_one_rollout(kin):
     assert chunks == 40 // 3 and predictor.idle
     np.testing.assert_array_equal(predictor.path, whole)
     assert len(whole) == 41
+
+
+def test_hold_orientation_keeps_the_first_hand_rotation(central_kin, push_kin):
+    import pinocchio as pin
+
+    kin = central_kin
+    target = kin.forward(kin.rest) + np.array([0.02, -0.02, 0.02])
+    start = dict(CENTRAL, r_wrist_prosup=0.3, r_wrist_pitch=-0.3)
+    sim_free, sim_hold = SimulatedArm(push_kin, initial=start), SimulatedArm(push_kin, initial=start)
+    R0, _ = kin.pose(sim_free.chain_positions)
+    free = ArmController(kin, LinearDS(target))
+    hold = ArmController(kin, LinearDS(target), ControllerConfig(hold_orientation=True))
+    _run(free, sim_free, 3.0)
+    _run(hold, sim_hold, 3.0)
+    for sim in (sim_free, sim_hold):
+        assert np.linalg.norm(sim.hand() - target) < 0.005
+    err = lambda sim: np.linalg.norm(pin.log3(kin.pose(sim.chain_positions)[0] @ R0.T))  # noqa: E731
+    assert err(sim_hold) < 0.02 < err(sim_free)
+
+
+def test_singular_posture_is_reported_and_joint_speeds_stay_bounded(kin):
+    rng = np.random.default_rng(5)
+    candidates = [kin.clip(rng.uniform(kin.lower, kin.upper)) for _ in range(3000)]
+    q = min(candidates, key=kin.manipulability)
+    assert kin.manipulability(q) < 0.1 * kin.manipulability_threshold
+    x = kin.forward(q)
+    ctrl = ArmController(kin, LinearDS(x + np.array([0.05, 0.05, -0.05]), gain=3.0))
+    ctrl.update_state(list(kin.joints), q, 0.0)
+    out = ctrl.step(0.0)
+    assert out.status == "SINGULARITY"
+    assert out.manipulability < kin.manipulability_threshold
+    assert np.all(np.abs(out.qdot) <= kin.velocity_limit + 1e-12)
+    assert kin.within_limits(out.q_target)
