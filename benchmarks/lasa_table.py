@@ -396,7 +396,11 @@ def provenance() -> dict:
     # porcelain lines are "XY path"; keep the leading status column
     dirty = [line[3:] for line in git("status", "--porcelain", "stable_ds_ros").splitlines()
              if line.strip()]
-    return {"commit": git("rev-parse", "--short", "HEAD").strip() or "unknown", "dirty": dirty}
+    commit = git("rev-parse", "--short", "HEAD").strip()
+    if not commit:
+        # a snapshot without .git (git archive of a commit, so nothing is dirty)
+        commit = os.environ.get("STABLE_DS_ROS_COMMIT", "unknown")
+    return {"commit": commit, "dirty": dirty}
 
 
 def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: float,
