@@ -275,3 +275,19 @@ def test_singular_posture_is_reported_and_joint_speeds_stay_bounded(kin):
     assert out.manipulability < kin.manipulability_threshold
     assert np.all(np.abs(out.qdot) <= kin.velocity_limit + 1e-12)
     assert kin.within_limits(out.q_target)
+
+
+def test_model_raising_gives_zero_velocity_and_a_message(kin):
+    class Raising(LinearDS):
+        def velocity(self, X):
+            if np.atleast_2d(X)[0, 0] > self.target[0]:
+                raise RuntimeError("outside the fitted region")
+            return super().velocity(X)
+
+    target = kin.forward(kin.home())
+    ctrl = ArmController(kin, Raising(target - np.array([0.05, 0.0, 0.0])))
+    ctrl.update_state(list(kin.joints), kin.home(), 0.0)
+    out = ctrl.step(0.0)
+    assert out.status == MODEL_ERROR and "outside the fitted region" in out.message
+    assert not out.velocity.any() and kin.within_limits(out.q_target)
+    assert len(ctrl.predict_path(target, 1.0, 0.1)) == 1

@@ -232,7 +232,13 @@ class ControllerNode(Node):
         if self.controller is None:
             self._status(now, {"state": NO_MODEL, "message": "no model loaded (set model_path)"})
             return
-        out = self.controller.step(now)
+        try:
+            out = self.controller.step(now)
+        except Exception as exc:  # noqa: BLE001 -- log, command nothing, keep the node alive
+            self.get_logger().error(f"control step failed: {type(exc).__name__}: {exc}",
+                                    throttle_duration_sec=1.0)
+            self._status(now, {"state": "INTERNAL_ERROR", "message": str(exc)})
+            return
         self._last_out = out
         if out.command:
             self._publish_commands(out)

@@ -239,10 +239,15 @@ class ArmController:
             self.orientation = R
         delta = x - self.target
         distance = math.sqrt(float(delta @ delta))
-        v = self.model.velocity(x[None, :])[0]
         status, message = MOVING, ""
+        try:
+            v = np.asarray(self.model.velocity(x[None, :]), dtype=float).reshape(3)
+        except Exception as exc:  # noqa: BLE001 -- a failing model must stop the arm, not the loop
+            v = np.full(3, math.nan)
+            message = f"model velocity failed: {type(exc).__name__}: {exc}"
         if not np.isfinite(v).all():
-            v, status, message = self._zero_v, MODEL_ERROR, f"model velocity is not finite at {x.tolist()}"
+            v, status = self._zero_v, MODEL_ERROR
+            message = message or f"model velocity is not finite at {x.tolist()}"
         else:
             speed = math.sqrt(float(v @ v))
             if speed > self.config.max_speed:
@@ -270,7 +275,10 @@ class ArmController:
 
     def euler_step(self, x: np.ndarray, dt: float) -> np.ndarray | None:
         """One Euler step of the speed-clamped DS from ``x`` (3,); None if the model fails there."""
-        v = self.model.velocity(x[None, :])[0]
+        try:
+            v = np.asarray(self.model.velocity(x[None, :]), dtype=float).reshape(3)
+        except Exception:  # noqa: BLE001 -- the path just ends where the model fails
+            return None
         if not np.isfinite(v).all():
             return None
         speed = math.sqrt(float(v @ v))

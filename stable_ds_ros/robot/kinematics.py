@@ -190,7 +190,6 @@ class ArmKinematics:
         reduced_names = list(self.model.names)
         # Reduced-model q order follows the kinematic tree; map it to the caller's order.
         self._perm = np.array([self.model.joints[reduced_names.index(n)].idx_q for n in joints])
-        self._inv = np.argsort(self._perm)
         self.joints: tuple[str, ...] = joints
         self.n: int = len(joints)
         self.ee_frame = ee_frame
