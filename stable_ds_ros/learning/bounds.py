@@ -1,0 +1,346 @@
+"""Interval enclosures through one sigmoid layer, for the ex-post certificate (:mod:`.certify`).
+
+An enclosure is a pair ``(mid, rad)`` of arrays of one shape: the set ``[mid - rad, mid + rad]``
+elementwise. Over a box ``{x : |x - c| <= rho}`` the preactivation ``a = W x + b`` of a neuron
+is affine, so its interval ``[W c + b -+ |W| rho]`` is exact; every derivative ``f^(k)`` of the
+Fermi function is bounded exactly on that interval from its values at the end points and at
+its interior critical points; read-outs are sums of these with fixed coefficients.
+
+Decision: rounding is not controlled by directed rounding; instead every radius is inflated by
+``INFLATE`` times the magnitude of the sum it encloses, far above the float64 error of sums of
+a few hundred terms (``R * 2**-53 ~ 1e-14`` for R = 100).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import expit
+
+#: Relative inflation of every enclosure for float64 rounding (see module docstring).
+INFLATE = 1e-12
+
+_A2 = float(np.log(2.0 + np.sqrt(3.0)))          # zeros of f''' (extrema of f'')
+_A3 = float(np.log(5.0 + 2.0 * np.sqrt(6.0)))    # zeros of f'''' besides 0 (extrema of f''')
+#: Interior critical points of f^(k), k = 0..3, where the extrema of f^(k) lie.
+CRITICAL = {0: (), 1: (0.0,), 2: (-_A2, _A2), 3: (-_A3, 0.0, _A3)}
+
+
+def fermi_derivatives(a: np.ndarray, order: int) -> list[np.ndarray]:
+    """``[f(a), f'(a), ..., f^(order)(a)]`` of ``f = expit`` (order <= 3), each shaped like ``a``.
+
+    With ``s = f (1 - f)``: ``f' = s``, ``f'' = s (1 - 2 f)``, ``f''' = s (1 - 6 s)``.
+    """
+    f = expit(a)
+    s = f * (1.0 - f)
+    out = [f, s, s * (1.0 - 2.0 * f), s * (1.0 - 6.0 * s)]
+    return out[:order + 1]
+
+
+def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Exact enclosures ``(mid, rad)`` of ``f^(k)`` on ``[lo, hi]`` for k = 0..order.
+
+    ``f^(k)`` is smooth, so its extrema over an interval are at the end points or at interior
+    zeros of ``f^(k+1)`` (``CRITICAL``); ``f`` itself is increasing.
+    """
+    at_lo = fermi_derivatives(lo, order)
+    at_hi = fermi_derivatives(hi, order)
+    out = []
+    for k in range(order + 1):
+        low = np.minimum(at_lo[k], at_hi[k])
+        high = np.maximum(at_lo[k], at_hi[k])
+        for c in CRITICAL[k]:
+            value = fermi_derivatives(np.array(c), k)[k]
+            inside = (lo <= c) & (c <= hi)
+            low = np.where(inside, np.minimum(low, value), low)
+            high = np.where(inside, np.maximum(high, value), high)
+        mid = 0.5 * (low + high)
+        rad = 0.5 * (high - low) + INFLATE * np.abs(mid) + 1e-300
+        out.append((mid, rad))
+    return out
+
+
+def icontract(spec: str, a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Enclosure of ``einsum(spec, x, y)`` for all ``x in a``, ``y in b`` (midpoint-radius)."""
+    am, ar = a
+    bm, br = b
+    mid = np.einsum(spec, am, bm)
+    aa, ba = np.abs(am), np.abs(bm)
+    rad = (np.einsum(spec, aa, br) + np.einsum(spec, ar, ba) + np.einsum(spec, ar, br)
+           + INFLATE * np.einsum(spec, aa, ba))
+    return mid, rad
+
+
+def iadd(*terms: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Enclosure of a sum of enclosures."""
+    mid = sum(t[0] for t in terms)
+    rad = sum(t[1] for t in terms) + INFLATE * np.abs(mid)
+    return mid, rad
+
+
+class _Layer:
+    """``y = C f(W x + b)`` with derivative tensors up to a fixed order (original coordinates).
+
+    ``coeff[k]`` has shape (R, m * d**k): ``C[m, r] W[r, i1] ... W[r, ik]``.
+    """
+
+    def __init__(self, weights: np.ndarray, biases: np.ndarray, out: np.ndarray, order: int):
+        self.W = np.asarray(weights, dtype=float)
+        self.b = np.asarray(biases, dtype=float)
+        self.C = np.atleast_2d(np.asarray(out, dtype=float))
+        R, d = self.W.shape
+        m = self.C.shape[0]
+        K = self.C.T  # (R, m)
+        self.shapes, self.coeff, self.abs_coeff = [], [], []
+        for k in range(order + 1):
+            self.shapes.append((m,) + (d,) * k)
+            flat = K.reshape(R, -1)
+            self.coeff.append(flat)
+            self.abs_coeff.append(np.abs(flat))
+            K = K[..., None] * self.W.reshape((R,) + (1,) * (K.ndim - 1) + (d,))
+
+    def enclose(self, centre: np.ndarray, radius: np.ndarray, order: int) -> list[tuple]:
+        """Enclosures of ``D^k y`` over the boxes, k = 0..order, shapes (n, m, d, ..., d)."""
+        n = centre.shape[0]
+        a_mid = centre @ self.W.T + self.b
+        a_rad = radius @ np.abs(self.W).T + INFLATE * (np.abs(centre) @ np.abs(self.W).T
+                                                       + np.abs(self.b))
+        F = fermi_intervals(a_mid - a_rad, a_mid + a_rad, order)
+        out = []
+        for k in range(order + 1):
+            fm, fr = F[k]
+            mid = fm @ self.coeff[k]
+            rad = fr @ self.abs_coeff[k] + INFLATE * (np.abs(fm) @ self.abs_coeff[k])
+            out.append((mid.reshape((n,) + self.shapes[k]), rad.reshape((n,) + self.shapes[k])))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class SigmoidField:
+    """A vector field ``v(x) = A (x - x*) + W^out f(W x + b)`` in original coordinates.
+
+    A StableDS is the case ``A = 0``, ``W^out = speed_scale * readout`` and the normaliser folded
+    into ``W, b``; a linear system is the case without neurons.
+
+    Attributes
+    ----------
+    target : ndarray, shape (d,)
+    A : ndarray, shape (d, d)
+    weights : ndarray, shape (R, d)
+    biases : ndarray, shape (R,)
+    out : ndarray, shape (d, R)
+    region : ndarray, shape (2, d), optional
+    """
+
+    target: np.ndarray
+    A: np.ndarray
+    weights: np.ndarray
+    biases: np.ndarray
+    out: np.ndarray
+    region: np.ndarray | None = None
+
+    def __post_init__(self):
+        d = np.asarray(self.target).shape[0]
+        A, W = np.asarray(self.A), np.asarray(self.weights)
+        if A.shape != (d, d):
+            raise ValueError(f"SigmoidField.A must have shape ({d}, {d}), got {A.shape}")
+        R = W.shape[0] if W.ndim == 2 else -1
+        if (W.ndim != 2 or W.shape[1] != d or np.asarray(self.biases).shape != (R,)
+                or np.asarray(self.out).shape != (d, R)):
+            raise ValueError(f"SigmoidField needs weights (R, {d}), biases (R,), out ({d}, R); got "
+                             f"{W.shape}, {np.asarray(self.biases).shape}, "
+                             f"{np.asarray(self.out).shape}")
+        object.__setattr__(self, "_layer", _Layer(W, self.biases, self.out, 2))
+
+    @classmethod
+    def linear(cls, A, target, region=None) -> "SigmoidField":
+        """``v(x) = A (x - x*)``."""
+        target = np.asarray(target, dtype=float)
+        d = target.shape[0]
+        return cls(target, np.asarray(A, dtype=float), np.zeros((0, d)), np.zeros(0),
+                   np.zeros((d, 0)), None if region is None else np.asarray(region, dtype=float))
+
+    @classmethod
+    def from_model(cls, model) -> "SigmoidField":
+        """The field of a :class:`~.stable_ds.StableDS` (``layer``, ``readout``, ``speed_scale``)."""
+        if isinstance(model, SigmoidField):
+            return model
+        try:
+            layer, readout, speed = model.layer, model.readout, float(model.speed_scale)
+        except AttributeError as exc:
+            raise TypeError("certify needs a sigmoid-network field: a StableDS (layer, readout, "
+                            f"speed_scale) or a SigmoidField, got {type(model).__name__}") from exc
+        W = layer.weights * layer.normalizer.scale[None, :]
+        b = layer.biases - W @ layer.normalizer.offset
+        d = layer.n_dims
+        return cls(np.asarray(model.target, dtype=float), np.zeros((d, d)), W, b,
+                   speed * np.asarray(readout, dtype=float), np.asarray(model.region, dtype=float))
+
+    @property
+    def n_dims(self) -> int:
+        return int(np.asarray(self.target).shape[0])
+
+    def velocity(self, X) -> np.ndarray:
+        """``v(x)``, (n, d) -> (n, d)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        return (X - self.target) @ self.A.T + expit(X @ self.weights.T + self.biases) @ self.out.T
+
+    def jacobian(self, X) -> np.ndarray:
+        """``dv_k / dx_i`` at each point, shape (n, d, d)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        _, s = fermi_derivatives(X @ self.weights.T + self.biases, 1)
+        return np.einsum("kr,nr,ri->nki", self.out, s, self.weights) + self.A[None]
+
+    def enclose(self, centre: np.ndarray, radius: np.ndarray, order: int = 2) -> list[tuple]:
+        """Enclosures of ``v`` (n, d), ``Dv`` (n, d, d) and ``D^2 v`` (n, d, d, d) over boxes."""
+        parts = self._layer.enclose(centre, radius, order)
+        lin_mid = (centre - self.target) @ self.A.T
+        lin_rad = radius @ np.abs(self.A).T + INFLATE * (np.abs(centre - self.target)
+                                                        @ np.abs(self.A).T)
+        out = [iadd(parts[0], (lin_mid, lin_rad))]
+        if order >= 1:
+            out.append(iadd(parts[1], (np.broadcast_to(self.A, parts[1][0].shape),
+                                       np.zeros_like(parts[1][1]))))
+        out.extend(parts[2:order + 1])
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class SigmoidScalar:
+    """A Lyapunov candidate ``L(x) = 1/2 (x - x*)^T P (x - x*) + w^T f(W x + b)``.
+
+    Covers L_q (``P = 2 I``, no neurons), L_P (``P``) and L_ELM (``P = 0``) of the learning
+    library, in original coordinates.
+
+    Attributes
+    ----------
+    target : ndarray, shape (d,)
+    P : ndarray, shape (d, d), symmetric
+    weights : ndarray, shape (R, d)
+    biases : ndarray, shape (R,)
+    out : ndarray, shape (R,)
+    """
+
+    target: np.ndarray
+    P: np.ndarray
+    weights: np.ndarray
+    biases: np.ndarray
+    out: np.ndarray
+
+    def __post_init__(self):
+        d = np.asarray(self.target).shape[0]
+        W = np.asarray(self.weights)
+        R = W.shape[0] if W.ndim == 2 else -1
+        if (np.asarray(self.P).shape != (d, d) or W.ndim != 2 or W.shape[1] != d
+                or np.asarray(self.biases).shape != (R,) or np.asarray(self.out).shape != (R,)):
+            raise ValueError(f"SigmoidScalar needs P ({d}, {d}), weights (R, {d}), biases (R,), "
+                             f"out (R,); got {np.asarray(self.P).shape}, {W.shape}, "
+                             f"{np.asarray(self.biases).shape}, {np.asarray(self.out).shape}")
+        object.__setattr__(self, "_layer", _Layer(W, self.biases, self.out[None, :], 3))
+
+    @classmethod
+    def from_candidate(cls, candidate) -> "SigmoidScalar":
+        """From a QuadraticCandidate, MatrixCandidate or ElmCandidate (by ``kind``)."""
+        if isinstance(candidate, SigmoidScalar):
+            return candidate
+        kind = getattr(candidate, "kind", None)
+        target = np.asarray(getattr(candidate, "target", None), dtype=float)
+        d = target.shape[0] if target.ndim == 1 else 0
+        empty = (np.zeros((0, d)), np.zeros(0), np.zeros(0))
+        if kind == "quadratic":
+            return cls(target, 2.0 * np.eye(d), *empty)
+        if kind == "matrix":
+            P = np.asarray(candidate.P, dtype=float)
+            return cls(target, 0.5 * (P + P.T), *empty)
+        if kind == "elm":
+            layer = candidate.layer
+            W = layer.weights * layer.normalizer.scale[None, :]
+            b = layer.biases - W @ layer.normalizer.offset
+            return cls(target, np.zeros((d, d)), W, b, np.asarray(candidate.readout, dtype=float))
+        raise TypeError("the Lyapunov candidate must be a QuadraticCandidate, MatrixCandidate, "
+                        f"ElmCandidate or SigmoidScalar, got {type(candidate).__name__}")
+
+    @property
+    def n_dims(self) -> int:
+        return int(np.asarray(self.target).shape[0])
+
+    def value(self, X) -> np.ndarray:
+        """``L(x)``, shape (n,)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        D = X - self.target
+        return 0.5 * np.einsum("ni,ij,nj->n", D, self.P, D) + \
+            expit(X @ self.weights.T + self.biases) @ self.out
+
+    def gradient(self, X) -> np.ndarray:
+        """``grad L(x)``, shape (n, d)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        _, s = fermi_derivatives(X @ self.weights.T + self.biases, 1)
+        return (X - self.target) @ self.P + (s * self.out) @ self.weights
+
+    def enclose(self, centre: np.ndarray, radius: np.ndarray, order: int = 3) -> list[tuple]:
+        """Enclosures of ``L`` (n,), ``grad L`` (n, d), Hessian (n, d, d), third derivatives
+        (n, d, d, d) over boxes, up to ``order``."""
+        parts = [(m[:, 0], r[:, 0]) for m, r in self._layer.enclose(centre, radius, order)]
+        D = centre - self.target
+        PD = D @ self.P
+        absP = np.abs(self.P)
+        # 1/2 (D + e)^T P (D + e) = 1/2 D^T P D + (P D)^T e + 1/2 e^T P e, |e| <= rho.
+        q_mid = 0.5 * np.einsum("ni,ni->n", D, PD)
+        q_rad = (np.einsum("ni,ni->n", np.abs(PD), radius)
+                 + 0.5 * np.einsum("ni,ij,nj->n", radius, absP, radius)
+                 + INFLATE * np.einsum("ni,ij,nj->n", np.abs(D), absP, np.abs(D)))
+        out = [iadd(parts[0], (q_mid, q_rad))]
+        if order >= 1:
+            out.append(iadd(parts[1], (PD, radius @ absP + INFLATE * (np.abs(D) @ absP))))
+        if order >= 2:
+            out.append(iadd(parts[2], (np.broadcast_to(self.P, parts[2][0].shape),
+                                       np.zeros_like(parts[2][1]))))
+        out.extend(parts[3:order + 1])
+        return out
+
+
+def lie_derivative_enclosure(field: SigmoidField, lyap: SigmoidScalar, centre: np.ndarray,
+                             radius: np.ndarray, order: int = 2) -> list[tuple]:
+    """Enclosures of ``phi = grad L^T v`` (n,), ``grad phi`` (n, d), ``Hess phi`` (n, d, d).
+
+    .. math::
+        \\partial_i \\phi = \\sum_k \\partial_{ik} L\\, v_k + \\partial_k L\\, \\partial_i v_k,
+        \\quad \\partial_{ij} \\phi = \\sum_k \\partial_{ijk} L\\, v_k + \\partial_{ik} L\\,
+        \\partial_j v_k + \\partial_{jk} L\\, \\partial_i v_k + \\partial_k L\\,
+        \\partial_{ij} v_k
+    """
+    V = field.enclose(centre, radius, min(order, 2))
+    Ls = lyap.enclose(centre, radius, order + 1)
+    g, v = Ls[1], V[0]
+    out = [icontract("nk,nk->n", g, v)]
+    if order >= 1:
+        H, J = Ls[2], V[1]
+        out.append(iadd(icontract("nki,nk->ni", H, v), icontract("nk,nki->ni", g, J)))
+    if order >= 2:
+        T, Hv = Ls[3], V[2]
+        out.append(iadd(icontract("nkij,nk->nij", T, v), icontract("nki,nkj->nij", H, J),
+                        icontract("nkj,nki->nij", H, J), icontract("nk,nkij->nij", g, Hv)))
+    return out
+
+
+def taylor_upper(value: tuple, grad_c: tuple, grad_box: tuple, hess_box: tuple,
+                 radius: np.ndarray) -> np.ndarray:
+    """Upper bound of a function over boxes from its value and gradient at the centre
+    (enclosures, shape (n,) and (n, d)) and enclosures over the box of its gradient (mean-value
+    form) and Hessian (second-order Taylor form); the smaller of the two, shape (n,).
+
+    With ``e = x - c``, ``|e_i| <= rho_i``: ``f(x) <= f(c) + sum_i max|df/dx_i| rho_i`` and
+    ``f(x) <= f(c) + sum_i |f_i(c)| rho_i + 1/2 sum_i max(0, max H_ii) rho_i^2
+    + 1/2 sum_{i != j} max|H_ij| rho_i rho_j``.
+    """
+    base = value[0] + value[1]
+    first = base + np.einsum("ni,ni->n", np.abs(grad_box[0]) + grad_box[1], radius)
+    hm, hr = hess_box
+    diag = np.maximum(np.einsum("nii->ni", hm) + np.einsum("nii->ni", hr), 0.0)
+    offd = np.abs(hm) + hr
+    d = radius.shape[1]
+    offd = offd * (1.0 - np.eye(d))[None]
+    second = (base + np.einsum("ni,ni->n", np.abs(grad_c[0]) + grad_c[1], radius)
+              + 0.5 * np.einsum("ni,ni->n", diag, radius ** 2)
+              + 0.5 * np.einsum("ni,nij,nj->n", radius, offd, radius))
+    return np.minimum(first, second)

@@ -1,0 +1,511 @@
+"""Ex-post stability certificate of a learned system over the continuous region Omega.
+
+The sampled constraints of Alg. 1 hold at finitely many points; the paper (Sec. IV, ref. [17])
+notes that stability between the samples "can be constructively and effectively proven ex-post
+if needed". :func:`certify` does that proof for a one-hidden-layer sigmoid field ``v`` and a
+candidate ``L`` (L_q, L_P or L_ELM):
+
+1. **Local part.** Inside the ball ``B`` of radius ``exclude_radius`` (unit-box coordinates of
+   Omega) around x*, ``phi = L-dot = grad L^T v`` vanishes with its gradient at x*, so
+   ``phi(x) = phi(x*) + grad phi(x*)^T e + 1/2 e^T H(xi) e``. An interval enclosure of the
+   Hessian ``H`` over the bounding box of ``B`` that is negative definite
+   (``lambda_max(mid) + ||rad||_2 <= -mu < 0``) proves ``phi < 0`` on ``B`` minus a residual
+   ball whose radius is set by the round-off in ``v(x*) = 0`` (about 1e-9 for learned models,
+   zero for exact ones); the same with ``L`` and a positive definite Hessian proves ``L > 0``.
+2. **Branch and bound** over Omega minus ``B``: every box gets a rigorous upper bound of
+   ``phi`` (the smaller of the mean-value and the second-order Taylor form, from interval
+   enclosures of ``v, Dv, D^2 v`` and ``L`` up to third derivatives, :mod:`.bounds`), vectorised
+   over boxes. Boxes with bound < 0 are proven; a box whose centre has ``phi >= 0``, confirmed
+   by evaluating the model itself, is a counterexample; others are bisected along their
+   widest side. ``-L`` is bounded the same way for ``L > 0``.
+3. **Region of attraction.** A rigorous lower bound ``c`` of ``min L`` on the boundary of Omega
+   (branch and bound on the faces). If ``phi < 0`` on Omega minus x*, grad L vanishes only at
+   x*, so ``{x in Omega : L(x) < c}`` is connected, forward invariant and every trajectory in it
+   converges to x* (LaSalle): the certified region of attraction.
+
+Floating point: enclosures are inflated by a relative 1e-12 instead of directed rounding
+(:mod:`.bounds`).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure, taylor_upper
+from .region import check_region
+
+#: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
+CHUNK = 8192
+
+
+@dataclass
+class Certificate:
+    """Result of :func:`certify`.
+
+    Attributes
+    ----------
+    proven : bool
+        L-dot < 0 and L > 0 proven on all of Omega minus x* (up to ``residual_radius``) and
+        a positive certified level exists.
+    status : str
+        ``"proven"``, ``"refuted"`` (confirmed counterexamples) or ``"undecided"`` (time or box
+        limit reached, or a local argument failed without a counterexample).
+    certified_fraction : float
+        Fraction of Omega's volume where L-dot < 0 is proven (boxes plus the local ball).
+    counterexamples : ndarray, shape (k, d)
+        Points with L-dot >= 0, each confirmed by evaluating the model.
+    nonpositive : ndarray, shape (k, d)
+        Points of Omega minus x* with L <= 0, confirmed likewise.
+    region : ndarray, shape (2, d)
+        The box Omega that was checked.
+    exclude_radius : float
+        Radius (unit-box coordinates of Omega) of the ball around x* covered by the local part.
+    residual_radius : float
+        Radius (unit-box coordinates) of the ball around x* where the local part does not
+        exclude L-dot >= 0 or L <= 0: set by the round-off of ``v(x*) = 0`` and
+        ``grad L(x*) = 0``; 0 for exact systems.
+    boxes : int
+        Boxes bounded (both branch and bound runs).
+    seconds : float
+    positive_fraction : float
+        Fraction of Omega's volume where L > 0 is proven.
+    level : float or None
+        Certified lower bound of min L on the boundary of Omega: ``{L < level}`` is the certified
+        region of attraction when ``proven``.
+    attraction_fraction : float or None
+        Monte Carlo estimate (20000 uniform points) of the volume fraction of Omega in
+        ``{L < level}``.
+    local : dict
+        Local part: ``mu_decrease``, ``mu_positive`` (curvature margins in unit-box
+        coordinates), ``decrease_ok``, ``positive_ok``.
+    reason : str
+        One line saying why the certificate is not proven ("" when proven).
+    """
+
+    proven: bool
+    status: str
+    certified_fraction: float
+    counterexamples: np.ndarray
+    nonpositive: np.ndarray
+    region: np.ndarray
+    exclude_radius: float
+    residual_radius: float
+    boxes: int
+    seconds: float
+    positive_fraction: float
+    level: float | None = None
+    attraction_fraction: float | None = None
+    local: dict = field(default_factory=dict)
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-able dict (for ``model.info["certificate"]``)."""
+        return {"proven": bool(self.proven), "status": self.status,
+                "certified_fraction": float(self.certified_fraction),
+                "counterexamples": np.asarray(self.counterexamples, dtype=float).tolist(),
+                "nonpositive": np.asarray(self.nonpositive, dtype=float).tolist(),
+                "region": np.asarray(self.region, dtype=float).tolist(),
+                "exclude_radius": float(self.exclude_radius),
+                "residual_radius": float(self.residual_radius), "boxes": int(self.boxes),
+                "seconds": float(self.seconds),
+                "positive_fraction": float(self.positive_fraction),
+                "level": None if self.level is None else float(self.level),
+                "attraction_fraction": (None if self.attraction_fraction is None
+                                        else float(self.attraction_fraction)),
+                "local": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
+                          for k, v in self.local.items()},
+                "reason": self.reason}
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "Certificate":
+        """Inverse of :meth:`to_dict`; missing or malformed fields raise ValueError."""
+        if not isinstance(values, dict):
+            raise TypeError(f"certificate must be a dict, got {type(values).__name__}")
+        try:
+            region = np.asarray(values["region"], dtype=float)
+            d = region.shape[1]
+            cex = np.asarray(values["counterexamples"], dtype=float).reshape(-1, d)
+            nonpos = np.asarray(values.get("nonpositive", []), dtype=float).reshape(-1, d)
+            return cls(proven=bool(values["proven"]), status=str(values["status"]),
+                       certified_fraction=float(values["certified_fraction"]),
+                       counterexamples=cex, nonpositive=nonpos, region=region,
+                       exclude_radius=float(values["exclude_radius"]),
+                       residual_radius=float(values.get("residual_radius", 0.0)),
+                       boxes=int(values["boxes"]), seconds=float(values["seconds"]),
+                       positive_fraction=float(values.get("positive_fraction", 0.0)),
+                       level=None if values.get("level") is None else float(values["level"]),
+                       attraction_fraction=(None if values.get("attraction_fraction") is None
+                                            else float(values["attraction_fraction"])),
+                       local=dict(values.get("local", {})), reason=str(values.get("reason", "")))
+        except (KeyError, IndexError, TypeError, ValueError) as exc:
+            raise ValueError(f"malformed certificate dict: {exc!r}") from exc
+
+    def summary(self) -> str:
+        """A few lines for people (CLI, logs)."""
+        lines = [f"certificate: {self.status.upper()}",
+                 f"  L-dot < 0 proven on {100 * self.certified_fraction:.4f} % of Omega, "
+                 f"L > 0 on {100 * self.positive_fraction:.4f} %",
+                 f"  region {np.asarray(self.region).tolist()}",
+                 f"  local ball radius {self.exclude_radius:g} (unit box), residual "
+                 f"{self.residual_radius:.3g}",
+                 f"  {self.boxes} boxes in {self.seconds:.2f} s"]
+        if self.level is not None:
+            frac = ("" if self.attraction_fraction is None
+                    else f" (~{100 * self.attraction_fraction:.1f} % of Omega)")
+            lines.append(f"  certified region of attraction: L < {self.level:.6g}{frac}")
+        if len(self.counterexamples):
+            lines.append(f"  {len(self.counterexamples)} counterexample(s) with L-dot >= 0, "
+                         f"first {np.asarray(self.counterexamples[0]).tolist()}")
+        if len(self.nonpositive):
+            lines.append(f"  {len(self.nonpositive)} point(s) with L <= 0, first "
+                         f"{np.asarray(self.nonpositive[0]).tolist()}")
+        if self.reason:
+            lines.append(f"  reason: {self.reason}")
+        return "\n".join(lines)
+
+
+# -- the pieces --------------------------------------------------------------------------
+
+@dataclass
+class _Search:
+    """Outcome of one branch and bound run (volumes in unit-box coordinates, total 2**d)."""
+
+    proven: float = 0.0
+    ball: float = 0.0
+    undecided: float = 0.0
+    refuted: float = 0.0
+    boxes: int = 0
+    points: list = field(default_factory=list)
+    complete: bool = True
+
+
+def _initial_grid(region: np.ndarray, per_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    d = region.shape[1]
+    edges = [np.linspace(region[0, i], region[1, i], per_dim + 1) for i in range(d)]
+    mids = [0.5 * (e[1:] + e[:-1]) for e in edges]
+    centre = np.stack([g.ravel() for g in np.meshgrid(*mids, indexing="ij")], axis=1)
+    half = np.broadcast_to(0.5 * (region[1] - region[0]) / per_dim, centre.shape).copy()
+    return centre, half
+
+
+def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes,
+                      max_points, refute_half=2.0 ** -9, tiny_half=1e-8) -> _Search:
+    """Prove ``F < 0`` on ``region`` minus the ball of ``radius`` (unit box) around ``target``.
+
+    ``bound(centre, half) -> (centre_value_mid, upper)`` encloses F; ``direct(X)`` evaluates F
+    with the model's own code and confirms counterexamples (``F >= 0``).
+    """
+    d = region.shape[1]
+    s = 2.0 / (region[1] - region[0])
+    out = _Search()
+    queue = [_initial_grid(region, 8 if d <= 3 else 4)]
+    while queue:
+        centre, half = queue.pop()
+        if centre.shape[0] > CHUNK:
+            queue.append((centre[CHUNK:], half[CHUNK:]))
+            centre, half = centre[:CHUNK], half[:CHUNK]
+        uhalf = half * s
+        volume = np.prod(2.0 * uhalf, axis=1)
+        if time.perf_counter() > deadline or out.boxes >= max_boxes:
+            out.undecided += volume.sum() + sum(np.prod(2.0 * h * s, axis=1).sum()
+                                                for _, h in queue)
+            out.complete = False
+            break
+        offset = np.abs(centre - target) * s
+        inside = np.linalg.norm(offset + uhalf, axis=1) <= radius
+        out.ball += volume[inside].sum()
+        keep = ~inside
+        centre, half, uhalf, volume = centre[keep], half[keep], uhalf[keep], volume[keep]
+        if not centre.shape[0]:
+            continue
+        out.boxes += centre.shape[0]
+        value, upper = bound(centre, half)
+        proven = upper < 0
+        out.proven += volume[proven].sum()
+        rest = ~proven
+        suspect = rest & (value >= 0) & (np.linalg.norm((centre - target) * s, axis=1) > radius)
+        if np.any(suspect):
+            idx = np.flatnonzero(suspect)
+            confirmed = idx[direct(centre[idx]) >= 0]
+            out.refuted += volume[confirmed].sum()
+            room = max_points - len(out.points)
+            out.points.extend(centre[confirmed[:max(room, 0)]])
+            rest[confirmed] = False
+        widest = uhalf.max(axis=1)
+        stop = rest & ((widest < tiny_half) | ((widest < refute_half) & (out.refuted > 0)))
+        if np.any(stop):
+            out.undecided += volume[stop].sum()
+            out.complete = False
+            rest &= ~stop
+        if np.any(rest):
+            c, h = centre[rest], half[rest].copy()
+            axis = np.argmax(h * s, axis=1)
+            rows = np.arange(c.shape[0])
+            h[rows, axis] *= 0.5
+            step = np.zeros_like(h)
+            step[rows, axis] = h[rows, axis]
+            queue.append((np.vstack([c - step, c + step]), np.vstack([h, h])))
+    return out
+
+
+def _decrease_bound(vf: SigmoidField, lyap: SigmoidScalar):
+    def bound(centre, half):
+        point = lie_derivative_enclosure(vf, lyap, centre, np.zeros_like(half), order=1)
+        box = lie_derivative_enclosure(vf, lyap, centre, half, order=2)
+        upper = np.minimum(box[0][0] + box[0][1],
+                           taylor_upper(point[0], point[1], box[1], box[2], half))
+        return point[0][0], upper
+    return bound
+
+
+def _negated(enclosure):
+    return [(-m, r) for m, r in enclosure]
+
+
+def _positive_bound(lyap: SigmoidScalar):
+    """Bounds of ``-L`` (so that ``-L < 0`` means ``L > 0``)."""
+    def bound(centre, half):
+        point = _negated(lyap.enclose(centre, np.zeros_like(half), 1))
+        box = _negated(lyap.enclose(centre, half, 2))
+        upper = np.minimum(box[0][0] + box[0][1],
+                           taylor_upper(point[0], point[1], box[1], box[2], half))
+        return point[0][0], upper
+    return bound
+
+
+def _to_unit(mid, rad, s):
+    """A gradient or Hessian enclosure in unit-box coordinates ``y = (x - x*) s``."""
+    if mid.ndim == 1:
+        return mid / s, rad / s
+    scale = np.outer(1.0 / s, 1.0 / s)
+    return mid * scale, rad * scale
+
+
+def _residual(value_upper: float, slope: float, mu: float) -> float:
+    """Largest ``t >= 0`` with ``value_upper + slope t - mu/2 t^2 >= 0`` (0 if none)."""
+    disc = slope ** 2 + 2.0 * mu * value_upper
+    if disc < 0:
+        return 0.0
+    return max((slope + np.sqrt(disc)) / mu, 0.0)
+
+
+def _local(vf: SigmoidField, lyap: SigmoidScalar, target, s, radius):
+    """Curvature argument on the ball of ``radius`` (unit box) around x*; see module docstring."""
+    x = target[None, :]
+    half = (radius / s)[None, :]
+    point = lie_derivative_enclosure(vf, lyap, x, np.zeros_like(half), order=1)
+    box = lie_derivative_enclosure(vf, lyap, x, half, order=2)
+    hm, hr = _to_unit(box[2][0][0], box[2][1][0], s)
+    mu_dec = -(np.linalg.eigvalsh(0.5 * (hm + hm.T)).max() + np.linalg.norm(hr, 2))
+    gm, gr = _to_unit(point[1][0][0], point[1][1][0], s)
+    slope = float(np.linalg.norm(np.abs(gm) + gr))
+    res_dec = (_residual(float(point[0][0][0] + point[0][1][0]), slope, mu_dec)
+               if mu_dec > 0 else np.inf)
+    lp = lyap.enclose(x, np.zeros_like(half), 1)
+    lb = lyap.enclose(x, half, 2)
+    lm, lr = _to_unit(lb[2][0][0], lb[2][1][0], s)
+    mu_pos = np.linalg.eigvalsh(0.5 * (lm + lm.T)).min() - np.linalg.norm(lr, 2)
+    gm, gr = _to_unit(lp[1][0][0], lp[1][1][0], s)
+    slope = float(np.linalg.norm(np.abs(gm) + gr))
+    res_pos = (_residual(float(-(lp[0][0][0] - lp[0][1][0])), slope, mu_pos)
+               if mu_pos > 0 else np.inf)
+    return {"decrease_ok": bool(mu_dec > 0 and res_dec < radius),
+            "positive_ok": bool(mu_pos > 0 and res_pos < radius),
+            "mu_decrease": float(mu_dec), "mu_positive": float(mu_pos),
+            "residual": float(max(res_dec, res_pos))}
+
+
+def _local_counterexamples(vf, lyap, target, s, radius, direct) -> list:
+    """Points near x* along the worst curvature direction with L-dot >= 0 (confirmed)."""
+    x = target[None, :]
+    H = lie_derivative_enclosure(vf, lyap, x, np.zeros_like(x), order=2)[2][0][0]
+    hm = H / np.outer(s, s)
+    w, U = np.linalg.eigh(0.5 * (hm + hm.T))
+    if w[-1] < 0:
+        return []
+    e = U[:, -1] / s
+    t = radius * np.geomspace(1.0, 1e-3, 12)
+    X = np.vstack([target + t[:, None] * e, target - t[:, None] * e])
+    return list(X[direct(X) >= 0])
+
+
+def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
+                      tol: float = 1e-3) -> tuple[float, int]:
+    """Rigorous lower bound of ``min L`` on the faces of the box ``region``; (bound, boxes)."""
+    d = region.shape[1]
+    bound = _positive_bound(lyap)  # bounds of -L: lower L = -upper
+    per_dim = 16 if d <= 3 else 4
+    centres, halves = [], []
+    for i in range(d):
+        others = [j for j in range(d) if j != i]
+        if others:
+            grid, grid_half = _initial_grid(region[:, others], per_dim)
+        else:
+            grid, grid_half = np.zeros((1, 0)), np.zeros((1, 0))
+        for side in (0, 1):
+            c = np.empty((grid.shape[0], d))
+            h = np.zeros((grid.shape[0], d))
+            c[:, others], h[:, others] = grid, grid_half
+            c[:, i] = region[side, i]
+            centres.append(c)
+            halves.append(h)
+    centre, half = np.vstack(centres), np.vstack(halves)
+    best, retired, boxes = np.inf, np.inf, 0
+    while centre.shape[0]:
+        boxes += centre.shape[0]
+        value, upper = bound(centre, half)
+        lower = -upper
+        best = min(best, float(np.min(lyap.value(centre))))
+        if time.perf_counter() > deadline:
+            retired = min(retired, float(lower.min()))
+            break
+        target_gap = best - tol * abs(best)
+        done = lower >= target_gap
+        if np.any(done):
+            retired = min(retired, float(lower[done].min()))
+        rest = ~done
+        c, h = centre[rest], half[rest].copy()
+        if not c.shape[0]:
+            break
+        axis = np.argmax(h, axis=1)
+        rows = np.arange(c.shape[0])
+        h[rows, axis] *= 0.5
+        step = np.zeros_like(h)
+        step[rows, axis] = h[rows, axis]
+        centre, half = np.vstack([c - step, c + step]), np.vstack([h, h])
+        if centre.shape[0] > 200_000:
+            retired = min(retired, float(lower[rest].min()))
+            break
+    return min(retired, best), boxes
+
+
+# -- the entry point ---------------------------------------------------------------------
+
+def certify(model, lyapunov=None, region=None, exclude_radius: float | None = None,
+            max_seconds: float = 60.0, max_boxes: int = 20_000_000,
+            max_counterexamples: int = 200, seed: int = 0) -> Certificate:
+    """Prove ``L-dot(x) = grad L(x)^T v(x) < 0`` and ``L(x) > 0`` on Omega minus x*.
+
+    Parameters
+    ----------
+    model : StableDS or SigmoidField
+        The field ``v`` (``velocity(X)``, ``target``, ``region``); its one sigmoid layer is what
+        the enclosures go through.
+    lyapunov : candidate, optional
+        QuadraticCandidate, MatrixCandidate, ElmCandidate or SigmoidScalar; by default the
+        model's own candidate (a ``fit_elm`` model has none: pass one).
+    region : array_like, shape (2, d), optional
+        The box to certify, ``[lower; upper]``; default ``model.region``. Must contain x*.
+    exclude_radius : float, optional
+        Radius, in unit-box coordinates of ``region``, of the ball around x* handled by the
+        local curvature argument; default ``model.config.exclude_radius`` (else 0.01). If the
+        argument fails on it, the radius is halved (at most 10 times).
+    max_seconds : float
+        Time budget; what is not decided by then is ``undecided``.
+    max_boxes : int
+        Budget of bounded boxes.
+    max_counterexamples : int
+        Counterexamples kept (the first found, i.e. from the coarsest boxes, spread out).
+    seed : int
+        Seeds the Monte Carlo estimate of the attraction fraction.
+
+    Returns
+    -------
+    Certificate
+    """
+    t0 = time.perf_counter()
+    vf = SigmoidField.from_model(model)
+    d = vf.n_dims
+    candidate = lyapunov
+    if candidate is None:
+        candidate = getattr(model, "candidate", None)
+        if candidate is None:
+            raise ValueError("the model has no Lyapunov candidate (an unconstrained fit_elm "
+                             "model): pass lyapunov=")
+    lyap = SigmoidScalar.from_candidate(candidate)
+    if lyap.n_dims != d:
+        raise ValueError(f"the candidate is {lyap.n_dims}-D but the field is {d}-D")
+    target = np.asarray(vf.target, dtype=float)
+    if region is None:
+        region = getattr(model, "region", None)
+        if region is None:
+            raise ValueError("the model has no region: pass region= as [lower; upper]")
+    region = check_region(region, d, target)
+    if exclude_radius is None:
+        exclude_radius = float(getattr(getattr(model, "config", None), "exclude_radius", 0.01))
+    if isinstance(exclude_radius, bool) or not isinstance(exclude_radius, (int, float)) \
+            or not 0 < exclude_radius < 1:
+        raise ValueError(f"exclude_radius must be a number in (0, 1), got {exclude_radius!r}")
+    if not (isinstance(max_seconds, (int, float)) and max_seconds > 0):
+        raise ValueError(f"max_seconds must be > 0, got {max_seconds!r}")
+
+    velocity = model.velocity
+    gradient = candidate.gradient
+    value = candidate.value
+
+    def decrease_direct(X):
+        return np.einsum("ni,ni->n", np.asarray(gradient(X)), np.asarray(velocity(X)))
+
+    def positive_direct(X):
+        return -np.asarray(value(X))
+
+    s = 2.0 / (region[1] - region[0])
+    radius = float(exclude_radius)
+    local = _local(vf, lyap, target, s, radius)
+    for _ in range(10):
+        if local["decrease_ok"] and local["positive_ok"]:
+            break
+        radius *= 0.5
+        local = _local(vf, lyap, target, s, radius)
+    deadline = t0 + max_seconds
+    dec = _branch_and_bound(_decrease_bound(vf, lyap), decrease_direct, region, target, radius,
+                            t0 + 0.75 * max_seconds, max_boxes, max_counterexamples)
+    pos = _branch_and_bound(_positive_bound(lyap), positive_direct, region, target, radius,
+                            deadline, max_boxes, max_counterexamples)
+    cex = list(dec.points)
+    if not local["decrease_ok"]:
+        cex += _local_counterexamples(vf, lyap, target, s, radius, decrease_direct)
+    total = 2.0 ** d
+    ball = dec.ball if local["decrease_ok"] else 0.0
+    certified = min((dec.proven + ball) / total, 1.0)
+    positive = min((pos.proven + (pos.ball if local["positive_ok"] else 0.0)) / total, 1.0)
+    decrease_proven = local["decrease_ok"] and dec.complete and not cex
+    positive_proven = local["positive_ok"] and pos.complete and not pos.points
+    level, attraction, boxes = None, None, dec.boxes + pos.boxes
+    if decrease_proven and positive_proven:
+        level, nb = _boundary_minimum(lyap, region, deadline)
+        boxes += nb
+        rng = np.random.default_rng(seed)
+        U = rng.uniform(region[0], region[1], size=(20_000, d))
+        attraction = float(np.mean(np.asarray(value(U)) < level))
+    proven = bool(decrease_proven and positive_proven and level is not None and level > 0)
+    if proven:
+        status, reason = "proven", ""
+    elif cex or pos.points:
+        status = "refuted"
+        reason = (f"{len(cex)} point(s) with L-dot >= 0" if cex else
+                  f"{len(pos.points)} point(s) with L <= 0")
+    else:
+        status = "undecided"
+        if not local["decrease_ok"]:
+            reason = (f"L-dot is not provably negative definite near x* (curvature margin "
+                      f"{local['mu_decrease']:.3g})")
+        elif not local["positive_ok"]:
+            reason = (f"L is not provably positive definite near x* (curvature margin "
+                      f"{local['mu_positive']:.3g})")
+        elif not (dec.complete and pos.complete):
+            reason = (f"budget exhausted ({max_seconds:g} s or {max_boxes} boxes) with "
+                      f"{100 * (1 - certified):.4f} % of Omega undecided")
+        else:
+            reason = f"no positive level of L on the boundary of Omega (bound {level})"
+    nonpos = np.asarray(pos.points, dtype=float).reshape(-1, d)
+    local_info = {k: v for k, v in local.items() if k != "residual"}
+    return Certificate(proven=proven, status=status, certified_fraction=float(certified),
+                       counterexamples=np.asarray(cex, dtype=float).reshape(-1, d),
+                       nonpositive=nonpos, region=region, exclude_radius=radius,
+                       residual_radius=float(local["residual"]), boxes=int(boxes),
+                       seconds=time.perf_counter() - t0, positive_fraction=float(positive),
+                       level=level, attraction_fraction=attraction, local=local_info,
+                       reason=reason)
