@@ -242,11 +242,11 @@ def aggregate(records: list[dict], shapes: list[str], label: str) -> dict:
         seeds = sorted({r["seed"] for r in ok})
         for measure in MEASURES:
             if len(shapes) == 1:
-                entry[measure] = _stats([r[measure] for r in ok])
+                entry[measure] = _stats([r.get(measure) for r in ok])
             else:
                 per_seed = []
                 for seed in seeds:
-                    vals = [r[measure] for r in ok if r["seed"] == seed]
+                    vals = [r.get(measure) for r in ok if r["seed"] == seed]
                     fin = _finite(vals)
                     per_seed.append(float(np.mean(fin)) if len(fin) == len(vals) and fin
                                     else (float("inf") if vals and vals[0] is not None
@@ -404,13 +404,13 @@ def provenance() -> dict:
 
 
 def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: float,
-                   figures: list[str]):
+                   figures: list[str], command: list[str] | None = None):
     config = LearnerConfig()
     n_ok = sum(r["ok"] for r in records)
     lines = [
         "# LASA benchmark: the paper's Table I, measured here",
         "",
-        f"Command: `{' '.join(['benchmarks/lasa_table.py'] + sys.argv[1:])}` "
+        f"Command: `{' '.join(['benchmarks/lasa_table.py'] + (sys.argv[1:] if command is None else command))}` "
         f"({len(records)} fits, {n_ok} succeeded, {wall / 60:.1f} min wall with "
         f"--jobs {args.jobs}). Every run: `{Path(args.out) / 'lasa_table.json'}`. Code: "
         f"commit {args.provenance['commit']}"
@@ -591,6 +591,8 @@ def parse_args(argv=None):
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--figures-only", action="store_true",
                         help="only (re)draw the figures into <out>/figures")
+    parser.add_argument("--report-only", action="store_true",
+                        help="rewrite <out>/lasa_table.md from <out>/lasa_table.json (no fits)")
     args = parser.parse_args(argv)
     known = lasa_shapes()
     if args.shapes is None:
@@ -608,6 +610,23 @@ def parse_args(argv=None):
     return args
 
 
+def rewrite_report(out: Path, args) -> int:
+    """Rebuild the markdown of a finished run from its JSON (e.g. after editing the notes)."""
+    payload = json.loads((out / "lasa_table.json").read_text())
+    records, shapes = payload["runs"], payload["shapes"]
+    protocol = Protocol(**payload["protocol"])
+    groups = [aggregate(records, group, label) for label, group in groups_for(shapes)]
+    command = payload.get("command", [])
+    jobs = command[command.index("--jobs") + 1] if "--jobs" in command[:-1] else 1
+    args.seed_list, args.jobs = payload["seeds"], payload.get("jobs", jobs)
+    args.provenance = payload.get("code", {"commit": "unknown", "dirty": []})
+    figures = sorted(str(p) for p in (out / "figures").glob("*.png"))
+    write_markdown(out / "lasa_table.md", groups, protocol, args, records,
+                   payload["wall_seconds"], figures, command=command[1:])
+    print(f"rewrote {out / 'lasa_table.md'} from {len(records)} runs")
+    return 0
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     protocol = Protocol()
@@ -616,6 +635,8 @@ def main(argv=None) -> int:
     if args.figures_only:
         print("\n".join(make_figures(out, protocol, args.methods)))
         return 0
+    if args.report_only:
+        return rewrite_report(out, args)
     args.provenance = provenance()
     tasks = [(shape, method, seed, asdict(protocol)) for shape in args.shapes
              for seed in args.seed_list for method in args.methods]
@@ -649,7 +670,8 @@ def main(argv=None) -> int:
     records.sort(key=lambda r: (r["shape"], order[r["method"]], r["seed"]))
     groups = [aggregate(records, shapes, label) for label, shapes in groups_for(args.shapes)]
     figures = [] if args.no_figures else make_figures(out, protocol, args.methods)
-    payload = {"command": sys.argv, "protocol": asdict(protocol), "machine": machine(),
+    payload = {"command": sys.argv, "jobs": args.jobs, "protocol": asdict(protocol),
+               "machine": machine(),
                "code": args.provenance,
                "wall_seconds": wall, "shapes": args.shapes, "methods": args.methods,
                "seeds": args.seed_list, "groups": groups, "runs": records}

@@ -172,3 +172,26 @@ def test_shape_list_and_arguments():
         lasa_table.parse_args(["--shapes", "NoSuchShape"])
     with pytest.raises(SystemExit):
         lasa_table.parse_args(["--seeds", "0"])
+
+
+def test_report_is_rebuilt_from_the_json(tmp_path):
+    runs = []
+    for seed in range(2):
+        for method in lasa_table.METHODS:
+            runs.append({"shape": "Angle", "method": method, "seed": seed, "ok": True,
+                         "time": 0.5, "violation": None if method == "elm" else 0.01,
+                         "violation_fraction": None if method == "elm" else 0.02,
+                         "e_velo": 0.3, "e_traj": 0.02 if method != "lelm" else 0.01,
+                         "reached": 0.5 if method == "elm" else 1.0,
+                         "reached_half_horizon": 1.0, "left_region": 0.0})
+    payload = {"command": ["lasa_table.py", "--shapes", "Angle", "--jobs", "2"],
+               "protocol": {}, "wall_seconds": 3.0, "shapes": ["Angle"], "seeds": [0, 1],
+               "runs": runs}
+    (tmp_path / "lasa_table.json").write_text(__import__("json").dumps(payload))
+    args = lasa_table.parse_args(["--report-only", "--out", str(tmp_path), "--shapes", "Angle"])
+    assert lasa_table.rewrite_report(tmp_path, args) == 0
+    text = (tmp_path / "lasa_table.md").read_text()
+    assert "--jobs 2" in text and "**A-shape**" in text and "Paper, Table I, A-shape" in text
+    assert "| L_ELM | 0.50 ± 0.00 |" in text
+    assert "PASS: the unconstrained ELM does NOT reach the target" in text
+    assert "PASS: L_ELM reaches the target from 100 %" in text
