@@ -1,0 +1,36 @@
+# Parameters of the learner (stable_ds_learner); the one-shot CLI has the same defaults:
+#   stable-ds-learn --bag bags/icub_kinesthetic --out model.npz [--params-file config/learner.yaml]
+#   ros2 run stable_ds_ros learner --ros-args --params-file config/learner.yaml
+stable_ds_learner:
+  ros__parameters:
+    bags: [""]                    # learn from these at start ("": none); one-shot: --bag
+    topic: /joint_states          # demonstration topic
+    source: joint_states          # joint_states (hand through ArmKinematics) | pose | point
+    marker_topic: /demonstration  # std_msgs/String "start" / "stop" around each demonstration
+    split: auto                   # auto | markers | rests | none
+    candidate: elm                # quadratic (L_q) | matrix (L_P) | elm (L_ELM)
+    seed: 0
+    out: model.npz                # written atomically
+    min_samples: 50               # shorter demonstrations are dropped
+    min_demonstrations: 1
+    max_end_spread: 0.02          # [m] end points further apart do not share a target
+    certify: true                 # ex-post certificate (issue 7) before writing
+    allow_uncertified: false      # write a model whose certificate is not proven
+    certify_seconds: 120.0
+    model_topic: ~/model          # std_msgs/String, transient local: path of each new model
+    status_topic: ~/status        # std_msgs/String JSON
+    controller_node: /stable_ds_controller   # gets model_path set after learning; "" disables
+    record_dir: ""                # bags of the live recordings; "": a temporary folder
+    max_record_seconds: 600.0
+    # LearnerConfig (names from the paper); eps_RR = 1e-5 as in the paper's iCub experiment
+    n_hidden: 100                 # R
+    n_candidates: 100000          # N_C
+    max_iterations: 2000
+    points_per_iteration: 1
+    lyapunov_n_hidden: 100
+    ridge: 1.0e-5                 # eps_RR of the DS network
+    lyapunov_ridge: 1.0e-5        # eps_RR of L_ELM
+    satisfaction: 0.9999          # p
+    weight_range: 3.0             # inputs are normalised to the unit box of Omega
+    bias_range: 3.0
+    alpha: 0.1                    # smallest eigenvalue of P (L_P)

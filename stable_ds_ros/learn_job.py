@@ -1,0 +1,280 @@
+"""One learning job: demonstrations from bags -> checks -> L and the stable DS -> model file.
+
+Shared by the learner node (one-shot and live mode) and the end-to-end demo. Plain numpy and
+the learning library; never rclpy (the bag reader uses the rosidl message classes only).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .learning import Demonstration, LearnerConfig, StableDS, learn
+from .learning.metrics import e_traj, e_velo, reproduce
+
+CANDIDATES = ("quadratic", "matrix", "elm")
+
+#: eps_RR of the paper's iCub experiment (Sec. V) for both networks.
+ICUB_CONFIG = LearnerConfig(ridge=1e-5, lyapunov_ridge=1e-5)
+
+Progress = Callable[[str, int, int, float], None]
+
+
+@dataclass(frozen=True)
+class LearnOptions:
+    """What to read from the bags, how to check it and how to learn.
+
+    Parameters
+    ----------
+    candidate : {"quadratic", "matrix", "elm"}
+        Lyapunov candidate L_q, L_P or L_ELM.
+    seed : int
+        Seeds both random networks and the constraint sampling.
+    source : {"joint_states", "pose", "point", "auto"}
+        What ``topic`` carries (see :func:`stable_ds_ros.demos.extract_demonstrations`).
+    topic, marker_topic : str
+        Demonstration topic and the ``std_msgs/String`` start/stop marker topic.
+    split : {"auto", "markers", "rests", "none"}
+        How a bag is cut into demonstrations.
+    min_samples : int
+        Demonstrations with fewer samples are dropped; none left is an error.
+    min_demonstrations : int
+        Fewer demonstrations than this is an error.
+    max_end_spread : float
+        Largest allowed distance [task-space units, m] between two end points before they
+        are aligned onto their mean: demonstrations that end far apart do not share a target.
+    config : LearnerConfig
+        Both learning stages (default: eps_RR = 1e-5 as in the paper's iCub experiment).
+    certify : bool
+        Prove stability on Omega ex post (:func:`stable_ds_ros.learning.certify.certify`).
+    allow_uncertified : bool
+        Write the model even when the certificate is not proven.
+    certify_seconds : float
+        Time budget of the certificate.
+    """
+
+    candidate: str = "elm"
+    seed: int = 0
+    source: str = "joint_states"
+    topic: str = "/joint_states"
+    marker_topic: str = "/demonstration"
+    split: str = "auto"
+    min_samples: int = 50
+    min_demonstrations: int = 1
+    max_end_spread: float = 0.02
+    config: LearnerConfig = field(default_factory=lambda: ICUB_CONFIG)
+    certify: bool = False
+    allow_uncertified: bool = False
+    certify_seconds: float = 60.0
+
+    def __post_init__(self):
+        if self.candidate not in CANDIDATES:
+            raise ValueError(f"candidate must be one of {CANDIDATES}, got {self.candidate!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
+        if isinstance(self.min_samples, bool) or not isinstance(self.min_samples, int) \
+                or self.min_samples < 2:
+            raise ValueError(f"min_samples must be an int >= 2, got {self.min_samples!r}")
+        if isinstance(self.min_demonstrations, bool) or not isinstance(self.min_demonstrations, int) \
+                or self.min_demonstrations < 1:
+            raise ValueError(f"min_demonstrations must be an int >= 1, got "
+                             f"{self.min_demonstrations!r}")
+        if not (isinstance(self.max_end_spread, (int, float)) and self.max_end_spread > 0):
+            raise ValueError(f"max_end_spread must be > 0, got {self.max_end_spread!r}")
+        if not isinstance(self.config, LearnerConfig):
+            raise TypeError(f"config must be a LearnerConfig, got {type(self.config).__name__}")
+        if not (isinstance(self.certify_seconds, (int, float)) and self.certify_seconds > 0):
+            raise ValueError(f"certify_seconds must be > 0, got {self.certify_seconds!r}")
+
+    def with_config(self, **changes) -> "LearnOptions":
+        """A copy whose LearnerConfig has ``changes`` applied."""
+        return replace(self, config=replace(self.config, **changes))
+
+
+@dataclass
+class LearnResult:
+    """A learned model and its figures.
+
+    Attributes
+    ----------
+    model : StableDS
+    demos : list of Demonstration
+        The demonstrations it was learned from (end points aligned).
+    figures : dict
+        ``n_demos``, ``samples``, ``end_spread``, ``violation`` (M, Eq. 12), ``e_velo``
+        (Eq. 16), ``e_traj`` (Eq. 17), ``iterations``, ``constraint_samples``,
+        ``satisfaction``, ``seconds_extract``, ``seconds_lyapunov``, ``seconds_ds``,
+        ``seconds_learn``, and ``certificate`` (a dict) when certified.
+    reproductions : list of ndarray
+        RK4 reproductions ``(m, d)`` from each demonstration's start.
+    path : Path or None
+        Where the model was written.
+    """
+
+    model: StableDS
+    demos: list
+    figures: dict
+    reproductions: list
+    path: Path | None = None
+
+
+class LearnError(ValueError):
+    """The job cannot produce a model (bad input, failed fit or refused certificate)."""
+
+
+def certify_available() -> bool:
+    """True if :mod:`stable_ds_ros.learning.certify` can be imported (issue 7)."""
+    try:
+        from .learning.certify import certify  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions
+                        ) -> tuple[list[Demonstration], dict]:
+    """Demonstrations of ``bags`` checked against ``options``.
+
+    Returns
+    -------
+    demos : list of Demonstration
+    figures : dict
+        ``n_demos``, ``samples``, ``end_spread`` (before alignment), ``seconds_extract``.
+
+    Raises
+    ------
+    LearnError
+        One line naming the problem: a missing or damaged bag, a wrong topic or type, no
+        demonstration, too few of them, or end points further apart than ``max_end_spread``.
+    """
+    from .demos import extract_demonstrations_with_report
+
+    t0 = time.perf_counter()
+    try:
+        demos, report = extract_demonstrations_with_report(
+            bags, options.source, options.topic, split=options.split,
+            marker_topic=options.marker_topic, min_samples=options.min_samples)
+    except (ValueError, TypeError) as exc:  # BagError is a ValueError
+        raise LearnError(_one_line(exc)) from exc
+    figures = {"n_demos": len(demos), "samples": list(report.samples),
+               "end_spread": float(report.end_spread),
+               "seconds_extract": time.perf_counter() - t0}
+    check_demonstrations(demos, figures["end_spread"], options, report.too_short)
+    return demos, figures
+
+
+def check_demonstrations(demos: Sequence[Demonstration], end_spread: float,
+                         options: LearnOptions, too_short: int = 0) -> None:
+    """Raise LearnError if ``demos`` are too few or end further apart than allowed."""
+    if len(demos) < options.min_demonstrations:
+        raise LearnError(f"need at least {options.min_demonstrations} demonstrations of "
+                         f">= {options.min_samples} samples, got {len(demos)} "
+                         f"({too_short} too short)")
+    if not math.isfinite(end_spread) or end_spread > options.max_end_spread:
+        raise LearnError(f"demonstrations end {end_spread:.4g} apart, more than max_end_spread="
+                         f"{options.max_end_spread:g}: they do not share one target")
+
+
+def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
+                progress: Progress | None = None, figures: dict | None = None,
+                evaluate: bool = True) -> LearnResult:
+    """Fit the candidate and the stabilised DS; measure M, E_velo, E_traj; certify if asked.
+
+    Raises
+    ------
+    LearnError
+        The fit failed (infeasible constraints, too many iterations) or the certificate was
+        not proven and ``allow_uncertified`` is False.
+    """
+    figures = dict(figures or {})
+    figures.setdefault("n_demos", len(demos))
+    figures.setdefault("samples", [d.n_samples for d in demos])
+    t0 = time.perf_counter()
+    try:
+        model = learn(list(demos), candidate=options.candidate, config=options.config,
+                      seed=options.seed, progress=progress)
+    except (ValueError, TypeError, RuntimeError) as exc:
+        raise LearnError(f"learning {options.candidate} failed: {_one_line(exc)}") from exc
+    info = model.info
+    figures.update(
+        candidate=options.candidate, seconds_learn=time.perf_counter() - t0,
+        seconds_lyapunov=float(info.get("seconds_lyapunov", math.nan)),
+        seconds_ds=float(info.get("seconds_ds", math.nan)),
+        iterations=int(info.get("iterations", 0)),
+        constraint_samples=int(info.get("constraint_samples", 0)),
+        satisfaction=float(info.get("satisfaction", math.nan)),
+        violation=float(info.get("violation", math.nan)))
+    reproductions = []
+    if evaluate:
+        reproductions = reproduce(model.velocity, demos)
+        figures["e_velo"] = e_velo(model.velocity, demos)
+        figures["e_traj"] = e_traj(model.velocity, demos, reproductions=reproductions)
+    if options.certify:
+        figures["certificate"] = _certify(model, options)
+    return LearnResult(model, list(demos), figures, reproductions)
+
+
+def _certify(model: StableDS, options: LearnOptions) -> dict:
+    from .learning.certify import certify
+
+    t0 = time.perf_counter()
+    cert = certify(model, max_seconds=options.certify_seconds, seed=options.seed)
+    summary = {"proven": bool(cert.proven), "status": str(cert.status),
+               "certified_fraction": float(cert.certified_fraction),
+               "counterexamples": int(len(cert.counterexamples)),
+               "seconds": time.perf_counter() - t0}
+    model.info["certificate"] = cert.to_dict() if hasattr(cert, "to_dict") else summary
+    if not cert.proven and not options.allow_uncertified:
+        where = ""
+        if len(cert.counterexamples):
+            where = f", L-dot >= 0 at {np.round(np.asarray(cert.counterexamples[0]), 4).tolist()}"
+        raise LearnError(f"certificate {cert.status} ({cert.certified_fraction:.4%} of Omega "
+                         f"proven{where}); not writing the model (set allow_uncertified to "
+                         "write it anyway)")
+    return summary
+
+
+def save_model(result: LearnResult, out: str | Path) -> Path:
+    """Write ``result.model`` to ``out`` (``.npz``) atomically; the figures go into its info."""
+    out = Path(out)
+    if out.suffix != ".npz":
+        raise LearnError(f"model path must end with .npz, got {str(out)!r}")
+    result.model.info["figures"] = {k: v for k, v in result.figures.items()
+                                    if k != "certificate"}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    result.path = Path(result.model.save(out))
+    return result.path
+
+
+def format_figures(figures: dict) -> str:
+    """The figures as a few ``name value`` lines for a terminal or a log."""
+    lines = [f"demonstrations {figures.get('n_demos')} of {figures.get('samples')} samples, "
+             f"end spread {figures.get('end_spread', math.nan):.4g} m",
+             f"candidate {figures.get('candidate')}: M {figures.get('violation', math.nan):.4g}, "
+             f"E_velo {figures.get('e_velo', math.nan):.4g}, "
+             f"E_traj {figures.get('e_traj', math.nan):.4g}",
+             f"iterations {figures.get('iterations')}, constraint samples "
+             f"{figures.get('constraint_samples')}, satisfaction "
+             f"{figures.get('satisfaction', math.nan):.6g}",
+             f"times: extract {figures.get('seconds_extract', math.nan):.2f} s, L "
+             f"{figures.get('seconds_lyapunov', math.nan):.2f} s, DS "
+             f"{figures.get('seconds_ds', math.nan):.2f} s, total learn "
+             f"{figures.get('seconds_learn', math.nan):.2f} s"]
+    cert = figures.get("certificate")
+    if cert:
+        lines.append(f"certificate {cert['status']}: {cert['certified_fraction']:.4%} of Omega, "
+                     f"{cert['counterexamples']} counterexamples, {cert['seconds']:.1f} s")
+    return "\n".join(lines)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+__all__ = ["CANDIDATES", "ICUB_CONFIG", "LearnError", "LearnOptions", "LearnResult",
+           "certify_available", "check_demonstrations", "format_figures", "learn_model",
+           "load_demonstrations", "save_model"]
