@@ -94,7 +94,7 @@ class _Layer:
         self.shapes, self.coeff, self.abs_coeff = [], [], []
         for k in range(order + 1):
             self.shapes.append((m,) + (d,) * k)
-            flat = K.reshape(R, -1)
+            flat = K.reshape(R, int(np.prod(K.shape[1:])))
             self.coeff.append(flat)
             self.abs_coeff.append(np.abs(flat))
             K = K[..., None] * self.W.reshape((R,) + (1,) * (K.ndim - 1) + (d,))

@@ -201,6 +201,8 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
     s = 2.0 / (region[1] - region[0])
     out = _Search()
     queue = [_initial_grid(region, 8 if d <= 3 else 4)]
+    ticks = np.array([0.0, -2.0 / 3.0, 2.0 / 3.0])
+    stencil = np.stack([g.ravel() for g in np.meshgrid(*[ticks] * d, indexing="ij")], axis=1)
     while queue:
         centre, half = queue.pop()
         if centre.shape[0] > CHUNK:
@@ -230,8 +232,14 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
             idx = np.flatnonzero(suspect)
             confirmed = idx[direct(centre[idx]) >= 0]
             out.refuted += volume[confirmed].sum()
-            room = max_points - len(out.points)
-            out.points.extend(centre[confirmed[:max(room, 0)]])
+            for k in confirmed:
+                if len(out.points) >= max_points:
+                    break
+                # The centre and the violating points of a 3^d grid in the box: the pocket's
+                # extent, not one point of it.
+                grid = centre[k] + half[k] * stencil
+                grid = grid[direct(grid) >= 0]
+                out.points.extend(grid[:max_points - len(out.points)])
             rest[confirmed] = False
         widest = uhalf.max(axis=1)
         stop = rest & ((widest < tiny_half) | ((widest < refute_half) & (out.refuted > 0)))
@@ -314,7 +322,20 @@ def _local(vf: SigmoidField, lyap: SigmoidScalar, target, s, radius):
     return {"decrease_ok": bool(mu_dec > 0 and res_dec < radius),
             "positive_ok": bool(mu_pos > 0 and res_pos < radius),
             "mu_decrease": float(mu_dec), "mu_positive": float(mu_pos),
-            "residual": float(max(res_dec, res_pos))}
+            "residual_decrease": float(res_dec), "residual_positive": float(res_pos)}
+
+
+def _local_radius(vf, lyap, target, s, radius, part, halvings=10):
+    """Largest of ``radius, radius/2, ...`` where the ``part`` ("decrease" or "positive") of
+    the local argument holds, and its outcome; the first radius if none does."""
+    first = _local(vf, lyap, target, s, radius)
+    local, r = first, radius
+    for _ in range(halvings):
+        if local[f"{part}_ok"]:
+            return r, local
+        r *= 0.5
+        local = _local(vf, lyap, target, s, r)
+    return (r, local) if local[f"{part}_ok"] else (radius, first)
 
 
 def _local_counterexamples(vf, lyap, target, s, radius, direct) -> list:
@@ -452,21 +473,22 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
         return -np.asarray(value(X))
 
     s = 2.0 / (region[1] - region[0])
-    radius = float(exclude_radius)
-    local = _local(vf, lyap, target, s, radius)
-    for _ in range(10):
-        if local["decrease_ok"] and local["positive_ok"]:
-            break
-        radius *= 0.5
-        local = _local(vf, lyap, target, s, radius)
+    radius, local = _local_radius(vf, lyap, target, s, float(exclude_radius), "decrease")
+    radius_pos, local_pos = _local_radius(vf, lyap, target, s, float(exclude_radius), "positive")
+    local = {"decrease_ok": local["decrease_ok"], "mu_decrease": local["mu_decrease"],
+             "residual_decrease": local["residual_decrease"],
+             "positive_ok": local_pos["positive_ok"], "mu_positive": local_pos["mu_positive"],
+             "residual_positive": local_pos["residual_positive"],
+             "positive_radius": radius_pos}
     deadline = t0 + max_seconds
     dec = _branch_and_bound(_decrease_bound(vf, lyap), decrease_direct, region, target, radius,
                             t0 + 0.75 * max_seconds, max_boxes, max_counterexamples)
-    pos = _branch_and_bound(_positive_bound(lyap), positive_direct, region, target, radius,
+    pos = _branch_and_bound(_positive_bound(lyap), positive_direct, region, target, radius_pos,
                             deadline, max_boxes, max_counterexamples)
     cex = list(dec.points)
     if not local["decrease_ok"]:
-        cex += _local_counterexamples(vf, lyap, target, s, radius, decrease_direct)
+        cex = (_local_counterexamples(vf, lyap, target, s, radius, decrease_direct)
+               + cex)[:max(max_counterexamples, 1)]
     total = 2.0 ** d
     ball = dec.ball if local["decrease_ok"] else 0.0
     certified = min((dec.proven + ball) / total, 1.0)
@@ -501,11 +523,145 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
         else:
             reason = f"no positive level of L on the boundary of Omega (bound {level})"
     nonpos = np.asarray(pos.points, dtype=float).reshape(-1, d)
-    local_info = {k: v for k, v in local.items() if k != "residual"}
+    residual = max(local["residual_decrease"], local["residual_positive"])
+    local_info = {k: v for k, v in local.items() if not k.startswith("residual")}
     return Certificate(proven=proven, status=status, certified_fraction=float(certified),
                        counterexamples=np.asarray(cex, dtype=float).reshape(-1, d),
                        nonpositive=nonpos, region=region, exclude_radius=radius,
-                       residual_radius=float(local["residual"]), boxes=int(boxes),
+                       residual_radius=float(residual), boxes=int(boxes),
                        seconds=time.perf_counter() - t0, positive_fraction=float(positive),
                        level=level, attraction_fraction=attraction, local=local_info,
                        reason=reason)
+
+
+# -- repair: counterexamples become constraints -------------------------------------------
+
+class _ExtraDecrease:
+    """Eq. 6 as a sampled family for Alg. 1 (same rows as ``fit_stable_ds`` adds):
+    ``(grad L / |grad L|)^T W^out h(u) <= -gamma r`` (speed scale left out)."""
+
+    def __init__(self, layer, candidate, gamma: float):
+        self.layer, self.candidate, self.gamma = layer, candidate, gamma
+
+    def _direction(self, points):
+        G = np.asarray(self.candidate.gradient(points))
+        return G / np.maximum(np.linalg.norm(G, axis=1, keepdims=True), 1e-300)
+
+    def prepare(self, cand):
+        from .sampling import Scored
+
+        features = (self._direction(cand.points).astype(np.float32),
+                    self.layer.hidden_fast(cand.points))
+        return Scored(cand.points, self.gamma * cand.radius, features)
+
+    def value(self, features, w):
+        G, H = features
+        d = G.shape[1]
+        return np.einsum("ni,ni->n", G, H @ w.reshape(d, -1).T.astype(np.float32))
+
+    def rows(self, points, margin):
+        G, H = self._direction(points), self.layer.hidden(points)
+        rows = (G[:, :, None] * H[:, None, :]).reshape(points.shape[0], -1)
+        return rows, np.full(points.shape[0], -np.inf), -np.asarray(margin, dtype=float)
+
+
+def refit_with_points(model, demos, points: np.ndarray, seed: int = 0):
+    """Alg. 1 again on ``model``'s layer and candidate, with ``points`` as extra constraints.
+
+    Every point ``u`` of ``points`` (k, d) demands ``(grad L / |grad L|)^T v(u) / s <= -gamma r``
+    from the start, as a sampled point of Alg. 1 would; then the sampling loop runs as in
+    :func:`~.stable_ds.fit_stable_ds` with fresh draws.
+
+    Returns
+    -------
+    StableDS
+        Same layer, candidate, target, region and config; new read-out.
+    """
+    from .demonstration import check_demonstrations, stack
+    from .qp import SampledConstraintQP
+    from .region import enlarge, unit_distance
+    from .sampling import draw_candidates, sampling_loop
+    from .stable_ds import StableDS
+
+    t0 = time.perf_counter()
+    config, layer, candidate = model.config, model.layer, model.candidate
+    target, region = model.target, model.region
+    points = np.asarray(points, dtype=float).reshape(-1, model.n_dims)
+    X, V = stack(check_demonstrations(demos))
+    speed = float(np.max(np.linalg.norm(V, axis=1)))
+    d, R, n = X.shape[1], layer.n_hidden, X.shape[0]
+    H = layer.hidden(X)
+    gram = np.kron(np.eye(d), H.T @ H / n)
+    linear = (H.T @ (V / speed)).T.reshape(-1) / n
+    h_star = layer.hidden(target[None, :])[0]
+    qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
+                             eps=config.osqp_eps, name="stable read-out (Alg. 1, repair)")
+    family = _ExtraDecrease(layer, candidate, config.constraint_margin)
+    prior = np.asarray(model.info.get("repair_points", np.zeros((0, d))), dtype=float)
+    points = np.vstack([prior.reshape(-1, d), points])
+    if points.shape[0]:
+        qp.add(*family.rows(points, config.constraint_margin
+                            * unit_distance(points, target, region)))
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7, points.shape[0]]))
+    box = enlarge(region, config.sampling_margin)
+    result = sampling_loop(
+        qp, [family],
+        lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
+                                rng),
+        config.satisfaction, config.max_iterations, config.points_per_iteration)
+    info = dict(model.info)
+    info.update(iterations=result.iterations, draws=result.draws,
+                constraint_samples=qp.n_constraints, satisfaction=result.fractions[0],
+                seconds_repair=info.get("seconds_repair", 0.0) + time.perf_counter() - t0,
+                repair_points=points.tolist())
+    return StableDS(layer, result.readout.reshape(d, R), speed, target, region, candidate,
+                    config, info)
+
+
+def certify_and_repair(demos, candidate: str = "elm", config=None, seed: int = 0,
+                       max_rounds: int = 5, target=None, region=None,
+                       max_seconds: float = 60.0, model=None):
+    """Learn (``learn``), certify, and while refuted add the counterexamples as constraints.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    candidate : str
+        ``"quadratic"``, ``"matrix"`` or ``"elm"`` (see :func:`~.stable_ds.learn`).
+    config : LearnerConfig, optional
+    seed : int
+    max_rounds : int
+        Refits after the first fit; 0 only certifies.
+    target, region : optional
+        As for :func:`~.stable_ds.learn`.
+    max_seconds : float
+        Budget of each certificate.
+    model : StableDS, optional
+        Start from this model instead of learning one.
+
+    Returns
+    -------
+    model : StableDS
+        The last model; ``info["certificate"]`` holds :meth:`Certificate.to_dict` and
+        ``info["repair_rounds"]`` the number of refits.
+    certificate : Certificate
+        Of the returned model. Refits stop when it is proven, when a round finds no L-dot
+        counterexample to add (L <= 0 points or an undecided budget are not repaired here),
+        or after ``max_rounds``.
+    """
+    from .stable_ds import learn
+
+    if isinstance(max_rounds, bool) or not isinstance(max_rounds, int) or max_rounds < 0:
+        raise ValueError(f"max_rounds must be an int >= 0, got {max_rounds!r}")
+    if model is None:
+        model = learn(demos, target=target, candidate=candidate, config=config, seed=seed,
+                      region=region)
+    cert = certify(model, max_seconds=max_seconds)
+    rounds = 0
+    while not cert.proven and len(cert.counterexamples) and rounds < max_rounds:
+        rounds += 1
+        model = refit_with_points(model, demos, cert.counterexamples, seed=seed + rounds)
+        cert = certify(model, max_seconds=max_seconds)
+    model.info["repair_rounds"] = rounds
+    model.info["certificate"] = cert.to_dict()
+    return model, cert
