@@ -291,3 +291,29 @@ def test_model_raising_gives_zero_velocity_and_a_message(kin):
     assert out.status == MODEL_ERROR and "outside the fitted region" in out.message
     assert not out.velocity.any() and kin.within_limits(out.q_target)
     assert len(ctrl.predict_path(target, 1.0, 0.1)) == 1
+
+
+def test_model_learned_from_the_icub_bag_drives_the_arm_to_its_target(kin, push_kin):
+    from pathlib import Path
+
+    from stable_ds_ros.bags import BagReader
+    from stable_ds_ros.demos import extract_demonstrations
+    from stable_ds_ros.learning import LearnerConfig, learn
+
+    bag = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
+    demos = extract_demonstrations([bag])
+    model = learn(demos, candidate="quadratic", config=LearnerConfig(n_candidates=5000), seed=0)
+    _, first, _ = next(iter(BagReader(bag).messages(["/joint_states"])))
+    initial = dict(zip(first.name, first.position))
+    ctrl = ArmController(kin, model)
+    rng = np.random.default_rng(3)
+    for k in range(3):
+        sim = SimulatedArm(push_kin, initial=initial)
+        if k:
+            sim.push(rng.uniform(-0.02, 0.02, size=3))
+        start = np.linalg.norm(sim.hand() - model.target)
+        ctrl.reset()
+        outs = _run(ctrl, sim, 10.0)
+        assert start > 0.15
+        assert np.linalg.norm(sim.hand() - model.target) < 0.01, outs[-1].status
+        assert all(kin.within_limits(o.q_target) for o in outs)
