@@ -28,6 +28,11 @@ class QuadraticCandidate:
     def gradient(self, X) -> np.ndarray:
         return 2.0 * (as_points(X, self.target.shape[0]) - self.target)
 
+    def sublevel_box(self, level: float) -> np.ndarray:
+        """Bounding box ``(2, d)`` of ``{x : L(x) <= level}`` (a ball)."""
+        half = np.full(self.target.shape, np.sqrt(level))
+        return np.vstack([self.target - half, self.target + half])
+
     def to_arrays(self) -> dict:
         return {}
 
@@ -56,6 +61,11 @@ class MatrixCandidate:
 
     def gradient(self, X) -> np.ndarray:
         return (as_points(X, self.target.shape[0]) - self.target) @ self.P
+
+    def sublevel_box(self, level: float) -> np.ndarray:
+        """Bounding box ``(2, d)`` of the ellipsoid ``{x : L(x) <= level}``."""
+        half = np.sqrt(2.0 * level * np.diag(np.linalg.inv(self.P)))
+        return np.vstack([self.target - half, self.target + half])
 
     def to_arrays(self) -> dict:
         return {"lyapunov_P": self.P}

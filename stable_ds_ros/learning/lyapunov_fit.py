@@ -24,11 +24,6 @@ def _symmetric(params: np.ndarray, d: int) -> np.ndarray:
     return P + np.triu(P, 1).T
 
 
-def matrix_violation(P: np.ndarray, D: np.ndarray, V: np.ndarray) -> float:
-    """M(L_P) of Eq. 10: mean ramp of ``(x - x*)^T P v`` over the data (``D = X - x*``)."""
-    return float(np.mean(np.maximum(np.einsum("ni,ij,nj->n", D, P, V), 0.0)))
-
-
 def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: np.ndarray,
                          alpha: float, rng: np.random.Generator, restarts: int = 4) -> MatrixCandidate:
     """L_P with ``P = argmin M(L_P)`` over symmetric P with eigenvalues in [alpha, 1] (Eq. 9-10).
@@ -36,26 +31,21 @@ def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, regio
     Solved by successive quadratic programming with quasi-Newton updates (scipy SLSQP), as in the
     paper, from the identity and ``restarts`` random feasible starts; the best is kept.
 
-    Decision: Eq. 10 is evaluated in the unit-box coordinates of Omega, positions relative to
-    x* and velocities scaled to a largest speed of 1, so that the eigenvalue bounds mean the same
-    for data in millimetres or metres. The returned ``P`` acts on original coordinates
-    (``S P_unit S`` with ``S`` the box scaling).
+    Decision: P is searched in the unit-box coordinates of Omega, where the eigenvalue bounds
+    mean the same for data in millimetres or metres, and M is the measure of
+    :func:`.metrics.violation` (Eq. 12 in those coordinates), the one every candidate is
+    judged by. The returned ``P`` acts on original coordinates (``S P_unit S``, ``S`` the box
+    scaling).
     """
+    from .metrics import violation
+
     d = X.shape[1]
     scale = 2.0 / (region[1] - region[0])
-    D = (X - target) * scale
-    Vs = V * scale
-    Vs = Vs / max(np.max(np.linalg.norm(Vs, axis=1)), 1e-300)
     iu = np.triu_indices(d)
-    weight = np.where(iu[0] == iu[1], 1.0, 2.0)
 
-    def objective(params):
-        P = _symmetric(params, d)
-        s = np.einsum("ni,ij,nj->n", D, P, Vs)
-        active = s > 0
-        grad_full = (D[active].T @ Vs[active]) / len(s)
-        grad_full = 0.5 * (grad_full + grad_full.T)
-        return float(np.mean(np.maximum(s, 0.0))), grad_full[iu] * weight
+    def measure(P_unit):
+        P = scale[:, None] * P_unit * scale[None, :]
+        return violation(lambda Y: (Y - target) @ P, X, V, region)
 
     constraints = [{"type": "ineq", "fun": lambda p: np.linalg.eigvalsh(_symmetric(p, d)) - alpha},
                    {"type": "ineq", "fun": lambda p: 1.0 - np.linalg.eigvalsh(_symmetric(p, d))}]
@@ -63,20 +53,20 @@ def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, regio
     for _ in range(restarts):
         Q, _ = np.linalg.qr(rng.normal(size=(d, d)))
         starts.append(Q @ np.diag(rng.uniform(alpha, 1.0, d)) @ Q.T)
-    best_P, best_M = np.eye(d), matrix_violation(np.eye(d), D, Vs)
+    best_P, best_M = np.eye(d), measure(np.eye(d))
     for start in starts:
-        result = minimize(objective, start[iu], jac=True, method="SLSQP",
-                          constraints=constraints, options={"maxiter": 200, "ftol": 1e-12})
+        result = minimize(lambda p: measure(_symmetric(p, d)), start[iu], method="SLSQP",
+                          constraints=constraints, options={"maxiter": 100, "ftol": 1e-10})
         P = _symmetric(result.x, d)
         eig = np.linalg.eigvalsh(P)
         if eig.min() < alpha - 1e-9 or eig.max() > 1 + 1e-9:
             continue
-        M = matrix_violation(P, D, Vs)
+        M = measure(P)
         if M < best_M:
             best_P, best_M = P, M
     P_orig = scale[:, None] * best_P * scale[None, :]
     return MatrixCandidate(target, region, P_orig,
-                           info={"violation_unit": best_M, "P_unit": best_P.tolist()})
+                           info={"violation": best_M, "P_unit": best_P.tolist()})
 
 
 def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: np.ndarray,

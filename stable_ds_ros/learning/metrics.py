@@ -10,20 +10,24 @@ from .demonstration import Demonstration, check_demonstrations, stack
 VectorField = Callable[[np.ndarray], np.ndarray]
 
 
-def violation(gradient: Callable[[np.ndarray], np.ndarray], X: np.ndarray, V: np.ndarray) -> float:
-    """M(L) of Eq. 12: mean ramp of ``grad L(x)^T v`` over the data, on unit vectors.
+def violation(gradient: Callable[[np.ndarray], np.ndarray], X: np.ndarray, V: np.ndarray,
+              region: np.ndarray) -> float:
+    """M(L) of Eq. 12: mean ramp of ``grad L(x)^T v`` over the data.
 
-    Decision: Eq. 12 depends on the scale of L and of the data (L_q's gradient grows with the
-    distance in millimetres, L_ELM's is fitted to velocities). We apply it to the unit vectors
-    ``grad L / |grad L|`` and ``v / |v|``, i.e. M is the mean positive cosine between the
-    gradient and the demonstrated velocity: 0 when no sample is violated, at most 1, and
-    comparable between candidates and data sets. Samples where either vector is zero count 0.
+    Decision: Eq. 12 as printed depends on the units of the data and on the scale of L (L and
+    2L are the same candidate). We evaluate it in the unit-box coordinates of Omega
+    (``region``), with the velocities scaled so that the fastest sample has speed 1 and the
+    gradient of L taken as a unit direction. M is then 0 when no sample is violated, at most
+    1, comparable between candidates and data sets, and, as in Eq. 12, a violation at a slow
+    sample weighs less than one at a fast sample.
     """
-    G = np.asarray(gradient(X), dtype=float)
-    num = np.einsum("ni,ni->n", G, V)
-    den = np.linalg.norm(G, axis=1) * np.linalg.norm(V, axis=1)
-    cos = np.divide(num, den, out=np.zeros_like(num), where=den > 0)
-    return float(np.mean(np.maximum(cos, 0.0)))
+    scale = 2.0 / (region[1] - region[0])
+    G = np.asarray(gradient(X), dtype=float) / scale
+    Vn = V * scale
+    Vn = Vn / max(float(np.max(np.linalg.norm(Vn, axis=1))), 1e-300)
+    norm = np.linalg.norm(G, axis=1)
+    G = np.divide(G, norm[:, None], out=np.zeros_like(G), where=norm[:, None] > 0)
+    return float(np.mean(np.maximum(np.einsum("ni,ni->n", G, Vn), 0.0)))
 
 
 def violation_fraction(gradient: Callable[[np.ndarray], np.ndarray], X: np.ndarray,

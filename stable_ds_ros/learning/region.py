@@ -56,3 +56,22 @@ def enlarge(region: np.ndarray, margin: float) -> np.ndarray:
     """The box enlarged on every side by ``margin`` times its extent."""
     extent = region[1] - region[0]
     return np.vstack([region[0] - margin * extent, region[1] + margin * extent])
+
+
+def sampling_box(candidate, region: np.ndarray, margin: float) -> np.ndarray:
+    """The box S where Alg. 1 samples constraints for ``candidate`` on Omega = ``region``.
+
+    Omega enlarged by ``margin``, and, for candidates whose sublevel sets are known in closed
+    form (L_q, L_P), also the bounding box of the sublevel set through Omega's highest corner:
+    a trajectory from any start in Omega stays in that set while L decreases, so every point
+    it can reach is among the sampled region. (For L_ELM, whose sublevel sets have no closed
+    form, the enlarged box alone is used; issue the certificate to bound its reach.)
+    """
+    box = enlarge(region, margin)
+    sublevel = getattr(candidate, "sublevel_box", None)
+    if sublevel is None:
+        return box
+    d = region.shape[1]
+    corners = np.array([[region[(k >> i) & 1, i] for i in range(d)] for k in range(2 ** d)])
+    reach = sublevel(float(np.max(candidate.value(corners))))
+    return np.vstack([np.minimum(box[0], reach[0]), np.maximum(box[1], reach[1])])

@@ -14,7 +14,7 @@ from .lyapunov import CANDIDATES
 from .lyapunov_fit import Progress, fit_lyapunov, resolve_target
 from .modelfile import ModelFileError, load_model_file, save_model_file
 from .qp import SampledConstraintQP
-from .region import check_region, default_region, enlarge
+from .region import check_region, default_region, sampling_box
 from .sampling import Candidates, Scored, draw_candidates, sampling_loop
 
 
@@ -164,8 +164,8 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
     """Alg. 1: the read-out of Eq. 7, ridge regression s.t. ``v(x*) = 0`` and sampled L-dot < 0.
 
     Starting from the ridge solution with the equalities ``v(x*) = 0``, each iteration draws
-    ``n_candidates`` points uniformly in the sampling box S (Omega enlarged by
-    ``sampling_margin``; outside the ball of ``exclude_radius`` around x*), counts those with ``L-dot(u) = grad L(u)^T v(u) < 0`` (Eq. 6), stops when more than
+    ``n_candidates`` points uniformly in the sampling box S (:func:`.region.sampling_box`;
+    outside the ball of ``exclude_radius`` around x*), counts those with ``L-dot(u) = grad L(u)^T v(u) < 0`` (Eq. 6), stops when more than
     ``satisfaction`` of them do, and otherwise adds the most violating point as the constraint
     ``(grad L(u) / |grad L(u)|)^T v(u) / s <= -gamma r`` (``s`` the speed scale, ``r`` the unit-box
     distance to x*) and solves the QP again, warm-started. ``points_per_iteration > 1`` adds the
@@ -195,7 +195,7 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
     h_star = layer.hidden(target[None, :])[0]
     qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
                              eps=config.osqp_eps, name="stable read-out (Alg. 1)")
-    box = enlarge(region, config.sampling_margin)
+    box = sampling_box(candidate, region, config.sampling_margin)
     result = sampling_loop(
         qp, [_Decrease(layer, candidate, config.constraint_margin)],
         lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
@@ -252,6 +252,6 @@ def learn(demos: Sequence[Demonstration], target=None, candidate: str = "elm",
                         progress=progress)
     model = fit_stable_ds(demos, cand, config=config, seed=seed, progress=progress)
     X, V = stack(check_demonstrations(demos))
-    model.info["violation"] = violation(cand.gradient, X, V)
+    model.info["violation"] = violation(cand.gradient, X, V, model.region)
     model.info["candidate"] = candidate
     return model
