@@ -1,0 +1,139 @@
+"""Figures of the end-to-end demo (headless matplotlib; no ROS).
+
+* :func:`plot_reproductions`: Fig. 7 (first) of the paper, demonstrations and reproductions for
+  L_q, L_P and L_ELM in 3D.
+* :func:`plot_recoveries`: the perturbation experiment (Fig. 7, second) run on the simulated arm:
+  the hand paths after each push, and the distance to the target over time.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+_TITLES = {"quadratic": "$L_q$", "matrix": "$L_P$", "elm": "$L_{ELM}$"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _demos(ax, demos, label=True):
+    for i, demo in enumerate(demos):
+        x = demo.positions
+        ax.plot(x[:, 0], x[:, 1], x[:, 2], color="0.2", lw=1.2, ls="--",
+                label="demonstrations" if label and i == 0 else None)
+
+
+def _label(ax):
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.view_init(elev=20, azim=-60)
+
+
+def plot_reproductions(results: dict, path: str | Path) -> Path:
+    """Demonstrations (dashed) and reproductions from their starts, one panel per candidate.
+
+    Parameters
+    ----------
+    results : dict
+        ``{candidate: LearnResult}`` (``model``, ``demos``, ``reproductions``, ``figures``).
+    path : path of the PNG
+    """
+    plt = _pyplot()
+    fig = plt.figure(figsize=(5.0 * len(results), 4.6))
+    for k, (name, result) in enumerate(results.items()):
+        ax = fig.add_subplot(1, len(results), k + 1, projection="3d")
+        _demos(ax, result.demos)
+        for i, rep in enumerate(result.reproductions):
+            ax.plot(rep[:, 0], rep[:, 1], rep[:, 2], color="tab:red", lw=1.6,
+                    label="reproductions" if i == 0 else None)
+        target = result.model.target
+        ax.scatter(*target, color="k", marker="*", s=90, label="target $x^*$")
+        f = result.figures
+        ax.set_title(f"{_TITLES.get(name, name)}: M={f.get('violation', np.nan):.3g}, "
+                     f"$E_{{traj}}$={f.get('e_traj', np.nan):.3g}", fontsize=10)
+        _label(ax)
+        if k == 0:
+            ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle("iCub teaching bag: demonstrations and reproductions (cf. Fig. 7)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_recoveries(trials: Sequence, demos, target, region, tolerance: float,
+                    path: str | Path) -> Path:
+    """Closed-loop hand paths after each push (3D) and their distance to the target over time."""
+    plt = _pyplot()
+    fig = plt.figure(figsize=(11.0, 4.8))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    _demos(ax, demos)
+    for i, trial in enumerate(trials):
+        if trial.path is None or not len(trial.path):
+            continue
+        color = "tab:blue" if trial.converged else "tab:red"
+        p = trial.path
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=color, lw=0.7, alpha=0.8)
+        ax.scatter(*trial.start, color=color, s=6)
+    ax.scatter(*np.asarray(target), color="k", marker="*", s=90)
+    lo, hi = np.asarray(region)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    n_ok = sum(t.converged for t in trials)
+    ax.set_title(f"{n_ok} of {len(trials)} pushes recovered (simulated arm over DDS)",
+                 fontsize=10)
+    _label(ax)
+    ax2 = fig.add_subplot(1, 2, 2)
+    for trial in trials:
+        if trial.path is None or not len(trial.path):
+            continue
+        d = np.linalg.norm(trial.path - np.asarray(target), axis=1)
+        ax2.semilogy(trial.times, d, color="tab:blue" if trial.converged else "tab:red",
+                     lw=0.7, alpha=0.7)
+    ax2.axhline(tolerance, color="k", ls=":", lw=1, label=f"tolerance {tolerance * 1000:g} mm")
+    ax2.set_xlabel("time after the push [s]")
+    ax2.set_ylabel("hand distance to $x^*$ [m]")
+    ax2.legend(fontsize=8)
+    ax2.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_rollouts(model, starts: np.ndarray, demos, path: str | Path, dt: float = 0.02,
+                  n_steps: int = 1500) -> tuple[Path, np.ndarray]:
+    """Model-only RK4 rollouts from ``starts`` (Fig. 7 second, no robot); returns final errors."""
+    from ..learning.metrics import rollout
+
+    plt = _pyplot()
+    paths = rollout(model.velocity, starts, dt, n_steps)
+    final = np.linalg.norm(paths[-1] - model.target, axis=1)
+    fig = plt.figure(figsize=(5.4, 4.8))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    _demos(ax, demos)
+    for i in range(paths.shape[1]):
+        ax.plot(paths[:, i, 0], paths[:, i, 1], paths[:, i, 2], color="tab:green", lw=0.6)
+    ax.scatter(*model.target, color="k", marker="*", s=90)
+    ax.set_title(f"$L_{{ELM}}$ rollouts from {len(starts)} starts (model only)", fontsize=10)
+    _label(ax)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path, np.where(np.isfinite(final), final, np.inf)
+
+
+__all__ = ["plot_recoveries", "plot_reproductions", "plot_rollouts"]

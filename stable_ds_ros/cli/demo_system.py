@@ -1,0 +1,402 @@
+"""Controller + simulated arm processes over DDS, a probe that pushes and watches, the trials.
+
+Used by ``stable-ds-demo`` and the DDS tests. Each *lane* is one controller and one simulated
+arm, started as separate processes in their own namespace (``/lane0``, ``/lane1``, ...); lanes
+run trials side by side so the 75 starts of Sec. V fit the time budget at the arm's real speed.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..robot.kinematics import DEFAULT_ARM_JOINTS, TORSO_JOINTS, ArmKinematics
+
+#: The torso helps the arm: without it the iCub's right hand sits on a joint limit
+#: (r_shoulder_roll = 0) at the demonstrations' end and some starts cannot be recovered.
+CHAIN = (*TORSO_JOINTS, *DEFAULT_ARM_JOINTS)
+
+
+def isolated_environment(domain_id: int | None = None) -> dict:
+    """``os.environ`` with a private ROS_DOMAIN_ID and discovery limited to this machine."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100 if domain_id is None else int(domain_id))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def posture_from_bag(bag, joints: Sequence[str] = CHAIN, topic: str = "/joint_states",
+                     marker_topic: str = "/demonstration") -> np.ndarray:
+    """Joint positions (n,) of ``joints`` at the first ``stop`` marker: where the tutor ended.
+
+    Raises
+    ------
+    ValueError
+        No ``stop`` marker after a joint state in the bag.
+    """
+    from ..bags import BagReader
+
+    reader = BagReader(bag)
+    last = None
+    for name, msg, _ in reader.messages([topic, marker_topic]):
+        if name == topic:
+            last = msg
+        elif msg.data.strip().lower() == "stop" and last is not None:
+            index = {n: i for i, n in enumerate(last.name)}
+            missing = [j for j in joints if j not in index]
+            if missing:
+                raise ValueError(f"{bag}: {topic} lacks joints {missing}")
+            return np.array([last.position[index[j]] for j in joints], dtype=float)
+    raise ValueError(f"{bag}: no 'stop' marker on {marker_topic} after a message on {topic}")
+
+
+def _floats(values) -> str:
+    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+
+def _names(values) -> str:
+    return "[" + ", ".join(values) + "]"
+
+
+def lane_params(namespace: str, model_path: str | Path | None, joints: Sequence[str],
+                posture: Sequence[float], controller: dict | None = None) -> str:
+    """Parameter YAML of one lane's controller and simulated arm (topics relative to the lane)."""
+    lines = [f"{namespace}/stable_ds_controller:", "  ros__parameters:",
+             f"    model_path: '{model_path or ''}'",
+             f"    joints: {_names(joints)}",
+             f"    rest_positions: {_floats(posture)}",
+             "    joint_states_topic: joint_states",
+             "    forward_command_topic: ''"]
+    for key, value in (controller or {}).items():
+        lines.append(f"    {key}: {value!r}" if not isinstance(value, str) else
+                     f"    {key}: '{value}'")
+    lines += [f"{namespace}/stable_ds_sim_arm:", "  ros__parameters:",
+              f"    joints: {_names(joints)}",
+              f"    initial_joints: {_names(joints)}",
+              f"    initial_positions: {_floats(posture)}",
+              "    command_topic: stable_ds_controller/joint_command",
+              "    joint_states_topic: joint_states"]
+    return "\n".join(lines) + "\n"
+
+
+def stop_processes(processes: Sequence[subprocess.Popen], timeout: float = 5.0) -> None:
+    """SIGINT each process group, then SIGKILL what is still alive after ``timeout``."""
+    for proc in processes:
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGCONT)
+                os.killpg(proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + timeout
+    for proc in processes:
+        try:
+            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+
+
+@dataclass
+class Lane:
+    """One controller + simulated arm pair and what the probe knows about it."""
+
+    namespace: str
+    processes: dict = field(default_factory=dict)
+    hand: np.ndarray | None = None
+    hand_time: float = -math.inf
+    status: dict = field(default_factory=dict)
+    path: list = field(default_factory=list)
+    recording: bool = False
+
+    def topic(self, name: str) -> str:
+        return f"{self.namespace}/{name}"
+
+
+@dataclass
+class Trial:
+    """One perturbation: the hand pushed to ``requested``, then left to the DS."""
+
+    index: int
+    lane: str
+    requested: np.ndarray
+    start: np.ndarray | None = None
+    final: np.ndarray | None = None
+    converged: bool = False
+    seconds: float = math.nan
+    final_error: float = math.nan
+    start_distance: float = math.nan
+    status: str = ""
+    times: np.ndarray | None = None
+    path: np.ndarray | None = None
+
+    def to_dict(self) -> dict:
+        def vec(v):
+            return None if v is None else [float(c) for c in v]
+        return {"index": self.index, "lane": self.lane, "requested": vec(self.requested),
+                "start": vec(self.start), "final": vec(self.final), "converged": self.converged,
+                "seconds": self.seconds, "final_error": self.final_error,
+                "start_distance": self.start_distance, "status": self.status}
+
+
+class ArmSystem:
+    """Start ``n_lanes`` lanes, watch them from a probe node; ``close()`` stops everything.
+
+    Parameters
+    ----------
+    model_path : path or None
+        Model every controller loads at start (None: no model, NO_MODEL until one is set).
+    posture : array_like, shape (n,)
+        Start posture of the simulated arms and the controllers' null-space rest.
+    workdir : path
+        Parameter files and process logs go here.
+    env : dict
+        Environment of the processes (and of this process's rclpy context): see
+        :func:`isolated_environment`.
+    joints : sequence of str
+        The controlled chain (default torso + right arm).
+    controller : dict, optional
+        Extra controller parameters.
+    """
+
+    def __init__(self, model_path, posture, workdir, env: dict, n_lanes: int = 1,
+                 joints: Sequence[str] = CHAIN, controller: dict | None = None,
+                 extra_processes: dict | None = None):
+        import rclpy
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        if n_lanes < 1:
+            raise ValueError(f"n_lanes must be >= 1, got {n_lanes}")
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.kinematics = ArmKinematics(joints=list(joints))
+        self.env = env
+        self.lanes = [Lane(f"/lane{i}") for i in range(n_lanes)]
+        self._logs = []
+        self._all: list[subprocess.Popen] = []
+        self.context = None
+        try:
+            for lane in self.lanes:
+                params = self.workdir / f"{lane.namespace[1:]}_params.yaml"
+                params.write_text(lane_params(lane.namespace, model_path, joints, posture,
+                                              controller))
+                for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"),
+                                     ("controller", "stable_ds_ros.nodes.controller")):
+                    lane.processes[name] = self.spawn(
+                        f"{lane.namespace[1:]}_{name}",
+                        [sys.executable, "-m", module, "--ros-args", "-r",
+                         f"__ns:={lane.namespace}", "--params-file", str(params)])
+            # rcl reads the domain when its context is initialised: match the processes.
+            saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+            os.environ.update({k: env[k] for k in saved if k in env})
+            self.context = rclpy.Context()
+            rclpy.init(context=self.context)
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+            self.node = rclpy.create_node("stable_ds_demo_probe", context=self.context)
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor.add_node(self.node)
+            self._push_pubs = {}
+            for lane in self.lanes:
+                self.node.create_subscription(JointState, lane.topic("joint_states"),
+                                              lambda m, ln=lane: self._on_state(ln, m), 20)
+                self.node.create_subscription(String, lane.topic("stable_ds_controller/status"),
+                                              lambda m, ln=lane: self._on_status(ln, m), 20)
+                self._push_pubs[lane.namespace] = self.node.create_publisher(
+                    Vector3Stamped, lane.topic("stable_ds_sim_arm/push"), 10)
+            self._vector_type = Vector3Stamped
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ processes
+    def spawn(self, name: str, argv: Sequence[str]) -> subprocess.Popen:
+        """Start ``argv`` in its own process group, output to ``workdir/name.log``."""
+        log = open(self.workdir / f"{name}.log", "w")  # noqa: SIM115 -- closed in close()
+        self._logs.append(log)
+        proc = subprocess.Popen(list(argv), env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        self._all.append(proc)
+        return proc
+
+    def log_tail(self, name: str, chars: int = 2000) -> str:
+        path = self.workdir / f"{name}.log"
+        return path.read_text()[-chars:] if path.exists() else ""
+
+    def close(self) -> None:
+        stop_processes(self._all)
+        for log in self._logs:
+            log.close()
+        if self.context is not None:
+            import rclpy
+            self.executor.shutdown()
+            self.node.destroy_node()
+            rclpy.shutdown(context=self.context)
+            self.context = None
+
+    def __enter__(self) -> "ArmSystem":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ probe
+    def _on_state(self, lane: Lane, msg) -> None:
+        try:
+            q = self.kinematics.select(msg.name, msg.position)
+        except ValueError:
+            return
+        if not np.isfinite(q).all():
+            return
+        lane.hand = self.kinematics.forward(q)
+        lane.hand_time = time.monotonic()
+        if lane.recording:
+            lane.path.append((lane.hand_time, lane.hand))
+
+    def _on_status(self, lane: Lane, msg) -> None:
+        try:
+            lane.status = json.loads(msg.data)
+        except ValueError:
+            pass
+
+    def check_processes(self) -> None:
+        for proc in self._all:
+            if proc.poll() is not None:
+                name = next((f"{ln.namespace[1:]}_{k}" for ln in self.lanes
+                             for k, p in ln.processes.items() if p is proc), str(proc.args))
+                raise RuntimeError(f"{name} exited with {proc.returncode}: "
+                                   f"{self.log_tail(name)}")
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        """Spin the probe until ``condition()`` holds or ``timeout`` [s] passes."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+            self.check_processes()
+        return bool(condition())
+
+    def push(self, lane: Lane, displacement) -> None:
+        msg = self._vector_type()
+        msg.header.frame_id = "root_link"
+        msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in displacement)
+        self._push_pubs[lane.namespace].publish(msg)
+
+    def wait_ready(self, target, tolerance: float, timeout: float = 60.0) -> None:
+        """Every lane's controller runs a model and its hand is within ``tolerance`` of target."""
+        target = np.asarray(target, dtype=float)
+
+        def ready():
+            return all(ln.hand is not None and ln.status.get("state") not in (None, "NO_MODEL")
+                       and np.linalg.norm(ln.hand - target) < tolerance for ln in self.lanes)
+        if not self.spin_until(ready, timeout):
+            raise RuntimeError("lanes not ready: " + "; ".join(
+                f"{ln.namespace}: hand {ln.hand}, status {ln.status.get('state')}"
+                for ln in self.lanes))
+
+    # ------------------------------------------------------------------ trials
+    def run_trials(self, starts: np.ndarray, target, tolerance: float = 0.005,
+                   timeout: float = 20.0, push_timeout: float = 1.0, settle: float = 1.0,
+                   settle_speed: float = 0.002, on_trial=None) -> list:
+        """Push each lane's hand to the next start and let the DS bring it back.
+
+        A trial converges when the hand comes within ``tolerance`` [m] of ``target`` before
+        ``timeout`` [s] after the push; its final error is the distance once the hand moves
+        slower than ``settle_speed`` [m/s] (at most ``settle`` s later). Lanes take the starts
+        in order, side by side.
+
+        Returns
+        -------
+        list of Trial
+            In the order of ``starts``.
+        """
+        target = np.asarray(target, dtype=float)
+        starts = np.asarray(starts, dtype=float)
+        trials: list[Trial | None] = [None] * len(starts)
+        queue = list(range(len(starts)))
+        active: dict[str, dict] = {}
+        for lane in self.lanes:
+            lane.recording = False
+        while queue or active:
+            now = time.monotonic()
+            for lane in self.lanes:
+                job = active.get(lane.namespace)
+                if job is None:
+                    if not queue or lane.hand is None:
+                        continue
+                    k = queue.pop(0)
+                    trial = Trial(k, lane.namespace, starts[k])
+                    before = lane.hand.copy()
+                    lane.path = []
+                    lane.recording = True
+                    self.push(lane, starts[k] - before)
+                    active[lane.namespace] = {"trial": trial, "phase": "push", "t0": now,
+                                              "before": before}
+                    continue
+                trial = job["trial"]
+                if job["phase"] == "push":
+                    moved = np.linalg.norm(lane.hand - job["before"])
+                    wanted = np.linalg.norm(trial.requested - job["before"])
+                    if moved >= 0.5 * wanted or np.linalg.norm(lane.hand - trial.requested) < 0.005 \
+                            or now - job["t0"] > push_timeout:
+                        trial.start = lane.hand.copy()
+                        trial.start_distance = float(np.linalg.norm(trial.start - target))
+                        job.update(phase="run", t1=now)
+                    continue
+                distance = float(np.linalg.norm(lane.hand - target))
+                if job["phase"] == "run":
+                    if distance < tolerance:
+                        trial.converged = True
+                        trial.seconds = now - job["t1"]
+                        job.update(phase="settle", t2=now)
+                    elif now - job["t1"] > timeout:
+                        trial.seconds = now - job["t1"]
+                        job.update(phase="settle", t2=now - settle)
+                    continue
+                # Settle: the final error is taken once the hand has (nearly) stopped.
+                recent = [x for t, x in lane.path if t >= now - 0.1]
+                speed = (np.linalg.norm(recent[-1] - recent[0]) / 0.1 if len(recent) > 1
+                         else math.inf)
+                if speed < settle_speed or now - job["t2"] >= settle:
+                    lane.recording = False
+                    trial.final = lane.hand.copy()
+                    trial.final_error = distance
+                    trial.status = str(lane.status.get("state", ""))
+                    if lane.path:
+                        times, points = zip(*lane.path)
+                        times = np.asarray(times) - job["t1"]
+                        keep = times >= 0.0  # from the first sample after the push
+                        trial.times = times[keep]
+                        trial.path = np.asarray(points)[keep]
+                    trials[trial.index] = trial
+                    del active[lane.namespace]
+                    if on_trial is not None:
+                        on_trial(trial)
+            self.executor.spin_once(timeout_sec=0.005)
+            self.check_processes()
+        return trials
+
+
+__all__ = ["ArmSystem", "CHAIN", "Lane", "Trial", "isolated_environment", "lane_params",
+           "posture_from_bag", "stop_processes"]
