@@ -37,6 +37,10 @@ def fermi_derivatives(a: np.ndarray, order: int) -> list[np.ndarray]:
     return out[:order + 1]
 
 
+_CRITICAL_VALUES = {k: tuple(float(fermi_derivatives(np.array(c), k)[k]) for c in CRITICAL[k])
+                    for k in CRITICAL}
+
+
 def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """Exact enclosures ``(mid, rad)`` of ``f^(k)`` on ``[lo, hi]`` for k = 0..order.
 
@@ -48,16 +52,22 @@ def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int) -> list[tuple[np
     out = []
     for k in range(order + 1):
         low = np.minimum(at_lo[k], at_hi[k])
-        high = np.maximum(at_lo[k], at_hi[k])
-        for c in CRITICAL[k]:
-            value = fermi_derivatives(np.array(c), k)[k]
+        high = np.maximum(at_lo[k], at_hi[k], out=at_hi[k])
+        for c, value in zip(CRITICAL[k], _CRITICAL_VALUES[k]):
             inside = (lo <= c) & (c <= hi)
-            low = np.where(inside, np.minimum(low, value), low)
-            high = np.where(inside, np.maximum(high, value), high)
+            np.minimum(low, value, out=low, where=inside)
+            np.maximum(high, value, out=high, where=inside)
         mid = 0.5 * (low + high)
-        rad = 0.5 * (high - low) + INFLATE * np.abs(mid) + 1e-300
-        out.append((mid, rad))
+        high -= low
+        high *= 0.5
+        high += INFLATE * np.abs(mid) + 1e-300
+        out.append((mid, high))
     return out
+
+
+def fermi_points(a: np.ndarray, order: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Enclosures of ``f^(k)(a)`` at points (zero width but for the rounding inflation)."""
+    return [(v, INFLATE * np.abs(v) + 1e-300) for v in fermi_derivatives(a, order)]
 
 
 def icontract(spec: str, a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
@@ -105,12 +115,16 @@ class _Layer:
         a_mid = centre @ self.W.T + self.b
         a_rad = radius @ np.abs(self.W).T + INFLATE * (np.abs(centre) @ np.abs(self.W).T
                                                        + np.abs(self.b))
-        F = fermi_intervals(a_mid - a_rad, a_mid + a_rad, order)
+        if np.any(radius):
+            F = fermi_intervals(a_mid - a_rad, a_mid + a_rad, order)
+        else:
+            F = fermi_points(a_mid, order)
         out = []
         for k in range(order + 1):
             fm, fr = F[k]
             mid = fm @ self.coeff[k]
-            rad = fr @ self.abs_coeff[k] + INFLATE * (np.abs(fm) @ self.abs_coeff[k])
+            fr += INFLATE * np.abs(fm)
+            rad = fr @ self.abs_coeff[k]
             out.append((mid.reshape((n,) + self.shapes[k]), rad.reshape((n,) + self.shapes[k])))
         return out
 

@@ -37,7 +37,7 @@ from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure, taylo
 from .region import check_region
 
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
-CHUNK = 8192
+CHUNK = 4096
 
 
 @dataclass
@@ -191,7 +191,7 @@ def _initial_grid(region: np.ndarray, per_dim: int) -> tuple[np.ndarray, np.ndar
 
 
 def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes,
-                      max_points, refute_half=2.0 ** -9, tiny_half=1e-8) -> _Search:
+                      max_points, refute_half=2.0 ** -6, tiny_half=1e-8) -> _Search:
     """Prove ``F < 0`` on ``region`` minus the ball of ``radius`` (unit box) around ``target``.
 
     ``bound(centre, half) -> (centre_value_mid, upper)`` encloses F; ``direct(X)`` evaluates F
