@@ -1,0 +1,128 @@
+"""One-shot learner (``stable-ds-learn --bag ...``): model, figures, atomic write, one-line errors."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from stable_ds_ros.learn_job import LearnError, LearnOptions, load_demonstrations
+from stable_ds_ros.learning import StableDS
+from stable_ds_ros.learning.metrics import rollout
+from stable_ds_ros.nodes.learner import main, parameter_defaults, read_params_file
+
+pytestmark = pytest.mark.timeout(120)
+
+ROOT = Path(__file__).resolve().parents[1]
+BAG = ROOT / "bags" / "icub_kinesthetic"
+FAST = ["--candidate", "quadratic", "--n-hidden", "40", "--n-candidates", "5000", "--seed", "3"]
+
+
+def run_main(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    out, err = capsys.readouterr()
+    return exit_info.value.code, out, err
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory):
+    """The console script on the bundled bag, as a user runs it."""
+    out = tmp_path_factory.mktemp("oneshot") / "model.npz"
+    exe = Path(sys.executable).with_name("stable-ds-learn")
+    proc = subprocess.run([str(exe), "--bag", str(BAG), *FAST, "--out", str(out)],
+                          capture_output=True, text=True, timeout=100,
+                          env=dict(os.environ, MPLBACKEND="Agg"))
+    return proc, out
+
+
+def test_one_shot_writes_a_model_that_reaches_the_target(learned):
+    proc, out = learned
+    assert proc.returncode == 0, proc.stderr
+    model = StableDS.load(out)
+    demos, _ = load_demonstrations(BAG, LearnOptions())
+    np.testing.assert_allclose(model.target, np.mean([d.positions[-1] for d in demos], axis=0),
+                               atol=1e-9)
+    # L-dot < 0 on fresh points of Omega away from x*.
+    rng = np.random.default_rng(11)
+    lo, hi = model.region
+    X = rng.uniform(lo, hi, size=(3000, 3))
+    far = np.linalg.norm((X - model.target) / (hi - lo), axis=1) > 0.05
+    ldot = np.einsum("ni,ni->n", model.lyapunov_gradient(X[far]), model.velocity(X[far]))
+    assert np.all(ldot < 0)
+    starts = np.array([d.positions[0] for d in demos])
+    final = rollout(model.velocity, starts, 0.02, 2000)[-1]
+    assert np.all(np.linalg.norm(final - model.target, axis=1) < 0.01)
+
+
+def test_one_shot_prints_progress_and_figures(learned):
+    proc, out = learned
+    text = proc.stdout
+    assert "3 demonstrations of [586, 630, 554] samples" in text
+    progress = [line for line in text.splitlines() if "[DS] iteration" in line]
+    assert progress and all("constraint samples" in p and "satisfaction" in p for p in progress)
+    for figure in ("M ", "E_velo", "E_traj", "iterations", "times: extract", f"written to {out}"):
+        assert figure in text
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--bag", "/nonexistent/bag"], "no such bag"),
+    (["--bag", str(BAG), "--topic", "/pose"], "no topic /pose"),
+    (["--bag", str(BAG), "--topic", "/demonstration"], "std_msgs/msg/String"),
+    (["--bag", str(BAG), "--min-samples", "5000"], "no demonstration of at least 5000 samples"),
+    (["--bag", str(BAG), "--max-end-spread", "0.001"], "end 0.006844 apart"),
+    (["--bag", str(BAG), "--min-demonstrations", "4"], "need at least 4 demonstrations"),
+    (["--bag", str(BAG), "--out", "model.txt"], "must end with .npz"),
+    (["--bag", str(BAG), "--satisfaction", "1.5"], "satisfaction"),
+])
+def test_bad_input_gives_one_line_and_exit_1(extra, message, capsys, tmp_path):
+    argv = [*extra] if "--out" in extra else [*extra, "--out", str(tmp_path / "m.npz")]
+    code, _, err = run_main(argv + ["--quiet"], capsys)
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("stable-ds-learn: error:"), err
+    assert message in lines[0]
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_failed_learning_leaves_the_old_model_untouched(capsys, tmp_path):
+    out = tmp_path / "model.npz"
+    out.write_bytes(b"previous model")
+    code, _, err = run_main(["--bag", str(BAG), *FAST, "--max-iterations", "1", "--quiet",
+                             "--out", str(out)], capsys)
+    assert code == 1 and "learning quadratic failed" in err
+    assert out.read_bytes() == b"previous model"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.npz"]
+
+
+def test_config_yaml_holds_the_defaults():
+    values = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
+    params = values["stable_ds_learner"]["ros__parameters"]
+    defaults = parameter_defaults()
+    assert set(params) == set(defaults)
+    for name, value in defaults.items():
+        if name != "certify":  # the YAML asks for it; the code falls back if issue 7 is absent
+            assert params[name] == value, name
+    assert params["ridge"] == params["lyapunov_ridge"] == 1e-5  # eps_RR of the iCub experiment
+
+
+def test_params_file_sets_options_and_refuses_unknown_names(tmp_path, capsys):
+    good = tmp_path / "good.yaml"
+    good.write_text("stable_ds_learner:\n  ros__parameters:\n    min_samples: 5000\n")
+    assert read_params_file(good) == {"min_samples": 5000}
+    code, _, err = run_main(["--bag", str(BAG), "--params-file", str(good), "--quiet",
+                             "--out", str(tmp_path / "m.npz")], capsys)
+    assert code == 1 and "at least 5000 samples" in err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("stable_ds_learner:\n  ros__parameters:\n    n_hiden: 10\n")
+    with pytest.raises(LearnError, match=r"unknown parameters \['n_hiden'\]"):
+        read_params_file(bad)
+
+
+def test_node_options_without_bag_are_refused(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--candidate", "elm"])
+    assert exit_info.value.code == 2
+    assert "only apply with --bag" in capsys.readouterr().err
