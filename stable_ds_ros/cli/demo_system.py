@@ -191,6 +191,7 @@ class ArmSystem:
         self.lanes = [Lane(f"/lane{i}") for i in range(n_lanes)]
         self._logs = []
         self._all: list[subprocess.Popen] = []
+        self._watched: dict[str, subprocess.Popen] = {}
         self.context = None
         try:
             for lane in self.lanes:
@@ -202,7 +203,7 @@ class ArmSystem:
                     lane.processes[name] = self.spawn(
                         f"{lane.namespace[1:]}_{name}",
                         [sys.executable, "-m", module, "--ros-args", "-r",
-                         f"__ns:={lane.namespace}", "--params-file", str(params)])
+                         f"__ns:={lane.namespace}", "--params-file", str(params)], watch=True)
             # rcl reads the domain when its context is initialised: match the processes.
             saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
             os.environ.update({k: env[k] for k in saved if k in env})
@@ -230,13 +231,19 @@ class ArmSystem:
             raise
 
     # ------------------------------------------------------------------ processes
-    def spawn(self, name: str, argv: Sequence[str]) -> subprocess.Popen:
-        """Start ``argv`` in its own process group, output to ``workdir/name.log``."""
+    def spawn(self, name: str, argv: Sequence[str], watch: bool = False) -> subprocess.Popen:
+        """Start ``argv`` in its own process group, output to ``workdir/name.log``.
+
+        ``watch``: :meth:`check_processes` raises if it exits. Every spawned process is
+        stopped by :meth:`close`.
+        """
         log = open(self.workdir / f"{name}.log", "w")  # noqa: SIM115 -- closed in close()
         self._logs.append(log)
         proc = subprocess.Popen(list(argv), env=self.env, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
         self._all.append(proc)
+        if watch:
+            self._watched[name] = proc
         return proc
 
     def log_tail(self, name: str, chars: int = 2000) -> str:
@@ -280,10 +287,9 @@ class ArmSystem:
             pass
 
     def check_processes(self) -> None:
-        for proc in self._all:
+        """Raise naming the first watched process (a lane's node) that has exited."""
+        for name, proc in self._watched.items():
             if proc.poll() is not None:
-                name = next((f"{ln.namespace[1:]}_{k}" for ln in self.lanes
-                             for k, p in ln.processes.items() if p is proc), str(proc.args))
                 raise RuntimeError(f"{name} exited with {proc.returncode}: "
                                    f"{self.log_tail(name)}")
 
