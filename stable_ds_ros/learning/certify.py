@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure, taylor_upper
+from .bounds import (SigmoidField, SigmoidScalar, affine_lyapunov_lower,
+                     lie_derivative_enclosure, taylor_lie_upper)
 from .region import check_region
 
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
@@ -259,27 +260,17 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
 
 
 def _decrease_bound(vf: SigmoidField, lyap: SigmoidScalar):
+    """``bound(centre, half) -> (phi(centre), upper bound of phi on the box)``."""
     def bound(centre, half):
-        point = lie_derivative_enclosure(vf, lyap, centre, np.zeros_like(half), order=1)
-        box = lie_derivative_enclosure(vf, lyap, centre, half, order=2)
-        upper = np.minimum(box[0][0] + box[0][1],
-                           taylor_upper(point[0], point[1], box[1], box[2], half))
-        return point[0][0], upper
+        return taylor_lie_upper(vf, lyap, centre, half)
     return bound
-
-
-def _negated(enclosure):
-    return [(-m, r) for m, r in enclosure]
 
 
 def _positive_bound(lyap: SigmoidScalar):
     """Bounds of ``-L`` (so that ``-L < 0`` means ``L > 0``)."""
     def bound(centre, half):
-        point = _negated(lyap.enclose(centre, np.zeros_like(half), 1))
-        box = _negated(lyap.enclose(centre, half, 2))
-        upper = np.minimum(box[0][0] + box[0][1],
-                           taylor_upper(point[0], point[1], box[1], box[2], half))
-        return point[0][0], upper
+        value, lower = affine_lyapunov_lower(lyap, centre, half)
+        return -value, -lower
     return bound
 
 
