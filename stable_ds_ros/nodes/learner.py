@@ -11,7 +11,8 @@ Two modes, one set of options (node parameters; defaults in ``config/learner.yam
   transient-local ``~/model`` topic and sets ``model_path`` on ``controller_node`` so a running
   controller hot-reloads it. ``~/status`` carries a JSON status.
 
-The learning itself is :mod:`stable_ds_ros.learn_job` (no ROS).
+The learning itself is :mod:`stable_ds_ros.learn_job` (no ROS); the node only records,
+schedules the job on a worker thread and publishes.
 """
 from __future__ import annotations
 
@@ -26,9 +27,22 @@ from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 
+import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
+from rcl_interfaces.srv import SetParameters
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ..bags import BagWriter
 from ..learn_job import (CANDIDATES, ICUB_CONFIG, LearnError, LearnOptions, certify_available,
                          format_figures, learn_model, load_demonstrations, save_model)
 from ..learning import LearnerConfig
+from ._params import declare_all, describe
 
 NODE_NAME = "stable_ds_learner"
 SOURCES = ("joint_states", "pose", "point")
@@ -225,334 +239,322 @@ def run_one_shot(ns: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------- node
-def _make_node_class():
-    """The Node subclass (built on demand so one-shot runs never need rclpy)."""
-    import rclpy
-    from rcl_interfaces.msg import Parameter as ParameterMsg
-    from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-    from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import String
-    from std_srvs.srv import Trigger
+def _parameter_spec() -> dict:
+    out = {}
+    for name, default in parameter_defaults().items():
+        out[name] = (default, describe(
+            _DESCRIPTIONS[name], read_only=name in _READ_ONLY,
+            float_range=_FLOAT_RANGES.get(name), int_range=_INT_RANGES.get(name)))
+    return out
 
-    from ..bags import BagWriter
-    from ._params import declare_all, describe
 
-    def spec() -> dict:
-        out = {}
-        for name, default in parameter_defaults().items():
-            out[name] = (default, describe(
-                _DESCRIPTIONS[name], read_only=name in _READ_ONLY,
-                float_range=_FLOAT_RANGES.get(name), int_range=_INT_RANGES.get(name)))
-        return out
+class LearnerNode(Node):
+    """Records demonstrations, learns on request, announces the model."""
 
-    class LearnerNode(Node):
-        """Records demonstrations, learns on request, announces the model."""
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self._values = declare_all(self, _parameter_spec())
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        v = self._values
+        if v["source"] not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {v['source']!r}")
+        self._lock = threading.Lock()
+        self._windows: list[dict] = []      # finished demonstrations
+        self._current: dict | None = None   # the one being recorded
+        self._worker: threading.Thread | None = None
+        self._finished: tuple | None = None
+        self.state = "IDLE"
+        self.message = "waiting for demonstrations"
+        self.model_path = ""
+        self.figures: dict = {}
+        self.learn_count = 0
+        self._published_message = ""
+        self._record_root = Path(v["record_dir"]).expanduser() if v["record_dir"] else \
+            Path(tempfile.mkdtemp(prefix="stable_ds_learner_"))
 
-        def __init__(self, **kwargs) -> None:
-            super().__init__(NODE_NAME, **kwargs)
-            self._values = declare_all(self, spec())
-            self.add_on_set_parameters_callback(self._validate_parameters)
-            self.add_post_set_parameters_callback(self._apply_parameters)
-            v = self._values
-            if v["source"] not in SOURCES:
-                raise ValueError(f"source must be one of {SOURCES}, got {v['source']!r}")
-            self._lock = threading.Lock()
-            self._windows: list[dict] = []      # finished demonstrations
-            self._current: dict | None = None   # the one being recorded
-            self._worker: threading.Thread | None = None
-            self._finished: tuple | None = None
-            self.state = "IDLE"
-            self.message = "waiting for demonstrations"
-            self.model_path = ""
-            self.figures: dict = {}
-            self.learn_count = 0
-            self._published_message = ""
-            self._record_root = Path(v["record_dir"]).expanduser() if v["record_dir"] else \
-                Path(tempfile.mkdtemp(prefix="stable_ds_learner_"))
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_model = self.create_publisher(String, v["model_topic"], latched)
+        self.pub_status = self.create_publisher(String, v["status_topic"], latched)
+        msg_type = self._message_type(v["source"])
+        self._msg_type_name = {"joint_states": "sensor_msgs/msg/JointState",
+                               "pose": "geometry_msgs/msg/PoseStamped",
+                               "point": "geometry_msgs/msg/PointStamped"}[v["source"]]
+        self.create_subscription(msg_type, v["topic"], self._on_sample, 100)
+        self.create_subscription(String, v["marker_topic"], self._on_marker, 10)
+        self.create_service(Trigger, "~/start_recording", self._srv_start)
+        self.create_service(Trigger, "~/stop_recording", self._srv_stop)
+        self.create_service(Trigger, "~/learn", self._srv_learn)
+        self.create_service(Trigger, "~/clear", self._srv_clear)
+        self._client_group = MutuallyExclusiveCallbackGroup()
+        self._param_client = None
+        self.create_timer(0.1, self._on_timer)
+        self._publish_status()
+        bags = [b for b in v["bags"] if b]
+        if bags:
+            self._start_learning(lambda: bags, f"learning from {bags}", recorded=False)
+        self.get_logger().info(
+            f"recording {v['topic']} ({v['source']}) between markers on {v['marker_topic']}; "
+            f"models to {v['out']}, announced on {self.pub_model.topic_name}")
 
-            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            self.pub_model = self.create_publisher(String, v["model_topic"], latched)
-            self.pub_status = self.create_publisher(String, v["status_topic"], latched)
-            msg_type = self._message_type(v["source"])
-            self._msg_type_name = {"joint_states": "sensor_msgs/msg/JointState",
-                                   "pose": "geometry_msgs/msg/PoseStamped",
-                                   "point": "geometry_msgs/msg/PointStamped"}[v["source"]]
-            self.create_subscription(msg_type, v["topic"], self._on_sample, 100)
-            self.create_subscription(String, v["marker_topic"], self._on_marker, 10)
-            self.create_service(Trigger, "~/start_recording", self._srv_start)
-            self.create_service(Trigger, "~/stop_recording", self._srv_stop)
-            self.create_service(Trigger, "~/learn", self._srv_learn)
-            self.create_service(Trigger, "~/clear", self._srv_clear)
-            self._client_group = MutuallyExclusiveCallbackGroup()
-            self._param_client = None
-            self.create_timer(0.1, self._on_timer)
-            self._publish_status()
-            bags = [b for b in v["bags"] if b]
-            if bags:
-                self._start_learning(lambda: bags, f"learning from {bags}", recorded=False)
-            self.get_logger().info(
-                f"recording {v['topic']} ({v['source']}) between markers on {v['marker_topic']}; "
-                f"models to {v['out']}, announced on {self.pub_model.topic_name}")
+    @staticmethod
+    def _message_type(source: str):
+        if source == "joint_states":
+            from sensor_msgs.msg import JointState
+            return JointState
+        if source == "pose":
+            from geometry_msgs.msg import PoseStamped
+            return PoseStamped
+        from geometry_msgs.msg import PointStamped
+        return PointStamped
 
-        @staticmethod
-        def _message_type(source: str):
-            if source == "joint_states":
-                from sensor_msgs.msg import JointState
-                return JointState
-            if source == "pose":
-                from geometry_msgs.msg import PoseStamped
-                return PoseStamped
-            from geometry_msgs.msg import PointStamped
-            return PointStamped
+    # -------------------------------------------------------------- parameters
+    def _validate_parameters(self, params) -> SetParametersResult:
+        merged = dict(self._values)
+        merged.update({p.name: p.value for p in params})
+        try:
+            options_from(merged)
+            out = Path(str(merged["out"]))
+            if out.suffix != ".npz":
+                raise ValueError(f"out must end with .npz, got {str(out)!r}")
+            if merged["certify"] and not certify_available():
+                raise ValueError("certify: stable_ds_ros.learning.certify is not available")
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
 
-        # -------------------------------------------------------------- parameters
-        def _validate_parameters(self, params) -> SetParametersResult:
-            merged = dict(self._values)
-            merged.update({p.name: p.value for p in params})
+    def _apply_parameters(self, params) -> None:
+        for p in params:
+            self._values[p.name] = p.value
+
+    # -------------------------------------------------------------- recording
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _begin(self, why: str) -> tuple[bool, str]:
+        with self._lock:
+            if self._current is not None:
+                return False, "already recording"
+            if self.state == "LEARNING":
+                return False, "learning; record after it finishes"
+            self._current = {"start": self._now_ns(), "stop": None, "samples": []}
+            self.state = "RECORDING"
+            self.message = f"recording demonstration {len(self._windows) + 1} ({why})"
+        self._publish_status()
+        return True, self.message
+
+    def _end(self, why: str) -> tuple[bool, str]:
+        with self._lock:
+            if self._current is None:
+                return False, "not recording"
+            window, self._current = self._current, None
+            window["stop"] = self._now_ns()
+            n = len(window["samples"])
+            if n < 2:
+                self.state = "IDLE"
+                self.message = (f"demonstration dropped: {n} samples on "
+                                f"{self._values['topic']} while recording ({why})")
+                ok = False
+            else:
+                self._windows.append(window)
+                self.state = "IDLE"
+                self.message = (f"recorded demonstration {len(self._windows)} "
+                                f"({n} samples, {why})")
+                ok = True
+        if ok:  # one call site per severity: rclpy refuses to mix them
+            self.get_logger().info(self.message)
+        else:
+            self.get_logger().warning(self.message)
+        self._publish_status()
+        return ok, self.message
+
+    def _on_sample(self, msg) -> None:
+        with self._lock:
+            window = self._current
+            if window is None:
+                return
+            now = self._now_ns()
+            if (now - window["start"]) * 1e-9 > self._values["max_record_seconds"]:
+                cut = True
+            else:
+                window["samples"].append((now, msg))
+                cut = False
+        if cut:
+            self._end("max_record_seconds reached")
+
+    def _on_marker(self, msg) -> None:
+        word = msg.data.strip().lower()
+        if word == "start":
+            ok, text = self._begin("start marker")
+        elif word == "stop":
+            ok, text = self._end("stop marker")
+        else:
+            ok, text = False, f"unknown marker {msg.data!r} (expected 'start' or 'stop')"
+        if not ok:
+            self.get_logger().warning(f"marker on {self._values['marker_topic']}: {text}")
+
+    def _write_bag(self, windows: list[dict]) -> Path:
+        """The recorded demonstrations as a bag with start/stop markers (what is learned)."""
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%d_%H%M%S_%f")
+        path = self._record_root / f"recording_{stamp}"
+        topic = _absolute(self._values["topic"])
+        marker_topic = "/demonstration"
+        with BagWriter(path) as bag:
+            bag.add_topic(topic, self._msg_type_name)
+            bag.add_topic(marker_topic, "std_msgs/msg/String")
+            for window in windows:
+                bag.write(marker_topic, String(data="start"), window["start"])
+                for t_ns, msg in window["samples"]:
+                    bag.write(topic, msg, t_ns)
+                bag.write(marker_topic, String(data="stop"), window["stop"])
+        return path
+
+    # -------------------------------------------------------------- learning
+    def _start_learning(self, bags_fn, why: str, recorded: bool) -> tuple[bool, str]:
+        with self._lock:
+            if self._worker is not None and self._worker.is_alive():
+                return False, "already learning"
+            if self._current is not None:
+                return False, "still recording; stop the demonstration first"
             try:
-                options_from(merged)
-                out = Path(str(merged["out"]))
-                if out.suffix != ".npz":
-                    raise ValueError(f"out must end with .npz, got {str(out)!r}")
-                if merged["certify"] and not certify_available():
-                    raise ValueError("certify: stable_ds_ros.learning.certify is not available")
+                options = options_from(self._values)
             except (ValueError, TypeError) as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-            return SetParametersResult(successful=True)
+                return False, str(exc)
+            out = Path(str(self._values["out"])).expanduser()
+            self.state = "LEARNING"
+            self.message = why
+            self.learn_count += 1
+            self._worker = threading.Thread(target=self._learn, daemon=True,
+                                            args=(bags_fn, options, out, recorded))
+            self._worker.start()
+        self.get_logger().info(why)
+        self._publish_status()
+        return True, why
 
-        def _apply_parameters(self, params) -> None:
-            for p in params:
-                self._values[p.name] = p.value
+    def _on_progress(self, stage: str, iteration: int, n_constraints: int,
+                     satisfaction: float) -> None:
+        name = {"lyapunov": "L", "ds": "DS"}.get(stage, stage)
+        self.message = (f"learning [{name}] iteration {iteration}: {n_constraints} "
+                        f"constraint samples, satisfaction {satisfaction:.5f}")
 
-        # -------------------------------------------------------------- recording
-        def _now_ns(self) -> int:
-            return self.get_clock().now().nanoseconds
+    def _learn(self, bags_fn, options: LearnOptions, out: Path, recorded: bool) -> None:
+        """Worker thread: never touches ROS entities; hands the outcome to the timer."""
+        try:
+            bags = bags_fn()
+            if recorded:  # our own bag: markers on /demonstration around every window
+                options = replace(options, split="markers", marker_topic="/demonstration",
+                                  topic=_absolute(options.topic))
+            demos, figures = load_demonstrations(bags, options)
+            result = learn_model(demos, options, figures=figures,
+                                 progress=self._on_progress)
+            save_model(result, out)
+            self._finished = ("ok", result)
+        except LearnError as exc:
+            self._finished = ("error", str(exc))
+        except Exception as exc:  # noqa: BLE001 -- the node must survive any failure
+            self._finished = ("error", f"{type(exc).__name__}: {exc}")
 
-        def _begin(self, why: str) -> tuple[bool, str]:
-            with self._lock:
-                if self._current is not None:
-                    return False, "already recording"
-                if self.state == "LEARNING":
-                    return False, "learning; record after it finishes"
-                self._current = {"start": self._now_ns(), "stop": None, "samples": []}
-                self.state = "RECORDING"
-                self.message = f"recording demonstration {len(self._windows) + 1} ({why})"
+    def _on_timer(self) -> None:
+        finished, self._finished = self._finished, None
+        if finished is None:
+            if self.state == "LEARNING" and self.message != self._published_message:
+                self._publish_status()  # progress of the worker
+            return
+        kind, payload = finished
+        if kind == "error":
+            self.state = "ERROR"
+            self.message = payload
+            self.get_logger().error(f"learning failed: {payload}")
             self._publish_status()
-            return True, self.message
+            return
+        result = payload
+        self.figures = result.figures
+        self.model_path = str(result.path.resolve())
+        self.state = "DONE"
+        self.message = f"model written to {self.model_path}"
+        for line in format_figures(result.figures).splitlines():
+            self.get_logger().info(line)
+        self.pub_model.publish(String(data=self.model_path))
+        self._publish_status()
+        self._tell_controller(self.model_path)
 
-        def _end(self, why: str) -> tuple[bool, str]:
-            with self._lock:
-                if self._current is None:
-                    return False, "not recording"
-                window, self._current = self._current, None
-                window["stop"] = self._now_ns()
-                n = len(window["samples"])
-                if n < 2:
-                    self.state = "IDLE"
-                    self.message = (f"demonstration dropped: {n} samples on "
-                                    f"{self._values['topic']} while recording ({why})")
-                    ok = False
-                else:
-                    self._windows.append(window)
-                    self.state = "IDLE"
-                    self.message = (f"recorded demonstration {len(self._windows)} "
-                                    f"({n} samples, {why})")
-                    ok = True
-            (self.get_logger().info if ok else self.get_logger().warning)(self.message)
+    def _tell_controller(self, path: str) -> None:
+        node = str(self._values["controller_node"]).rstrip("/")
+        if not node:
+            return
+        if self._param_client is None or self._param_client.srv_name != node + "/set_parameters":
+            self._param_client = self.create_client(SetParameters, node + "/set_parameters",
+                                                    callback_group=self._client_group)
+        if not self._param_client.service_is_ready():
+            self.get_logger().warning(f"{node} not reachable; the model is only announced on "
+                                      f"{self.pub_model.topic_name}")
+            return
+        request = SetParameters.Request(parameters=[ParameterMsg(
+            name="model_path", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                    string_value=path))])
+        future = self._param_client.call_async(request)
+        future.add_done_callback(lambda f: self._controller_answered(node, f))
+
+    def _controller_answered(self, node: str, future) -> None:
+        try:
+            result = future.result().results[0]
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f"{node} set_parameters failed: {exc}")
+            return
+        if result.successful:
+            self.get_logger().info(f"{node} now runs {self.model_path}")
+        else:
+            self.state = "ERROR"
+            self.message = f"{node} refused the model: {result.reason}"
+            self.get_logger().error(self.message)
             self._publish_status()
-            return ok, self.message
 
-        def _on_sample(self, msg) -> None:
-            with self._lock:
-                window = self._current
-                if window is None:
-                    return
-                now = self._now_ns()
-                if (now - window["start"]) * 1e-9 > self._values["max_record_seconds"]:
-                    cut = True
-                else:
-                    window["samples"].append((now, msg))
-                    cut = False
-            if cut:
-                self._end("max_record_seconds reached")
+    # -------------------------------------------------------------- services
+    def _srv_start(self, _request, response):
+        response.success, response.message = self._begin("service")
+        return response
 
-        def _on_marker(self, msg) -> None:
-            word = msg.data.strip().lower()
-            if word == "start":
-                ok, text = self._begin("start marker")
-            elif word == "stop":
-                ok, text = self._end("stop marker")
-            else:
-                ok, text = False, f"unknown marker {msg.data!r} (expected 'start' or 'stop')"
-            if not ok:
-                self.get_logger().warning(f"marker on {self._values['marker_topic']}: {text}")
+    def _srv_stop(self, _request, response):
+        response.success, response.message = self._end("service")
+        return response
 
-        def _write_bag(self, windows: list[dict]) -> Path:
-            """The recorded demonstrations as a bag with start/stop markers (what is learned)."""
-            stamp = datetime.now(timezone.utc).strftime("%Y%m%d_%H%M%S_%f")
-            path = self._record_root / f"recording_{stamp}"
-            topic = _absolute(self._values["topic"])
-            marker_topic = "/demonstration"
-            with BagWriter(path) as bag:
-                bag.add_topic(topic, self._msg_type_name)
-                bag.add_topic(marker_topic, "std_msgs/msg/String")
-                for window in windows:
-                    bag.write(marker_topic, String(data="start"), window["start"])
-                    for t_ns, msg in window["samples"]:
-                        bag.write(topic, msg, t_ns)
-                    bag.write(marker_topic, String(data="stop"), window["stop"])
-            return path
-
-        # -------------------------------------------------------------- learning
-        def _start_learning(self, bags_fn, why: str, recorded: bool) -> tuple[bool, str]:
-            with self._lock:
-                if self._worker is not None and self._worker.is_alive():
-                    return False, "already learning"
-                if self._current is not None:
-                    return False, "still recording; stop the demonstration first"
-                try:
-                    options = options_from(self._values)
-                except (ValueError, TypeError) as exc:
-                    return False, str(exc)
-                out = Path(str(self._values["out"])).expanduser()
-                self.state = "LEARNING"
-                self.message = why
-                self.learn_count += 1
-                self._worker = threading.Thread(target=self._learn, daemon=True,
-                                                args=(bags_fn, options, out, recorded))
-                self._worker.start()
-            self.get_logger().info(why)
-            self._publish_status()
-            return True, why
-
-        def _on_progress(self, stage: str, iteration: int, n_constraints: int,
-                         satisfaction: float) -> None:
-            name = {"lyapunov": "L", "ds": "DS"}.get(stage, stage)
-            self.message = (f"learning [{name}] iteration {iteration}: {n_constraints} "
-                            f"constraint samples, satisfaction {satisfaction:.5f}")
-
-        def _learn(self, bags_fn, options: LearnOptions, out: Path, recorded: bool) -> None:
-            """Worker thread: never touches ROS entities; hands the outcome to the timer."""
-            try:
-                bags = bags_fn()
-                if recorded:  # our own bag: markers on /demonstration around every window
-                    options = replace(options, split="markers", marker_topic="/demonstration",
-                                      topic=_absolute(options.topic))
-                demos, figures = load_demonstrations(bags, options)
-                result = learn_model(demos, options, figures=figures,
-                                     progress=self._on_progress)
-                save_model(result, out)
-                self._finished = ("ok", result)
-            except LearnError as exc:
-                self._finished = ("error", str(exc))
-            except Exception as exc:  # noqa: BLE001 -- the node must survive any failure
-                self._finished = ("error", f"{type(exc).__name__}: {exc}")
-
-        def _on_timer(self) -> None:
-            finished, self._finished = self._finished, None
-            if finished is None:
-                if self.state == "LEARNING" and self.message != self._published_message:
-                    self._publish_status()  # progress of the worker
-                return
-            kind, payload = finished
-            if kind == "error":
-                self.state = "ERROR"
-                self.message = payload
-                self.get_logger().error(f"learning failed: {payload}")
-                self._publish_status()
-                return
-            result = payload
-            self.figures = result.figures
-            self.model_path = str(result.path.resolve())
-            self.state = "DONE"
-            self.message = f"model written to {self.model_path}"
-            for line in format_figures(result.figures).splitlines():
-                self.get_logger().info(line)
-            self.pub_model.publish(String(data=self.model_path))
-            self._publish_status()
-            self._tell_controller(self.model_path)
-
-        def _tell_controller(self, path: str) -> None:
-            node = str(self._values["controller_node"]).rstrip("/")
-            if not node:
-                return
-            if self._param_client is None or self._param_client.srv_name != node + "/set_parameters":
-                self._param_client = self.create_client(SetParameters, node + "/set_parameters",
-                                                        callback_group=self._client_group)
-            if not self._param_client.service_is_ready():
-                self.get_logger().warning(f"{node} not reachable; the model is only announced on "
-                                          f"{self.pub_model.topic_name}")
-                return
-            request = SetParameters.Request(parameters=[ParameterMsg(
-                name="model_path", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
-                                                        string_value=path))])
-            future = self._param_client.call_async(request)
-            future.add_done_callback(lambda f: self._controller_answered(node, f))
-
-        def _controller_answered(self, node: str, future) -> None:
-            try:
-                result = future.result().results[0]
-            except Exception as exc:  # noqa: BLE001
-                self.get_logger().error(f"{node} set_parameters failed: {exc}")
-                return
-            if result.successful:
-                self.get_logger().info(f"{node} now runs {self.model_path}")
-            else:
-                self.state = "ERROR"
-                self.message = f"{node} refused the model: {result.reason}"
-                self.get_logger().error(self.message)
-                self._publish_status()
-
-        # -------------------------------------------------------------- services
-        def _srv_start(self, _request, response):
-            response.success, response.message = self._begin("service")
+    def _srv_learn(self, _request, response):
+        with self._lock:
+            windows = list(self._windows)
+        if not windows:
+            response.success = False
+            response.message = (f"no demonstrations recorded on {self._values['topic']}; "
+                                "record some first (markers or ~/start_recording)")
             return response
+        response.success, response.message = self._start_learning(
+            lambda: self._write_bag(windows),
+            f"learning from {len(windows)} recorded demonstrations", recorded=True)
+        return response
 
-        def _srv_stop(self, _request, response):
-            response.success, response.message = self._end("service")
-            return response
+    def _srv_clear(self, _request, response):
+        with self._lock:
+            n = len(self._windows)
+            self._windows.clear()
+            self._current = None
+            if self.state == "RECORDING":
+                self.state = "IDLE"
+        response.success, response.message = True, f"cleared {n} demonstrations"
+        self._publish_status()
+        return response
 
-        def _srv_learn(self, _request, response):
-            with self._lock:
-                windows = list(self._windows)
-            if not windows:
-                response.success = False
-                response.message = (f"no demonstrations recorded on {self._values['topic']}; "
-                                    "record some first (markers or ~/start_recording)")
-                return response
-            response.success, response.message = self._start_learning(
-                lambda: self._write_bag(windows),
-                f"learning from {len(windows)} recorded demonstrations", recorded=True)
-            return response
+    # -------------------------------------------------------------- status
+    def _publish_status(self) -> None:
+        with self._lock:
+            body = {"state": self.state, "message": self.message,
+                    "demonstrations": len(self._windows),
+                    "recording_samples": (len(self._current["samples"])
+                                          if self._current else 0),
+                    "model_path": self.model_path, "learn_count": self.learn_count,
+                    "figures": _jsonable(self.figures)}
+            self._published_message = self.message
+        self.pub_status.publish(String(data=json.dumps(body)))
 
-        def _srv_clear(self, _request, response):
-            with self._lock:
-                n = len(self._windows)
-                self._windows.clear()
-                self._current = None
-                if self.state == "RECORDING":
-                    self.state = "IDLE"
-            response.success, response.message = True, f"cleared {n} demonstrations"
-            self._publish_status()
-            return response
-
-        # -------------------------------------------------------------- status
-        def _publish_status(self) -> None:
-            with self._lock:
-                body = {"state": self.state, "message": self.message,
-                        "demonstrations": len(self._windows),
-                        "recording_samples": (len(self._current["samples"])
-                                              if self._current else 0),
-                        "model_path": self.model_path, "learn_count": self.learn_count,
-                        "figures": _jsonable(self.figures)}
-                self._published_message = self.message
-            self.pub_status.publish(String(data=json.dumps(body)))
-
-    return LearnerNode, rclpy
 
 
 def _absolute(topic: str) -> str:
@@ -569,20 +571,12 @@ def _jsonable(figures: dict) -> dict:
     return out
 
 
-def make_node(**kwargs):
-    """A ``stable_ds_learner`` node (rclpy must be initialised; ``context=`` etc. pass through)."""
-    node_class, _ = _make_node_class()
-    return node_class(**kwargs)
-
-
 def run_node(argv: list[str]) -> int:
-    node_class, rclpy = _make_node_class()
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-
+    """Spin a :class:`LearnerNode` (two threads: services answer while a model is learned)."""
     rclpy.init(args=argv)
     node = None
     try:
-        node = node_class()
+        node = LearnerNode()
         executor = MultiThreadedExecutor(num_threads=2)
         executor.add_node(node)
         executor.spin()

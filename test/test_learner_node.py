@@ -1,0 +1,116 @@
+"""Learner node in-process: described parameters, refused changes, recording by services and markers."""
+import json
+import time
+
+import pytest
+import rclpy
+from rcl_interfaces.msg import ParameterType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from stable_ds_ros.nodes.learner import NODE_NAME, LearnerNode, parameter_defaults
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.fixture()
+def ros(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    learner = LearnerNode(context=context, parameter_overrides=[
+        Parameter("record_dir", value=str(tmp_path / "rec")),
+        Parameter("controller_node", value=""),
+        Parameter("topic", value="/learner_test/joint_states"),
+        Parameter("marker_topic", value="/learner_test/demonstration")])
+    probe = rclpy.create_node("learner_probe", context=context)
+    executor.add_node(learner)
+    executor.add_node(probe)
+
+    def spin_until(condition, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not condition():
+            executor.spin_once(timeout_sec=0.02)
+        return condition()
+
+    def call(name):
+        client = probe.create_client(Trigger, f"/{NODE_NAME}/{name}")
+        assert spin_until(client.service_is_ready)
+        future = client.call_async(Trigger.Request())
+        assert spin_until(future.done)
+        return future.result()
+
+    yield learner, probe, spin_until, call
+    executor.shutdown()
+    learner.destroy_node()
+    probe.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def test_every_parameter_is_described_with_ranges(ros):
+    learner, *_ = ros
+    for name, default in parameter_defaults().items():
+        descriptor = learner.describe_parameter(name)
+        assert descriptor.description, name
+        if descriptor.type == ParameterType.PARAMETER_DOUBLE and name != "max_end_spread":
+            assert descriptor.floating_point_range, name
+        if descriptor.type == ParameterType.PARAMETER_INTEGER:
+            assert descriptor.integer_range, name
+    assert learner.describe_parameter("ridge").floating_point_range[0].from_value > 0
+    assert learner.describe_parameter("topic").read_only
+    assert not learner.describe_parameter("candidate").read_only
+
+
+@pytest.mark.parametrize("name, value, reason", [
+    ("candidate", "cubic", "candidate must be one of"),
+    ("out", "model.pkl", "must end with .npz"),
+    ("n_hidden", 0, ""),
+    ("satisfaction", 1.0, ""),
+    ("topic", "/other", ""),
+])
+def test_bad_changes_are_refused(ros, name, value, reason):
+    learner, *_ = ros
+    before = learner.get_parameter(name).value
+    result = learner.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert reason in result.reason
+    assert learner.get_parameter(name).value == before
+
+
+def test_good_change_is_taken(ros):
+    learner, *_ = ros
+    assert learner.set_parameters([Parameter("candidate", value="matrix")])[0].successful
+    assert learner._values["candidate"] == "matrix"
+
+
+def test_recording_by_services_and_markers(ros):
+    learner, probe, spin_until, call = ros
+    statuses = []
+    probe.create_subscription(String, f"/{NODE_NAME}/status",
+                              lambda m: statuses.append(json.loads(m.data)), 10)
+    states = probe.create_publisher(JointState, "/learner_test/joint_states", 10)
+    markers = probe.create_publisher(String, "/learner_test/demonstration", 10)
+    assert not call("stop_recording").success
+    learn = call("learn")
+    assert not learn.success and "no demonstrations" in learn.message
+    # A service-started demonstration without samples is dropped, not kept.
+    assert call("start_recording").success
+    assert not call("start_recording").success  # already recording
+    assert not call("stop_recording").success   # nothing arrived
+    # A marker-started one with samples is kept.
+    assert spin_until(lambda: markers.get_subscription_count() and states.get_subscription_count())
+    markers.publish(String(data="start"))
+    assert spin_until(lambda: learner.state == "RECORDING")
+    msg = JointState(name=["r_elbow"], position=[0.5])
+    for _ in range(5):
+        states.publish(msg)
+    assert spin_until(lambda: learner._current and len(learner._current["samples"]) == 5)
+    markers.publish(String(data="bogus"))
+    markers.publish(String(data="stop"))
+    assert spin_until(lambda: statuses and statuses[-1]["demonstrations"] == 1), statuses[-1:]
+    assert statuses[-1]["state"] == "IDLE"
+    cleared = call("clear")
+    assert cleared.success and "cleared 1" in cleared.message
