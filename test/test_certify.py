@@ -69,6 +69,26 @@ def test_every_box_bound_encloses_dense_samples(angle_elm, kind):
     assert np.median(upper - enclosure[0]) < np.median(enclosure[1])
 
 
+def test_3d_box_bounds_enclose_dense_samples():
+    rng = np.random.default_rng(5)
+    target = np.array([0.1, -0.2, 0.3])
+    field = SigmoidField(target, -np.eye(3), rng.normal(0, 3, (25, 3)), rng.normal(0, 2, 25),
+                         rng.normal(0, 2, (3, 25)))
+    Q = rng.normal(size=(3, 3))
+    lyap = SigmoidScalar(target, Q @ Q.T, rng.normal(0, 3, (15, 3)), rng.normal(0, 2, 15),
+                         rng.normal(0, 1, 15))
+    decrease, positive = _decrease_bound(field, lyap), _positive_bound(lyap)
+    centre = rng.uniform(-1, 1, size=(40, 3))
+    half = 10.0 ** rng.uniform(-3, -0.5, size=(40, 1)) * rng.uniform(0.2, 1.0, (40, 3))
+    _, upper = decrease(centre, half)
+    _, minus_lower = positive(centre, half)
+    for k in range(centre.shape[0]):
+        X = _dense(centre[k], half[k], rng)
+        phi = np.einsum("ni,ni->n", lyap.gradient(X), field.velocity(X))
+        assert phi.max() <= upper[k]
+        assert lyap.value(X).min() >= -minus_lower[k]
+
+
 def test_field_and_candidate_conversions_match_the_library(angle_elm):
     rng = np.random.default_rng(0)
     X = rng.uniform(angle_elm.region[0], angle_elm.region[1], size=(200, 2))

@@ -250,6 +250,9 @@ class SigmoidScalar:
             raise ValueError(f"SigmoidScalar needs P ({d}, {d}), weights (R, {d}), biases (R,), "
                              f"out (R,); got {np.asarray(self.P).shape}, {W.shape}, "
                              f"{np.asarray(self.biases).shape}, {np.asarray(self.out).shape}")
+        P = np.asarray(self.P)
+        if not np.allclose(P, P.T, rtol=1e-12, atol=1e-300):
+            raise ValueError(f"SigmoidScalar.P must be symmetric, got {P.tolist()}")
         object.__setattr__(self, "_layer", _Layer(W, self.biases, self.out[None, :], 3))
 
     @classmethod

@@ -179,6 +179,7 @@ class _Search:
     refuted: float = 0.0
     boxes: int = 0
     points: list = field(default_factory=list)
+    extra: list = field(default_factory=list)
     complete: bool = True
 
 
@@ -233,14 +234,13 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
             idx = np.flatnonzero(suspect)
             confirmed = idx[direct(centre[idx]) >= 0]
             out.refuted += volume[confirmed].sum()
+            out.points.extend(centre[confirmed[:max(max_points - len(out.points), 0)]])
             for k in confirmed:
-                if len(out.points) >= max_points:
+                if len(out.extra) >= max_points:
                     break
-                # The centre and the violating points of a 3^d grid in the box: the pocket's
-                # extent, not one point of it.
-                grid = centre[k] + half[k] * stencil
-                grid = grid[direct(grid) >= 0]
-                out.points.extend(grid[:max_points - len(out.points)])
+                # The violating points of a 3^d grid in the box show the pocket's extent.
+                grid = centre[k] + half[k] * stencil[1:]
+                out.extra.extend(grid[direct(grid) >= 0])
             rest[confirmed] = False
         widest = uhalf.max(axis=1)
         stop = rest & ((widest < tiny_half) | ((widest < refute_half) & (out.refuted > 0)))
@@ -256,6 +256,8 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
             step = np.zeros_like(h)
             step[rows, axis] = h[rows, axis]
             queue.append((np.vstack([c - step, c + step]), np.vstack([h, h])))
+    # Centres of all refuted boxes first (spread over every pocket), then grid points.
+    out.points = (out.points + out.extra)[:max_points]
     return out
 
 
@@ -397,7 +399,7 @@ def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
 
 def certify(model, lyapunov=None, region=None, exclude_radius: float | None = None,
             max_seconds: float = 60.0, max_boxes: int = 20_000_000,
-            max_counterexamples: int = 200, seed: int = 0) -> Certificate:
+            max_counterexamples: int = 1000, seed: int = 0) -> Certificate:
     """Prove ``L-dot(x) = grad L(x)^T v(x) < 0`` and ``L(x) > 0`` on Omega minus x*.
 
     Parameters
@@ -419,7 +421,8 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
     max_boxes : int
         Budget of bounded boxes.
     max_counterexamples : int
-        Counterexamples kept (the first found, i.e. from the coarsest boxes, spread out).
+        Counterexamples kept: the centres of refuted boxes (one per box, coarsest first, so
+        every pocket is represented), then the violating points of a 3^d grid in each.
     seed : int
         Seeds the Monte Carlo estimate of the attraction fraction.
 
