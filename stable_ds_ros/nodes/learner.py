@@ -22,6 +22,7 @@ import math
 import sys
 import tempfile
 import threading
+import traceback
 import time
 from dataclasses import replace
 from datetime import datetime, timezone
@@ -453,7 +454,9 @@ class LearnerNode(Node):
         except LearnError as exc:
             self._finished = ("error", str(exc))
         except Exception as exc:  # noqa: BLE001 -- the node must survive any failure
-            self._finished = ("error", f"{type(exc).__name__}: {exc}")
+            where = traceback.extract_tb(exc.__traceback__)[-1]
+            self._finished = ("error", f"{type(exc).__name__}: {exc} (at "
+                                       f"{Path(where.filename).name}:{where.lineno})")
 
     def _on_timer(self) -> None:
         finished, self._finished = self._finished, None
