@@ -220,7 +220,7 @@ class ArmSystem:
             self._push_pubs = {}
             for lane in self.lanes:
                 self.node.create_subscription(JointState, lane.topic("joint_states"),
-                                              lambda m, ln=lane: self._on_state(ln, m), 20)
+                                              lambda m, ln=lane: self._on_state(ln, m), 50)
                 self.node.create_subscription(String, lane.topic("stable_ds_controller/status"),
                                               lambda m, ln=lane: self._on_status(ln, m), 20)
                 self._push_pubs[lane.namespace] = self.node.create_publisher(
