@@ -541,3 +541,69 @@ def taylor_lie_upper(field: SigmoidField, lyap: SigmoidScalar, centre: np.ndarra
               + np.einsum("nk,nk->n", eg2, ev2))
     rounding = INFLATE * np.einsum("nk,nk->n", g_abs + sg + eg1, v_abs + sv + ev1)
     return value, np.minimum(first, second) + rounding
+
+
+def local_lie_model(field: SigmoidField, lyap: SigmoidScalar, scale: np.ndarray,
+                    radius: float) -> dict:
+    """Local model of ``phi`` on the ball ``|y| <= radius``, ``y = (x - x*) * scale``.
+
+    For every ``t = |y| <= radius``:
+    ``phi <= phi0 + slope t + y^T Q y + K t^3`` with ``Q`` the quadratic part of the
+    Taylor model at x* in y coordinates (its largest eigenvalue bounds ``y^T Q y``) and ``K``
+    the cubic, quartic and remainder terms of :func:`taylor_lie_upper` on the box of half
+    width ``radius`` divided by ``radius^3`` (each scales at least as ``t^3`` on smaller
+    boxes). Returns ``phi0`` (upper bound), ``slope``, ``Q`` (d, d) and ``K``.
+    """
+    x = np.asarray(field.target, dtype=float)[None, :]
+    half = (radius / scale)[None, :]
+    v0, V1, V2, _, ev2, sv = _taylor2(field._layer, x, half, 0)
+    g0, G1, G2, _, eg2, sg = _taylor2(lyap._layer, x, half, 1)
+    V1 = V1 + field.A[None]
+    G1 = G1 + lyap.P[None]
+    value = float(np.einsum("nk,nk->n", g0, v0)[0])
+    grad = (np.einsum("nk,nki->ni", g0, V1) + np.einsum("nk,nki->ni", v0, G1))[0] / scale
+    quad = (np.einsum("nki,nkj->nij", G1, V1)
+            + 0.5 * (np.einsum("nk,nkij->nij", g0, V2) + np.einsum("nk,nkij->nij", v0, G2)))[0]
+    quad = quad / np.outer(scale, scale)
+    spread_g = np.einsum("nki,ni->nk", np.abs(G1), half)
+    spread_v = np.einsum("nki,ni->nk", np.abs(V1), half)
+    quad_g = 0.5 * np.einsum("nkij,ni,nj->nk", np.abs(G2), half, half)
+    quad_v = 0.5 * np.einsum("nkij,ni,nj->nk", np.abs(V2), half, half)
+    g_abs = np.abs(g0) + spread_g + quad_g
+    v_abs = np.abs(v0) + spread_v + quad_v
+    cubic = (np.einsum("nk,nk->n", spread_g, quad_v) + np.einsum("nk,nk->n", spread_v, quad_g)
+             + np.einsum("nk,nk->n", quad_g, quad_v)
+             + np.einsum("nk,nk->n", g_abs, ev2) + np.einsum("nk,nk->n", v_abs, eg2)
+             + np.einsum("nk,nk->n", eg2, ev2))[0]
+    rounding = INFLATE * float(np.einsum("nk,nk->n", g_abs + sg, v_abs + sv)[0])
+    grad_rounding = INFLATE * (np.einsum("k,ki->i", (np.abs(g0) + sg)[0], np.abs(V1[0]))
+                               + np.einsum("k,ki->i", (np.abs(v0) + sv)[0], np.abs(G1[0])))
+    slope = float(np.linalg.norm(np.abs(grad) + grad_rounding / scale))
+    # g0 and v0 carry errors of at most INFLATE * sg and INFLATE * sv; both nearly vanish at x*.
+    point_rounding = float(np.einsum("nk,nk->n", np.abs(g0) + INFLATE * sg,
+                                     np.abs(v0) + INFLATE * sv)[0]
+                           - np.einsum("nk,nk->n", np.abs(g0), np.abs(v0))[0])
+    return {"phi0": abs(value) + point_rounding, "slope": slope, "Q": 0.5 * (quad + quad.T),
+            "K": float(cubic) / radius ** 3 + rounding / radius ** 2}
+
+
+def local_lyapunov_model(lyap: SigmoidScalar, scale: np.ndarray, radius: float) -> dict:
+    """Local model of L on ``|y| <= radius``: ``L >= L0 - slope t + 1/2 y^T H y - K t^3``."""
+    x = np.asarray(lyap.target, dtype=float)[None, :]
+    half = (radius / scale)[None, :]
+    layer = lyap._layer
+    a_mid = x @ layer.W.T + layer.b
+    a_rad = half @ np.abs(layer.W).T
+    f, s, s2 = fermi_derivatives(a_mid, 2)
+    peak = fermi_intervals(a_mid - a_rad, a_mid + a_rad, 3)[3]
+    peak = np.abs(peak[0]) + peak[1]
+    d = x.shape[1]
+    value = float((f @ layer.coeff[0][:, 0])[0])
+    grad = (s @ layer.coeff[1]).reshape(d) / scale
+    hess = ((s2 @ layer.coeff[2]).reshape(d, d) + lyap.P) / np.outer(scale, scale)
+    rem = float(((peak * a_rad ** 3) @ layer.abs_coeff[0][:, 0])[0]) / 6.0
+    size = float((np.abs(f) @ layer.abs_coeff[0][:, 0])[0])
+    return {"L0": value - INFLATE * size - 1e-300,
+            "slope": float(np.linalg.norm(grad)) + INFLATE * float(
+                (np.abs(s) @ layer.abs_coeff[1]).sum()),
+            "H": 0.5 * (hess + hess.T), "K": rem / radius ** 3}

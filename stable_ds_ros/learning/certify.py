@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bounds import (SigmoidField, SigmoidScalar, affine_lyapunov_lower,
-                     lie_derivative_enclosure, taylor_lie_upper)
+                     lie_derivative_enclosure, local_lie_model, local_lyapunov_model,
+                     taylor_lie_upper)
 from .region import check_region
 
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
@@ -293,25 +294,18 @@ def _residual(value_upper: float, slope: float, mu: float) -> float:
 
 
 def _local(vf: SigmoidField, lyap: SigmoidScalar, target, s, radius):
-    """Curvature argument on the ball of ``radius`` (unit box) around x*; see module docstring."""
-    x = target[None, :]
-    half = (radius / s)[None, :]
-    point = lie_derivative_enclosure(vf, lyap, x, np.zeros_like(half), order=1)
-    box = lie_derivative_enclosure(vf, lyap, x, half, order=2)
-    hm, hr = _to_unit(box[2][0][0], box[2][1][0], s)
-    mu_dec = -(np.linalg.eigvalsh(0.5 * (hm + hm.T)).max() + np.linalg.norm(hr, 2))
-    gm, gr = _to_unit(point[1][0][0], point[1][1][0], s)
-    slope = float(np.linalg.norm(np.abs(gm) + gr))
-    res_dec = (_residual(float(point[0][0][0] + point[0][1][0]), slope, mu_dec)
-               if mu_dec > 0 else np.inf)
-    lp = lyap.enclose(x, np.zeros_like(half), 1)
-    lb = lyap.enclose(x, half, 2)
-    lm, lr = _to_unit(lb[2][0][0], lb[2][1][0], s)
-    mu_pos = np.linalg.eigvalsh(0.5 * (lm + lm.T)).min() - np.linalg.norm(lr, 2)
-    gm, gr = _to_unit(lp[1][0][0], lp[1][1][0], s)
-    slope = float(np.linalg.norm(np.abs(gm) + gr))
-    res_pos = (_residual(float(-(lp[0][0][0] - lp[0][1][0])), slope, mu_pos)
-               if mu_pos > 0 else np.inf)
+    """Curvature argument on the ball of ``radius`` (unit box) around x*; see module docstring.
+
+    With ``t = |y|``: ``phi <= phi0 + slope t - (mu - K radius) t^2`` for ``t <= radius``
+    (``mu = -lambda_max(Q)``), negative for ``t > residual``; likewise
+    ``L >= L0 - slope t + (lambda_min(H) / 2 - K radius) t^2``.
+    """
+    dec = local_lie_model(vf, lyap, s, radius)
+    mu_dec = -np.linalg.eigvalsh(dec["Q"]).max() - dec["K"] * radius
+    res_dec = (_residual(dec["phi0"], dec["slope"], 2.0 * mu_dec) if mu_dec > 0 else np.inf)
+    pos = local_lyapunov_model(lyap, s, radius)
+    mu_pos = 0.5 * np.linalg.eigvalsh(pos["H"]).min() - pos["K"] * radius
+    res_pos = (_residual(-pos["L0"], pos["slope"], 2.0 * mu_pos) if mu_pos > 0 else np.inf)
     return {"decrease_ok": bool(mu_dec > 0 and res_dec < radius),
             "positive_ok": bool(mu_pos > 0 and res_pos < radius),
             "mu_decrease": float(mu_dec), "mu_positive": float(mu_pos),
