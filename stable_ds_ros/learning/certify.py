@@ -6,18 +6,18 @@ if needed". :func:`certify` does that proof for a one-hidden-layer sigmoid field
 candidate ``L`` (L_q, L_P or L_ELM):
 
 1. **Local part.** Inside the ball ``B`` of radius ``exclude_radius`` (unit-box coordinates of
-   Omega) around x*, ``phi = L-dot = grad L^T v`` vanishes with its gradient at x*, so
-   ``phi(x) = phi(x*) + grad phi(x*)^T e + 1/2 e^T H(xi) e``. An interval enclosure of the
-   Hessian ``H`` over the bounding box of ``B`` that is negative definite
-   (``lambda_max(mid) + ||rad||_2 <= -mu < 0``) proves ``phi < 0`` on ``B`` minus a residual
-   ball whose radius is set by the round-off in ``v(x*) = 0`` (about 1e-9 for learned models,
-   zero for exact ones); the same with ``L`` and a positive definite Hessian proves ``L > 0``.
+   Omega) around x*, ``phi = L-dot = grad L^T v`` and its gradient vanish at x* (up to the
+   round-off of the QP equalities). A Taylor model at x* bounds
+   ``phi <= phi0 + slope t + y^T Q y + K t^3`` for ``t = |y| <= r``; if
+   ``mu = -lambda_max(Q) - K r > 0``, ``phi < 0`` on ``B`` minus a residual ball whose radius
+   is set by that round-off (zero for exact systems). The same with ``L`` and
+   ``lambda_min(D^2 L)`` proves ``L > 0``.
 2. **Branch and bound** over Omega minus ``B``: every box gets a rigorous upper bound of
-   ``phi`` (the smaller of the mean-value and the second-order Taylor form, from interval
-   enclosures of ``v, Dv, D^2 v`` and ``L`` up to third derivatives, :mod:`.bounds`), vectorised
-   over boxes. Boxes with bound < 0 are proven; a box whose centre has ``phi >= 0``, confirmed
-   by evaluating the model itself, is a counterexample; others are bisected along their
-   widest side. ``-L`` is bounded the same way for ``L > 0``.
+   ``phi`` from Taylor models of ``v`` and ``grad L`` at its centre with per-neuron remainder
+   bounds (:mod:`.bounds`), vectorised over boxes. Boxes with bound < 0 are proven; a box
+   whose centre has ``phi >= 0``, confirmed by evaluating the model itself, is a
+   counterexample; others are bisected along their widest side. ``-L`` is bounded the same
+   way for ``L > 0``.
 3. **Region of attraction.** A rigorous lower bound ``c`` of ``min L`` on the boundary of Omega
    (branch and bound on the faces). If ``phi < 0`` on Omega minus x*, grad L vanishes only at
    x*, so ``{x in Omega : L(x) < c}`` is connected, forward invariant and every trajectory in it
