@@ -1,0 +1,167 @@
+"""Each equation on its own: ELM gradients (Eq. 15), ridge read-out (Eq. 4), candidates, QP, metrics."""
+import numpy as np
+import pytest
+
+from stable_ds_ros.learning import ConstraintError, Demonstration, LearnerConfig, fit_lyapunov
+from stable_ds_ros.learning.elm import random_input_layer, ridge_readout
+from stable_ds_ros.learning.lasa import load_lasa
+from stable_ds_ros.learning.metrics import e_traj, e_velo, resample_path, rollout, violation
+from stable_ds_ros.learning.qp import SampledConstraintQP
+from stable_ds_ros.learning.region import default_region, sample_region, sampling_box
+
+REGION = np.array([[-2.0, -1.0, 0.0], [3.0, 1.0, 0.5]])
+
+
+def finite_difference(fn, X, h=1e-6):
+    cols = []
+    for i in range(X.shape[1]):
+        e = np.zeros(X.shape[1])
+        e[i] = h
+        cols.append((fn(X + e) - fn(X - e)) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+@pytest.fixture(scope="module")
+def layer():
+    return random_input_layer(REGION, 40, 3.0, 3.0, np.random.default_rng(0))
+
+
+def test_hidden_gradient_matches_finite_differences(layer):
+    X = sample_region(REGION, 25, np.random.default_rng(1))
+    _, dh = layer.hidden_gradient(X)
+    numeric = np.stack([finite_difference(lambda Y, j=j: layer.hidden(Y)[:, j], X)
+                        for j in range(layer.n_hidden)], axis=2)
+    np.testing.assert_allclose(dh, numeric, atol=1e-7)
+
+
+def test_fast_hidden_agrees_with_exact(layer):
+    X = sample_region(REGION, 1000, np.random.default_rng(2))
+    target = np.array([0.5, 0.0, 0.25])
+    h32, direction = layer.hidden_fast(X, out_offset=layer.normalizer(target[None])[0])
+    np.testing.assert_allclose(h32, layer.hidden(X), atol=2e-6)
+    np.testing.assert_allclose(direction, (layer.normalizer(X) - layer.normalizer(target[None])[0])
+                               @ layer.weights.T, atol=1e-5)
+
+
+def test_ridge_readout_zeroes_the_gradient_of_eq4(layer):
+    X = sample_region(REGION, 200, np.random.default_rng(3))
+    H, Y = layer.hidden(X), np.sin(X)
+    W = ridge_readout(H, Y, 1e-3)
+    grad = (W @ H.T - Y.T) @ H / len(X) + 1e-3 * W  # d/dW of the objective, halved
+    assert np.abs(grad).max() < 1e-10
+
+
+@pytest.mark.parametrize("kind", ["quadratic", "matrix", "elm"])
+def test_candidate_gradients_match_finite_differences(kind):
+    demos = load_lasa("Angle", n_demos=3, subsample=20)
+    cand = fit_lyapunov(demos, kind=kind, config=LearnerConfig(n_candidates=20_000), seed=1)
+    X = sample_region(cand.region, 30, np.random.default_rng(4))
+    np.testing.assert_allclose(cand.gradient(X), finite_difference(cand.value, X, h=1e-4),
+                               rtol=1e-5, atol=1e-6 * np.abs(cand.gradient(X)).max())
+    assert cand.value(cand.target[None])[0] == pytest.approx(0.0, abs=1e-9)
+    assert np.abs(cand.gradient(cand.target[None])).max() < 1e-6
+
+
+def test_matrix_candidate_respects_eigenvalue_bounds():
+    demos = load_lasa("JShape_2", n_demos=3, subsample=20)
+    cand = fit_lyapunov(demos, kind="matrix", config=LearnerConfig(alpha=0.1))
+    eig = np.linalg.eigvalsh(np.asarray(cand.info["P_unit"]))
+    assert eig.min() >= 0.1 - 1e-7 and eig.max() <= 1 + 1e-7
+    X = np.vstack([d.positions for d in demos])
+    V = np.vstack([d.velocities for d in demos])
+    identity = violation(lambda Y: 2 * (Y - cand.target), X, V, cand.region)
+    assert cand.info["violation"] <= identity + 1e-12
+
+
+def test_elm_candidate_meets_constraints_a_to_d_on_fresh_points():
+    demos = load_lasa("Sharpc", n_demos=3, subsample=10)
+    config = LearnerConfig(n_candidates=20_000)
+    cand = fit_lyapunov(demos, kind="elm", config=config, seed=2)
+    x_star = cand.target[None]
+    assert abs(cand.value(x_star)[0]) < 1e-6                              # (a)
+    assert np.abs(cand.gradient(x_star)).max() < 1e-6                      # (c)
+    U = sample_region(sampling_box(None, cand.region, config.sampling_margin), 100_000,
+                      np.random.default_rng(99))
+    scale = 2.0 / (cand.region[1] - cand.region[0])
+    U = U[np.linalg.norm((U - cand.target) * scale, axis=1) > config.exclude_radius]
+    assert np.mean(cand.value(U) > 0) >= 0.999                              # (b)
+    radial = np.einsum("ni,ni->n", cand.gradient(U), U - cand.target)
+    assert np.mean(radial > 0) >= 0.999                                     # (d)
+
+
+def test_qp_solution_satisfies_its_constraints():
+    rng = np.random.default_rng(5)
+    F, y = rng.normal(size=(60, 8)), rng.normal(size=60)
+    E = rng.normal(size=(2, 8))
+    qp = SampledConstraintQP(F.T @ F, F.T @ y, 1e-8, E, name="test QP")
+    free = qp.solve()
+    np.testing.assert_allclose(E @ free, 0.0, atol=1e-6)
+    # a point that meets the equalities, strictly inside every row, keeps the QP feasible
+    null = np.linalg.svd(E)[2][2:]
+    w0 = null.T @ rng.normal(size=6)
+    A = rng.normal(size=(40, 8))
+    upper = A @ w0 + 0.1
+    assert np.any(A @ free > upper)  # the rows do cut off the equality-only optimum
+    qp.add(A, np.full(40, -np.inf), upper)
+    w = qp.solve(iteration=1)
+    assert np.all(A @ w <= upper + 1e-5)
+    np.testing.assert_allclose(E @ w, 0.0, atol=1e-5)
+    # optimal among feasible points: no worse than the feasible w0, worse than the free optimum
+    cost = lambda v: np.sum((F @ v - y) ** 2)  # noqa: E731
+    assert cost(free) - 1e-9 <= cost(w) <= cost(w0) + 1e-9
+
+
+def test_infeasible_qp_names_iteration_and_count():
+    qp = SampledConstraintQP(np.eye(3), np.ones(3), 1e-8, np.zeros((0, 3)), name="test QP")
+    qp.add(np.array([[1.0, 0, 0], [-1.0, 0, 0]]), np.array([1.0, 1.0]), np.array([np.inf, np.inf]))
+    with pytest.raises(ConstraintError, match=r"infeasible at iteration 7 with 2 sampled"):
+        qp.solve(iteration=7)
+
+
+def line_demo(scale=1.0, duration=8.0):
+    t = np.linspace(0.0, duration, int(100 * duration) + 1)
+    x = scale * np.column_stack([np.exp(-t), 2 * np.exp(-t)])
+    return Demonstration(t, x, -x)
+
+
+def test_e_traj_of_the_generating_field_is_near_zero_and_dimensionless():
+    demo = line_demo()
+    # not exactly 0: Eq. 17 measures to the demonstration's samples, not to its polyline
+    assert e_traj(lambda X: -X, [demo]) < 3e-3
+    shifted = e_traj(lambda X: -(X - np.array([0.1, 0.0])), [demo])
+    big = line_demo(1000.0)
+    shifted_big = e_traj(lambda X: -(X - np.array([100.0, 0.0])), [big])
+    assert shifted > 0.01
+    assert shifted_big == pytest.approx(shifted, rel=1e-6)  # T normalises the units away
+
+
+def test_e_velo_values():
+    demo = line_demo(duration=3.0)  # speeds stay far above eps
+    assert e_velo(lambda X: -X, [demo]) == pytest.approx(0.0, abs=1e-3)
+    # reversed velocities: direction term (1 - (-1))^2 = 4, magnitude term 4
+    assert e_velo(lambda X: X, [demo]) == pytest.approx(np.sqrt(0.6 * 4 + 0.4 * 4), rel=1e-4)
+
+
+def test_violation_counts_only_samples_against_the_gradient():
+    demo = line_demo()
+    X, V = demo.positions, demo.velocities
+    region = default_region(X, np.zeros(2), 0.1)
+    assert violation(lambda Y: 2 * Y, X, V, region) == 0.0
+    assert violation(lambda Y: -2 * Y, X, V, region) > 0.05
+
+
+def test_rollout_rk4_and_step_limit():
+    path = rollout(lambda X: -X, np.array([[1.0, 0.0]]), 0.01, 100)
+    assert path[-1, 0, 0] == pytest.approx(np.exp(-1.0), rel=1e-8)
+    def constant_speed(X):  # 1000 units/s towards the origin: RK4 at dt = 0.01 would jump 10
+        return -1e3 * X / np.maximum(np.linalg.norm(X, axis=1, keepdims=True), 1e-12)
+
+    fast = rollout(constant_speed, np.array([[1.0, 0.0]]), 0.01, 300, max_step=0.01)
+    assert np.all(np.isfinite(fast)) and abs(fast[-1, 0, 0]) <= 0.01 + 1e-12
+    assert np.max(np.abs(np.diff(fast[:, 0, 0]))) <= 0.01 + 1e-12
+
+
+def test_resample_path_is_equidistant():
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 3.0]])
+    pts = resample_path(path, 5)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(pts, axis=0), axis=1), 1.0)
