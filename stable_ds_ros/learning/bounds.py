@@ -340,29 +340,6 @@ def lie_derivative_enclosure(field: SigmoidField, lyap: SigmoidScalar, centre: n
     return out
 
 
-def taylor_upper(value: tuple, grad_c: tuple, grad_box: tuple, hess_box: tuple,
-                 radius: np.ndarray) -> np.ndarray:
-    """Upper bound of a function over boxes from its value and gradient at the centre
-    (enclosures, shape (n,) and (n, d)) and enclosures over the box of its gradient (mean-value
-    form) and Hessian (second-order Taylor form); the smaller of the two, shape (n,).
-
-    With ``e = x - c``, ``|e_i| <= rho_i``: ``f(x) <= f(c) + sum_i max|df/dx_i| rho_i`` and
-    ``f(x) <= f(c) + sum_i |f_i(c)| rho_i + 1/2 sum_i max(0, max H_ii) rho_i^2
-    + 1/2 sum_{i != j} max|H_ij| rho_i rho_j``.
-    """
-    base = value[0] + value[1]
-    first = base + np.einsum("ni,ni->n", np.abs(grad_box[0]) + grad_box[1], radius)
-    hm, hr = hess_box
-    diag = np.maximum(np.einsum("nii->ni", hm) + np.einsum("nii->ni", hr), 0.0)
-    offd = np.abs(hm) + hr
-    d = radius.shape[1]
-    offd = offd * (1.0 - np.eye(d))[None]
-    second = (base + np.einsum("ni,ni->n", np.abs(grad_c[0]) + grad_c[1], radius)
-              + 0.5 * np.einsum("ni,ni->n", diag, radius ** 2)
-              + 0.5 * np.einsum("ni,nij,nj->n", radius, offd, radius))
-    return np.minimum(first, second)
-
-
 def _quad_max(M: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """Upper bound of ``e^T M e`` over ``|e_i| <= rho_i`` for each (d, d) ``M`` of (n, d, d)."""
     S = 0.5 * (M + np.swapaxes(M, 1, 2))

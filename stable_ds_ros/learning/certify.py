@@ -277,14 +277,6 @@ def _positive_bound(lyap: SigmoidScalar):
     return bound
 
 
-def _to_unit(mid, rad, s):
-    """A gradient or Hessian enclosure in unit-box coordinates ``y = (x - x*) s``."""
-    if mid.ndim == 1:
-        return mid / s, rad / s
-    scale = np.outer(1.0 / s, 1.0 / s)
-    return mid * scale, rad * scale
-
-
 def _residual(value_upper: float, slope: float, mu: float) -> float:
     """Largest ``t >= 0`` with ``value_upper + slope t - mu/2 t^2 >= 0`` (0 if none)."""
     disc = slope ** 2 + 2.0 * mu * value_upper
