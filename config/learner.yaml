@@ -16,7 +16,8 @@ stable_ds_learner:
     max_end_spread: 0.02          # [m] end points further apart do not share a target
     certify: true                 # ex-post certificate (issue 7) before writing
     allow_uncertified: false      # write a model whose certificate is not proven
-    certify_seconds: 120.0
+    certify_seconds: 120.0        # budget of each certificate [s]
+    repair_rounds: 3              # refits with the counterexamples while refuted
     model_topic: ~/model          # std_msgs/String, transient local: path of each new model
     status_topic: ~/status        # std_msgs/String JSON
     controller_node: /stable_ds_controller   # gets model_path set after learning; "" disables

@@ -54,7 +54,10 @@ class LearnOptions:
     allow_uncertified : bool
         Write the model even when the certificate is not proven.
     certify_seconds : float
-        Time budget of the certificate.
+        Time budget of each certificate.
+    repair_rounds : int
+        While the certificate is refuted, refit Alg. 1 with its counterexamples as extra
+        constraints, at most this many times (issue 7's repair).
     """
 
     candidate: str = "elm"
@@ -70,6 +73,7 @@ class LearnOptions:
     certify: bool = False
     allow_uncertified: bool = False
     certify_seconds: float = 60.0
+    repair_rounds: int = 3
 
     def __post_init__(self):
         if self.candidate not in CANDIDATES:
@@ -89,6 +93,9 @@ class LearnOptions:
             raise TypeError(f"config must be a LearnerConfig, got {type(self.config).__name__}")
         if not (isinstance(self.certify_seconds, (int, float)) and self.certify_seconds > 0):
             raise ValueError(f"certify_seconds must be > 0, got {self.certify_seconds!r}")
+        if isinstance(self.repair_rounds, bool) or not isinstance(self.repair_rounds, int) \
+                or self.repair_rounds < 0:
+            raise ValueError(f"repair_rounds must be an int >= 0, got {self.repair_rounds!r}")
 
     def with_config(self, **changes) -> "LearnOptions":
         """A copy whose LearnerConfig has ``changes`` applied."""
@@ -129,7 +136,7 @@ class LearnError(ValueError):
 def certify_available() -> bool:
     """True if :mod:`stable_ds_ros.learning.certify` can be imported (issue 7)."""
     try:
-        from .learning.certify import certify  # noqa: F401
+        from .learning.certify import certify_and_repair  # noqa: F401
     except ImportError:
         return False
     return True
@@ -208,34 +215,38 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
         constraint_samples=int(info.get("constraint_samples", 0)),
         satisfaction=float(info.get("satisfaction", math.nan)),
         violation=float(info.get("violation", math.nan)))
+    if options.certify:
+        model, figures["certificate"] = _certify(model, demos, options)
     reproductions = []
     if evaluate:
         reproductions = reproduce(model.velocity, demos)
         figures["e_velo"] = e_velo(model.velocity, demos)
         figures["e_traj"] = e_traj(model.velocity, demos, reproductions=reproductions)
-    if options.certify:
-        figures["certificate"] = _certify(model, options)
     return LearnResult(model, list(demos), figures, reproductions)
 
 
-def _certify(model: StableDS, options: LearnOptions) -> dict:
-    from .learning.certify import certify
+def _certify(model: StableDS, demos, options: LearnOptions) -> tuple[StableDS, dict]:
+    """Certify (and repair while refuted); raise LearnError if not proven and not allowed."""
+    from .learning.certify import certify_and_repair
 
     t0 = time.perf_counter()
-    cert = certify(model, max_seconds=options.certify_seconds, seed=options.seed)
+    model, cert = certify_and_repair(list(demos), candidate=options.candidate,
+                                     config=options.config, seed=options.seed,
+                                     max_rounds=options.repair_rounds,
+                                     max_seconds=options.certify_seconds, model=model)
     summary = {"proven": bool(cert.proven), "status": str(cert.status),
                "certified_fraction": float(cert.certified_fraction),
                "counterexamples": int(len(cert.counterexamples)),
+               "repair_rounds": int(model.info.get("repair_rounds", 0)),
                "seconds": time.perf_counter() - t0}
-    model.info["certificate"] = cert.to_dict() if hasattr(cert, "to_dict") else summary
     if not cert.proven and not options.allow_uncertified:
         where = ""
         if len(cert.counterexamples):
             where = f", L-dot >= 0 at {np.round(np.asarray(cert.counterexamples[0]), 4).tolist()}"
-        raise LearnError(f"certificate {cert.status} ({cert.certified_fraction:.4%} of Omega "
-                         f"proven{where}); not writing the model (set allow_uncertified to "
-                         "write it anyway)")
-    return summary
+        raise LearnError(f"certificate {cert.status} after {summary['repair_rounds']} repair "
+                         f"rounds ({cert.certified_fraction:.4%} of Omega proven{where}); not "
+                         "writing the model (set allow_uncertified to write it anyway)")
+    return model, summary
 
 
 def save_model(result: LearnResult, out: str | Path) -> Path:
@@ -267,7 +278,8 @@ def format_figures(figures: dict) -> str:
     cert = figures.get("certificate")
     if cert:
         lines.append(f"certificate {cert['status']}: {cert['certified_fraction']:.4%} of Omega, "
-                     f"{cert['counterexamples']} counterexamples, {cert['seconds']:.1f} s")
+                     f"{cert['counterexamples']} counterexamples, {cert['repair_rounds']} repair "
+                     f"rounds, {cert['seconds']:.1f} s")
     return "\n".join(lines)
 
 

@@ -18,6 +18,8 @@ pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "icub_kinesthetic"
 FAST = ["--candidate", "quadratic", "--n-hidden", "40", "--n-candidates", "5000", "--seed", "3"]
+#: The learner's defaults (R = 100, N_C = 1e5, certificate with repair) for the L_q candidate.
+DEFAULT_QUADRATIC = ["--candidate", "quadratic"]
 
 
 def run_main(argv, capsys):
@@ -32,7 +34,7 @@ def learned(tmp_path_factory):
     """The console script on the bundled bag, as a user runs it."""
     out = tmp_path_factory.mktemp("oneshot") / "model.npz"
     exe = Path(sys.executable).with_name("stable-ds-learn")
-    proc = subprocess.run([str(exe), "--bag", str(BAG), *FAST, "--out", str(out)],
+    proc = subprocess.run([str(exe), "--bag", str(BAG), *DEFAULT_QUADRATIC, "--out", str(out)],
                           capture_output=True, text=True, timeout=100,
                           env=dict(os.environ, MPLBACKEND="Agg"))
     return proc, out
@@ -65,6 +67,7 @@ def test_one_shot_prints_progress_and_figures(learned):
     assert progress and all("constraint samples" in p and "satisfaction" in p for p in progress)
     for figure in ("M ", "E_velo", "E_traj", "iterations", "times: extract", f"written to {out}"):
         assert figure in text
+    assert "certificate proven: 100.0000% of Omega" in text
 
 
 @pytest.mark.parametrize("extra, message", [

@@ -75,6 +75,7 @@ def parameter_defaults() -> dict:
         "certify": certify_available(),
         "allow_uncertified": False,
         "certify_seconds": 120.0,
+        "repair_rounds": 3,
         "model_topic": "~/model",
         "status_topic": "~/status",
         "controller_node": "/stable_ds_controller",
@@ -101,7 +102,9 @@ _DESCRIPTIONS = {
     "max_end_spread": "largest distance between two demonstration end points [m]",
     "certify": "prove stability on Omega ex post before writing the model",
     "allow_uncertified": "write the model even if the certificate is not proven",
-    "certify_seconds": "time budget of the certificate [s]",
+    "certify_seconds": "time budget of each certificate [s]",
+    "repair_rounds": "refits with the certificate's counterexamples as constraints while it is "
+                     "refuted",
     "model_topic": "std_msgs/String (transient local) announcing each new model path",
     "status_topic": "std_msgs/String with a JSON status",
     "controller_node": "controller whose model_path is set after learning; empty: only announce",
@@ -123,7 +126,7 @@ _DESCRIPTIONS = {
 _READ_ONLY = {"topic", "source", "marker_topic", "model_topic", "status_topic", "bags",
               "record_dir"}
 _INT_RANGES = {"seed": (0, 2 ** 31 - 1), "min_samples": (2, 1_000_000),
-               "min_demonstrations": (1, 1000), **_CONFIG_INT}
+               "min_demonstrations": (1, 1000), "repair_rounds": (0, 100), **_CONFIG_INT}
 _FLOAT_RANGES = {"max_end_spread": (1e-6, 10.0), "certify_seconds": (1.0, 3600.0),
                  "max_record_seconds": (1.0, 36000.0), **_CONFIG_FLOAT}
 _CHOICES = {"source": SOURCES, "split": SPLITS, "candidate": CANDIDATES}
@@ -143,7 +146,8 @@ def options_from(values: dict) -> LearnOptions:
         min_demonstrations=int(values["min_demonstrations"]),
         max_end_spread=float(values["max_end_spread"]), config=config,
         certify=bool(values["certify"]), allow_uncertified=bool(values["allow_uncertified"]),
-        certify_seconds=float(values["certify_seconds"]))
+        certify_seconds=float(values["certify_seconds"]),
+        repair_rounds=int(values["repair_rounds"]))
 
 
 def read_params_file(path: str | Path) -> dict:
@@ -181,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="ROS 2 parameter YAML (stable_ds_learner: ros__parameters:)")
     for name in ("topic", "source", "marker_topic", "split", "candidate", "seed", "out",
                  "min_samples", "min_demonstrations", "max_end_spread", *_CONFIG_INT,
-                 *_CONFIG_FLOAT, "certify_seconds"):
+                 *_CONFIG_FLOAT, "certify_seconds", "repair_rounds"):
         kind = type(defaults[name])
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None,
                             choices=_CHOICES.get(name), metavar=None if name in _CHOICES
