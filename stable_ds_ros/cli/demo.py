@@ -213,7 +213,8 @@ def summary_markdown(s: dict) -> str:
     for name, f in s["models"].items():
         cert = f.get("certificate")
         cert_text = "not run" if not cert else \
-            f"{cert['status']} ({cert['certified_fraction']:.2%}, {cert['seconds']:.0f} s)"
+            f"{cert['status']} ({cert['certified_fraction']:.2%}, " \
+            f"{cert.get('repair_rounds', 0)} repair rounds, {cert['seconds']:.1f} s)"
         lines.append(f"| {name} | {f.get('violation', math.nan):.4g} | "
                      f"{f.get('e_velo', math.nan):.4g} | {f.get('e_traj', math.nan):.4g} | "
                      f"{f.get('iterations')} | {f.get('constraint_samples')} | "
