@@ -26,6 +26,18 @@ from ..robot.kinematics import DEFAULT_ARM_JOINTS, TORSO_JOINTS, ArmKinematics
 CHAIN = (*TORSO_JOINTS, *DEFAULT_ARM_JOINTS)
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the parent dies (Linux), so no node outlives a
+    killed demo or test run; elsewhere a no-op."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def isolated_environment(domain_id: int | None = None) -> dict:
     """``os.environ`` with a private ROS_DOMAIN_ID and discovery limited to this machine."""
     env = dict(os.environ)
@@ -240,7 +252,7 @@ class ArmSystem:
         log = open(self.workdir / f"{name}.log", "w")  # noqa: SIM115 -- closed in close()
         self._logs.append(log)
         proc = subprocess.Popen(list(argv), env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=_die_with_parent)
         self._all.append(proc)
         if watch:
             self._watched[name] = proc
