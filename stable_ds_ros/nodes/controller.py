@@ -31,6 +31,7 @@ from stable_ds_ros.robot.control import (
     check_model,
 )
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
+from stable_ds_ros.nodes._cli import answer_help
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
@@ -338,6 +339,10 @@ class ControllerNode(Node):
 
 def main(args=None) -> None:
     """Run the controller until shutdown."""
+    if answer_help(args, "controller", "stable_ds_controller",
+                   "Evaluates the learned stable DS at the hand position from /joint_states and publishes the velocity command, joint targets, status and markers.",
+                   "config/controller.yaml"):
+        return
     rclpy.init(args=args)
     node = None
     try:

@@ -16,6 +16,7 @@ from sensor_msgs.msg import JointState
 from stable_ds_ros.nodes._params import declare_all, describe
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
 from stable_ds_ros.robot.sim import SimulatedArm
+from stable_ds_ros.nodes._cli import answer_help
 
 NODE_NAME = "stable_ds_sim_arm"
 _HOME = [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]
@@ -118,6 +119,10 @@ class SimArmNode(Node):
 
 def main(args=None) -> None:
     """Run the simulated arm until shutdown."""
+    if answer_help(args, "sim_arm", "stable_ds_sim_arm",
+                   "Simulated iCub arm: follows joint position commands with a first-order lag, publishes /joint_states, takes ~/push and ~/joint_offset perturbations.",
+                   "config/sim_arm.yaml"):
+        return
     rclpy.init(args=args)
     node = None
     try:
