@@ -53,6 +53,9 @@ class LearnerConfig:
         Smallest admissible eigenvalue of P for L_P (Eq. 9; paper: 0.1).
     osqp_eps : float
         Absolute and relative tolerance of OSQP (solutions are polished to the active set).
+    max_seconds : float
+        Wall-clock budget of each sampling loop; exceeding it raises ConstraintError naming the
+        iteration and the number of constraints (a node must never hang in a fit).
     """
 
     n_hidden: int = 100
@@ -72,6 +75,7 @@ class LearnerConfig:
     lyapunov_ridge: float = 1e-8
     alpha: float = 0.1
     osqp_eps: float = 1e-7
+    max_seconds: float = 300.0
 
     def __post_init__(self):
         ints = {"n_hidden": (1, 100_000), "n_candidates": (1, 10_000_000),
@@ -82,7 +86,8 @@ class LearnerConfig:
                   "sampling_margin": (0.0, 100.0),
                   "exclude_radius": (0.0, 1.0), "constraint_margin": (0.0, 1e3),
                   "lyapunov_margin": (0.0, 1e3),
-                  "lyapunov_ridge": (0.0, 1e6), "alpha": (0.0, 1.0), "osqp_eps": (0.0, 1.0)}
+                  "lyapunov_ridge": (0.0, 1e6), "alpha": (0.0, 1.0), "osqp_eps": (0.0, 1.0),
+                  "max_seconds": (0.0, 1e6)}
         for name, (low, high) in ints.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):

@@ -111,7 +111,8 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
         lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
                                 rng),
         config.satisfaction, config.max_iterations, config.points_per_iteration,
-        None if progress is None else (lambda k, n, f: progress("lyapunov", k, n, f)))
+        None if progress is None else (lambda k, n, f: progress("lyapunov", k, n, f)),
+        max_seconds=config.max_seconds)
     w, k, fractions = result.readout, result.iterations, result.fractions
     info = {"iterations": k, "draws": result.draws, "constraint_samples": qp.n_constraints,
             "satisfaction_positive": fractions[0], "satisfaction_radial": fractions[1],

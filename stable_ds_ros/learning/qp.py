@@ -60,6 +60,7 @@ class SampledConstraintQP:
         self._capacity = 0
         self._solver = None
         self._eps = eps
+        self._loose = max(eps, 1e-4)
         self.name = name
         self.n_solves = 0
         self._z = self._z0.copy()
@@ -132,10 +133,16 @@ class SampledConstraintQP:
             status = self._solver.update(Ax=block.ravel(order="F"), l=lower, u=upper)
             if status not in (None, 0):
                 raise ConstraintError(f"{self.name}: OSQP refused the update (code {status})")
+        # A loose ADMM solve is enough when polishing then finds the active set (exact KKT
+        # solution); only when polishing fails is ADMM run to the full tolerance.
+        self._solver.update_settings(eps_abs=self._loose, eps_rel=self._loose)
         result = self._solver.solve(raise_error=False)
+        if result.info.status_polish != 1 or result.info.status != "solved":
+            self._solver.update_settings(eps_abs=self._eps, eps_rel=self._eps)
+            result = self._solver.solve(raise_error=False)
         if result.info.status in ("maximum iterations reached", "solved inaccurate"):
             # A warm start from far away can stall ADMM; one cold, longer solve decides.
-            self._setup(self._capacity, warm=False, max_iter=200_000)
+            self._setup(self._capacity, warm=False, max_iter=50_000)
             result = self._solver.solve(raise_error=False)
         self.n_solves += 1
         status = result.info.status

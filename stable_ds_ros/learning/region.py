@@ -5,7 +5,10 @@ import numpy as np
 
 
 def default_region(X: np.ndarray, target: np.ndarray, margin: float) -> np.ndarray:
-    """Bounding box of the data and the target, enlarged on every side by ``margin`` of its extent.
+    """Bounding box of the data, enlarged on every side by ``margin`` of its extent.
+
+    The target must lie inside it (:func:`check_region` raises otherwise): a target away from
+    every demonstration is a mistake (wrong frame, wrong topic), not something to learn towards.
 
     A dimension in which the data do not move (a planar demonstration in 3D) gets the extent
     ``0.1 * largest extent``, so Omega never collapses.
@@ -15,8 +18,7 @@ def default_region(X: np.ndarray, target: np.ndarray, margin: float) -> np.ndarr
     ndarray, shape (2, d)
         ``[lower; upper]``.
     """
-    points = np.vstack([X, target[None, :]])
-    lower, upper = points.min(axis=0), points.max(axis=0)
+    lower, upper = X.min(axis=0), X.max(axis=0)
     extent = upper - lower
     if not np.any(extent > 0):
         raise ValueError("the demonstrations do not move: all positions equal the target")

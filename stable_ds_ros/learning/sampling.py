@@ -1,6 +1,7 @@
 """The sampling loop shared by Alg. 1 and Alg. 2: draw candidates, count, add the worst, re-solve."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Callable, Protocol, Sequence
 
@@ -71,6 +72,26 @@ class ConstraintFamily(Protocol):
         """Exact (float64) rows ``(A, lower, upper)`` of the QP for the chosen points."""
 
 
+def _take(features, index: np.ndarray):
+    """Rows ``index`` of a family's features (an array or a tuple of arrays)."""
+    if isinstance(features, tuple):
+        return tuple(f[index] for f in features)
+    return features[index]
+
+
+def _watch_list(caches: list[Scored], values: list[np.ndarray], share: float) -> list[Scored]:
+    """The ``share`` of each family's points that are closest to violating (largest value +
+    margin), with their features: the only points re-scored until the next draw."""
+    watched = []
+    for cache, v in zip(caches, values):
+        n = v.shape[0]
+        keep = min(n, max(1, int(np.ceil(share * n))))
+        index = np.argpartition(-(v + cache.margin), keep - 1)[:keep] if keep < n else np.arange(n)
+        watched.append(Scored(cache.points[index], cache.margin[index],
+                              _take(cache.features, index)))
+    return watched
+
+
 @dataclass
 class LoopResult:
     readout: np.ndarray
@@ -82,16 +103,19 @@ class LoopResult:
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                   draw: Callable[[], Candidates], satisfaction: float, max_iterations: int,
                   points_per_iteration: int,
-                  progress: Callable[[int, int, float], None] | None = None) -> LoopResult:
+                  progress: Callable[[int, int, float], None] | None = None,
+                  watch_share: float = 0.05, max_seconds: float = float("inf")) -> LoopResult:
     """Alg. 1 / Alg. 2: add the most violating candidates until a fresh draw satisfies ``p``.
 
     Each iteration evaluates every family on the current N_C candidates; where fewer than
     ``satisfaction`` of them satisfy it, the most violating ones are added as constraints and
     the QP is solved again. The stopping test of the paper (``nu / N_C > p``) is only accepted
     on a freshly drawn set. A set that has become satisfied by the added constraints is
-    replaced by a new draw; until then it is scored again with its cached features, which costs
-    a matrix product instead of N_C new hidden-layer evaluations (the decision that makes
-    Alg. 1 and Alg. 2 run in well under a second per shape).
+    replaced by a new draw; until then only its ``watch_share`` of points closest to violation
+    (all violators among them) is scored again, with cached features: a small matrix product
+    instead of N_C new hidden-layer evaluations. Points of the draw outside that share that the
+    added constraints push into violation are caught by the next draw, and only a fresh draw,
+    scored in full, can end the loop, so the stopping rule is the paper's.
 
     Raises
     ------
@@ -101,23 +125,29 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     """
     from .qp import ConstraintError
 
+    deadline = time.monotonic() + max_seconds
     w = qp.solve(iteration=0)
-    cand, caches, fresh, draws = None, None, False, 0
+    caches, fresh, draws, totals = None, False, 0, []
     fractions: list[float] = []
     for k in range(1, max_iterations + 1):
-        if cand is None:
+        if caches is None:
             cand = draw()
             caches = [family.prepare(cand) for family in families]
+            totals = [cache.points.shape[0] for cache in caches]
             fresh, draws = True, draws + 1
         values = [family.value(cache.features, w) for family, cache in zip(families, caches)]
-        fractions = [float(np.mean(v < 0)) for v in values]
+        fractions = [1.0 - float(np.count_nonzero(v >= 0)) / max(total, 1)
+                     for v, total in zip(values, totals)]
         if progress is not None:
             progress(k, qp.n_constraints, min(fractions))
         if min(fractions) > satisfaction:
             if fresh:
                 return LoopResult(w, k, draws, fractions)
-            cand = None
+            caches = None
             continue
+        if fresh:
+            caches = _watch_list(caches, values, watch_share)
+            values = [family.value(cache.features, w) for family, cache in zip(families, caches)]
         fresh = False
         for family, cache, v, fraction in zip(families, caches, values, fractions):
             if fraction > satisfaction:
@@ -126,6 +156,10 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
             if idx.size:
                 qp.add(*family.rows(cache.points[idx], cache.margin[idx]))
         w = qp.solve(iteration=k)
+        if time.monotonic() > deadline:
+            raise ConstraintError(
+                f"{qp.name}: time budget of {max_seconds:g} s used up at iteration {k} with "
+                f"{qp.n_constraints} sampled constraints (satisfaction {min(fractions):.5f})")
     raise ConstraintError(
         f"{qp.name}: satisfaction {min(fractions) if fractions else 0:.5f} <= p={satisfaction} "
         f"after {max_iterations} iterations with {qp.n_constraints} sampled constraints")

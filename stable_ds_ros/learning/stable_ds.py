@@ -201,7 +201,8 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
         lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
                                 rng),
         config.satisfaction, config.max_iterations, config.points_per_iteration,
-        None if progress is None else (lambda k, n, f: progress("ds", k, n, f)))
+        None if progress is None else (lambda k, n, f: progress("ds", k, n, f)),
+        max_seconds=config.max_seconds)
     w, k, fraction = result.readout, result.iterations, result.fractions[0]
     info = {"iterations": k, "draws": result.draws, "constraint_samples": qp.n_constraints,
             "satisfaction": fraction,
