@@ -103,8 +103,9 @@ class ElmCandidate:
 
     def gradient(self, X) -> np.ndarray:
         """Eq. 15: ``(grad L)_i = sum_j w_j f'(a_j) W^inp_ji`` (times the normaliser's scale)."""
-        _, dh = self.layer.hidden_gradient(as_points(X, self.target.shape[0]))
-        return dh @ self.readout
+        h = self.layer.hidden(as_points(X, self.target.shape[0]))
+        slope = h * (1.0 - h) * self.readout
+        return slope @ (self.layer.weights * self.layer.normalizer.scale[None, :])
 
     def to_arrays(self) -> dict:
         arrays = self.layer.to_arrays("lyapunov_")

@@ -63,6 +63,7 @@ class SampledConstraintQP:
         self._loose = max(eps, 1e-4)
         self.name = name
         self.n_solves = 0
+        self.n_inaccurate = 0
         self._z = self._z0.copy()
 
     @property
@@ -152,8 +153,12 @@ class SampledConstraintQP:
                 f"{self.name}: constraints infeasible {where}with {self.n_constraints} sampled "
                 f"constraint(s) and {self._eq.shape[0]} equalities (OSQP status {status!r})")
         if status != "solved":
-            raise ConstraintError(
-                f"{self.name}: OSQP failed {where}with {self.n_constraints} sampled "
-                f"constraint(s) (status {status!r})")
+            if result.x is None or not np.all(np.isfinite(result.x)):
+                raise ConstraintError(
+                    f"{self.name}: OSQP failed {where}with {self.n_constraints} sampled "
+                    f"constraint(s) (status {status!r})")
+            # An inaccurate solution is still a step: the sampling loop re-checks every
+            # constraint on the candidates, and only a fresh draw that satisfies p ends it.
+            self.n_inaccurate += 1
         self._z = np.asarray(result.x, dtype=float)
         return solve_triangular(self._chol.T, self._z, lower=False)

@@ -72,26 +72,6 @@ class ConstraintFamily(Protocol):
         """Exact (float64) rows ``(A, lower, upper)`` of the QP for the chosen points."""
 
 
-def _take(features, index: np.ndarray):
-    """Rows ``index`` of a family's features (an array or a tuple of arrays)."""
-    if isinstance(features, tuple):
-        return tuple(f[index] for f in features)
-    return features[index]
-
-
-def _watch_list(caches: list[Scored], values: list[np.ndarray], share: float) -> list[Scored]:
-    """The ``share`` of each family's points that are closest to violating (largest value +
-    margin), with their features: the only points re-scored until the next draw."""
-    watched = []
-    for cache, v in zip(caches, values):
-        n = v.shape[0]
-        keep = min(n, max(1, int(np.ceil(share * n))))
-        index = np.argpartition(-(v + cache.margin), keep - 1)[:keep] if keep < n else np.arange(n)
-        watched.append(Scored(cache.points[index], cache.margin[index],
-                              _take(cache.features, index)))
-    return watched
-
-
 @dataclass
 class LoopResult:
     readout: np.ndarray
@@ -104,18 +84,16 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                   draw: Callable[[], Candidates], satisfaction: float, max_iterations: int,
                   points_per_iteration: int,
                   progress: Callable[[int, int, float], None] | None = None,
-                  watch_share: float = 0.05, max_seconds: float = float("inf")) -> LoopResult:
+                  max_seconds: float = float("inf")) -> LoopResult:
     """Alg. 1 / Alg. 2: add the most violating candidates until a fresh draw satisfies ``p``.
 
     Each iteration evaluates every family on the current N_C candidates; where fewer than
     ``satisfaction`` of them satisfy it, the most violating ones are added as constraints and
     the QP is solved again. The stopping test of the paper (``nu / N_C > p``) is only accepted
     on a freshly drawn set. A set that has become satisfied by the added constraints is
-    replaced by a new draw; until then only its ``watch_share`` of points closest to violation
-    (all violators among them) is scored again, with cached features: a small matrix product
-    instead of N_C new hidden-layer evaluations. Points of the draw outside that share that the
-    added constraints push into violation are caught by the next draw, and only a fresh draw,
-    scored in full, can end the loop, so the stopping rule is the paper's.
+    replaced by a new draw; until then it is scored again with its cached features, a matrix
+    product instead of N_C new hidden-layer evaluations. Only a fresh draw can end the loop,
+    so the stopping rule is the paper's.
 
     Raises
     ------
@@ -145,9 +123,6 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                 return LoopResult(w, k, draws, fractions)
             caches = None
             continue
-        if fresh:
-            caches = _watch_list(caches, values, watch_share)
-            values = [family.value(cache.features, w) for family, cache in zip(families, caches)]
         fresh = False
         for family, cache, v, fraction in zip(families, caches, values, fractions):
             if fraction > satisfaction:
