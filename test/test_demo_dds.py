@@ -117,7 +117,7 @@ def test_live_mode_records_replayed_bag_learns_and_controller_reloads(system, tm
         assert system.spin_until(future.done, 5.0)
         assert not future.result().success and "no demonstrations" in future.result().message
         play = system.spawn("bag_play", [
-            sys.executable, "-m", "stable_ds_ros.nodes.bag_play", str(BAG), "--rate", "8",
+            sys.executable, "-m", "stable_ds_ros.nodes.bag_play", str(BAG), "--rate", "4",
             "--wait-for-subscribers", "1"])
         assert system.spin_until(lambda: play.poll() is not None, 30.0)
         assert play.returncode == 0, system.log_tail("bag_play")
