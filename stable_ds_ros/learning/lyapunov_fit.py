@@ -194,15 +194,7 @@ def fit_lyapunov(demos: Sequence[Demonstration], target=None, kind: str = "elm",
     QuadraticCandidate, MatrixCandidate or ElmCandidate
         With ``value(X)``, ``gradient(X)``, ``target``, ``region`` and ``info``.
     """
-    config = LearnerConfig() if config is None else config
-    if not isinstance(config, LearnerConfig):
-        raise TypeError(f"config must be a LearnerConfig, got {type(config).__name__}")
-    demos = check_demonstrations(demos)
-    X, V = stack(demos)
-    target = resolve_target(demos, target)
-    region = (default_region(X, target, config.region_margin) if region is None
-              else check_region(region, X.shape[1], target))
-    check_region(region, X.shape[1], target)
+    demos, X, V, target, region, config = prepare_data(demos, target, config, region)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
     t0 = time.perf_counter()
     if kind == "quadratic":
@@ -215,6 +207,24 @@ def fit_lyapunov(demos: Sequence[Demonstration], target=None, kind: str = "elm",
         raise ValueError(f"kind must be 'quadratic', 'matrix' or 'elm', got {kind!r}")
     cand.info.setdefault("seconds", time.perf_counter() - t0)
     return cand
+
+
+def prepare_data(demos: Sequence[Demonstration], target, config: LearnerConfig | None, region):
+    """Validated ``(demos, X, V, target, region, config)`` shared by both stages.
+
+    Raises ValueError/TypeError naming the problem: no or mixed-dimension demonstrations, a
+    config of the wrong type, a bad target or region, a target outside Omega.
+    """
+    config = LearnerConfig() if config is None else config
+    if not isinstance(config, LearnerConfig):
+        raise TypeError(f"config must be a LearnerConfig, got {type(config).__name__}")
+    demos = check_demonstrations(demos)
+    X, V = stack(demos)
+    target = resolve_target(demos, target)
+    region = (default_region(X, target, config.region_margin) if region is None
+              else check_region(region, X.shape[1], target))
+    check_region(region, X.shape[1], target)
+    return demos, X, V, target, region, config
 
 
 def resolve_target(demos: Sequence[Demonstration], target=None) -> np.ndarray:

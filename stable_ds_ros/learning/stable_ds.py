@@ -11,10 +11,10 @@ from .config import LearnerConfig
 from .demonstration import Demonstration, check_demonstrations, stack
 from .elm import InputLayer, as_points, random_input_layer, ridge_readout
 from .lyapunov import CANDIDATES
-from .lyapunov_fit import Progress, fit_lyapunov, resolve_target
+from .lyapunov_fit import Progress, fit_lyapunov, prepare_data
 from .modelfile import ModelFileError, load_model_file, save_model_file
 from .qp import SampledConstraintQP
-from .region import check_region, default_region, sampling_box
+from .region import sampling_box
 from .sampling import Candidates, Scored, draw_candidates, sampling_loop
 
 
@@ -132,15 +132,7 @@ def _jsonable(value):
 
 
 def _prepare(demos, target, config, region):
-    config = LearnerConfig() if config is None else config
-    if not isinstance(config, LearnerConfig):
-        raise TypeError(f"config must be a LearnerConfig, got {type(config).__name__}")
-    demos = check_demonstrations(demos)
-    X, V = stack(demos)
-    target = resolve_target(demos, target)
-    region = (default_region(X, target, config.region_margin) if region is None
-              else check_region(region, X.shape[1], target))
-    check_region(region, X.shape[1], target)
+    demos, X, V, target, region, config = prepare_data(demos, target, config, region)
     speed = float(np.max(np.linalg.norm(V, axis=1)))
     if speed <= 0:
         raise ValueError("the demonstrations have zero velocity everywhere")
