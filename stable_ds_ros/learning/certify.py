@@ -516,35 +516,6 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
 
 # -- repair: counterexamples become constraints -------------------------------------------
 
-class _ExtraDecrease:
-    """Eq. 6 as a sampled family for Alg. 1 (same rows as ``fit_stable_ds`` adds):
-    ``(grad L / |grad L|)^T W^out h(u) <= -gamma r`` (speed scale left out)."""
-
-    def __init__(self, layer, candidate, gamma: float):
-        self.layer, self.candidate, self.gamma = layer, candidate, gamma
-
-    def _direction(self, points):
-        G = np.asarray(self.candidate.gradient(points))
-        return G / np.maximum(np.linalg.norm(G, axis=1, keepdims=True), 1e-300)
-
-    def prepare(self, cand):
-        from .sampling import Scored
-
-        features = (self._direction(cand.points).astype(np.float32),
-                    self.layer.hidden_fast(cand.points))
-        return Scored(cand.points, self.gamma * cand.radius, features)
-
-    def value(self, features, w):
-        G, H = features
-        d = G.shape[1]
-        return np.einsum("ni,ni->n", G, H @ w.reshape(d, -1).T.astype(np.float32))
-
-    def rows(self, points, margin):
-        G, H = self._direction(points), self.layer.hidden(points)
-        rows = (G[:, :, None] * H[:, None, :]).reshape(points.shape[0], -1)
-        return rows, np.full(points.shape[0], -np.inf), -np.asarray(margin, dtype=float)
-
-
 def refit_with_points(model, demos, points: np.ndarray, seed: int = 0):
     """Alg. 1 again on ``model``'s layer and candidate, with ``points`` as extra constraints.
 
@@ -576,7 +547,9 @@ def refit_with_points(model, demos, points: np.ndarray, seed: int = 0):
     h_star = layer.hidden(target[None, :])[0]
     qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
                              eps=config.osqp_eps, name="stable read-out (Alg. 1, repair)")
-    family = _ExtraDecrease(layer, candidate, config.constraint_margin)
+    from .stable_ds import DecreaseConstraint
+
+    family = DecreaseConstraint(layer, candidate, config.constraint_margin)
     prior = np.asarray(model.info.get("repair_points", np.zeros((0, d))), dtype=float)
     points = np.vstack([prior.reshape(-1, d), points])
     if points.shape[0]:

@@ -189,7 +189,7 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
                              eps=config.osqp_eps, name="stable read-out (Alg. 1)")
     box = sampling_box(candidate, region, config.sampling_margin)
     result = sampling_loop(
-        qp, [_Decrease(layer, candidate, config.constraint_margin)],
+        qp, [DecreaseConstraint(layer, candidate, config.constraint_margin)],
         lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
                                 rng),
         config.satisfaction, config.max_iterations, config.points_per_iteration,
@@ -205,7 +205,7 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
     return StableDS(layer, w.reshape(d, R), speed, target, region, candidate, config, info)
 
 
-class _Decrease:
+class DecreaseConstraint:
     """Eq. 6 as a sampled family: ``(grad L / |grad L|)^T W^out h(u) < 0`` (speed scale left out)."""
 
     def __init__(self, layer: InputLayer, candidate, gamma: float):
