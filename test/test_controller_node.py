@@ -168,3 +168,18 @@ def test_no_command_without_state_or_model(ros, model_files):
     assert not rec.msgs["/stable_ds_controller/joint_command"]
     add(_sim(context))
     assert spin_until(lambda: len(rec.msgs["/stable_ds_controller/joint_command"]) > 0)
+
+
+def test_status_reports_the_models_certificate(ros, model_files, tmp_path):
+    from stable_ds_ros.learning import StableDS, certify
+
+    context, add, _ = ros
+    model = StableDS.load(model_files["a"][0])
+    cert = certify(model, max_seconds=30.0)
+    model.info["certificate"] = cert.to_dict()
+    certified = model.save(tmp_path / "certified.npz")
+    node = add(_controller(context, model_files["a"][0]))
+    assert node.model_certificate is None  # that file carries no certificate
+    assert node.set_parameters([Parameter("model_path", value=str(certified))])[0].successful
+    assert node.model_certificate == {"status": cert.status, "proven": cert.proven,
+                                      "certified_fraction": cert.certified_fraction}

@@ -132,6 +132,7 @@ class ControllerNode(Node):
         steps = max(1, int(round(p["prediction_horizon"] / p["prediction_dt"])))
         self._predict_chunk = max(1, math.ceil(steps * p["marker_rate"] / p["rate"]))
         self.model_path = ""
+        self.model_certificate = None
         self._pending_model = None
         if p["model_path"]:
             try:
@@ -181,6 +182,10 @@ class ControllerNode(Node):
             self.controller.set_model(model)
         self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"], self._p["prediction_dt"])
         self.model_path = path
+        cert = (getattr(model, "info", None) or {}).get("certificate") or {}
+        # What the model file says about its ex-post stability proof (issue 7), for the status.
+        self.model_certificate = {k: cert.get(k) for k in ("status", "proven", "certified_fraction")
+                                  if k in cert} or None
 
     def _validate_parameters(self, params) -> SetParametersResult:
         """Check a batch of changes; load a new model here so a bad file is refused up front."""
@@ -302,6 +307,7 @@ class ControllerNode(Node):
                 body["lyapunov"] = None if math.isnan(value) else value
         body["stamp"] = now
         body["model_path"] = self.model_path
+        body["certificate"] = self.model_certificate
         body["invalid_states"] = 0 if self.controller is None else self.controller.invalid_states
         self.pub_status.publish(String(data=json.dumps(body)))
 
