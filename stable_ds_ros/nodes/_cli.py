@@ -16,3 +16,26 @@ def answer_help(argv: list[str] | None, executable: str, node_name: str, summary
           f"`ros2 param describe /{node_name} <name>`) default to the values in {config} of "
           "the package's share folder.")
     return True
+
+
+def run_node(factory, args=None, before_spin=None) -> None:
+    """The ros2/examples main: init, build the node, spin until Ctrl-C or shutdown, clean up.
+
+    ``before_spin`` (optional) is called once the node exists, e.g. to freeze the collector.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        if before_spin is not None:
+            before_spin()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -11,11 +11,9 @@ import math
 import os
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, TwistStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -31,7 +29,7 @@ from stable_ds_ros.robot.control import (
     check_model,
 )
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
-from stable_ds_ros.nodes._cli import answer_help
+from stable_ds_ros.nodes._cli import answer_help, run_node
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
@@ -345,24 +343,14 @@ class ControllerNode(Node):
 
 def main(args=None) -> None:
     """Run the controller until shutdown."""
-    if answer_help(args, "controller", "stable_ds_controller",
-                   "Evaluates the learned stable DS at the hand position from /joint_states and publishes the velocity command, joint targets, status and markers.",
+    if answer_help(args, "controller", NODE_NAME,
+                   "Evaluates the learned stable DS at the hand position from /joint_states and\n"
+                   "publishes the velocity command, joint targets, status and markers.",
                    "config/controller.yaml"):
         return
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ControllerNode()
-        # Everything built so far (model, Pinocchio data, messages types) lives for the whole run:
-        # keep it out of the collector's scans so full collections stay short inside the loop.
-        gc.freeze()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    # Everything built with the node (model, Pinocchio data, message types) lives for the whole
+    # run: gc.freeze keeps it out of the collector's scans, so collections stay short in the loop.
+    run_node(ControllerNode, args, before_spin=gc.freeze)
 
 
 if __name__ == "__main__":

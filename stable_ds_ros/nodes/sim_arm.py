@@ -6,17 +6,15 @@ Thin ROS shell around :class:`stable_ds_ros.robot.sim.SimulatedArm`. Perturbatio
 """
 from __future__ import annotations
 
-import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from stable_ds_ros.nodes._params import declare_all, describe
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
 from stable_ds_ros.robot.sim import SimulatedArm
-from stable_ds_ros.nodes._cli import answer_help
+from stable_ds_ros.nodes._cli import answer_help, run_node
 
 NODE_NAME = "stable_ds_sim_arm"
 _HOME = [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]
@@ -120,20 +118,11 @@ class SimArmNode(Node):
 def main(args=None) -> None:
     """Run the simulated arm until shutdown."""
     if answer_help(args, "sim_arm", "stable_ds_sim_arm",
-                   "Simulated iCub arm: follows joint position commands with a first-order lag, publishes /joint_states, takes ~/push and ~/joint_offset perturbations.",
+                   "Simulated iCub arm: follows joint position commands with a first-order lag,\n"
+                   "publishes /joint_states, takes ~/push and ~/joint_offset perturbations.",
                    "config/sim_arm.yaml"):
         return
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimArmNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(SimArmNode, args)
 
 
 if __name__ == "__main__":
