@@ -1,6 +1,6 @@
 """Controller node in-process: parameters, model hot-reload, every output topic, no early commands."""
+from functools import partial
 import json
-import time
 
 import numpy as np
 import pytest
@@ -17,6 +17,7 @@ from stable_ds_ros.learning import LearnerConfig, learn
 from stable_ds_ros.nodes.controller import ControllerNode
 from stable_ds_ros.nodes.sim_arm import SimArmNode
 from test_closed_loop import TARGET, TARGET_POSTURE, reaching_demos
+from rostools import spin_until as spin_executor_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -48,11 +49,7 @@ def ros():
         executor.add_node(node)
         return node
 
-    def spin_until(condition, timeout=5.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not condition():
-            executor.spin_once(timeout_sec=0.02)
-        return condition()
+    spin_until = partial(spin_executor_until, executor)
 
     yield context, add, spin_until
     executor.shutdown()

@@ -1,6 +1,6 @@
 """Learner node in-process: described parameters, refused changes, recording by services and markers."""
+from functools import partial
 import json
-import time
 
 import pytest
 import rclpy
@@ -12,6 +12,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from stable_ds_ros.nodes.learner import NODE_NAME, LearnerNode, parameter_defaults
+from rostools import spin_until as spin_executor_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -30,11 +31,7 @@ def ros(tmp_path):
     executor.add_node(learner)
     executor.add_node(probe)
 
-    def spin_until(condition, timeout=5.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not condition():
-            executor.spin_once(timeout_sec=0.02)
-        return condition()
+    spin_until = partial(spin_executor_until, executor)
 
     def call(name):
         client = probe.create_client(Trigger, f"/{NODE_NAME}/{name}")

@@ -1,5 +1,5 @@
 """Simulated arm node in-process: /joint_states of every joint, commands, push and offset topics."""
-import time
+from functools import partial
 
 import numpy as np
 import pytest
@@ -11,6 +11,7 @@ from sensor_msgs.msg import JointState
 
 from stable_ds_ros.nodes.sim_arm import SimArmNode
 from stable_ds_ros.robot import ArmKinematics
+from rostools import spin_until as spin_executor_until
 
 pytestmark = pytest.mark.timeout(60)
 KIN = ArmKinematics()
@@ -38,11 +39,7 @@ def sim():
     executor.add_node(node)
     executor.add_node(probe)
 
-    def spin_until(condition, timeout=5.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not condition():
-            executor.spin_once(timeout_sec=0.02)
-        return condition()
+    spin_until = partial(spin_executor_until, executor)
 
     # Wait until the probe is matched with the node's subscriptions before publishing.
     assert spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()) and states)
