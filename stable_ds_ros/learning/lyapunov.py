@@ -107,6 +107,14 @@ class ElmCandidate:
         slope = h * (1.0 - h) * self.readout
         return slope @ (self.layer.weights * self.layer.normalizer.scale[None, :])
 
+    def gradient_fast(self, X: np.ndarray) -> np.ndarray:
+        """Eq. 15 in float32 for scoring many candidate points in Alg. 1 (about 8x faster than
+        :meth:`gradient`); constraint rows are built from :meth:`gradient`."""
+        h = self.layer.hidden_fast(X)
+        h *= 1.0 - h
+        h *= self.readout.astype(np.float32)
+        return h @ (self.layer.weights * self.layer.normalizer.scale[None, :]).astype(np.float32)
+
     def to_arrays(self) -> dict:
         arrays = self.layer.to_arrays("lyapunov_")
         arrays["lyapunov_readout"] = self.readout

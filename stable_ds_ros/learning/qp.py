@@ -3,10 +3,14 @@ sampled linear inequalities (the quadratic programs of Eq. 7 and Eq. 13-14).
 
 The objective ``||F w - y||^2 + ridge ||w||^2`` is rewritten with the Cholesky factor
 ``C C^T = F^T F + ridge I`` and ``z = C^T w`` as ``||z - z0||^2`` (``z0 = C^{-1} F^T y``), so OSQP
-sees an identity Hessian however ill-conditioned the hidden layer is; each constraint row ``a``
-becomes ``C^{-1} a`` and is scaled to unit norm. Rows live in a preallocated dense block whose
-unused rows are inactive (bounds -inf, +inf); adding samples updates values and bounds of the
-existing workspace (``update`` + warm start) and only doubles the block when it is full.
+sees an identity Hessian however ill-conditioned the hidden layer is. The equalities
+``E w = 0`` (whitened: ``E C^{-T} z = 0``) are eliminated exactly, ``z = N y`` with ``N`` an
+orthonormal basis of their null space: whitening stretches them to norms of order 1e4 next to
+unit-norm sampled rows, and OSQP took thousands of ADMM iterations on that spread. OSQP then
+solves ``min ||y - N^T z0||^2`` under the sampled rows ``C^{-1} a`` projected on ``N`` and scaled
+to unit norm. Rows live in a preallocated dense block whose unused rows are inactive (bounds
+-inf, +inf); adding samples updates values and bounds of the existing workspace (``update`` +
+warm start) and only doubles the block when it is full.
 """
 from __future__ import annotations
 
@@ -52,9 +56,11 @@ class SampledConstraintQP:
         n = gram.shape[0]
         kkt = gram + ridge * np.eye(n)
         self._chol = np.linalg.cholesky(kkt)  # lower C with C C^T = kkt
-        self._z0 = solve_triangular(self._chol, linear, lower=True)
-        self._eq = self._transform(np.atleast_2d(equalities))
-        self._rows = np.zeros((0, n))
+        z0 = solve_triangular(self._chol, linear, lower=True)
+        self._n_eq = int(np.atleast_2d(equalities).shape[0])
+        self._null = _null_space(self._transform(np.atleast_2d(equalities)), name)
+        self._y0 = self._null.T @ z0
+        self._rows = np.zeros((0, self._null.shape[1]))
         self._lower = np.zeros(0)
         self._upper = np.zeros(0)
         self._capacity = 0
@@ -64,11 +70,12 @@ class SampledConstraintQP:
         self.name = name
         self.n_solves = 0
         self.n_inaccurate = 0
-        self._z = self._z0.copy()
+        self._y = self._y0.copy()
 
     @property
     def n_variables(self) -> int:
-        return int(self._z0.shape[0])
+        """Free variables OSQP sees (read-out size minus independent equalities)."""
+        return int(self._y0.shape[0])
 
     @property
     def n_constraints(self) -> int:
@@ -77,14 +84,17 @@ class SampledConstraintQP:
 
     def unconstrained(self) -> np.ndarray:
         """Ridge solution without any constraint (Eq. 4 / Eq. 13)."""
-        return solve_triangular(self._chol.T, self._z0, lower=False)
+        return self._weights(self._y0)
+
+    def _weights(self, y: np.ndarray) -> np.ndarray:
+        return solve_triangular(self._chol.T, self._null @ y, lower=False)
 
     def _transform(self, rows: np.ndarray) -> np.ndarray:
         return solve_triangular(self._chol, rows.T, lower=True).T
 
     def add(self, rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """Add sampled rows ``lower <= rows @ w <= upper`` (shape (k, n), (k,), (k,))."""
-        rows = self._transform(np.atleast_2d(rows))
+        rows = self._transform(np.atleast_2d(rows)) @ self._null
         norms = np.linalg.norm(rows, axis=1)
         if np.any(norms == 0):
             raise ConstraintError(f"{self.name}: a sampled constraint row is zero")
@@ -94,18 +104,17 @@ class SampledConstraintQP:
 
     def _matrices(self):
         n = self.n_variables
-        m_eq = self._eq.shape[0]
         k = self.n_constraints
-        block = np.empty((m_eq + self._capacity, n))
-        block[:m_eq] = self._eq
-        block[m_eq:m_eq + k] = self._rows
-        # Unused rows keep a structurally dense placeholder so updates keep the sparsity.
-        block[m_eq + k:] = 1.0 / np.sqrt(n)
-        lower = np.full(m_eq + self._capacity, -np.inf)
-        upper = np.full(m_eq + self._capacity, np.inf)
-        lower[:m_eq] = upper[:m_eq] = 0.0
-        lower[m_eq:m_eq + k] = self._lower
-        upper[m_eq:m_eq + k] = self._upper
+        block = np.empty((self._capacity, n))
+        block[:k] = self._rows
+        # Unused rows are explicit zeros of the dense pattern (see _dense_csc). A nonzero
+        # placeholder row, even with infinite bounds, enters OSQP's scaling and its KKT system
+        # and slowed ADMM five-fold on the L_ELM problems.
+        block[k:] = 0.0
+        lower = np.full(self._capacity, -np.inf)
+        upper = np.full(self._capacity, np.inf)
+        lower[:k] = self._lower
+        upper[:k] = self._upper
         return block, lower, upper
 
     def _setup(self, capacity: int, warm: bool = True, max_iter: int = 20_000) -> None:
@@ -113,11 +122,11 @@ class SampledConstraintQP:
         block, lower, upper = self._matrices()
         n = self.n_variables
         self._solver = osqp.OSQP()
-        self._solver.setup(P=sp.eye(n, format="csc"), q=-self._z0, A=_dense_csc(block),
+        self._solver.setup(P=sp.eye(n, format="csc"), q=-self._y0, A=_dense_csc(block),
                            l=lower, u=upper, eps_abs=self._eps, eps_rel=self._eps,
                            polishing=True, max_iter=max_iter, verbose=False, warm_starting=warm)
         if warm:
-            self._solver.warm_start(x=self._z)
+            self._solver.warm_start(x=self._y)
 
     def solve(self, iteration: int | None = None) -> np.ndarray:
         """Solve with all rows so far; return ``w`` (n,).
@@ -127,6 +136,11 @@ class SampledConstraintQP:
         ConstraintError
             Infeasible, or OSQP did not reach a solution; names the iteration and the count.
         """
+        if self.n_constraints == 0:
+            # Only the equalities, eliminated exactly: the ridge solution on their null space.
+            self.n_solves += 1
+            self._y = self._y0.copy()
+            return self._weights(self._y)
         if self.n_constraints > self._capacity or self._solver is None:
             self._setup(max(32, 2 * self._capacity, self.n_constraints))
         else:
@@ -151,7 +165,7 @@ class SampledConstraintQP:
         if "infeasible" in status:
             raise ConstraintError(
                 f"{self.name}: constraints infeasible {where}with {self.n_constraints} sampled "
-                f"constraint(s) and {self._eq.shape[0]} equalities (OSQP status {status!r})")
+                f"constraint(s) and {self._n_eq} equalities (OSQP status {status!r})")
         if status != "solved":
             if result.x is None or not np.all(np.isfinite(result.x)):
                 raise ConstraintError(
@@ -160,5 +174,20 @@ class SampledConstraintQP:
             # An inaccurate solution is still a step: the sampling loop re-checks every
             # constraint on the candidates, and only a fresh draw that satisfies p ends it.
             self.n_inaccurate += 1
-        self._z = np.asarray(result.x, dtype=float)
-        return solve_triangular(self._chol.T, self._z, lower=False)
+        self._y = np.asarray(result.x, dtype=float)
+        return self._weights(self._y)
+
+
+def _null_space(equalities: np.ndarray, name: str) -> np.ndarray:
+    """Orthonormal basis ``N`` (n, n - rank) of ``{z : equalities @ z = 0}``, by SVD.
+
+    Raises ConstraintError when the equalities leave no freedom at all."""
+    n = equalities.shape[1]
+    if equalities.shape[0] == 0:
+        return np.eye(n)
+    _, sv, vt = np.linalg.svd(equalities)
+    rank = int(np.count_nonzero(sv > sv[0] * max(equalities.shape) * np.finfo(float).eps))
+    if rank >= n:
+        raise ConstraintError(f"{name}: the {equalities.shape[0]} equalities leave no free "
+                              f"read-out weight")
+    return vt[rank:].T

@@ -211,12 +211,17 @@ class DecreaseConstraint:
     def __init__(self, layer: InputLayer, candidate, gamma: float):
         self.layer, self.candidate, self.gamma = layer, candidate, gamma
 
+    @staticmethod
+    def _unit(G):
+        return G / np.maximum(np.linalg.norm(G, axis=1, keepdims=True), np.finfo(G.dtype).tiny)
+
     def _direction(self, points):
-        G = self.candidate.gradient(points)
-        return G / np.maximum(np.linalg.norm(G, axis=1, keepdims=True), 1e-300)
+        return self._unit(self.candidate.gradient(points))
 
     def prepare(self, cand: Candidates) -> Scored:
-        features = (self._direction(cand.points).astype(np.float32),
+        fast = getattr(self.candidate, "gradient_fast", None)
+        G = self._unit(fast(cand.points)) if fast is not None else self._direction(cand.points)
+        features = (G.astype(np.float32, copy=False),
                     self.layer.hidden_fast(cand.points))
         return Scored(cand.points, self.gamma * cand.radius, features)
 
