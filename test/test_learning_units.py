@@ -6,7 +6,7 @@ from stable_ds_ros.learning import ConstraintError, Demonstration, LearnerConfig
 from stable_ds_ros.learning.elm import random_input_layer, ridge_readout
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import e_traj, e_velo, resample_path, rollout, violation
-from stable_ds_ros.learning.qp import SampledConstraintQP
+from stable_ds_ros.learning.qp import SampledConstraintQP, least_distance
 from stable_ds_ros.learning.region import default_region, sample_region, sampling_box
 
 REGION = np.array([[-2.0, -1.0, 0.0], [3.0, 1.0, 0.5]])
@@ -109,6 +109,39 @@ def test_qp_solution_satisfies_its_constraints():
     # optimal among feasible points: no worse than the feasible w0, worse than the free optimum
     cost = lambda v: np.sum((F @ v - y) ** 2)  # noqa: E731
     assert cost(free) - 1e-9 <= cost(w) <= cost(w0) + 1e-9
+
+
+def test_qp_optimum_matches_the_exact_least_distance_solve_and_a_kkt_check():
+    rng = np.random.default_rng(11)
+    F, y = rng.normal(size=(80, 10)), rng.normal(size=80)
+    E = rng.normal(size=(3, 10))
+    qp = SampledConstraintQP(F.T @ F, F.T @ y, 1e-8, E, name="test QP")
+    free = qp.solve()
+    w0 = np.linalg.svd(E)[2][3:].T @ rng.normal(size=7)  # meets E w0 = 0
+    A = rng.normal(size=(25, 10))
+    upper = A @ w0 + 0.1  # w0 strictly feasible
+    assert np.count_nonzero(A @ free > upper) >= 3
+    qp.add(A, np.full(25, -np.inf), upper)
+    w = qp.solve(iteration=1)
+    # KKT of min |Fw - y|^2 s.t. Ew = 0, Aw <= u: the gradient is a combination of E's rows and
+    # of the active rows of A with multipliers >= 0
+    active = A @ w >= upper - 1e-7
+    grad = 2 * (F.T @ (F @ w - y) + 1e-8 * w)
+    basis = np.vstack([E, A[active]]).T
+    mult, *_ = np.linalg.lstsq(basis, -grad, rcond=None)
+    np.testing.assert_allclose(basis @ mult, -grad, atol=1e-6 * np.abs(grad).max())
+    assert np.all(mult[E.shape[0]:] >= -1e-8)
+    # the same point from the exact least-distance solve of Lawson & Hanson
+    rows = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    exact = least_distance(np.array([-1.0, -2.0]), rows, np.array([0.0, -np.inf, 1.5]),
+                           np.array([np.inf, 0.5, np.inf]))
+    np.testing.assert_allclose(exact, [1.25, 0.25], atol=1e-12)  # projection on x + y = 1.5
+
+
+def test_least_distance_proves_infeasibility():
+    rows = np.array([[1.0, 0.0], [1.0, 0.0]])
+    assert least_distance(np.zeros(2), rows, np.array([1.0, -np.inf]),
+                          np.array([np.inf, 0.0])) is None
 
 
 def test_infeasible_qp_names_iteration_and_count():

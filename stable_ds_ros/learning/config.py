@@ -52,7 +52,9 @@ class LearnerConfig:
     alpha : float
         Smallest admissible eigenvalue of P for L_P (Eq. 9; paper: 0.1).
     osqp_eps : float
-        Absolute and relative tolerance of OSQP (solutions are polished to the active set).
+        Absolute and relative ADMM tolerance of OSQP before polishing. The returned solution is
+        the polished one (the exact KKT point of the active set OSQP found) or, where polishing
+        fails, the exact least-distance solve (:func:`.qp.least_distance`).
     max_seconds : float
         Wall-clock budget of each sampling loop; exceeding it raises ConstraintError naming the
         iteration and the number of constraints (a node must never hang in a fit).
@@ -74,7 +76,7 @@ class LearnerConfig:
     lyapunov_n_hidden: int = 100
     lyapunov_ridge: float = 1e-8
     alpha: float = 0.1
-    osqp_eps: float = 1e-7
+    osqp_eps: float = 1e-4
     max_seconds: float = 300.0
 
     def __post_init__(self):

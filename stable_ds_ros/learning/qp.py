@@ -11,6 +11,11 @@ solves ``min ||y - N^T z0||^2`` under the sampled rows ``C^{-1} a`` projected on
 to unit norm. Rows live in a preallocated dense block whose unused rows are inactive (bounds
 -inf, +inf); adding samples updates values and bounds of the existing workspace (``update`` +
 warm start) and only doubles the block when it is full.
+
+OSQP is the solver; where it reports infeasibility or does not converge (the sampled rows
+become nearly parallel as they crowd into one region), the exact least-distance solve of
+:func:`least_distance` decides: it returns the optimum or proves the rows infeasible, so a
+ConstraintError is never a solver artefact.
 """
 from __future__ import annotations
 
@@ -46,7 +51,7 @@ class SampledConstraintQP:
     equalities : ndarray, shape (m_eq, n)
         Rows of ``E`` (right-hand side zero).
     eps : float
-        OSQP absolute and relative tolerance.
+        OSQP absolute and relative ADMM tolerance before polishing.
     name : str
         What the QP is for, used in error messages.
     """
@@ -66,10 +71,9 @@ class SampledConstraintQP:
         self._capacity = 0
         self._solver = None
         self._eps = eps
-        self._loose = max(eps, 1e-4)
         self.name = name
         self.n_solves = 0
-        self.n_inaccurate = 0
+        self.n_exact = 0
         self._y = self._y0.copy()
 
     @property
@@ -117,7 +121,7 @@ class SampledConstraintQP:
         upper[:k] = self._upper
         return block, lower, upper
 
-    def _setup(self, capacity: int, warm: bool = True, max_iter: int = 20_000) -> None:
+    def _setup(self, capacity: int, warm: bool = True, max_iter: int = 4000) -> None:
         self._capacity = capacity
         block, lower, upper = self._matrices()
         n = self.n_variables
@@ -134,7 +138,7 @@ class SampledConstraintQP:
         Raises
         ------
         ConstraintError
-            Infeasible, or OSQP did not reach a solution; names the iteration and the count.
+            Infeasible (proven by the exact solve); names the iteration and the count.
         """
         if self.n_constraints == 0:
             # Only the equalities, eliminated exactly: the ridge solution on their null space.
@@ -148,34 +152,58 @@ class SampledConstraintQP:
             status = self._solver.update(Ax=block.ravel(order="F"), l=lower, u=upper)
             if status not in (None, 0):
                 raise ConstraintError(f"{self.name}: OSQP refused the update (code {status})")
-        # A loose ADMM solve is enough when polishing then finds the active set (exact KKT
-        # solution); only when polishing fails is ADMM run to the full tolerance.
-        self._solver.update_settings(eps_abs=self._loose, eps_rel=self._loose)
+        # A loose ADMM solve is enough when polishing then finds the active set: the polished
+        # point is the exact KKT solution.
         result = self._solver.solve(raise_error=False)
-        if result.info.status_polish != 1 or result.info.status != "solved":
-            self._solver.update_settings(eps_abs=self._eps, eps_rel=self._eps)
-            result = self._solver.solve(raise_error=False)
-        if result.info.status in ("maximum iterations reached", "solved inaccurate"):
-            # A warm start from far away can stall ADMM; one cold, longer solve decides.
-            self._setup(self._capacity, warm=False, max_iter=50_000)
-            result = self._solver.solve(raise_error=False)
         self.n_solves += 1
         status = result.info.status
-        where = (f"at iteration {iteration} " if iteration is not None else "")
-        if "infeasible" in status:
+        if status == "solved" and result.info.status_polish == 1:
+            self._y = np.asarray(result.x, dtype=float)
+            return self._weights(self._y)
+        # Polishing failed, or OSQP claims infeasibility or stalled: on these nearly degenerate
+        # rows its verdict is not final. The exact least-distance solve either gives the
+        # optimum or proves the rows infeasible.
+        self.n_exact += 1
+        y = least_distance(self._y0, self._rows, self._lower, self._upper)
+        if y is None:
+            where = (f"at iteration {iteration} " if iteration is not None else "")
             raise ConstraintError(
                 f"{self.name}: constraints infeasible {where}with {self.n_constraints} sampled "
-                f"constraint(s) and {self._n_eq} equalities (OSQP status {status!r})")
-        if status != "solved":
-            if result.x is None or not np.all(np.isfinite(result.x)):
-                raise ConstraintError(
-                    f"{self.name}: OSQP failed {where}with {self.n_constraints} sampled "
-                    f"constraint(s) (status {status!r})")
-            # An inaccurate solution is still a step: the sampling loop re-checks every
-            # constraint on the candidates, and only a fresh draw that satisfies p ends it.
-            self.n_inaccurate += 1
-        self._y = np.asarray(result.x, dtype=float)
-        return self._weights(self._y)
+                f"constraint(s) and {self._n_eq} equalities (OSQP status {status!r}, "
+                f"confirmed by the exact least-distance solve)")
+        self._y = y
+        self._solver.warm_start(x=y)
+        return self._weights(y)
+
+
+def least_distance(y0: np.ndarray, rows: np.ndarray, lower: np.ndarray,
+                   upper: np.ndarray, tol: float = 1e-9) -> np.ndarray | None:
+    """Exact ``argmin ||y - y0||`` s.t. ``lower <= rows @ y <= upper``, or None if infeasible.
+
+    The least-distance program of Lawson & Hanson (Solving Least Squares Problems, 1974,
+    ch. 23): with ``G x >= h`` the rows in one-sided form and ``x = y - y0``, the NNLS problem
+    ``min ||E u - f||, u >= 0`` with ``E = [G^T; h^T]`` and ``f = e_{n+1}`` has residual
+    ``r = E u - f``; the constraints are infeasible iff ``r = 0``, else ``x = -r[:n] / r[n]``.
+    The result is accepted when no row is violated by more than ``tol`` (rows have unit norm).
+    """
+    from scipy.optimize import nnls
+
+    low, up = np.isfinite(lower), np.isfinite(upper)
+    G = np.vstack([rows[low], -rows[up]])
+    h = np.r_[lower[low], -upper[up]] - G @ y0
+    if G.shape[0] == 0 or np.all(h <= 0):
+        return y0.copy()
+    E = np.vstack([G.T, h[None, :]])
+    f = np.zeros(E.shape[0])
+    f[-1] = 1.0
+    u, _ = nnls(E, f, maxiter=50 * E.shape[1])
+    r = E @ u - f
+    if not r[-1] < -1e-12:
+        return None
+    x = -r[:-1] / r[-1]
+    if np.max(h - G @ x) > tol:
+        return None
+    return y0 + x
 
 
 def _null_space(equalities: np.ndarray, name: str) -> np.ndarray:
