@@ -47,8 +47,9 @@ def evaluate(shape: str, method: str, seed: int, config: LearnerConfig) -> dict:
                               + model.info["constraint_samples"])
     starts = sample_region(model.region, 100, rng)
     data_range = np.ptp(np.vstack([d.positions for d in demos]), axis=0).max()
-    dist = convergence(model.velocity, starts, model.target, 0.01, 3000,
-                       max_step=np.ptp(model.region, axis=0).max() / 200)
+    duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
+    with np.errstate(all="ignore"):
+        dist = convergence(model.velocity, starts, model.target, 50 * duration, model.region)
     row["reached"] = float(np.mean(dist < 0.01 * data_range))
     return row
 

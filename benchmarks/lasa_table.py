@@ -89,9 +89,11 @@ class Protocol:
     n_starts : int
         Random starts per fit, uniform in Omega (the same starts for every method).
     start_horizon : float
-        Random-start rollouts run this many mean demonstration durations (RK4, step = the mean
-        sampling interval of the demonstrations); the share reached at half this horizon is
-        recorded too, to show slow convergence.
+        Random-start rollouts run this many mean demonstration durations (adaptive
+        Dormand-Prince per start, :func:`metrics.integrate`): long enough for a globally stable
+        but slow field (SEDS far from its Gaussians) to arrive, so "reached" tests convergence.
+    early_horizon : float
+        The share reached after this many durations is recorded too, to show slow convergence.
     tolerance : float
         A rollout reaches the target when its final distance is at most this fraction of the
         diagonal of Omega.
@@ -103,7 +105,8 @@ class Protocol:
 
     subsample: int = 10
     n_starts: int = 100
-    start_horizon: float = 10.0
+    start_horizon: float = 50.0
+    early_horizon: float = 10.0
     tolerance: float = 0.01
     traj_horizon: float = 3.0
     n_components: int = 5
@@ -147,7 +150,7 @@ def evaluate(model, demos, target, region, starts, protocol: Protocol,
     Returns ``violation`` (M, library definition), ``violation_fraction`` (share of samples
     with grad L^T v > 0, Eq. 11-12 with a step), ``e_velo`` (Eq. 16), ``e_traj`` (Eq. 17),
     ``reached`` (share of random starts ending within the tolerance of x*),
-    ``reached_half_horizon`` (the same after half the horizon), ``left_region`` (share of
+    ``reached_early`` (the same after ``early_horizon``), ``left_region`` (share of
     starts whose rollout ends outside Omega or not finite), ``final_distance_median``,
     ``final_distance_max`` and ``tolerance``. M is None for a model without a candidate; SEDS is judged with
     its quadratic energy function L_q.
@@ -165,24 +168,32 @@ def evaluate(model, demos, target, region, starts, protocol: Protocol,
             out["violation"] = out["violation_fraction"] = None
         out["e_velo"] = metrics.e_velo(model.velocity, demos)
         out["e_traj"] = metrics.e_traj(model.velocity, demos, horizon=protocol.traj_horizon)
-        dt = float(np.mean([np.mean(np.diff(d.times)) for d in demos]))
         duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
-        n_steps = int(np.ceil(protocol.start_horizon * duration / dt))
         tol = protocol.tolerance * float(np.linalg.norm(region[1] - region[0]))
-        paths = metrics.rollout(model.velocity, starts, dt, n_steps)
-        dist = np.linalg.norm(paths[-1] - target, axis=1)
+        states = rollout_states(model.velocity, starts, region, duration, protocol)
+        dist = np.linalg.norm(states - target, axis=2)
         dist = np.where(np.isfinite(dist), dist, np.inf)
-        half = np.linalg.norm(paths[n_steps // 2] - target, axis=1)
-        half = np.where(np.isfinite(half), half, np.inf)
-        outside = np.any((paths[-1] < region[0]) | (paths[-1] > region[1])
-                         | ~np.isfinite(paths[-1]), axis=1)
+        early, dist = dist[0], dist[1]
+        outside = np.any((states[1] < region[0]) | (states[1] > region[1])
+                         | ~np.isfinite(states[1]), axis=1)
     out["reached"] = float(np.mean(dist <= tol))
     out["left_region"] = float(np.mean(outside))
-    out["reached_half_horizon"] = float(np.mean(half <= tol))
+    out["reached_early"] = float(np.mean(early <= tol))
     out["final_distance_median"] = float(np.median(dist))
     out["final_distance_max"] = float(np.max(dist))
     out["tolerance"] = tol
     return out
+
+
+def rollout_states(velocity, starts, region, duration: float, protocol: Protocol) -> np.ndarray:
+    """States ``(2, n, d)`` of the random-start rollouts after ``early_horizon`` and
+    ``start_horizon`` mean durations (inf where a path diverged or left Omega by more than ten
+    times its extent)."""
+    extent = float(np.max(region[1] - region[0]))
+    escape = np.vstack([region[0] - 10 * extent, region[1] + 10 * extent])
+    times = [protocol.early_horizon * duration, protocol.start_horizon * duration]
+    return metrics.integrate(velocity, starts, times, rtol=1e-6, atol=1e-6 * extent,
+                             escape=escape)
 
 
 def run_one(task: tuple) -> dict:
@@ -225,7 +236,7 @@ def _stats(values) -> dict:
 
 
 MEASURES = ("time", "violation", "violation_fraction", "e_velo", "e_traj", "reached",
-            "reached_half_horizon", "left_region")
+            "reached_early", "left_region")
 
 
 def aggregate(records: list[dict], shapes: list[str], label: str) -> dict:
@@ -290,10 +301,11 @@ def _fmt(stat: dict, digits: int = 4, pct: bool = False) -> str:
     return text
 
 
-def table_markdown(group: dict) -> str:
+def table_markdown(group: dict, early_horizon: float = Protocol.early_horizon) -> str:
     lines = [f"**{group['label']}** ({len(group['shapes'])} shape(s))", "",
              "| method | time [s] | median time [s] | M | M (fraction) | E_velo | E_traj "
-             "| reached target | reached at half horizon | ended outside Omega | failed fits |",
+             f"| reached target | reached within {early_horizon:g} durations "
+             "| ended outside Omega | failed fits |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for method, e in group["methods"].items():
         reached = _fmt(e["reached"], pct=True)
@@ -304,7 +316,7 @@ def table_markdown(group: dict) -> str:
             f"{e['time_per_fit'].get('median', float('nan')):.2f} | "
             f"{_fmt(e['violation'], 4)} | {_fmt(e['violation_fraction'], 4)} | "
             f"{_fmt(e['e_velo'], 4)} | {_fmt(e['e_traj'], 4)} | {reached} | "
-            f"{_fmt(e['reached_half_horizon'], pct=True)} | {_fmt(e['left_region'], pct=True)} "
+            f"{_fmt(e['reached_early'], pct=True)} | {_fmt(e['left_region'], pct=True)} "
             f"| {e['failed']}/{e['fits']} |")
     paper = PAPER_TABLE.get(group["label"])
     if paper:
@@ -460,7 +472,8 @@ def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: 
         f"(`metrics.e_traj`, reproductions from each demonstration's start over "
         f"{protocol.traj_horizon:g} durations, normalised by the mean demonstration length).",
         f"- Reached target: {protocol.n_starts} starts uniform in Omega per fit (the same for "
-        f"every method), RK4 over {protocol.start_horizon:g} mean demonstration durations; a "
+        f"every method), integrated over {protocol.start_horizon:g} mean demonstration "
+        f"durations (adaptive Dormand-Prince per start, rtol 1e-6, `metrics.integrate`); a "
         f"start counts when it ends within {protocol.tolerance:.0%} of Omega's diagonal of x*.",
         "- Groups of several shapes: each seed's mean over the shapes, then mean ± std over "
         "seeds (the median time is over single fits).",
@@ -470,7 +483,7 @@ def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: 
         "",
     ]
     for g in groups:
-        lines += [table_markdown(g), ""]
+        lines += [table_markdown(g, protocol.early_horizon), ""]
     lines += ["## The issue's claims, checked", ""] + claims(groups) + [""]
     if figures:
         lines += ["## Figures", ""]
@@ -501,8 +514,9 @@ def _field_panel(ax, model, demos, region, title, starts=None, protocol=Protocol
             ax.plot(path[:, 0], path[:, 1], color="k", lw=1.0)
         if starts is not None:
             dt = float(np.mean(np.diff(demos[0].times)))
-            n = int(np.ceil(protocol.start_horizon * (demos[0].times[-1] / dt)))
-            paths = metrics.rollout(model.velocity, starts, dt, n)
+            n = int(np.ceil(protocol.early_horizon * (demos[0].times[-1] / dt)))
+            paths = metrics.rollout(model.velocity, starts, dt, n,
+                                    max_step=float(np.max(np.ptp(region, axis=0))) / 200)
             for i in range(paths.shape[1]):
                 ax.plot(paths[:, i, 0], paths[:, i, 1], color="tab:blue", lw=0.6, alpha=0.7)
     ax.plot(*model.target, "k*", ms=9)

@@ -52,7 +52,7 @@ def _spiral_demos(n=80):
 
 
 def _protocol():
-    return lasa_table.Protocol(n_starts=30, start_horizon=3.0)
+    return lasa_table.Protocol(n_starts=30, start_horizon=3.0, early_horizon=1.5)
 
 
 def test_evaluate_matches_library_functions():
@@ -71,9 +71,9 @@ def test_evaluate_matches_library_functions():
     assert out["violation_fraction"] == metrics.violation_fraction(model.lyapunov_gradient, X, V)
     assert out["e_velo"] == metrics.e_velo(model.velocity, demos)
     assert out["e_traj"] == metrics.e_traj(model.velocity, demos, horizon=protocol.traj_horizon)
-    dt = np.mean([np.mean(np.diff(d.times)) for d in demos])
-    n_steps = int(np.ceil(protocol.start_horizon * 4.0 / dt))
-    final = metrics.convergence(model.velocity, starts, target, dt, n_steps, out["tolerance"])
+    duration = np.mean([d.times[-1] - d.times[0] for d in demos])
+    final = metrics.convergence(model.velocity, starts, target, protocol.start_horizon * duration,
+                                region)
     assert out["reached"] == np.mean(final <= out["tolerance"])
     np.testing.assert_allclose(out["tolerance"], 0.01 * np.linalg.norm([12.0, 12.0]))
 
@@ -90,7 +90,7 @@ def test_measures_follow_the_paper_formulas():
     assert exact["e_velo"] < 1e-4     # only the eps of Eq. 16 remains
     # (what remains is the gap between samples: min over the discrete x(l) of Eq. 17)
     assert exact["e_traj"] < 2e-3
-    assert exact["reached"] == 1.0 and exact["reached_half_horizon"] == 1.0
+    assert exact["reached"] == 1.0 and exact["reached_early"] == 1.0
     assert exact["left_region"] == 0.0
     # L_q is never violated by a contracting spiral (grad L^T v = 2 x^T A x < 0)
     assert exact["violation"] == 0.0 and exact["violation_fraction"] == 0.0
@@ -112,7 +112,7 @@ def test_measures_follow_the_paper_formulas():
     # an expanding field: nothing reaches x*
     grown = lasa_table.evaluate(LinearField(np.eye(2), target), demos, target, region,
                                 starts, protocol)
-    assert grown["reached"] == 0.0 and grown["reached_half_horizon"] == 0.0
+    assert grown["reached"] == 0.0 and grown["reached_early"] == 0.0
     assert grown["left_region"] == 1.0
     assert grown["final_distance_max"] > 6.0
 
@@ -151,7 +151,7 @@ def test_aggregate_means_over_shapes_then_seeds():
             records.append({"shape": shape, "method": "lq", "seed": seed, "ok": True,
                             "time": base + seed, "violation": 0.0, "violation_fraction": 0.0,
                             "e_velo": base, "e_traj": base * seed, "reached": 1.0,
-                            "reached_half_horizon": 1.0, "left_region": 0.0})
+                            "reached_early": 1.0, "left_region": 0.0})
     records.append({"shape": "A", "method": "lq", "seed": 9, "ok": False, "error": "X: y"})
     group = lasa_table.aggregate(records, ["A", "B"], "all run shapes (2)")
     entry = group["methods"]["lq"]
@@ -189,7 +189,7 @@ def test_report_is_rebuilt_from_the_json(tmp_path):
                          "violation_fraction": None if method == "elm" else 0.02,
                          "e_velo": 0.3, "e_traj": 0.02 if method != "lelm" else 0.01,
                          "reached": 0.5 if method == "elm" else 1.0,
-                         "reached_half_horizon": 1.0, "left_region": 0.0})
+                         "reached_early": 1.0, "left_region": 0.0})
     payload = {"command": ["lasa_table.py", "--shapes", "Angle", "--jobs", "2"],
                "protocol": {}, "wall_seconds": 3.0, "shapes": ["Angle"], "seeds": [0, 1],
                "runs": runs}

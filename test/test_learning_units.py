@@ -5,7 +5,8 @@ import pytest
 from stable_ds_ros.learning import ConstraintError, Demonstration, LearnerConfig, fit_lyapunov
 from stable_ds_ros.learning.elm import random_input_layer, ridge_readout
 from stable_ds_ros.learning.lasa import load_lasa
-from stable_ds_ros.learning.metrics import e_traj, e_velo, resample_path, rollout, violation
+from stable_ds_ros.learning.metrics import (e_traj, e_velo, integrate, resample_path, rollout,
+                                            violation)
 from stable_ds_ros.learning.qp import SampledConstraintQP, least_distance
 from stable_ds_ros.learning.region import default_region, sample_region, sampling_box
 
@@ -192,6 +193,25 @@ def test_rollout_rk4_and_step_limit():
     fast = rollout(constant_speed, np.array([[1.0, 0.0]]), 0.01, 300, max_step=0.01)
     assert np.all(np.isfinite(fast)) and abs(fast[-1, 0, 0]) <= 0.01 + 1e-12
     assert np.max(np.abs(np.diff(fast[:, 0, 0]))) <= 0.01 + 1e-12
+
+
+def test_adaptive_integration_matches_the_exact_flow_and_stops_escaping_paths():
+    from scipy.linalg import expm
+
+    A = np.array([[-1.0, 3.0], [-3.0, -0.5]])
+    x0 = np.array([[1.0, 0.0], [0.0, 40.0], [-5.0, 5.0]])
+    times = [0.3, 2.0, 9.0]
+    out = integrate(lambda X: X @ A.T, x0, times, rtol=1e-9, atol=1e-12)
+    for state, t in zip(out, times):
+        np.testing.assert_allclose(state, x0 @ expm(A * t).T, rtol=1e-6, atol=1e-9)
+    # x' = x^2 from 1 blows up at t = 1; from -1 it decays as -1 / (1 + t)
+    out = integrate(lambda X: X ** 2, np.array([[1.0], [-1.0]]), [0.5, 2.0],
+                    escape=np.array([[-100.0], [100.0]]))
+    np.testing.assert_allclose(out[:, 1, 0], [-1 / 1.5, -1 / 3.0], rtol=1e-5)
+    np.testing.assert_allclose(out[0, 0, 0], 2.0, rtol=1e-5)
+    assert np.isinf(out[1, 0, 0])
+    with pytest.raises(ValueError, match="increasing and positive"):
+        integrate(lambda X: X, x0, [1.0, 0.5])
 
 
 def test_resample_path_is_equidistant():

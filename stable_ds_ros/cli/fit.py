@@ -75,8 +75,8 @@ def main(argv=None) -> int:
         return 2
     data_range = np.ptp(np.vstack([d.positions for d in demos]), axis=0).max()
     starts = np.random.default_rng(args.seed).uniform(model.region[0], model.region[1], (100, 2))
-    dist = convergence(model.velocity, starts, model.target, 0.01, 3000,
-                       max_step=np.ptp(model.region, axis=0).max() / 200)
+    duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
+    dist = convergence(model.velocity, starts, model.target, 50 * duration, model.region)
     info = model.info
     print(f"shape {args.lasa}  candidate {args.candidate}  seed {args.seed}")
     print(f"time [s]        {seconds:.3f}")

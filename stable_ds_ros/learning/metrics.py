@@ -97,6 +97,95 @@ def rollout(velocity: VectorField, x0, dt: float, n_steps: int,
     return path
 
 
+# Dormand-Prince 5(4) (Dormand & Prince 1980; Hairer, Norsett & Wanner, Solving ODE I, II.5).
+_DP_A = (
+    (),
+    (1 / 5,),
+    (3 / 40, 9 / 40),
+    (44 / 45, -56 / 15, 32 / 9),
+    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
+)
+_DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0])
+_DP_E = _DP_B - np.array([5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200,
+                          187 / 2100, 1 / 40])
+
+
+def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float = 1e-6,
+              escape: np.ndarray | None = None, max_steps: int = 100_000) -> np.ndarray:
+    """States at ``times`` of ``x' = v(x)`` from every start, each with its own step size.
+
+    Dormand-Prince 5(4) with error control per start (RMS norm of the local error against
+    ``atol + rtol |x|``), so a start in a slow region takes long steps and one in a fast or
+    stiff region short ones, without a fixed step that is unstable for one and wasteful for
+    the other. A start whose state becomes non-finite, or leaves the box ``escape`` (2, d),
+    is stopped and reported as inf from then on.
+
+    Parameters
+    ----------
+    velocity : callable ``(n, d) -> (n, d)``
+    x0 : array_like, shape (n, d)
+    times : array_like, increasing, > 0
+    rtol, atol : float
+    escape : ndarray, shape (2, d), optional
+    max_steps : int
+        Accepted or rejected steps per start; a start that needs more is reported as inf.
+
+    Returns
+    -------
+    ndarray, shape (len(times), n, d)
+    """
+    x = np.array(np.atleast_2d(np.asarray(x0, dtype=float)))
+    times = np.asarray(times, dtype=float)
+    if times.ndim != 1 or times.size == 0 or times[0] <= 0 or np.any(np.diff(times) <= 0):
+        raise ValueError(f"times must be increasing and positive, got {times}")
+    n, d = x.shape
+    out = np.full((times.size, n, d), np.inf)
+    t = np.zeros(n)
+    k1 = np.asarray(velocity(x), dtype=float)
+    speed = np.linalg.norm(k1, axis=1)
+    scale = atol + rtol * np.linalg.norm(x, axis=1)
+    h = np.minimum(times[-1], 0.01 * scale / np.maximum(speed, 1e-300) + 1e-3 * times[-1])
+    slot = np.zeros(n, dtype=int)  # next output time of each start
+    alive = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(k1), axis=1)
+    steps = np.zeros(n, dtype=int)
+    while True:
+        idx = np.flatnonzero(alive & (slot < times.size))
+        if idx.size == 0:
+            break
+        xi, hi, ti = x[idx], h[idx], t[idx]
+        hi = np.minimum(hi, times[slot[idx]] - ti)
+        ks = [k1[idx]]
+        for row in _DP_A[1:]:
+            ks.append(np.asarray(velocity(xi + hi[:, None] * sum(a * k for a, k in zip(row, ks))),
+                                 dtype=float))
+        new = xi + hi[:, None] * sum(b * k for b, k in zip(_DP_B, ks) if b)
+        err = hi[:, None] * sum(e * k for e, k in zip(_DP_E, ks) if e)
+        tol = atol + rtol * np.maximum(np.abs(xi), np.abs(new))
+        ratio = np.sqrt(np.mean((err / tol) ** 2, axis=1))
+        ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+        ok = ratio <= 1.0
+        acc = idx[ok]
+        x[acc], t[acc], k1[acc] = new[ok], ti[ok] + hi[ok], ks[-1][ok]
+        factor = np.clip(0.9 * np.maximum(ratio, 1e-10) ** -0.2, 0.2, 5.0)
+        h[idx] = np.where(ok, hi * factor, hi * np.minimum(factor, 0.5))
+        steps[idx] += 1
+        bad = ~np.all(np.isfinite(x[acc]), axis=1) | ~np.all(np.isfinite(k1[acc]), axis=1)
+        if escape is not None:
+            bad |= np.any((x[acc] < escape[0]) | (x[acc] > escape[1]), axis=1)
+        alive[acc[bad]] = False
+        alive[idx[steps[idx] >= max_steps]] = False
+        reached = acc[~bad][t[acc[~bad]] >= times[slot[acc[~bad]]] * (1 - 1e-12)]
+        while reached.size:
+            out[slot[reached], reached] = x[reached]
+            slot[reached] += 1
+            more = slot[reached] < times.size
+            reached = reached[more]
+            reached = reached[t[reached] >= times[slot[reached]] * (1 - 1e-12)]
+    return out
+
+
 def resample_path(path: np.ndarray, n: int) -> np.ndarray:
     """``n`` points equally spaced in arc length along the polyline ``path`` (m, d)."""
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
@@ -153,9 +242,19 @@ def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float
     return total / (T * n_total)
 
 
-def convergence(velocity: VectorField, starts: np.ndarray, target: np.ndarray, dt: float,
-                n_steps: int, max_step: float | None = None) -> np.ndarray:
-    """Final distance to ``target`` of rollouts from ``starts`` (n, d), inf where they diverged."""
-    final = rollout(velocity, starts, dt, n_steps, max_step)[-1]
+def convergence(velocity: VectorField, starts: np.ndarray, target: np.ndarray, horizon: float,
+                region: np.ndarray) -> np.ndarray:
+    """Distance to ``target`` after ``horizon`` seconds of ``x' = v(x)`` from each start, inf
+    where the path diverged or left Omega (``region``) by more than ten times its extent.
+
+    Integrated by :func:`integrate` (adaptive Dormand-Prince per start, ``rtol`` 1e-6 and
+    ``atol`` 1e-6 of Omega's extent): a fixed RK4 step is unstable where a learned field is
+    fast far from the data, and is wasteful where it is slow.
+    """
+    region = np.asarray(region, dtype=float)
+    extent = float(np.max(region[1] - region[0]))
+    escape = np.vstack([region[0] - 10 * extent, region[1] + 10 * extent])
+    final = integrate(velocity, starts, [horizon], rtol=1e-6, atol=1e-6 * extent,
+                      escape=escape)[-1]
     dist = np.linalg.norm(final - target, axis=1)
     return np.where(np.isfinite(dist), dist, np.inf)
