@@ -31,7 +31,7 @@ stable_ds_learner:
     lyapunov_n_hidden: 100
     ridge: 1.0e-5                 # eps_RR of the DS network
     lyapunov_ridge: 1.0e-5        # eps_RR of L_ELM
-    satisfaction: 0.9999          # p
+    satisfaction: 0.99999         # p: no violation among 1e5 fresh candidates
     weight_range: 3.0             # inputs are normalised to the unit box of Omega
     bias_range: 3.0
     alpha: 0.1                    # smallest eigenvalue of P (L_P)

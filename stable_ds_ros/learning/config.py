@@ -63,7 +63,7 @@ class LearnerConfig:
     n_hidden: int = 100
     ridge: float = 1e-8
     n_candidates: int = 100_000
-    satisfaction: float = 0.9999
+    satisfaction: float = 0.99999
     max_iterations: int = 2000
     points_per_iteration: int = 1
     weight_range: float = 3.0
