@@ -218,3 +218,18 @@ def test_resample_path_is_equidistant():
     path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 3.0]])
     pts = resample_path(path, 5)
     np.testing.assert_allclose(np.linalg.norm(np.diff(pts, axis=0), axis=1), 1.0)
+
+
+def test_float32_false_violations_are_judged_again_in_float64():
+    from stable_ds_ros.learning.sampling import Scored, _checked
+
+    class Family:  # float32 scoring that cancels badly at point 1, exact float64 values
+        def value(self, features, w):
+            return np.array([-1.0, 1e-7, -2.0], dtype=np.float32)
+
+        def exact(self, points, w):
+            return -np.abs(points[:, 0])
+
+    cache = Scored(np.array([[1.0], [3e-6], [2.0]]), np.zeros(3), None)
+    np.testing.assert_allclose(_checked(Family(), cache, np.zeros(1)), [-1.0, -3e-6, -2.0],
+                               rtol=1e-6)

@@ -159,6 +159,9 @@ class _Positive:
     def rows(self, points, margin):
         return self.features.layer.hidden(points), margin, np.full(points.shape[0], np.inf)
 
+    def exact(self, points, w):
+        return -(self.rows(points, np.zeros(points.shape[0]))[0] @ w)
+
 
 class _Radial(_Positive):
     """(d) of Eq. 14, L-dot < 0 along ``x' = -(x - x*)``: ``-grad L(u)^T (u - x*) < 0``."""

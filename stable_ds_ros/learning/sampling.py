@@ -71,6 +71,9 @@ class ConstraintFamily(Protocol):
     def rows(self, points: np.ndarray, margin: np.ndarray):
         """Exact (float64) rows ``(A, lower, upper)`` of the QP for the chosen points."""
 
+    def exact(self, points: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``value(u)`` at ``points`` in float64."""
+
 
 @dataclass
 class LoopResult:
@@ -78,6 +81,25 @@ class LoopResult:
     iterations: int
     draws: int
     fractions: list[float]
+
+
+EXACT_RECHECK = 256
+
+
+def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
+    """``family.value`` from the float32 features, with the points it finds violated judged
+    again in float64 (``family.exact``) when there are at most ``EXACT_RECHECK`` of them.
+
+    Near x* a constraint value is a small difference of large float32 terms: a point that the
+    exact solution satisfies (its row is in the QP) could still score as violated, be added
+    again and again, and keep the loop from ever meeting p.
+    """
+    v = family.value(cache.features, w)
+    bad = np.flatnonzero(v >= 0)
+    if 0 < bad.size <= EXACT_RECHECK:
+        v = np.array(v, dtype=float)
+        v[bad] = family.exact(cache.points[bad], w)
+    return v
 
 
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
@@ -113,7 +135,7 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
             caches = [family.prepare(cand) for family in families]
             totals = [cache.points.shape[0] for cache in caches]
             fresh, draws = True, draws + 1
-        values = [family.value(cache.features, w) for family, cache in zip(families, caches)]
+        values = [_checked(family, cache, w) for family, cache in zip(families, caches)]
         fractions = [1.0 - float(np.count_nonzero(v >= 0)) / max(total, 1)
                      for v, total in zip(values, totals)]
         if progress is not None:

@@ -235,6 +235,9 @@ class DecreaseConstraint:
         rows = (G[:, :, None] * H[:, None, :]).reshape(points.shape[0], -1)
         return rows, np.full(points.shape[0], -np.inf), -margin
 
+    def exact(self, points, w):
+        return self.rows(points, np.zeros(points.shape[0]))[0] @ w
+
 
 def learn(demos: Sequence[Demonstration], target=None, candidate: str = "elm",
           config: LearnerConfig | None = None, seed: int = 0, region=None,
