@@ -177,7 +177,7 @@ class SampledConstraintQP:
 
 
 def least_distance(y0: np.ndarray, rows: np.ndarray, lower: np.ndarray,
-                   upper: np.ndarray, tol: float = 1e-9) -> np.ndarray | None:
+                   upper: np.ndarray, tol: float = 1e-7) -> np.ndarray | None:
     """Exact ``argmin ||y - y0||`` s.t. ``lower <= rows @ y <= upper``, or None if infeasible.
 
     The least-distance program of Lawson & Hanson (Solving Least Squares Problems, 1974,
