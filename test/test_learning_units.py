@@ -233,3 +233,12 @@ def test_float32_false_violations_are_judged_again_in_float64():
     cache = Scored(np.array([[1.0], [3e-6], [2.0]]), np.zeros(3), None)
     np.testing.assert_allclose(_checked(Family(), cache, np.zeros(1)), [-1.0, -3e-6, -2.0],
                                rtol=1e-6)
+
+
+def test_adaptive_integration_gives_up_on_a_start_whose_field_turns_non_finite():
+    def field(X):  # finite for x < 1, NaN beyond: the step shrinks until it is abandoned
+        return np.where(X < 1.0, 1.0, np.nan)
+
+    out = integrate(field, np.array([[0.0], [-5.0]]), [3.0])
+    assert np.isinf(out[0, 0, 0])
+    np.testing.assert_allclose(out[0, 1, 0], -2.0, rtol=1e-9)

@@ -130,7 +130,8 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
     rtol, atol : float
     escape : ndarray, shape (2, d), optional
     max_steps : int
-        Accepted or rejected steps per start; a start that needs more is reported as inf.
+        Accepted or rejected steps per start; a start that needs more, or whose step falls
+        below 1e-12 of the horizon (a non-finite field ahead), is reported as inf.
 
     Returns
     -------
@@ -175,7 +176,7 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
         if escape is not None:
             bad |= np.any((x[acc] < escape[0]) | (x[acc] > escape[1]), axis=1)
         alive[acc[bad]] = False
-        alive[idx[steps[idx] >= max_steps]] = False
+        alive[idx[(steps[idx] >= max_steps) | (h[idx] < 1e-12 * times[-1])]] = False
         reached = acc[~bad][t[acc[~bad]] >= times[slot[acc[~bad]]] * (1 - 1e-12)]
         while reached.size:
             out[slot[reached], reached] = x[reached]
