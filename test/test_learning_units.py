@@ -110,29 +110,18 @@ def test_qp_solution_satisfies_its_constraints():
     # optimal among feasible points: no worse than the feasible w0, worse than the free optimum
     cost = lambda v: np.sum((F @ v - y) ** 2)  # noqa: E731
     assert cost(free) - 1e-9 <= cost(w) <= cost(w0) + 1e-9
-
-
-def test_qp_optimum_matches_the_exact_least_distance_solve_and_a_kkt_check():
-    rng = np.random.default_rng(11)
-    F, y = rng.normal(size=(80, 10)), rng.normal(size=80)
-    E = rng.normal(size=(3, 10))
-    qp = SampledConstraintQP(F.T @ F, F.T @ y, 1e-8, E, name="test QP")
-    free = qp.solve()
-    w0 = np.linalg.svd(E)[2][3:].T @ rng.normal(size=7)  # meets E w0 = 0
-    A = rng.normal(size=(25, 10))
-    upper = A @ w0 + 0.1  # w0 strictly feasible
-    assert np.count_nonzero(A @ free > upper) >= 3
-    qp.add(A, np.full(25, -np.inf), upper)
-    w = qp.solve(iteration=1)
-    # KKT of min |Fw - y|^2 s.t. Ew = 0, Aw <= u: the gradient is a combination of E's rows and
-    # of the active rows of A with multipliers >= 0
+    # KKT of min |Fw - y|^2 + ridge |w|^2 s.t. Ew = 0, Aw <= u: the gradient is a combination
+    # of E's rows and of the active rows of A with multipliers >= 0
     active = A @ w >= upper - 1e-7
     grad = 2 * (F.T @ (F @ w - y) + 1e-8 * w)
     basis = np.vstack([E, A[active]]).T
     mult, *_ = np.linalg.lstsq(basis, -grad, rcond=None)
     np.testing.assert_allclose(basis @ mult, -grad, atol=1e-6 * np.abs(grad).max())
     assert np.all(mult[E.shape[0]:] >= -1e-8)
-    # the same point from the exact least-distance solve of Lawson & Hanson
+
+
+def test_exact_least_distance_solve_is_the_projection():
+    # argmin |y - y0| s.t. x >= 0, y <= 0.5, x + y >= 1.5 from y0 = (-1, -2)
     rows = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     exact = least_distance(np.array([-1.0, -2.0]), rows, np.array([0.0, -np.inf, 1.5]),
                            np.array([np.inf, 0.5, np.inf]))
