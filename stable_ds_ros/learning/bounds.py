@@ -349,6 +349,16 @@ def _quad_max(M: np.ndarray, radius: np.ndarray) -> np.ndarray:
                                                                   radius)
 
 
+def _add_affine(c0, C1, spread, D, right, slope):
+    """Add the affine part of a field or gradient to its Taylor model about a box centre.
+
+    With ``D`` the centre minus x*, the part is ``D @ right`` at the centre (``right`` is
+    ``A^T`` for ``v = ... + A (x - x*)``, ``P`` for ``grad L = ... + P (x - x*)``) with Jacobian
+    ``slope``; ``spread`` (a bound on the model's size) grows by ``|D| @ |right|``.
+    """
+    return c0 + D @ right, C1 + slope[None], spread + np.abs(D) @ np.abs(right)
+
+
 def _taylor1(layer: _Layer, centre: np.ndarray, radius: np.ndarray, shift: int):
     """First-order Taylor model of ``y^(shift) = D^shift (C f(W x + b))`` over boxes.
 
@@ -390,15 +400,10 @@ def affine_lie_upper(field: SigmoidField, lyap: SigmoidScalar, centre: np.ndarra
     """
     v0, V1, ev, sv = _taylor1(field._layer, centre, radius, 0)
     D = centre - field.target
-    v0 = v0 + D @ field.A.T
-    V1 = V1 + field.A[None]
-    sv = sv + np.abs(D) @ np.abs(field.A).T
+    v0, V1, sv = _add_affine(v0, V1, sv, D, field.A.T, field.A)
     g0, G1, eg, sg = _taylor1(lyap._layer, centre, radius, 1)
     g0, G1, eg, sg = g0[:, 0], G1[:, 0], eg[:, 0], sg[:, 0]
-    DP = D @ lyap.P
-    g0 = g0 + DP
-    G1 = G1 + lyap.P[None]
-    sg = sg + np.abs(D) @ np.abs(lyap.P)
+    g0, G1, sg = _add_affine(g0, G1, sg, D, lyap.P, lyap.P)
     value = np.einsum("nk,nk->n", g0, v0)
     grad = np.einsum("nk,nki->ni", g0, V1) + np.einsum("nk,nki->ni", v0, G1)
     spread_g = np.einsum("nki,ni->nk", np.abs(G1), radius)
@@ -487,14 +492,9 @@ def taylor_lie_upper(field: SigmoidField, lyap: SigmoidScalar, centre: np.ndarra
     """
     v0, V1, V2, ev1, ev2, sv = _taylor2(field._layer, centre, radius, 0)
     D = centre - field.target
-    v0 = v0 + D @ field.A.T
-    V1 = V1 + field.A[None]
-    sv = sv + np.abs(D) @ np.abs(field.A).T
+    v0, V1, sv = _add_affine(v0, V1, sv, D, field.A.T, field.A)
     g0, G1, G2, eg1, eg2, sg = _taylor2(lyap._layer, centre, radius, 1)
-    DP = D @ lyap.P
-    g0 = g0 + DP
-    G1 = G1 + lyap.P[None]
-    sg = sg + np.abs(D) @ np.abs(lyap.P)
+    g0, G1, sg = _add_affine(g0, G1, sg, D, lyap.P, lyap.P)
     value = np.einsum("nk,nk->n", g0, v0)
     grad = np.einsum("nk,nki->ni", g0, V1) + np.einsum("nk,nki->ni", v0, G1)
     linear = np.einsum("ni,ni->n", np.abs(grad), radius)
