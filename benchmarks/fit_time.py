@@ -21,6 +21,7 @@ import numpy as np
 
 from stable_ds_ros.learning import LearnerConfig, fit_elm, learn
 from stable_ds_ros.learning.lasa import REPORT_SHAPES, load_lasa
+from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo
 from stable_ds_ros.learning.region import sample_region, sampling_box, unit_distance
 
@@ -47,9 +48,9 @@ def evaluate(shape: str, method: str, seed: int, config: LearnerConfig) -> dict:
                               + model.info["constraint_samples"])
     starts = sample_region(model.region, 100, rng)
     data_range = np.ptp(np.vstack([d.positions for d in demos]), axis=0).max()
-    duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
     with np.errstate(all="ignore"):
-        dist = convergence(model.velocity, starts, model.target, 50 * duration, model.region)
+        dist = convergence(model.velocity, starts, model.target, 50 * mean_duration(demos),
+                           model.region)
     row["reached"] = float(np.mean(dist < 0.01 * data_range))
     return row
 

@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 
 from stable_ds_ros.learning import metrics  # noqa: E402
 from stable_ds_ros.learning.config import LearnerConfig  # noqa: E402
-from stable_ds_ros.learning.demonstration import stack  # noqa: E402
+from stable_ds_ros.learning.demonstration import mean_duration, stack  # noqa: E402
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa  # noqa: E402
 from stable_ds_ros.learning.region import default_region  # noqa: E402
 from stable_ds_ros.learning.seds import fit_seds  # noqa: E402
@@ -168,7 +168,7 @@ def evaluate(model, demos, target, region, starts, protocol: Protocol,
             out["violation"] = out["violation_fraction"] = None
         out["e_velo"] = metrics.e_velo(model.velocity, demos)
         out["e_traj"] = metrics.e_traj(model.velocity, demos, horizon=protocol.traj_horizon)
-        duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
+        duration = mean_duration(demos)
         tol = protocol.tolerance * float(np.linalg.norm(region[1] - region[0]))
         states = rollout_states(model.velocity, starts, region, duration, protocol)
         dist = np.linalg.norm(states - target, axis=2)
@@ -187,13 +187,9 @@ def evaluate(model, demos, target, region, starts, protocol: Protocol,
 
 def rollout_states(velocity, starts, region, duration: float, protocol: Protocol) -> np.ndarray:
     """States ``(2, n, d)`` of the random-start rollouts after ``early_horizon`` and
-    ``start_horizon`` mean durations (inf where a path diverged or left Omega by more than ten
-    times its extent)."""
-    extent = float(np.max(region[1] - region[0]))
-    escape = np.vstack([region[0] - 10 * extent, region[1] + 10 * extent])
+    ``start_horizon`` mean durations (:func:`metrics.flow`)."""
     times = [protocol.early_horizon * duration, protocol.start_horizon * duration]
-    return metrics.integrate(velocity, starts, times, rtol=1e-6, atol=1e-6 * extent,
-                             escape=escape)
+    return metrics.flow(velocity, starts, times, region)
 
 
 def run_one(task: tuple) -> dict:

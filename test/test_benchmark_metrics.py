@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stable_ds_ros.learning import metrics
-from stable_ds_ros.learning.demonstration import Demonstration, stack
+from stable_ds_ros.learning.demonstration import Demonstration, mean_duration, stack
 from stable_ds_ros.learning.seds import fit_seds
 
 _PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "lasa_table.py"
@@ -71,9 +71,8 @@ def test_evaluate_matches_library_functions():
     assert out["violation_fraction"] == metrics.violation_fraction(model.lyapunov_gradient, X, V)
     assert out["e_velo"] == metrics.e_velo(model.velocity, demos)
     assert out["e_traj"] == metrics.e_traj(model.velocity, demos, horizon=protocol.traj_horizon)
-    duration = np.mean([d.times[-1] - d.times[0] for d in demos])
-    final = metrics.convergence(model.velocity, starts, target, protocol.start_horizon * duration,
-                                region)
+    final = metrics.convergence(model.velocity, starts, target,
+                                protocol.start_horizon * mean_duration(demos), region)
     assert out["reached"] == np.mean(final <= out["tolerance"])
     np.testing.assert_allclose(out["tolerance"], 0.01 * np.linalg.norm([12.0, 12.0]))
 

@@ -7,6 +7,7 @@ import pytest
 from stable_ds_ros.learning import (Demonstration, LearnerConfig, ModelFileError, StableDS,
                                     fit_elm, fit_lyapunov, fit_stable_ds, learn)
 from stable_ds_ros.learning.lasa import load_lasa
+from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.metrics import convergence
 from stable_ds_ros.learning.region import sample_region, sampling_box, unit_distance
 
@@ -41,8 +42,8 @@ def test_lyapunov_decreases_on_fresh_points(model):
 def test_rollouts_from_random_starts_reach_the_target(model, demos):
     starts = sample_region(model.region, 50, np.random.default_rng(7))
     data_range = np.ptp(np.vstack([d.positions for d in demos]), axis=0).max()
-    duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
-    dist = convergence(model.velocity, starts, model.target, 50 * duration, model.region)
+    dist = convergence(model.velocity, starts, model.target, 50 * mean_duration(demos),
+                       model.region)
     assert np.all(dist < 0.01 * data_range)
 
 
@@ -66,9 +67,9 @@ def test_unconstrained_elm_has_spurious_attractors_or_diverges():
     demos = load_lasa("Angle", n_demos=3, subsample=10)
     elm = fit_elm(demos, seed=0)
     starts = sample_region(elm.region, 100, np.random.default_rng(9))
-    duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
     with np.errstate(all="ignore"):
-        dist = convergence(elm.velocity, starts, elm.target, 50 * duration, elm.region)
+        dist = convergence(elm.velocity, starts, elm.target, 50 * mean_duration(demos),
+                           elm.region)
     assert np.mean(dist < 0.5) < 1.0  # Fig. 3: not every start reaches x*
     with pytest.raises(ValueError, match="no Lyapunov candidate"):
         elm.lyapunov(starts)

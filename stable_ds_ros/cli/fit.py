@@ -9,6 +9,7 @@ import numpy as np
 
 from stable_ds_ros.learning import LearnerConfig, StableDS, fit_elm, learn
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
+from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo, reproduce
 
 
@@ -75,8 +76,8 @@ def main(argv=None) -> int:
         return 2
     data_range = np.ptp(np.vstack([d.positions for d in demos]), axis=0).max()
     starts = np.random.default_rng(args.seed).uniform(model.region[0], model.region[1], (100, 2))
-    duration = float(np.mean([d.times[-1] - d.times[0] for d in demos]))
-    dist = convergence(model.velocity, starts, model.target, 50 * duration, model.region)
+    dist = convergence(model.velocity, starts, model.target, 50 * mean_duration(demos),
+                       model.region)
     info = model.info
     print(f"shape {args.lasa}  candidate {args.candidate}  seed {args.seed}")
     print(f"time [s]        {seconds:.3f}")

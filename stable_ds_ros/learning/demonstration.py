@@ -120,6 +120,11 @@ def check_demonstrations(demos: Sequence[Demonstration]) -> list[Demonstration]:
     return demos
 
 
+def mean_duration(demos: Sequence[Demonstration]) -> float:
+    """Mean duration [s] of ``demos`` (last minus first sample time)."""
+    return float(np.mean([d.times[-1] - d.times[0] for d in check_demonstrations(demos)]))
+
+
 def stack(demos: Sequence[Demonstration]) -> tuple[np.ndarray, np.ndarray]:
     """All samples of ``demos`` as ``(X, V)``, each of shape ``(N_ds, d)``."""
     demos = check_demonstrations(demos)

@@ -115,6 +115,7 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
         max_seconds=config.max_seconds)
     w, k, fractions = result.readout, result.iterations, result.fractions
     info = {"iterations": k, "draws": result.draws, "constraint_samples": qp.n_constraints,
+            "exact_solves": qp.n_exact,
             "satisfaction_positive": fractions[0], "satisfaction_radial": fractions[1],
             "seconds": time.perf_counter() - t0}
     return ElmCandidate(target, region, layer, w, info)

@@ -177,13 +177,11 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
             bad |= np.any((x[acc] < escape[0]) | (x[acc] > escape[1]), axis=1)
         alive[acc[bad]] = False
         alive[idx[(steps[idx] >= max_steps) | (h[idx] < 1e-12 * times[-1])]] = False
-        reached = acc[~bad][t[acc[~bad]] >= times[slot[acc[~bad]]] * (1 - 1e-12)]
-        while reached.size:
-            out[slot[reached], reached] = x[reached]
-            slot[reached] += 1
-            more = slot[reached] < times.size
-            reached = reached[more]
-            reached = reached[t[reached] >= times[slot[reached]] * (1 - 1e-12)]
+        # Steps end at the next output time at the latest, so a step reaches at most one.
+        done = acc[~bad]
+        done = done[t[done] >= times[slot[done]] * (1 - 1e-12)]
+        out[slot[done], done] = x[done]
+        slot[done] += 1
     return out
 
 
@@ -243,19 +241,23 @@ def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float
     return total / (T * n_total)
 
 
-def convergence(velocity: VectorField, starts: np.ndarray, target: np.ndarray, horizon: float,
-                region: np.ndarray) -> np.ndarray:
-    """Distance to ``target`` after ``horizon`` seconds of ``x' = v(x)`` from each start, inf
-    where the path diverged or left Omega (``region``) by more than ten times its extent.
+def flow(velocity: VectorField, starts: np.ndarray, times, region: np.ndarray) -> np.ndarray:
+    """States ``(len(times), n, d)`` of ``x' = v(x)`` from ``starts``, as the convergence tests
+    judge them: :func:`integrate` with rtol 1e-6 and atol 1e-6 of Omega's (``region``) extent,
+    inf from where a path diverged or left Omega by more than ten times its extent.
 
-    Integrated by :func:`integrate` (adaptive Dormand-Prince per start, ``rtol`` 1e-6 and
-    ``atol`` 1e-6 of Omega's extent): a fixed RK4 step is unstable where a learned field is
-    fast far from the data, and is wasteful where it is slow.
+    Adaptive per start because a fixed RK4 step is unstable where a learned field is fast far
+    from the data, and wasteful where it is slow.
     """
     region = np.asarray(region, dtype=float)
     extent = float(np.max(region[1] - region[0]))
     escape = np.vstack([region[0] - 10 * extent, region[1] + 10 * extent])
-    final = integrate(velocity, starts, [horizon], rtol=1e-6, atol=1e-6 * extent,
-                      escape=escape)[-1]
-    dist = np.linalg.norm(final - target, axis=1)
+    return integrate(velocity, starts, times, rtol=1e-6, atol=1e-6 * extent, escape=escape)
+
+
+def convergence(velocity: VectorField, starts: np.ndarray, target: np.ndarray, horizon: float,
+                region: np.ndarray) -> np.ndarray:
+    """Distance to ``target`` after ``horizon`` seconds from each start (:func:`flow`), inf
+    where the path diverged or left Omega."""
+    dist = np.linalg.norm(flow(velocity, starts, [horizon], region)[-1] - target, axis=1)
     return np.where(np.isfinite(dist), dist, np.inf)

@@ -72,8 +72,7 @@ class SampledConstraintQP:
         self._solver = None
         self._eps = eps
         self.name = name
-        self.n_solves = 0
-        self.n_exact = 0
+        self.n_exact = 0  # solves decided by the exact least-distance program
         self._y = self._y0.copy()
 
     @property
@@ -121,16 +120,15 @@ class SampledConstraintQP:
         upper[:k] = self._upper
         return block, lower, upper
 
-    def _setup(self, capacity: int, warm: bool = True, max_iter: int = 4000) -> None:
+    def _setup(self, capacity: int) -> None:
         self._capacity = capacity
         block, lower, upper = self._matrices()
         n = self.n_variables
         self._solver = osqp.OSQP()
         self._solver.setup(P=sp.eye(n, format="csc"), q=-self._y0, A=_dense_csc(block),
                            l=lower, u=upper, eps_abs=self._eps, eps_rel=self._eps,
-                           polishing=True, max_iter=max_iter, verbose=False, warm_starting=warm)
-        if warm:
-            self._solver.warm_start(x=self._y)
+                           polishing=True, max_iter=4000, verbose=False, warm_starting=True)
+        self._solver.warm_start(x=self._y)
 
     def solve(self, iteration: int | None = None) -> np.ndarray:
         """Solve with all rows so far; return ``w`` (n,).
@@ -142,7 +140,6 @@ class SampledConstraintQP:
         """
         if self.n_constraints == 0:
             # Only the equalities, eliminated exactly: the ridge solution on their null space.
-            self.n_solves += 1
             self._y = self._y0.copy()
             return self._weights(self._y)
         if self.n_constraints > self._capacity or self._solver is None:
@@ -155,7 +152,6 @@ class SampledConstraintQP:
         # A loose ADMM solve is enough when polishing then finds the active set: the polished
         # point is the exact KKT solution.
         result = self._solver.solve(raise_error=False)
-        self.n_solves += 1
         status = result.info.status
         if status == "solved" and result.info.status_polish == 1:
             self._y = np.asarray(result.x, dtype=float)

@@ -197,6 +197,7 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
         max_seconds=config.max_seconds)
     w, k, fraction = result.readout, result.iterations, result.fractions[0]
     info = {"iterations": k, "draws": result.draws, "constraint_samples": qp.n_constraints,
+            "exact_solves": qp.n_exact,
             "satisfaction": fraction,
             "seconds_ds": time.perf_counter() - t0,
             "seconds_lyapunov": float(candidate.info.get("seconds", 0.0)),
