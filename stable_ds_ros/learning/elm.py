@@ -95,34 +95,43 @@ class InputLayer:
         dh = slope[:, None, :] * (self.weights.T * self.normalizer.scale[:, None])[None, :, :]
         return h, dh
 
-    def hidden_fast(self, X: np.ndarray, out_offset: np.ndarray | None = None):
-        """Hidden states in float32 for scoring many candidate points (Alg. 1 and 2).
+    def hidden_fast(self, X: np.ndarray, radial_about: np.ndarray | None = None):
+        """Hidden states in float32, transposed, for scoring many candidate points (Alg. 1, 2).
 
-        The normaliser is folded into the weights and ``f(a) = (1 + tanh(a / 2)) / 2`` is
-        evaluated in place, about four times faster than float64 ``expit``; the chosen
-        constraint rows are always recomputed exactly in float64.
+        Returns ``(R, n)`` arrays (one row per neuron): a read-out then scores all candidates
+        with one matrix-vector product ``w @ H`` over contiguous rows, three times faster than
+        ``H @ w`` on ``(n, R)``. The normaliser and the factor 1/2 of
+        ``f(a) = (1 + tanh(a / 2)) / 2`` are folded into the weights, the bias enters as a
+        column of the weight matrix (numpy's ``(n, 2) @ (2, R)`` is slow; ``(R, 3) @ (3, n)``
+        is not). The chosen constraint rows are always recomputed exactly in float64.
 
         Parameters
         ----------
         X : ndarray, shape (n, d)
-        out_offset : ndarray, shape (d,), optional
-            If given, also return ``(x_n - out_offset) @ W^inp^T`` (float32, (n, R)), the
-            directional factor of the radial derivative in Alg. 2.
+        radial_about : ndarray, shape (d,), optional
+            A point ``c_n`` in unit-box coordinates. If given, also return the radial
+            derivatives ``f'(a_j(x)) W^inp_j (x_n - c_n)`` (float32, (R, n)): by Eq. 15,
+            ``grad_n L(x)^T (x_n - c_n)`` is their product with the read-out.
         """
-        W = (self.weights * self.normalizer.scale[None, :]).astype(np.float32)
-        b = (self.biases - W.astype(float) @ self.normalizer.offset).astype(np.float32)
-        X32 = X.astype(np.float32)
-        h = X32 @ W.T
-        h += b
-        h *= 0.5
+        d, n = self.n_dims, X.shape[0]
+        W = self.weights * self.normalizer.scale[None, :]
+        b = self.biases - W @ self.normalizer.offset
+        Wb = (0.5 * np.hstack([W, b[:, None]])).astype(np.float32)
+        Xb = np.empty((d + 1, n), dtype=np.float32)
+        Xb[:d] = X.T
+        Xb[d] = 1.0
+        h = Wb @ Xb
         np.tanh(h, out=h)
         h *= 0.5
         h += 0.5
-        if out_offset is None:
+        if radial_about is None:
             return h
-        direction = (self.normalizer(X) - out_offset).astype(np.float32) @ \
-            self.weights.T.astype(np.float32)
-        return h, direction
+        centred = (self.normalizer(X) - radial_about).T.astype(np.float32)
+        radial = self.weights.astype(np.float32) @ centred
+        slope = 1.0 - h
+        slope *= h
+        radial *= slope
+        return h, radial
 
     def to_arrays(self, prefix: str) -> dict[str, np.ndarray]:
         return {f"{prefix}weights": self.weights, f"{prefix}biases": self.biases,

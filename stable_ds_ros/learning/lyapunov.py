@@ -108,12 +108,15 @@ class ElmCandidate:
         return slope @ (self.layer.weights * self.layer.normalizer.scale[None, :])
 
     def gradient_fast(self, X: np.ndarray) -> np.ndarray:
-        """Eq. 15 in float32 for scoring many candidate points in Alg. 1 (about 8x faster than
-        :meth:`gradient`); constraint rows are built from :meth:`gradient`."""
-        h = self.layer.hidden_fast(X)
-        h *= 1.0 - h
-        h *= self.readout.astype(np.float32)
-        return h @ (self.layer.weights * self.layer.normalizer.scale[None, :]).astype(np.float32)
+        """Eq. 15 in float32 for scoring many candidate points in Alg. 1, transposed:
+        shape (d, n). Constraint rows are built from :meth:`gradient`."""
+        s = self.layer.hidden_fast(X)  # (R, n)
+        s *= 1.0 - s  # f' = f (1 - f)
+        weights = self.readout[:, None] * self.layer.weights * self.layer.normalizer.scale[None, :]
+        weights = weights.T.astype(np.float32)  # (d, R)
+        # One matrix-vector product per dimension: (d, R) @ (R, n) with d = 2 or 3 is several
+        # times slower in OpenBLAS than d products with a vector.
+        return np.stack([row @ s for row in weights])
 
     def to_arrays(self) -> dict:
         arrays = self.layer.to_arrays("lyapunov_")

@@ -122,7 +122,7 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
 
 
 class _CandidateFeatures:
-    """Float32 features of one candidate draw, shared by constraints (b) and (d) of Eq. 14."""
+    """Float32 features ``(R, n)`` of one candidate draw, shared by constraints (b) and (d) of Eq. 14."""
 
     def __init__(self, layer: InputLayer, target: np.ndarray):
         self.layer = layer
@@ -131,10 +131,9 @@ class _CandidateFeatures:
 
     def of(self, cand: Candidates):
         if self._key is not cand:
-            h, direction = self.layer.hidden_fast(cand.points, out_offset=self.target_unit)
-            radial = h * (1.0 - h)
-            radial *= direction  # rows of grad_n L(u)^T (u_n - x*_n), Eq. 15
-            self._key, self._value = cand, (h, radial)
+            # rows of grad_n L(u)^T (u_n - x*_n) per neuron, Eq. 15
+            self._key, self._value = cand, self.layer.hidden_fast(
+                cand.points, radial_about=self.target_unit)
         return self._value
 
     def radial_rows(self, points: np.ndarray) -> np.ndarray:
@@ -155,7 +154,7 @@ class _Positive:
         return Scored(cand.points, self.gamma * cand.radius ** 2, self.features.of(cand)[self.index])
 
     def value(self, features, w):
-        return -(features @ w.astype(np.float32))
+        return -(w.astype(np.float32) @ features)
 
     def rows(self, points, margin):
         return self.features.layer.hidden(points), margin, np.full(points.shape[0], np.inf)

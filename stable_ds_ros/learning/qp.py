@@ -34,6 +34,9 @@ def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
     return sp.csc_matrix((block.ravel(order="F"), indices, indptr), shape=(m, n))
 
 
+PLACEHOLDER_BOUND = 1e20
+
+
 class ConstraintError(RuntimeError):
     """The sampled-constraint QP has no solution, or OSQP failed on it."""
 
@@ -114,8 +117,11 @@ class SampledConstraintQP:
         # placeholder row, even with infinite bounds, enters OSQP's scaling and its KKT system
         # and slowed ADMM five-fold on the L_ELM problems.
         block[k:] = 0.0
-        lower = np.full(self._capacity, -np.inf)
-        upper = np.full(self._capacity, np.inf)
+        # Their bounds are finite but never binding (0 lies inside): OSQP gives a row without
+        # finite bounds another step size than an inequality, so a placeholder turning into a
+        # sampled row would change the KKT matrix a second time in the same update.
+        lower = np.full(self._capacity, -PLACEHOLDER_BOUND)
+        upper = np.full(self._capacity, PLACEHOLDER_BOUND)
         lower[:k] = self._lower
         upper[:k] = self._upper
         return block, lower, upper

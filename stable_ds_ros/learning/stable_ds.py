@@ -221,15 +221,21 @@ class DecreaseConstraint:
 
     def prepare(self, cand: Candidates) -> Scored:
         fast = getattr(self.candidate, "gradient_fast", None)
-        G = self._unit(fast(cand.points)) if fast is not None else self._direction(cand.points)
-        features = (G.astype(np.float32, copy=False),
-                    self.layer.hidden_fast(cand.points))
+        if fast is not None:
+            G = fast(cand.points)  # (d, n) float32
+        else:
+            G = self._direction(cand.points).T.astype(np.float32)
+        G /= np.maximum(np.linalg.norm(G, axis=0), np.finfo(np.float32).tiny)
+        features = (G, self.layer.hidden_fast(cand.points))  # (d, n), (R, n)
         return Scored(cand.points, self.gamma * cand.radius, features)
 
     def value(self, features, w):
         G, H = features
-        d = G.shape[1]
-        return np.einsum("ni,ni->n", G, H @ w.reshape(d, -1).T.astype(np.float32))
+        W = w.reshape(G.shape[0], -1).astype(np.float32)
+        total = G[0] * (W[0] @ H)
+        for i in range(1, G.shape[0]):
+            total += G[i] * (W[i] @ H)
+        return total
 
     def rows(self, points, margin):
         G, H = self._direction(points), self.layer.hidden(points)
