@@ -48,6 +48,22 @@ class Normalizer:
         return (X - self.offset) * self.scale
 
 
+class Workspace:
+    """Named float32 buffers that keep their memory from one candidate draw to the next."""
+
+    def __init__(self):
+        self._buffers: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A C-contiguous float32 array of ``shape`` (contents undefined), reusing the
+        memory of the last request of ``name`` when it is large enough."""
+        size = int(np.prod(shape))
+        buffer = self._buffers.get(name)
+        if buffer is None or buffer.size < size:
+            buffer = self._buffers[name] = np.empty(size, dtype=np.float32)
+        return buffer[:size].reshape(shape)
+
+
 @dataclass(frozen=True)
 class InputLayer:
     """The fixed random part of an ELM: ``a = W^inp x_n + b`` and ``h = f(a)`` (Eq. 3).
@@ -95,7 +111,8 @@ class InputLayer:
         dh = slope[:, None, :] * (self.weights.T * self.normalizer.scale[:, None])[None, :, :]
         return h, dh
 
-    def hidden_fast(self, X: np.ndarray, radial_about: np.ndarray | None = None):
+    def hidden_fast(self, X: np.ndarray, radial_about: np.ndarray | None = None,
+                    workspace: "Workspace | None" = None):
         """Hidden states in float32, transposed, for scoring many candidate points (Alg. 1, 2).
 
         Returns ``(R, n)`` arrays (one row per neuron): a read-out then scores all candidates
@@ -112,6 +129,9 @@ class InputLayer:
             A point ``c_n`` in unit-box coordinates. If given, also return the radial
             derivatives ``f'(a_j(x)) W^inp_j (x_n - c_n)`` (float32, (R, n)): by Eq. 15,
             ``grad_n L(x)^T (x_n - c_n)`` is their product with the read-out.
+        workspace : Workspace, optional
+            Where the ``(R, n)`` results go (buffers ``"h"`` and ``"radial"``, reused from
+            call to call: a new array of 40 MB costs as much in page faults as the tanh).
         """
         d, n = self.n_dims, X.shape[0]
         W = self.weights * self.normalizer.scale[None, :]
@@ -120,15 +140,17 @@ class InputLayer:
         Xb = np.empty((d + 1, n), dtype=np.float32)
         Xb[:d] = X.T
         Xb[d] = 1.0
-        h = Wb @ Xb
+        space = Workspace() if workspace is None else workspace
+        h = np.matmul(Wb, Xb, out=space.get("h", (self.n_hidden, n)))
         np.tanh(h, out=h)
         h *= 0.5
         h += 0.5
         if radial_about is None:
             return h
         centred = (self.normalizer(X) - radial_about).T.astype(np.float32)
-        radial = self.weights.astype(np.float32) @ centred
-        slope = 1.0 - h
+        radial = np.matmul(self.weights.astype(np.float32), centred,
+                           out=space.get("radial", h.shape))
+        slope = np.subtract(1.0, h, out=space.get("slope", h.shape))
         slope *= h
         radial *= slope
         return h, radial

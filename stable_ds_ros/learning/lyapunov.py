@@ -107,10 +107,11 @@ class ElmCandidate:
         slope = h * (1.0 - h) * self.readout
         return slope @ (self.layer.weights * self.layer.normalizer.scale[None, :])
 
-    def gradient_fast(self, X: np.ndarray) -> np.ndarray:
+    def gradient_fast(self, X: np.ndarray, workspace=None) -> np.ndarray:
         """Eq. 15 in float32 for scoring many candidate points in Alg. 1, transposed:
-        shape (d, n). Constraint rows are built from :meth:`gradient`."""
-        s = self.layer.hidden_fast(X)  # (R, n)
+        shape (d, n). Constraint rows are built from :meth:`gradient`. ``workspace``: see
+        :meth:`.elm.InputLayer.hidden_fast`."""
+        s = self.layer.hidden_fast(X, workspace=workspace)  # (R, n)
         s *= 1.0 - s  # f' = f (1 - f)
         weights = self.readout[:, None] * self.layer.weights * self.layer.normalizer.scale[None, :]
         weights = weights.T.astype(np.float32)  # (d, R)

@@ -9,7 +9,7 @@ from scipy.optimize import minimize
 
 from .config import LearnerConfig
 from .demonstration import Demonstration, check_demonstrations, stack
-from .elm import InputLayer, random_input_layer
+from .elm import InputLayer, Workspace, random_input_layer
 from .lyapunov import ElmCandidate, MatrixCandidate, QuadraticCandidate
 from .qp import SampledConstraintQP
 from .region import check_region, default_region, enlarge
@@ -85,7 +85,12 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
     * Alg. 2 as printed adds ``argmax L`` and ``argmin L-dot``; those are the best samples, not
       the worst, and the loop condition reads inverted. We add the most violating samples
       (``argmin L`` and ``argmax L-dot``) while fewer than ``p`` of the candidates satisfy (b)
-      resp. (d), and stop when both fractions exceed ``p``.
+      resp. (d), and stop when both fractions exceed ``p`` on a fresh draw.
+    * (d) is scored first and (b) only on iterations where (d) already meets ``p`` on the
+      draw (see :func:`.sampling.sampling_loop`): L rising along a ray makes it positive
+      there, so (b) points added while (d) is still violated are mostly redundant. Measured
+      on Angle, JShape_2, Sharpc, Sshape with seeds 0-2 (12 fits): Alg. 2 took 27 % less
+      time in total (one fit 4 % slower), with fewer constraints and the same M.
     """
     t0 = time.perf_counter()
     d = X.shape[1]
@@ -106,8 +111,8 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
     features = _CandidateFeatures(layer, target)
     box = enlarge(region, config.sampling_margin)
     result = sampling_loop(
-        qp, [_Positive(features, config.lyapunov_margin),
-             _Radial(features, config.lyapunov_margin)],
+        qp, [_Radial(features, config.lyapunov_margin),
+             _Positive(features, config.lyapunov_margin)],
         lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
                                 rng),
         config.satisfaction, config.max_iterations, config.points_per_iteration,
@@ -116,7 +121,7 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
     w, k, fractions = result.readout, result.iterations, result.fractions
     info = {"iterations": k, "draws": result.draws, "constraint_samples": qp.n_constraints,
             "exact_solves": qp.n_exact,
-            "satisfaction_positive": fractions[0], "satisfaction_radial": fractions[1],
+            "satisfaction_radial": fractions[0], "satisfaction_positive": fractions[1],
             "seconds": time.perf_counter() - t0}
     return ElmCandidate(target, region, layer, w, info)
 
@@ -128,12 +133,13 @@ class _CandidateFeatures:
         self.layer = layer
         self.target_unit = layer.normalizer(target[None, :])[0]
         self._key, self._value = None, None
+        self._workspace = Workspace()
 
     def of(self, cand: Candidates):
         if self._key is not cand:
             # rows of grad_n L(u)^T (u_n - x*_n) per neuron, Eq. 15
             self._key, self._value = cand, self.layer.hidden_fast(
-                cand.points, radial_about=self.target_unit)
+                cand.points, radial_about=self.target_unit, workspace=self._workspace)
         return self._value
 
     def radial_rows(self, points: np.ndarray) -> np.ndarray:

@@ -109,9 +109,12 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                   max_seconds: float = float("inf")) -> LoopResult:
     """Alg. 1 / Alg. 2: add the most violating candidates until a fresh draw satisfies ``p``.
 
-    Each iteration evaluates every family on the current N_C candidates; where fewer than
-    ``satisfaction`` of them satisfy it, the most violating ones are added as constraints and
-    the QP is solved again. The stopping test of the paper (``nu / N_C > p``) is only accepted
+    Each iteration evaluates the families on the current N_C candidates in their order; where
+    fewer than ``satisfaction`` of them satisfy one, its most violating candidates are added
+    as constraints and the QP is solved again. A family is only evaluated once every family
+    before it meets ``satisfaction`` on the current draw (Alg. 2 passes (d) first: where L
+    grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish with the
+    (d) points and scoring (b) meanwhile costs an N_C product per iteration for nothing). The stopping test of the paper (``nu / N_C > p``) is only accepted
     on a freshly drawn set. A set that has become satisfied by the added constraints is
     replaced by a new draw; until then it is scored again with its cached features, a matrix
     product instead of N_C new hidden-layer evaluations. Only a fresh draw can end the loop,
@@ -135,12 +138,15 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
             caches = [family.prepare(cand) for family in families]
             totals = [cache.points.shape[0] for cache in caches]
             fresh, draws = True, draws + 1
-        values = [_checked(family, cache, w) for family, cache in zip(families, caches)]
-        fractions = [1.0 - float(np.count_nonzero(v >= 0)) / max(total, 1)
-                     for v, total in zip(values, totals)]
+        values, fractions = [], []
+        for family, cache, total in zip(families, caches, totals):
+            if fractions and fractions[-1] <= satisfaction:
+                break  # later families wait until this one is met on the draw
+            values.append(_checked(family, cache, w))
+            fractions.append(1.0 - float(np.count_nonzero(values[-1] >= 0)) / max(total, 1))
         if progress is not None:
             progress(k, qp.n_constraints, min(fractions))
-        if min(fractions) > satisfaction:
+        if len(fractions) == len(families) and min(fractions) > satisfaction:
             if fresh:
                 return LoopResult(w, k, draws, fractions)
             caches = None

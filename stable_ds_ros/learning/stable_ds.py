@@ -9,7 +9,7 @@ import numpy as np
 
 from .config import LearnerConfig
 from .demonstration import Demonstration, check_demonstrations, stack
-from .elm import InputLayer, as_points, random_input_layer, ridge_readout
+from .elm import InputLayer, Workspace, as_points, random_input_layer, ridge_readout
 from .lyapunov import CANDIDATES
 from .lyapunov_fit import Progress, fit_lyapunov, prepare_data
 from .modelfile import ModelFileError, load_model_file, save_model_file
@@ -211,6 +211,9 @@ class DecreaseConstraint:
 
     def __init__(self, layer: InputLayer, candidate, gamma: float):
         self.layer, self.candidate, self.gamma = layer, candidate, gamma
+        # Buffers of the two networks kept apart: the candidate's gradient and the
+        # vector field's hidden states of one draw are both alive while it is scored.
+        self._candidate_space, self._workspace = Workspace(), Workspace()
 
     @staticmethod
     def _unit(G):
@@ -222,11 +225,11 @@ class DecreaseConstraint:
     def prepare(self, cand: Candidates) -> Scored:
         fast = getattr(self.candidate, "gradient_fast", None)
         if fast is not None:
-            G = fast(cand.points)  # (d, n) float32
+            G = fast(cand.points, workspace=self._candidate_space)  # (d, n) float32
         else:
             G = self._direction(cand.points).T.astype(np.float32)
         G /= np.maximum(np.linalg.norm(G, axis=0), np.finfo(np.float32).tiny)
-        features = (G, self.layer.hidden_fast(cand.points))  # (d, n), (R, n)
+        features = (G, self.layer.hidden_fast(cand.points, workspace=self._workspace))
         return Scored(cand.points, self.gamma * cand.radius, features)
 
     def value(self, features, w):
