@@ -6,7 +6,7 @@ E_velo, E_traj, the share of L-dot < 0 on 1e5 fresh points of the sampling regio
 share of 100 random starts in Omega that end within 1 % of the data range from x*. Prints a
 markdown table and writes it to benchmarks/results/fit_time.md.
 
-    MPLBACKEND=Agg .venv/bin/python benchmarks/fit_time.py [--seed 0] [--shapes ...]
+    MPLBACKEND=Agg .venv/bin/python benchmarks/fit_time.py [--seed 0] [--repeat 3] [--shapes ...]
 """
 from __future__ import annotations
 
@@ -29,12 +29,15 @@ METHODS = ("none", "quadratic", "matrix", "elm")
 LABEL = {"none": "ELM (unconstrained)", "quadratic": "L_q", "matrix": "L_P", "elm": "L_ELM"}
 
 
-def evaluate(shape: str, method: str, seed: int, config: LearnerConfig) -> dict:
+def evaluate(shape: str, method: str, seed: int, config: LearnerConfig, repeat: int) -> dict:
     demos = load_lasa(shape)
-    t0 = time.perf_counter()
-    model = fit_elm(demos, config, seed) if method == "none" else learn(
-        demos, candidate=method, config=config, seed=seed)
-    seconds = time.perf_counter() - t0
+    times = []
+    for _ in range(repeat):  # the same seed: the same model each time, only the clock varies
+        t0 = time.perf_counter()
+        model = fit_elm(demos, config, seed) if method == "none" else learn(
+            demos, candidate=method, config=config, seed=seed)
+        times.append(time.perf_counter() - t0)
+    seconds = statistics.median(times)
     row = {"shape": shape, "method": method, "seconds": seconds,
            "E_velo": e_velo(model.velocity, demos), "E_traj": e_traj(model.velocity, demos)}
     rng = np.random.default_rng(1000 + seed)
@@ -64,13 +67,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--shapes", nargs="+", default=list(REPORT_SHAPES))
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="fits per shape and method; the time is their median")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "fit_time.md"))
     args = parser.parse_args()
     config = LearnerConfig()
     rows = []
     for shape in args.shapes:
         for method in args.methods:
-            rows.append(evaluate(shape, method, args.seed, config))
+            rows.append(evaluate(shape, method, args.seed, config, args.repeat))
             r = rows[-1]
             print(f"{shape:9s} {LABEL[method]:20s} {r['seconds']:6.2f} s  E_traj {r['E_traj']:.4f}",
                   flush=True)
@@ -86,7 +91,8 @@ def main() -> None:
                f"{statistics.median(elm_times):.2f} s" if elm_times else "")
     load = os.getloadavg()[0]
     header = (f"# Fit time and quality, seed {args.seed}\n\n"
-              f"`MPLBACKEND=Agg .venv/bin/python benchmarks/fit_time.py --seed {args.seed}` on "
+              f"`MPLBACKEND=Agg .venv/bin/python benchmarks/fit_time.py --seed {args.seed} "
+              f"--repeat {args.repeat}` (time: median of the {args.repeat} fits) on "
               f"{platform.machine()}, {os.cpu_count()} cores, load average {load:.1f} at the end, "
               f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Defaults of LearnerConfig "
               f"(R = 100, eps_RR = 1e-8, N_C = 1e5, p = {config.satisfaction}), all 7 "
