@@ -228,6 +228,25 @@ def test_float32_false_violations_are_judged_again_in_float64():
                                rtol=1e-6)
 
 
+def test_the_point_picked_as_worst_is_judged_in_float64():
+    # Point 0 is in the QP already: exactly it meets its margin (-2e-5 <= -1e-5), but float32
+    # puts it within the margin (-5e-6), above the one real violator (point 2, 1e-6 + 1e-6).
+    # Picking the worst must pick point 2, or the loop re-adds point 0 for ever.
+    from stable_ds_ros.learning.sampling import Scored, _checked, most_violating
+
+    class Family:
+        def value(self, features, w):
+            return np.array([-5e-6, -1.0, 1e-6], dtype=np.float32)
+
+        def exact(self, points, w):
+            return points[:, 0]
+
+    cache = Scored(np.array([[-2e-5], [-1.0], [1e-6]]), np.array([1e-5, 1e-5, 1e-6]), None)
+    values = _checked(Family(), cache, np.zeros(1))
+    np.testing.assert_allclose(values, [-2e-5, -1.0, 1e-6], rtol=1e-6)
+    assert most_violating(values + cache.margin, 1).tolist() == [2]
+
+
 def test_adaptive_integration_gives_up_on_a_start_whose_field_turns_non_finite():
     def field(X):  # finite for x < 1, NaN beyond: the step shrinks until it is abandoned
         return np.where(X < 1.0, 1.0, np.nan)

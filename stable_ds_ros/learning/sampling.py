@@ -50,7 +50,10 @@ def most_violating(score: np.ndarray, count: int) -> np.ndarray:
 
 @dataclass
 class Scored:
-    """What a constraint family keeps of one draw: its points, margins and float32 features."""
+    """What a constraint family keeps of one draw: its points, margins and float32 features.
+
+    The features may live in buffers the family reuses: they are valid until its next
+    ``prepare`` (the sampling loop drops a draw's caches before it prepares the next)."""
 
     points: np.ndarray
     margin: np.ndarray
@@ -87,18 +90,21 @@ EXACT_RECHECK = 256
 
 
 def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
-    """``family.value`` from the float32 features, with the points it finds violated judged
-    again in float64 (``family.exact``) when there are at most ``EXACT_RECHECK`` of them.
+    """``family.value`` from the float32 features, with the points that it finds violated or
+    within their margin judged again in float64 (``family.exact``) when there are at most
+    ``EXACT_RECHECK`` of them.
 
-    Near x* a constraint value is a small difference of large float32 terms: a point that the
-    exact solution satisfies (its row is in the QP) could still score as violated, be added
-    again and again, and keep the loop from ever meeting p.
+    Near x* a constraint value is a small difference of large float32 terms. A point whose
+    row is already in the QP (so the exact solution meets it with its margin) could still
+    score as violated, or as the point nearest to violation, and be added again and again
+    while the real violator waits: the loop would never meet p (Khamesh seed 5 re-added one
+    point for 2000 iterations while one other point of the draw stayed violated).
     """
     v = family.value(cache.features, w)
-    bad = np.flatnonzero(v >= 0)
-    if 0 < bad.size <= EXACT_RECHECK:
+    near = np.flatnonzero(v + cache.margin >= 0)
+    if 0 < near.size <= EXACT_RECHECK:
         v = np.array(v, dtype=float)
-        v[bad] = family.exact(cache.points[bad], w)
+        v[near] = family.exact(cache.points[near], w)
     return v
 
 
@@ -114,8 +120,10 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     as constraints and the QP is solved again. A family is only evaluated once every family
     before it meets ``satisfaction`` on the current draw (Alg. 2 passes (d) first: where L
     grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish with the
-    (d) points and scoring (b) meanwhile costs an N_C product per iteration for nothing). The stopping test of the paper (``nu / N_C > p``) is only accepted
-    on a freshly drawn set. A set that has become satisfied by the added constraints is
+    (d) points, and scoring (b) meanwhile would cost an N_C product per iteration); ``progress``
+    gets the least satisfaction of the families scored in that iteration. The stopping test
+    of the paper (``nu / N_C > p``) needs every family and is only accepted on a freshly
+    drawn set. A set that has become satisfied by the added constraints is
     replaced by a new draw; until then it is scored again with its cached features, a matrix
     product instead of N_C new hidden-layer evaluations. Only a fresh draw can end the loop,
     so the stopping rule is the paper's.
