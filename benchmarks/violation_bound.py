@@ -2,10 +2,12 @@
 
 For each shape (all 7 demonstrations, every sample, x* the mean end point, Omega the library
 default): the lower bound of :func:`stable_ds_ros.learning.violation_bound.violation_lower_bound`
-on M for every candidate that meets (d) of Eq. 14 at the data and whose gradient direction
-turns by at most 10, 30 or 60 degrees within any 1 mm cell; then the L_ELM of Alg. 2 (library
-defaults, seed 0): its M and how far its gradient direction actually turns within 1 mm cells
-(99th percentile and largest half-spread, cells more than 2 mm from x*).
+on M for every candidate that meets (d) of Eq. 14 at the data and whose gradient directions
+within each 1 mm cell lie within 10, 30 or 60 degrees of one direction, and the least such turn
+that lets the bound drop below the issue's 1e-4; then the L_ELM of Alg. 2 (library defaults,
+seed 0): its M, how far its gradient directions spread within 1 mm cells, the bound at that
+turn, and whether it meets (d) at the samples of the cells that carry that bound (then the
+bound applies to it).
 
     MPLBACKEND=Agg .venv/bin/python benchmarks/violation_bound.py [--shapes ...] [--all]
 """
@@ -26,26 +28,45 @@ from stable_ds_ros.learning.violation_bound import violation_lower_bound
 
 CELL = 1.0  # mm
 TURNS = (10.0, 30.0, 60.0)
+TARGET_M = 1e-4  # the learning issue's target
+SHIFTS = ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5))  # the grids of the bound
 
 
-def gradient_turn(gradient, X, target, region, cell: float, near: float) -> np.ndarray:
-    """Half-spread (degrees) of the gradient directions within each cell, unit-box
-    coordinates, for the cells whose samples all lie more than ``near`` from x*."""
+def gradient_turn(gradient, X, target, region, cell: float, near: float) -> float:
+    """Largest half-spread (degrees) of the gradient directions within a cell, unit-box
+    coordinates, over the cells of all four grids of the bound whose samples all lie more
+    than ``near`` from x*."""
     G = gradient(X) * (region[1] - region[0]) / 2.0
     angle = np.degrees(np.arctan2(G[:, 1], G[:, 0]))
-    keys = np.floor((X - target) / cell).astype(np.int64)
-    _, cells = np.unique(keys, axis=0, return_inverse=True)
-    cells = cells.ravel()
     distance = np.linalg.norm(X - target, axis=1)
-    turns = []
-    for c in np.unique(cells):
-        members = cells == c
-        if members.sum() < 2 or distance[members].min() <= near:
-            continue
-        a = angle[members]
-        spread = (a[:, None] - a[None, :] + 180.0) % 360.0 - 180.0
-        turns.append(0.5 * float(np.abs(spread).max()))
-    return np.array(turns)
+    worst = 0.0
+    for shift in SHIFTS:
+        keys = np.floor((X - target) / cell + np.asarray(shift)).astype(np.int64)
+        _, cells = np.unique(keys, axis=0, return_inverse=True)
+        cells = cells.ravel()
+        for c in np.unique(cells):
+            members = cells == c
+            if members.sum() < 2 or distance[members].min() <= near:
+                continue
+            a = angle[members]
+            spread = (a[:, None] - a[None, :] + 180.0) % 360.0 - 180.0
+            worst = max(worst, 0.5 * float(np.abs(spread).max()))
+    return worst
+
+
+def turn_needed(X, V, target, region, level: float) -> float:
+    """Least turn (degrees, to 0.5) at which the bound drops below ``level`` (it does not
+    grow with the turn), by bisection."""
+    low, high = 0.0, 180.0
+    if violation_lower_bound(X, V, target, region, CELL, low).value < level:
+        return 0.0
+    while high - low > 0.5:
+        middle = 0.5 * (low + high)
+        if violation_lower_bound(X, V, target, region, CELL, middle).value < level:
+            high = middle
+        else:
+            low = middle
+    return high
 
 
 def main() -> None:
@@ -58,29 +79,36 @@ def main() -> None:
               else args.shapes)
     t0 = time.perf_counter()
     lines = ["| shape | " + " | ".join(f"bound, turn <= {t:g} deg" for t in TURNS)
-             + " | L_ELM M | L_ELM turn p99 / max [deg] |",
-             "|---|" + "---|" * (len(TURNS) + 2)]
+             + f" | turn for a bound < {TARGET_M:g} | L_ELM M | L_ELM's turn | bound at it "
+             "| L_ELM meets (d) in its cells |", "|---|" + "---|" * (len(TURNS) + 5)]
     rows = []
     for shape in shapes:
         demos = load_lasa(shape)
         X, V = stack(demos)
         target = np.mean([d.positions[-1] for d in demos], axis=0)
         region = default_region(X, target, 0.1)
-        bounds = [violation_lower_bound(X, V, target, region, CELL, t) for t in TURNS]
+        bounds = [violation_lower_bound(X, V, target, region, CELL, t).value for t in TURNS]
+        needed = turn_needed(X, V, target, region, TARGET_M)
         cand = fit_lyapunov(demos, target, kind="elm", seed=0, region=region)
         M = violation(cand.gradient, X, V, region)
-        turns = gradient_turn(cand.gradient, X, target, region, CELL, near=2.0)
-        rows.append((bounds, M))
+        turn = gradient_turn(cand.gradient, X, target, region, CELL, near=2.0)
+        own = violation_lower_bound(X, V, target, region, CELL, turn)
+        members = (np.concatenate([m for m, _ in own.cells]) if own.cells
+                   else np.zeros(0, dtype=int))
+        radial = np.einsum("ni,ni->n", cand.gradient(X[members]), X[members] - target)
+        rows.append((bounds, M, own.value))
         lines.append(f"| {shape} | " + " | ".join(f"{b:.1e}" for b in bounds)
-                     + f" | {M:.1e} | {np.percentile(turns, 99):.1f} / {turns.max():.1f} |")
+                     + f" | {needed:.1f} deg | {M:.1e} | {turn:.1f} deg | {own.value:.1e} | "
+                     f"{int(np.count_nonzero(radial > 0))} of {members.size} samples |")
         print(lines[-1], flush=True)
     if len(rows) > 1:
-        mean_bounds = np.mean([r[0] for r in rows], axis=0)
-        lines.append("| mean | " + " | ".join(f"{b:.1e}" for b in mean_bounds)
-                     + f" | {np.mean([r[1] for r in rows]):.1e} | |")
-    table = ("Lower bound on M (cells of 1 mm) and L_ELM seed 0, all samples of all 7 "
-             f"demonstrations; {machine_line()}, {time.perf_counter() - t0:.0f} s\n"
-             + "\n".join(lines))
+        lines.append("| mean | " + " | ".join(f"{b:.1e}" for b in np.mean([r[0] for r in rows], 0))
+                     + f" | | {np.mean([r[1] for r in rows]):.1e} | | "
+                     f"{np.mean([r[2] for r in rows]):.1e} | |")
+    table = (f"Lower bound on M (cells of {CELL:g} mm) and L_ELM seed 0, all samples of all 7 "
+             f"demonstrations; L_ELM's turn: largest half-spread of its gradient directions "
+             f"within a cell more than 2 mm from x*, over the bound's four grids; "
+             f"{machine_line()}, {time.perf_counter() - t0:.0f} s\n" + "\n".join(lines))
     publish("violation_bound", table)
 
 

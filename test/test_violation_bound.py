@@ -20,15 +20,25 @@ def test_two_samples_that_no_gradient_direction_serves():
     X = np.array([[1.0, 0.0], [1.0, 0.0]])
     V = np.array([[0.5, 1.0], [0.5, -1.0]])
     bound = violation_lower_bound(X, V, np.zeros(2), SQUARE, cell=0.5)
-    assert 0.4 - 2e-3 < bound <= 0.4
+    assert 0.4 - 2e-3 < bound.value <= 0.4
+    [(members, share)] = bound.cells
+    assert sorted(members.tolist()) == [0, 1] and share == bound.value
     # Allowed to turn a quarter circle inside the cell, each sample gets its own direction.
-    assert violation_lower_bound(X, V, np.zeros(2), SQUARE, cell=0.5, turn=91.0) == 0.0
+    assert violation_lower_bound(X, V, np.zeros(2), SQUARE, cell=0.5, turn=91.0).value == 0.0
+
+
+def test_a_sample_at_the_target_counts_nothing():
+    # grad L vanishes at x*, so M never counts a sample there, whatever its velocity.
+    X = np.array([[0.0, 0.0], [0.2, 0.2], [0.2, -0.2]])
+    V = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    assert violation_lower_bound(X, V, np.zeros(2), SQUARE, cell=1.0).value == 0.0
 
 
 def test_demonstrations_heading_into_the_target_force_nothing():
     X = np.c_[np.linspace(1.5, 0.1, 30), np.linspace(-1.0, 0.0, 30)]
     V = -X / np.linalg.norm(X, axis=1, keepdims=True)
-    assert violation_lower_bound(X, V, np.zeros(2), SQUARE, cell=0.3) == 0.0
+    bound = violation_lower_bound(X, V, np.zeros(2), SQUARE, cell=0.3)
+    assert bound.value == 0.0 and bound.cells == []
 
 
 def test_the_bound_holds_for_a_candidate_that_meets_its_assumption():
@@ -52,7 +62,7 @@ def test_the_bound_holds_for_a_candidate_that_meets_its_assumption():
             spread = (a[:, None] - a[None, :] + 180.0) % 360.0 - 180.0
             turn = max(turn, 0.5 * float(np.abs(spread).max()))
     assert turn < 45.0
-    bound = violation_lower_bound(X, V, target, region, cell, turn)
+    bound = violation_lower_bound(X, V, target, region, cell, turn).value
     measured = violation(cand.gradient, X, V, region)
     print(f"turn {turn:.1f} deg, bound {bound:.2e}, M(L_q) {measured:.2e}")
     assert 0.0 < bound <= measured

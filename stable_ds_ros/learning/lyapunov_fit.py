@@ -127,7 +127,7 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
 
 
 class _CandidateFeatures:
-    """Float32 features ``(R, n)`` of one candidate draw, shared by constraints (b) and (d) of Eq. 14."""
+    """Float32 features ``(R, n)`` of one candidate draw, shared by (b) and (d) of Eq. 14."""
 
     def __init__(self, layer: InputLayer, target: np.ndarray):
         self.layer = layer

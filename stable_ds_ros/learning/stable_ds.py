@@ -211,9 +211,9 @@ class DecreaseConstraint:
 
     def __init__(self, layer: InputLayer, candidate, gamma: float):
         self.layer, self.candidate, self.gamma = layer, candidate, gamma
-        # Buffers of the two networks kept apart: the candidate's gradient and the
-        # vector field's hidden states of one draw are both alive while it is scored.
-        self._candidate_space, self._workspace = Workspace(), Workspace()
+        # The candidate's hidden states are scratch (gradient_fast returns a new array), so
+        # the vector field's hidden states may take the same buffer afterwards.
+        self._workspace = Workspace()
 
     @staticmethod
     def _unit(G):
@@ -225,7 +225,7 @@ class DecreaseConstraint:
     def prepare(self, cand: Candidates) -> Scored:
         fast = getattr(self.candidate, "gradient_fast", None)
         if fast is not None:
-            G = fast(cand.points, workspace=self._candidate_space)  # (d, n) float32
+            G = fast(cand.points, workspace=self._workspace)  # (d, n) float32
         else:
             G = self._direction(cand.points).T.astype(np.float32)
         G /= np.maximum(np.linalg.norm(G, axis=0), np.finfo(np.float32).tiny)

@@ -3,33 +3,58 @@
 Where demonstrations cross or start at nearly the same place in different directions, no
 candidate can have ``grad L^T v < 0`` at all of them and still grow along every ray from x*
 (constraint (d) of Eq. 14). :func:`violation_lower_bound` turns that into a number: a lower
-bound on :func:`.metrics.violation` that holds for every candidate whose gradient direction
-turns by at most ``turn`` degrees within each small cell of the data.
+bound on :func:`.metrics.violation` for every candidate that meets (d) at the data and whose
+gradient directions within each small cell of the data lie within ``turn`` degrees of one
+direction.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d
 
 
-def violation_lower_bound(X, V, target, region, cell: float, turn: float = 0.0,
-                          n_directions: int = 3600) -> float:
-    """Lower bound on M (:func:`.metrics.violation`) over the candidates of an assumption.
+@dataclass
+class ViolationBound:
+    """Result of :func:`violation_lower_bound`.
 
-    The assumption: at every data sample ``grad L(x)^T (x - x*) > 0`` (constraint (d) of
-    Eq. 14, which every valid candidate meets), and in every square cell of side ``cell`` the
-    gradient directions of L at the samples of that cell lie within ``turn`` degrees of one
-    common direction (angles in the unit-box coordinates of Omega, where M is measured). For
-    one cell the least possible share of M is then
+    Attributes
+    ----------
+    value : float
+        The bound on M.
+    cells : list of (ndarray, float)
+        The cells that carry it (positive share only): indices of their samples into ``X``,
+        and each cell's share of the bound. The bound holds for every candidate that meets
+        the assumption on these cells; no other cell matters.
+    """
+
+    value: float
+    cells: list = field(default_factory=list)
+
+
+def violation_lower_bound(X, V, target, region, cell: float, turn: float = 0.0,
+                          n_directions: int = 3600) -> ViolationBound:
+    """Lower bound on M (:func:`.metrics.violation`) for the candidates of an assumption.
+
+    The assumption, on a square cell of side ``cell``: at each of its samples away from x*
+    the candidate meets ``grad L(x)^T (x - x*) > 0`` ((d) of Eq. 14, which every valid
+    candidate meets), and its gradient directions at the samples lie within ``turn``
+    degrees of one common direction (angles in the unit-box coordinates of Omega, where M is
+    measured). For such a cell the least possible share of M is
 
         min over a direction t of  sum_j  min over |u - t| <= turn, u^T r_j > 0  of
         max(0, u^T v_j),
 
-    ``r_j`` and ``v_j`` the sample's offset from x* and its velocity as M scales them. Cells
-    are disjoint, so the shares add up; each of four grid offsets (0 or half a cell in each
-    axis) gives a valid bound and the largest is returned. A cell where (d) alone admits no
-    such direction (a cell around x*, where the gradient turns all the way round) is not
-    bound by the assumption and adds nothing.
+    ``r_j`` and ``v_j`` the sample's offset from x* and its velocity as M scales them; a
+    sample at x* itself adds nothing (the gradient vanishes at the minimum of L). Cells are
+    disjoint, so M is at least the sum of these shares over the cells where a candidate meets
+    the assumption. Each of four grid offsets (0 or half a cell in each axis) gives such a
+    sum; the largest is returned, with the cells that carry it. A cell where (d) alone admits
+    no common direction (one around x*, where the gradient turns all the way round) carries
+    nothing. This is a relaxation: cells are solved one by one, at the samples only, with no
+    continuity between cells, no (b) and no particular function class, so a bound of 0 does
+    not mean that a candidate with M = 0 exists.
 
     The minimum is taken over ``n_directions`` angles. To stay a bound it allows the turn one
     more grid step, accepts directions up to half a step outside the feasible arc of (d), and
@@ -77,11 +102,11 @@ def violation_lower_bound(X, V, target, region, cell: float, turn: float = 0.0,
     speeds = V * scale
     top = float(np.max(np.linalg.norm(speeds, axis=1)))
     if top == 0.0:
-        return 0.0
+        return ViolationBound(0.0)
     speeds = speeds / top
     cost = _direction_costs(offsets, speeds, turn, n_directions)
     slack = 0.5 * (2.0 * np.pi / n_directions) * np.linalg.norm(speeds, axis=1)
-    best = 0.0
+    best = ViolationBound(0.0)
     for shift in ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)):
         keys = np.floor((X - target) / cell + np.asarray(shift)).astype(np.int64)
         _, cells = np.unique(keys, axis=0, return_inverse=True)
@@ -91,7 +116,12 @@ def violation_lower_bound(X, V, target, region, cell: float, turn: float = 0.0,
         per_cell = np.add.reduceat(cost[order], starts, axis=0).min(axis=1)
         per_cell -= np.add.reduceat(slack[order], starts)
         per_cell[~np.isfinite(per_cell)] = 0.0  # (d) alone leaves no common direction
-        best = max(best, float(np.sum(np.maximum(per_cell, 0.0))) / X.shape[0])
+        per_cell = np.maximum(per_cell, 0.0) / X.shape[0]
+        if per_cell.sum() > best.value:
+            members = np.split(order, starts[1:])
+            best = ViolationBound(float(per_cell.sum()),
+                                  [(members[c], float(per_cell[c]))
+                                   for c in np.flatnonzero(per_cell > 0)])
     return best
 
 
@@ -102,11 +132,12 @@ def _direction_costs(offsets: np.ndarray, speeds: np.ndarray, turn: float,
     step = 2.0 * np.pi / n_directions
     angles = np.arange(n_directions) * step
     U = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    cost = np.maximum(speeds @ U.T, 0.0).astype(np.float32)
+    cost = np.maximum(speeds @ U.T, 0.0)
     radius = np.linalg.norm(offsets, axis=1, keepdims=True)
     unit = np.divide(offsets, radius, out=np.zeros_like(offsets), where=radius > 0)
     infeasible = (unit @ U.T <= -np.sin(0.5 * step)) & (radius > 0)
     cost[infeasible] = np.inf
+    cost[radius[:, 0] == 0] = 0.0  # at x* grad L = 0: such a sample never counts in M
     width = int(np.ceil(np.radians(turn) / step)) + 1 if turn > 0 else 0
     if width:
         cost = minimum_filter1d(cost, size=2 * width + 1, axis=1, mode="wrap")
