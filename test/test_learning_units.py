@@ -254,3 +254,43 @@ def test_adaptive_integration_gives_up_on_a_start_whose_field_turns_non_finite()
     out = integrate(field, np.array([[0.0], [-5.0]]), [3.0])
     assert np.isinf(out[0, 0, 0])
     np.testing.assert_allclose(out[0, 1, 0], -2.0, rtol=1e-9)
+
+
+def test_sampling_loop_scores_a_family_only_after_the_ones_before_it_are_met():
+    # Two families on w = (w0, w1), both violated at the unconstrained optimum (-1, -1):
+    # family i demands w_i > u for candidates u in [0, 1]. The second is scored only in
+    # iterations where the first meets p on the draw; the loop ends with both met.
+    from stable_ds_ros.learning.sampling import Candidates, Scored, sampling_loop
+
+    log = []
+
+    class Threshold:
+        def __init__(self, i):
+            self.i = i
+
+        def prepare(self, cand):
+            return Scored(cand.points, np.full(len(cand.points), 0.01), cand.points[:, 0])
+
+        def value(self, features, w):
+            v = features - w[self.i]
+            log.append((self.i, float(np.mean(v < 0))))
+            return v
+
+        def rows(self, points, margin):
+            row = np.zeros((len(points), 2))
+            row[:, self.i] = 1.0
+            return row, points[:, 0] + margin, np.full(len(points), np.inf)
+
+        def exact(self, points, w):
+            return points[:, 0] - w[self.i]
+
+    rng = np.random.default_rng(0)
+    qp = SampledConstraintQP(np.eye(2), -np.ones(2), 1e-9, np.zeros((0, 2)))
+    result = sampling_loop(qp, [Threshold(0), Threshold(1)],
+                           lambda: Candidates(rng.uniform(0, 1, (1000, 1)), np.ones(1000)),
+                           satisfaction=0.999, max_iterations=50, points_per_iteration=1)
+    assert min(result.fractions) > 0.999 and np.all(result.readout > 1.0)
+    for (first, satisfied), after in zip(log, log[1:] + [(None, None)]):
+        if first == 0 and satisfied <= 0.999:
+            assert after[0] != 1  # the second family waited
+    assert any(i == 1 for i, _ in log)
