@@ -9,8 +9,8 @@ orthonormal basis of their null space: whitening stretches them to norms of orde
 unit-norm sampled rows, and OSQP took thousands of ADMM iterations on that spread. OSQP then
 solves ``min ||y - N^T z0||^2`` under the sampled rows ``C^{-1} a`` projected on ``N`` and scaled
 to unit norm. Rows live in a preallocated dense block whose unused rows are zero, with finite
-bounds that never bind; adding samples updates values and bounds of the existing workspace (``update`` +
-warm start) and only doubles the block when it is full.
+bounds that never bind; adding samples updates values and bounds of the existing workspace
+(``update`` + warm start) and only doubles the block when it is full.
 
 OSQP is the solver; where it reports infeasibility or does not converge (the sampled rows
 become nearly parallel as they crowd into one region), the exact least-distance solve of
