@@ -34,4 +34,5 @@ stable_ds_learner:
     satisfaction: 0.99999         # p: no violation among 1e5 fresh candidates
     weight_range: 3.0             # inputs are normalised to the unit box of Omega
     bias_range: 3.0
+    lyapunov_input_range: 3.0     # L_ELM input weights and biases; 6-10 lowers M on hard shapes
     alpha: 0.1                    # smallest eigenvalue of P (L_P)

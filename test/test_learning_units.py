@@ -294,3 +294,16 @@ def test_sampling_loop_scores_a_family_only_after_the_ones_before_it_are_met():
         if first == 0 and satisfied <= 0.999:
             assert after[0] != 1  # the second family waited
     assert any(i == 1 for i, _ in log)
+
+
+def test_lyapunov_input_range_sets_the_l_elm_layer_only():
+    demos = load_lasa("Angle", n_demos=2, subsample=20)
+    config = LearnerConfig(n_candidates=5_000, lyapunov_input_range=10.0)
+    cand = fit_lyapunov(demos, kind="elm", config=config, seed=0)
+    weights, biases = np.abs(cand.layer.weights), np.abs(cand.layer.biases)
+    assert 3.0 < weights.max() <= 10.0 and 3.0 < biases.max() <= 10.0
+    from stable_ds_ros.learning import fit_stable_ds
+    model = fit_stable_ds(demos, cand, config=config, seed=0)
+    assert np.abs(model.layer.weights).max() <= config.weight_range
+    with pytest.raises(ValueError, match="lyapunov_input_range"):
+        LearnerConfig(lyapunov_input_range=0.0)

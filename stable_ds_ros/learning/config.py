@@ -26,8 +26,8 @@ class LearnerConfig:
         violating); more than one takes the most violating sample of each of that many disjoint
         slices of the candidate set, which cuts the iterations with the same worst-first rule.
     weight_range, bias_range : float
-        Input weights and biases are drawn uniformly from [-range, range]; inputs are first
-        mapped to the unit box [-1, 1]^d of Omega.
+        Input weights and biases of the vector-field ELM are drawn uniformly from
+        [-range, range]; inputs are first mapped to the unit box [-1, 1]^d of Omega.
     region_margin : float
         Omega is the bounding box of the demonstrations (and the target) enlarged on every side
         by this fraction of its extent.
@@ -49,6 +49,13 @@ class LearnerConfig:
         ``grad L(u)^T (u - x*) >= gamma r**2`` (d); data samples ``grad L^T v <= -gamma r``.
     lyapunov_n_hidden, lyapunov_ridge : int, float
         R and eps_RR of the L_ELM network (paper: 100 and 1e-8).
+    lyapunov_input_range : float
+        Input weights and biases of the L_ELM network are drawn uniformly from
+        [-range, range] (unit-box inputs; the paper gives no range). Steeper features let
+        L_ELM follow demonstrations that move away from x*: over the 26 LASA shapes, 3 seeds,
+        mean M 5.5e-3 at 3 (default), 3.7e-3 at 6 and 3.5e-3 at 10, while the median time of
+        Alg. 2 grows from 0.38 s to 0.71 s and 0.67 s and Angle, JShape_2, Sharpc, Sshape
+        do not change (``benchmarks/lyapunov_input_range.py``).
     alpha : float
         Smallest admissible eigenvalue of P for L_P (Eq. 9; paper: 0.1).
     osqp_eps : float
@@ -75,6 +82,7 @@ class LearnerConfig:
     lyapunov_margin: float = 0.02
     lyapunov_n_hidden: int = 100
     lyapunov_ridge: float = 1e-8
+    lyapunov_input_range: float = 3.0
     alpha: float = 0.1
     osqp_eps: float = 1e-4
     max_seconds: float = 300.0
@@ -88,7 +96,8 @@ class LearnerConfig:
                   "sampling_margin": (0.0, 100.0),
                   "exclude_radius": (0.0, 1.0), "constraint_margin": (0.0, 1e3),
                   "lyapunov_margin": (0.0, 1e3),
-                  "lyapunov_ridge": (0.0, 1e6), "alpha": (0.0, 1.0), "osqp_eps": (0.0, 1.0),
+                  "lyapunov_ridge": (0.0, 1e6), "lyapunov_input_range": (0.0, 1e6),
+                  "alpha": (0.0, 1.0), "osqp_eps": (0.0, 1.0),
                   "max_seconds": (0.0, 1e6)}
         for name, (low, high) in ints.items():
             value = getattr(self, name)
@@ -102,7 +111,8 @@ class LearnerConfig:
                 raise TypeError(f"LearnerConfig.{name} must be a number, got {value!r}")
             if not low <= value <= high:
                 raise ValueError(f"LearnerConfig.{name} must be in [{low}, {high}], got {value}")
-        for name in ("ridge", "lyapunov_ridge", "weight_range", "osqp_eps"):
+        for name in ("ridge", "lyapunov_ridge", "weight_range", "lyapunov_input_range",
+                     "osqp_eps"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"LearnerConfig.{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.satisfaction < 1:

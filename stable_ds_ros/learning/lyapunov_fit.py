@@ -94,8 +94,8 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
     """
     t0 = time.perf_counter()
     d = X.shape[1]
-    layer = random_input_layer(region, config.lyapunov_n_hidden, config.weight_range,
-                               config.bias_range, rng)
+    layer = random_input_layer(region, config.lyapunov_n_hidden, config.lyapunov_input_range,
+                               config.lyapunov_input_range, rng)
     scale = layer.normalizer.scale
     Vs = V * scale
     Vs = Vs / max(np.max(np.linalg.norm(Vs, axis=1)), 1e-300)

@@ -55,7 +55,8 @@ _CONFIG_INT = {"n_hidden": (1, 10_000), "n_candidates": (100, 10_000_000),
                "lyapunov_n_hidden": (1, 10_000)}
 _CONFIG_FLOAT = {"ridge": (1e-12, 1e3), "lyapunov_ridge": (1e-12, 1e3),
                  "satisfaction": (0.5, 0.999999), "weight_range": (1e-3, 1e3),
-                 "bias_range": (0.0, 1e3), "alpha": (1e-6, 1.0)}
+                 "bias_range": (0.0, 1e3), "lyapunov_input_range": (1e-3, 1e3),
+                 "alpha": (1e-6, 1.0)}
 
 
 def parameter_defaults() -> dict:
@@ -120,6 +121,8 @@ _DESCRIPTIONS = {
     "satisfaction": "p: fraction of fresh candidates that must satisfy the constraints",
     "weight_range": "input weights uniform in [-range, range] (inputs in the unit box)",
     "bias_range": "biases uniform in [-range, range]",
+    "lyapunov_input_range": "L_ELM input weights and biases uniform in [-range, range]; "
+                            "6-10 lowers M where demonstrations move away from x*",
     "alpha": "smallest eigenvalue of P for L_P",
 }
 
