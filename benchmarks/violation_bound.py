@@ -24,36 +24,11 @@ from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import REPORT_SHAPES, lasa_shapes, load_lasa
 from stable_ds_ros.learning.metrics import violation
 from stable_ds_ros.learning.region import default_region
-from stable_ds_ros.learning.violation_bound import violation_lower_bound
+from stable_ds_ros.learning.violation_bound import gradient_turn, violation_lower_bound
 
 CELL = 1.0  # mm
 TURNS = (10.0, 30.0, 60.0)
 TARGET_M = 1e-4  # the learning issue's target
-SHIFTS = ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5))  # the grids of the bound
-
-
-def gradient_turn(gradient, X, target, region, cell: float, near: float) -> float:
-    """Largest half-spread (degrees) of the gradient directions within a cell, unit-box
-    coordinates, over the cells of all four grids of the bound whose samples all lie more
-    than ``near`` from x*."""
-    G = gradient(X) * (region[1] - region[0]) / 2.0
-    angle = np.degrees(np.arctan2(G[:, 1], G[:, 0]))
-    distance = np.linalg.norm(X - target, axis=1)
-    worst = 0.0
-    for shift in SHIFTS:
-        keys = np.floor((X - target) / cell + np.asarray(shift)).astype(np.int64)
-        _, cells = np.unique(keys, axis=0, return_inverse=True)
-        cells = cells.ravel()
-        for c in np.unique(cells):
-            members = cells == c
-            if members.sum() < 2 or distance[members].min() <= near:
-                continue
-            a = angle[members]
-            spread = (a[:, None] - a[None, :] + 180.0) % 360.0 - 180.0
-            worst = max(worst, 0.5 * float(np.abs(spread).max()))
-    return worst
-
-
 def turn_needed(X, V, target, region, level: float) -> float:
     """Least turn (degrees, to 0.5) at which the bound drops below ``level`` (it does not
     grow with the turn), by bisection."""

@@ -7,7 +7,7 @@ from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import violation
 from stable_ds_ros.learning.region import default_region
-from stable_ds_ros.learning.violation_bound import violation_lower_bound
+from stable_ds_ros.learning.violation_bound import gradient_turn, violation_lower_bound
 
 SQUARE = np.array([[-2.0, -2.0], [2.0, 2.0]])
 
@@ -50,22 +50,21 @@ def test_the_bound_holds_for_a_candidate_that_meets_its_assumption():
     X, V = X[far], V[far]
     cand = QuadraticCandidate(target, region)
     cell = 2.0
-    # Half the largest spread of L_q's gradient directions (unit-box coordinates) within a
-    # cell: every direction of the cell is that close to the middle one.
-    G = cand.gradient(X) * (region[1] - region[0]) / 2.0
-    angle = np.degrees(np.arctan2(G[:, 1], G[:, 0]))
-    turn = 0.0
-    for shift in ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)):  # the bound's four grids
-        keys = np.floor((X - target) / cell + shift).astype(int)
-        for key in np.unique(keys, axis=0):
-            a = angle[np.all(keys == key, axis=1)]
-            spread = (a[:, None] - a[None, :] + 180.0) % 360.0 - 180.0
-            turn = max(turn, 0.5 * float(np.abs(spread).max()))
+    # The turn L_q needs for the bound's assumption, on the bound's four grids.
+    turn = gradient_turn(cand.gradient, X, target, region, cell)
     assert turn < 45.0
     bound = violation_lower_bound(X, V, target, region, cell, turn).value
     measured = violation(cand.gradient, X, V, region)
     print(f"turn {turn:.1f} deg, bound {bound:.2e}, M(L_q) {measured:.2e}")
     assert 0.0 < bound <= measured
+
+
+def test_gradient_turn_is_half_the_spread_within_a_cell():
+    X = np.array([[1.0, 0.0], [1.1, 0.0], [-1.5, -1.5]])
+    G = np.array([[1.0, 0.0], [0.0, 1.0], [5.0, 5.0]])  # 90 degrees apart in one cell
+    assert gradient_turn(lambda Y: G, X, np.zeros(2), SQUARE, cell=0.5) == pytest.approx(45.0)
+    # Samples within ``near`` of x* are left out.
+    assert gradient_turn(lambda Y: G, X, np.zeros(2), SQUARE, cell=0.5, near=1.5) == 0.0
 
 
 @pytest.mark.parametrize("change, message", [

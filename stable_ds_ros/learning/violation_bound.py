@@ -15,6 +15,16 @@ import numpy as np
 from scipy.ndimage import minimum_filter1d
 
 
+#: Offsets (in cells) of the four square grids the bound takes its maximum over.
+GRID_SHIFTS = ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5))
+
+
+def _cell_index(X: np.ndarray, target: np.ndarray, cell: float, shift) -> np.ndarray:
+    """Index of the cell of side ``cell`` (grid offset ``shift``) of every sample, (N,)."""
+    keys = np.floor((X - target) / cell + np.asarray(shift)).astype(np.int64)
+    return np.unique(keys, axis=0, return_inverse=True)[1].ravel()
+
+
 @dataclass
 class ViolationBound:
     """Result of :func:`violation_lower_bound`.
@@ -107,10 +117,8 @@ def violation_lower_bound(X, V, target, region, cell: float, turn: float = 0.0,
     cost = _direction_costs(offsets, speeds, turn, n_directions)
     slack = 0.5 * (2.0 * np.pi / n_directions) * np.linalg.norm(speeds, axis=1)
     best = ViolationBound(0.0)
-    for shift in ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)):
-        keys = np.floor((X - target) / cell + np.asarray(shift)).astype(np.int64)
-        _, cells = np.unique(keys, axis=0, return_inverse=True)
-        cells = cells.ravel()
+    for shift in GRID_SHIFTS:
+        cells = _cell_index(X, target, cell, shift)
         order = np.argsort(cells, kind="stable")
         starts = np.flatnonzero(np.r_[True, np.diff(cells[order]) != 0])
         per_cell = np.add.reduceat(cost[order], starts, axis=0).min(axis=1)
@@ -123,6 +131,28 @@ def violation_lower_bound(X, V, target, region, cell: float, turn: float = 0.0,
                                   [(members[c], float(per_cell[c]))
                                    for c in np.flatnonzero(per_cell > 0)])
     return best
+
+
+def gradient_turn(gradient, X, target, region, cell: float, near: float = 0.0) -> float:
+    """The ``turn`` a candidate needs for the assumption of :func:`violation_lower_bound`:
+    the largest half-spread (degrees, unit-box coordinates) of its gradient directions at the
+    samples of one cell, over the cells of the bound's four grids whose samples all lie more
+    than ``near`` (units of ``X``) from x*."""
+    X, target, region = (np.asarray(a, dtype=float) for a in (X, target, region))
+    G = np.asarray(gradient(X), dtype=float) * (region[1] - region[0]) / 2.0
+    angle = np.degrees(np.arctan2(G[:, 1], G[:, 0]))
+    distance = np.linalg.norm(X - target, axis=1)
+    worst = 0.0
+    for shift in GRID_SHIFTS:
+        cells = _cell_index(X, target, cell, shift)
+        for c in np.unique(cells):
+            members = cells == c
+            if members.sum() < 2 or distance[members].min() <= near:
+                continue
+            a = angle[members]
+            spread = (a[:, None] - a[None, :] + 180.0) % 360.0 - 180.0
+            worst = max(worst, 0.5 * float(np.abs(spread).max()))
+    return worst
 
 
 def _direction_costs(offsets: np.ndarray, speeds: np.ndarray, turn: float,
