@@ -2,16 +2,17 @@
 
 Plain numpy and pinocchio; never rclpy.
 """
-from stable_ds_ros.robot.control import ArmController, ControllerConfig, ControlOutput
-from stable_ds_ros.robot.kinematics import (
+from .control import ArmController, ControllerConfig, ControlOutput
+from .kinematics import (
     DEFAULT_ARM_JOINTS,
     HOME_POSITIONS,
+    HOME_POSTURE,
     TORSO_JOINTS,
     ArmKinematics,
     IKResult,
 )
-from stable_ds_ros.robot.sim import SimulatedArm
-from stable_ds_ros.robot.urdf import icub_urdf_path
+from .sim import SimulatedArm
+from .urdf import icub_urdf_path
 
 __all__ = [
     "ArmKinematics",
@@ -23,5 +24,6 @@ __all__ = [
     "DEFAULT_ARM_JOINTS",
     "TORSO_JOINTS",
     "HOME_POSITIONS",
+    "HOME_POSTURE",
     "icub_urdf_path",
 ]

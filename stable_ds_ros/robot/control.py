@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from stable_ds_ros.robot.kinematics import ArmKinematics
+from .kinematics import ArmKinematics
 
 WAITING_FOR_STATE = "WAITING_FOR_STATE"
 MOVING = "MOVING"
@@ -74,7 +74,8 @@ class ControllerConfig:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ControllerConfig.{name} must be finite and > 0, got {value}")
         if not isinstance(self.hold_orientation, bool):
-            raise TypeError(f"ControllerConfig.hold_orientation must be a bool, got {self.hold_orientation!r}")
+            raise TypeError(f"ControllerConfig.hold_orientation must be a bool, got "
+                            f"{self.hold_orientation!r}")
 
 
 @dataclass
@@ -130,7 +131,8 @@ def check_model(model: object, n_dims: int = 3) -> VelocityModel:
         raise ValueError(f"model target must have shape ({n_dims},), got {target.shape}")
     v = np.asarray(model.velocity(target[None, :]), dtype=float)
     if v.shape != (1, n_dims) or not np.isfinite(v).all():
-        raise ValueError(f"model velocity at the target must be finite with shape (1, {n_dims}), got {v}")
+        raise ValueError(f"model velocity at the target must be finite with shape (1, {n_dims}), "
+                         f"got {v}")
     return model
 
 
@@ -201,7 +203,8 @@ class ArmController:
         except (ValueError, TypeError) as exc:
             return self._reject(str(exc))
         if not np.isfinite(q).all():
-            bad = [j for j, x in zip(self.kinematics.joints, q) if not math.isfinite(x)]
+            bad = [j for j, x in zip(self.kinematics.joints, q, strict=True)
+                   if not math.isfinite(x)]
             return self._reject(f"non-finite joint positions for {bad}")
         self.q_meas = q
         self.state_time = float(stamp)
@@ -230,7 +233,8 @@ class ArmController:
             self.q_ref = hold
             return ControlOutput(HALT_STALE_STATE, True, None, self._zero_v, hold.copy(),
                                  self._zero_qdot,
-                                 message=f"joint state is {age:.3f} s old (timeout {self.config.state_timeout} s)")
+                                 message=f"joint state is {age:.3f} s old (timeout "
+                                         f"{self.config.state_timeout} s)")
         q = self.q_meas
         if self.q_ref is None or np.max(np.abs(self.q_ref - q)) > self.config.max_tracking_error:
             self.q_ref = q.copy()
@@ -262,8 +266,10 @@ class ArmController:
             elif res.at_joint_limit:
                 status, message = JOINT_LIMIT, "a joint is held at its position limit"
             elif res.near_singularity:
-                status, message = SINGULARITY, f"manipulability {res.manipulability:.2e} below threshold"
-        return ControlOutput(status, True, x, v, res.q_next, res.qdot, distance, res.manipulability, message)
+                status = SINGULARITY
+                message = f"manipulability {res.manipulability:.2e} below threshold"
+        return ControlOutput(status, True, x, v, res.q_next, res.qdot, distance,
+                             res.manipulability, message)
 
     # ------------------------------------------------------------------ extras
     def lyapunov(self, x: np.ndarray) -> float:
@@ -339,7 +345,8 @@ class PathPredictor:
                 return self._finish(self._k + 1)
             self._k += 1
             self._buffer[self._k] = x
-            if self._k == self.steps or np.linalg.norm(x - ctrl.target) <= ctrl.config.goal_tolerance:
+            arrived = np.linalg.norm(x - ctrl.target) <= ctrl.config.goal_tolerance
+            if self._k == self.steps or arrived:
                 return self._finish(self._k + 1)
         return False
 

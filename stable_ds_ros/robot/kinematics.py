@@ -1,76 +1,39 @@
-"""Kinematics of one iCub arm chain with Pinocchio: forward map, Jacobian, differential IK.
+"""Kinematics of one iCub arm chain with Pinocchio: the model, its frames, differential IK.
 
 One reduced Pinocchio model (the chosen joints; every other joint locked at a given configuration)
 and one data object are built once and reused by every call, so a control step allocates little.
+The least-squares solve itself lives in :mod:`stable_ds_ros.robot.dls`.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from stable_ds_ros.robot.urdf import icub_urdf_path
-
-DEFAULT_ARM_JOINTS: tuple[str, ...] = (
-    "r_shoulder_pitch",
-    "r_shoulder_roll",
-    "r_shoulder_yaw",
-    "r_elbow",
-    "r_wrist_prosup",
-    "r_wrist_pitch",
-    "r_wrist_yaw",
+from .chain import (
+    DEFAULT_ARM_JOINTS,
+    HOME_POSITIONS,
+    HOME_POSTURE,
+    TORSO_JOINTS,
+    check_chain,
+    load_urdf,
+    locked_configuration,
+    one_dof_joints,
 )
-"""Right-arm chain used when ``joints`` is not given (shoulder to wrist, 7 DoF)."""
+from .dls import (
+    IKResult,
+    dls,
+    held_by_position_limit,
+    manipulability,
+    saturate_in_null_space,
+    squared_damping,
+)
+from .urdf import icub_urdf_path
 
-TORSO_JOINTS: tuple[str, ...] = ("torso_pitch", "torso_roll", "torso_yaw")
-"""Torso joints; prepend them to ``joints`` to let the torso help the arm."""
-
-HOME_POSITIONS: dict[str, float] = {
-    "r_shoulder_pitch": -0.5,
-    "r_shoulder_roll": 0.5,
-    "r_shoulder_yaw": 0.0,
-    "r_elbow": 0.8,
-    "l_shoulder_pitch": -0.5,
-    "l_shoulder_roll": 0.5,
-    "l_shoulder_yaw": 0.0,
-    "l_elbow": 0.8,
-}
-"""Arms-forward home posture [rad]; joints not listed sit at 0 (clipped into their limits)."""
-
-
-@dataclass(frozen=True)
-class IKResult:
-    """Outcome of one differential IK step.
-
-    Attributes
-    ----------
-    q_next : numpy.ndarray, shape (n,)
-        Next joint positions, inside the position limits.
-    qdot : numpy.ndarray, shape (n,)
-        Joint velocities used, inside the velocity limits.
-    manipulability : float
-        :math:`w = \\sqrt{\\det(J J^T)}` of the task Jacobian at the input configuration.
-    damping : float
-        Squared damping :math:`\\lambda^2` used in the least-squares solve.
-    near_singularity : bool
-        True if ``manipulability`` is below the threshold where damping starts.
-    at_joint_limit : bool
-        True if a joint was held back by its position limit.
-    saturated : numpy.ndarray, shape (n,), bool
-        Joints whose velocity sits on its (position- or velocity-) bound.
-    """
-
-    q_next: np.ndarray
-    qdot: np.ndarray
-    manipulability: float
-    damping: float
-    near_singularity: bool
-    at_joint_limit: bool
-    saturated: np.ndarray
-
+__all__ = ["DEFAULT_ARM_JOINTS", "HOME_POSITIONS", "HOME_POSTURE", "TORSO_JOINTS",
+           "ArmKinematics", "IKResult"]
 
 def _vector(name: str, value, size: int) -> np.ndarray:
     """Return ``value`` as a finite float vector of length ``size`` or raise naming ``name``."""
@@ -136,54 +99,37 @@ class ArmKinematics:
         orientation_gain: float = 2.0,
     ) -> None:
         path = Path(urdf_path) if urdf_path is not None else icub_urdf_path()
-        if not path.is_file():
-            raise FileNotFoundError(f"urdf_path: expected an existing URDF file, got {str(path)!r}")
-        try:
-            full = pin.buildModelFromUrdf(str(path))
-        except (RuntimeError, ValueError) as exc:
-            raise ValueError(f"urdf_path: could not parse {str(path)!r} as URDF: {exc}") from exc
-        joints = tuple(DEFAULT_ARM_JOINTS if joints is None else joints)
-        if not joints:
-            raise ValueError("joints: expected at least one joint name, got an empty list")
-        if len(set(joints)) != len(joints):
-            raise ValueError(f"joints: expected distinct names, got {list(joints)}")
+        full = load_urdf(path)
+        joints = check_chain(full, path, DEFAULT_ARM_JOINTS if joints is None else joints,
+                              ee_frame, base_frame)
+        q_ref = locked_configuration(full, locked)
+        self._describe_full_model(full, q_ref)
+        self._build_chain(full, joints, q_ref, path)
+        self._locate_frames(ee_frame, base_frame)
+        self.velocity_limit = velocity_limit
+        home = np.array([HOME_POSITIONS.get(n, 0.0) for n in joints])
+        self.rest = self.clip(home if rest is None else _vector("rest", rest, self.n))
+        self.null_space_gain = _nonneg("null_space_gain", null_space_gain)
+        self.manipulability_threshold = _positive("manipulability_threshold",
+                                                  manipulability_threshold)
+        self.max_damping = _nonneg("max_damping", max_damping)
+        self.orientation_gain = _nonneg("orientation_gain", orientation_gain)
+
+    def _describe_full_model(self, full: pin.Model, q_ref: np.ndarray) -> None:
+        """Names, positions and limits of the whole robot's 1-DoF joints at ``q_ref``.
+
+        Used to publish or complete joint states of the whole robot.
+        """
+        index = one_dof_joints(full)
+        self.model_joint_names: tuple[str, ...] = tuple(index)
+        self.model_positions: dict[str, float] = {n: float(q_ref[i]) for n, i in index.items()}
+        self.model_lower = np.array([full.lowerPositionLimit[i] for i in index.values()])
+        self.model_upper = np.array([full.upperPositionLimit[i] for i in index.values()])
+
+    def _build_chain(self, full: pin.Model, joints: tuple[str, ...], q_ref: np.ndarray,
+                     path: Path) -> None:
+        """The reduced model of ``joints`` (others locked at ``q_ref``), its data and limits."""
         names = list(full.names)
-        for name in joints:
-            if name not in names:
-                raise ValueError(f"joints: {name!r} is not a joint of {path.name}")
-            if full.joints[full.getJointId(name)].nq != 1:
-                raise ValueError(f"joints: {name!r} is not a 1-DoF joint")
-        for label, frame in (("ee_frame", ee_frame), ("base_frame", base_frame)):
-            if not full.existFrame(frame):
-                raise ValueError(f"{label}: {frame!r} is not a frame of {path.name}")
-
-        # Full-model description, used to publish/complete joint states of the whole robot.
-        self.model_joint_names: tuple[str, ...] = tuple(
-            n for n in names[1:] if full.joints[full.getJointId(n)].nq == 1
-        )
-        q_ref = np.clip(pin.neutral(full), full.lowerPositionLimit, full.upperPositionLimit)
-        for name in self.model_joint_names:
-            idx = full.joints[full.getJointId(name)].idx_q
-            value = HOME_POSITIONS.get(name, q_ref[idx])
-            if locked is not None and name in locked:
-                value = float(locked[name])
-                if not np.isfinite(value):
-                    raise ValueError(f"locked[{name!r}] must be finite, got {value}")
-            q_ref[idx] = np.clip(value, full.lowerPositionLimit[idx], full.upperPositionLimit[idx])
-        if locked is not None:
-            unknown = sorted(set(locked) - set(self.model_joint_names))
-            if unknown:
-                raise ValueError(f"locked: unknown joints {unknown}")
-        self.model_positions: dict[str, float] = {
-            n: float(q_ref[full.joints[full.getJointId(n)].idx_q]) for n in self.model_joint_names
-        }
-        self.model_lower = np.array(
-            [full.lowerPositionLimit[full.joints[full.getJointId(n)].idx_q] for n in self.model_joint_names]
-        )
-        self.model_upper = np.array(
-            [full.upperPositionLimit[full.joints[full.getJointId(n)].idx_q] for n in self.model_joint_names]
-        )
-
         lock_ids = [i for i in range(1, full.njoints) if names[i] not in joints]
         self.model = pin.buildReducedModel(full, lock_ids, q_ref)
         self.data = self.model.createData()
@@ -192,34 +138,30 @@ class ArmKinematics:
         self._perm = np.array([self.model.joints[reduced_names.index(n)].idx_q for n in joints])
         self.joints: tuple[str, ...] = joints
         self.n: int = len(joints)
-        self.ee_frame = ee_frame
-        self.base_frame = base_frame
         self.urdf_path = path
         self.lower = self.model.lowerPositionLimit[self._perm].copy()
         self.upper = self.model.upperPositionLimit[self._perm].copy()
         if np.any(self.lower > self.upper):
-            raise ValueError(f"{path.name}: lower joint limits exceed upper ones for {list(joints)}")
+            raise ValueError(f"{path.name}: lower joint limits exceed upper ones for "
+                             f"{list(joints)}")
+        self._q_model = np.zeros(self.model.nq)
+        self._select_names: list[str] | None = None
+        self._select_index: list[int] = []
+
+    def _locate_frames(self, ee_frame: str, base_frame: str) -> None:
+        """Frame ids of hand and base; the base placement when it is fixed to the world."""
+        self.ee_frame = ee_frame
+        self.base_frame = base_frame
         self._ee_id = self.model.getFrameId(ee_frame)
         self._base_id = self.model.getFrameId(base_frame)
-        # A base frame fixed to the world (root_link) has a constant placement: no relative Jacobian.
+        # A base fixed to the world (root_link) has a constant placement: no relative Jacobian.
         self._base_fixed = self.model.frames[self._base_id].parentJoint == 0
         pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
         base = self.data.oMf[self._base_id]
         self._R_b = base.rotation.copy()
         self._p_b = base.translation.copy()
-        self._base_identity = self._base_fixed and np.allclose(self._R_b, np.eye(3)) and not self._p_b.any()
-        self._q_model = np.zeros(self.model.nq)
-        self._select_names: list[str] | None = None
-        self._select_index: list[int] = []
-
-        self.velocity_limit = velocity_limit
-        self.rest = self.clip(
-            np.array([HOME_POSITIONS.get(n, 0.0) for n in joints]) if rest is None else _vector("rest", rest, self.n)
-        )
-        self.null_space_gain = _nonneg("null_space_gain", null_space_gain)
-        self.manipulability_threshold = _positive("manipulability_threshold", manipulability_threshold)
-        self.max_damping = _nonneg("max_damping", max_damping)
-        self.orientation_gain = _nonneg("orientation_gain", orientation_gain)
+        self._base_identity = (self._base_fixed and np.allclose(self._R_b, np.eye(3))
+                               and not self._p_b.any())
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -233,7 +175,8 @@ class ArmKinematics:
         if arr.ndim == 0:
             arr = np.full(self.n, float(arr))
         if arr.shape != (self.n,):
-            raise ValueError(f"velocity_limit must be a scalar or have shape ({self.n},), got {arr.shape}")
+            raise ValueError(f"velocity_limit must be a scalar or have shape ({self.n},), got "
+                             f"{arr.shape}")
         if not (np.isfinite(arr).all() and (arr > 0).all()):
             raise ValueError(f"velocity_limit must be finite and > 0, got {arr}")
         self._vmax = arr
@@ -272,7 +215,8 @@ class ArmKinematics:
             If lengths differ or a chain joint is missing.
         """
         if len(names) != len(positions):
-            raise ValueError(f"names and positions must have equal length, got {len(names)} and {len(positions)}")
+            raise ValueError(f"names and positions must have equal length, got {len(names)} and "
+                             f"{len(positions)}")
         names = list(names)
         if names != self._select_names:
             # Joint states usually repeat one name list: build the lookup once per list.
@@ -382,19 +326,14 @@ class ArmKinematics:
 
     def manipulability(self, q: np.ndarray) -> float:
         """Yoshikawa manipulability :math:`\\sqrt{\\det(J J^T)}` of the position Jacobian [m^3]."""
-        J = self.jacobian6(q)[:3]
-        return float(np.sqrt(max(_det3(J @ J.T), 0.0)))
+        return manipulability(self.jacobian6(q)[:3])
 
     def damping(self, w: float) -> float:
-        """Squared damping for manipulability ``w``.
+        """Squared damping :math:`\\lambda^2` for manipulability ``w``.
 
-        .. math:: \\lambda^2 = \\lambda_{max}^2 (1 - w / w_0)^2 \\text{ if } w < w_0 \\text{ else } 0
-
-        (Nakamura & Hanafusa 1986), so tracking is exact away from singularities.
+        See :func:`stable_ds_ros.robot.dls.squared_damping`.
         """
-        if w >= self.manipulability_threshold:
-            return 0.0
-        return self.max_damping**2 * (1.0 - w / self.manipulability_threshold) ** 2
+        return squared_damping(w, self.manipulability_threshold, self.max_damping)
 
     # ------------------------------------------------------------------ differential IK
     def ik_velocity(
@@ -414,7 +353,7 @@ class ArmKinematics:
 
         then joints that would pass a bound (speed limit, or the position limit reached within
         ``dt``) are saturated one at a time and the task is re-solved with the remaining joints
-        (saturation in the null space).
+        (saturation in the null space, :func:`.dls.saturate_in_null_space`).
 
         Parameters
         ----------
@@ -440,63 +379,38 @@ class ArmKinematics:
         J6 = self._task_jacobian(q)
         Jp = J6[:3]
         Ap = Jp @ Jp.T
-        w = float(np.sqrt(max(_det3(Ap), 0.0)))
+        w = manipulability(Jp, Ap)
         lam2 = self.damping(w)
-        if orientation is None:
-            J = Jp
-            task = v
-        else:
-            R_d = np.asarray(orientation, dtype=float)
-            if R_d.shape != (3, 3) or not np.isfinite(R_d).all():
-                raise ValueError(f"orientation must be a finite (3, 3) rotation, got shape {R_d.shape}")
-            R, _ = self._hand()
-            omega = self.orientation_gain * pin.log3(R_d @ R.T)
-            J = J6
-            task = np.concatenate((v, omega))
+        J, task = self._task(J6, v, orientation)
         lo = np.maximum(-self._vmax, (self.lower - q) / dt)
         hi = np.minimum(self._vmax, (self.upper - q) / dt)
         qdot0 = self.null_space_gain * (self.rest - q)
-        qdot = _dls(J, task, qdot0, lam2, Ap if orientation is None else None)
-        saturated = np.zeros(self.n, dtype=bool)
-        if (qdot > hi).any() or (qdot < lo).any():
-            # Saturation in the null space: pin the worst offender to its bound, re-solve the rest
-            # for what is left of the task. qdot keeps the pinned values of saturated joints.
-            free = np.ones(self.n, dtype=bool)
-            residual = task.copy()
-            for _ in range(self.n):
-                excess = np.maximum(qdot - hi, lo - qdot)
-                excess *= self._inv_vmax
-                excess[saturated] = 0.0
-                worst = int(excess.argmax())
-                if excess[worst] <= 1e-12:
-                    break
-                value = hi[worst] if qdot[worst] > hi[worst] else lo[worst]
-                saturated[worst] = True
-                free[worst] = False
-                qdot[worst] = value
-                residual -= J[:, worst] * value
-                if not free.any():
-                    break
-                Jf = J[:, free]
-                Jfp = Jf[:3]
-                wf = float(np.sqrt(max(_det3(Jfp @ Jfp.T), 0.0)))
-                qdot[free] = _dls(Jf, residual, qdot0[free], max(lam2, self.damping(wf)), None)
-            qdot = np.minimum(np.maximum(qdot, lo), hi)
-        q_next = np.minimum(np.maximum(q + qdot * dt, self.lower), self.upper)
-        at_limit = False
-        if saturated.any():
-            on_hi = (hi < self._vmax) & (qdot >= hi - 1e-12)
-            on_lo = (lo > -self._vmax) & (qdot <= lo + 1e-12)
-            at_limit = bool(np.any(saturated & (on_hi | on_lo)))
+        qdot = dls(J, task, qdot0, lam2, Ap if orientation is None else None)
+        qdot, saturated = saturate_in_null_space(
+            J, task, qdot, qdot0, lo, hi, self._inv_vmax, lam2, self.manipulability_threshold,
+            self.max_damping)
         return IKResult(
-            q_next=q_next,
+            q_next=np.minimum(np.maximum(q + qdot * dt, self.lower), self.upper),
             qdot=qdot,
             manipulability=w,
             damping=lam2,
             near_singularity=w < self.manipulability_threshold,
-            at_joint_limit=at_limit,
+            at_joint_limit=held_by_position_limit(qdot, saturated, lo, hi, self._vmax),
             saturated=saturated,
         )
+
+    def _task(self, J6: np.ndarray, v: np.ndarray, orientation: np.ndarray | None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Task Jacobian and velocity: position rows, plus the orientation hold if asked."""
+        if orientation is None:
+            return J6[:3], v
+        R_d = np.asarray(orientation, dtype=float)
+        if R_d.shape != (3, 3) or not np.isfinite(R_d).all():
+            raise ValueError(f"orientation must be a finite (3, 3) rotation, got shape "
+                             f"{R_d.shape}")
+        R, _ = self._hand()
+        omega = self.orientation_gain * pin.log3(R_d @ R.T)
+        return J6, np.concatenate((v, omega))
 
     def ik_step(
         self,
@@ -522,41 +436,3 @@ def _nonneg(name: str, value: float) -> float:
     if not (np.isfinite(value) and value >= 0):
         raise ValueError(f"{name} must be finite and >= 0, got {value}")
     return value
-
-
-def _det3(A: np.ndarray) -> float:
-    """Determinant of a symmetric 3x3 matrix (closed form; numpy's LAPACK call costs more)."""
-    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
-    return a * (d * f - e * e) + b * (c * e - b * f) + c * (b * e - c * d)
-
-
-def _dls(J: np.ndarray, task: np.ndarray, qdot0: np.ndarray, lam2: float, A: np.ndarray | None) -> np.ndarray:
-    """Damped least squares :math:`\\dot q_0 + J^T (J J^T + \\lambda^2 I)^{-1} (t - J \\dot q_0)`.
-
-    ``A`` may pass a precomputed :math:`J J^T`. A tiny damping floor keeps the solve defined when a
-    saturated subset of joints loses rank exactly.
-    """
-    lam2 = max(lam2, 1e-12)
-    r = task - J @ qdot0
-    if J.shape[0] == 3:
-        # Closed-form symmetric 3x3 inverse via cofactors: a few us instead of a LAPACK call.
-        (a, b, c), (_, d, e), (_, _, f) = (J @ J.T if A is None else A).tolist()
-        a += lam2
-        d += lam2
-        f += lam2
-        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-        inv_det = 1.0 / (a * c00 + b * c01 + c * c02)
-        r0, r1, r2 = r.tolist()
-        y = np.array(
-            (
-                (c00 * r0 + c01 * r1 + c02 * r2) * inv_det,
-                (c01 * r0 + c11 * r1 + c12 * r2) * inv_det,
-                (c02 * r0 + c12 * r1 + c22 * r2) * inv_det,
-            )
-        )
-    else:
-        A = J @ J.T
-        A.flat[:: A.shape[0] + 1] += lam2
-        y = np.linalg.solve(A, r)
-    return qdot0 + J.T @ y

@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from stable_ds_ros.robot.kinematics import ArmKinematics
+from .kinematics import ArmKinematics
 
 
 class SimulatedArm:
@@ -65,7 +65,8 @@ class SimulatedArm:
     def _indices(self, names: Sequence[str]) -> np.ndarray:
         unknown = [n for n in names if n not in self._index]
         if unknown:
-            raise ValueError(f"unknown joints {unknown}; expected names from {self.kinematics.urdf_path.name}")
+            raise ValueError(f"unknown joints {unknown}; expected names from "
+                             f"{self.kinematics.urdf_path.name}")
         return np.array([self._index[n] for n in names], dtype=int)
 
     @property
@@ -91,7 +92,8 @@ class SimulatedArm:
             Unknown joint names or unequal lengths.
         """
         if len(names) != len(positions):
-            raise ValueError(f"names and positions must have equal length, got {len(names)} and {len(positions)}")
+            raise ValueError(f"names and positions must have equal length, got {len(names)} and "
+                             f"{len(positions)}")
         idx = self._indices(names)
         values = np.asarray(positions, dtype=float)
         ok = np.isfinite(values)
@@ -103,12 +105,14 @@ class SimulatedArm:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {dt}")
         alpha = 1.0 - math.exp(-dt / self.time_constant)
-        move = np.clip(alpha * (self.targets - self.positions), -self.max_velocity * dt, self.max_velocity * dt)
+        step = self.max_velocity * dt
+        move = np.clip(alpha * (self.targets - self.positions), -step, step)
         new = np.clip(self.positions + move, self.lower, self.upper)
         self.velocities = (new - self.positions) / dt
         self.positions = new
 
-    def push(self, displacement: Sequence[float], iterations: int = 100, max_step: float = 0.01) -> np.ndarray:
+    def push(self, displacement: Sequence[float], iterations: int = 100,
+             max_step: float = 0.01) -> np.ndarray:
         """Displace the hand by ``displacement`` (3,) [m] in the base frame (as far as reachable).
 
         The chain's joints and their targets move together, as when a person moves a compliant
@@ -146,10 +150,12 @@ class SimulatedArm:
     def offset(self, names: Sequence[str], offsets: Sequence[float]) -> None:
         """Add ``offsets`` [rad] to the named joints (and their targets), within limits."""
         if len(names) != len(offsets):
-            raise ValueError(f"names and offsets must have equal length, got {len(names)} and {len(offsets)}")
+            raise ValueError(f"names and offsets must have equal length, got {len(names)} and "
+                             f"{len(offsets)}")
         idx = self._indices(names)
         values = np.asarray(offsets, dtype=float)
         if not np.isfinite(values).all():
             raise ValueError(f"offsets must be finite, got {values}")
-        self.positions[idx] = np.clip(self.positions[idx] + values, self.lower[idx], self.upper[idx])
+        self.positions[idx] = np.clip(self.positions[idx] + values, self.lower[idx],
+                                      self.upper[idx])
         self.targets[idx] = self.positions[idx]

@@ -12,7 +12,8 @@ import sys
 import sysconfig
 from pathlib import Path
 
-ICUB_RELATIVE = Path("cmeel.prefix/share/example-robot-data/robots/icub_description/robots/icub.urdf")
+ICUB_RELATIVE = Path("cmeel.prefix/share/example-robot-data/robots/icub_description/robots/"
+                     "icub.urdf")
 """Path of the iCub URDF relative to the site-packages folder holding ``example-robot-data``."""
 
 
