@@ -23,7 +23,7 @@ def tree(folder):
 
 # ros2 run names (lib/stable_ds_ros/<exe>) and their pip console-script twins.
 EXECUTABLES = {
-    "learner": ("stable-ds-learn", "stable_ds_ros.nodes.learner:main"),
+    "learner": ("stable-ds-learn", "stable_ds_ros.cli.learn:main"),
     "controller": ("stable-ds-controller", "stable_ds_ros.nodes.controller:main"),
     "sim_arm": ("stable-ds-sim-arm", "stable_ds_ros.nodes.sim_arm:main"),
     "bag_play": ("stable-ds-bag-play", "stable_ds_ros.nodes.bag_play:main"),

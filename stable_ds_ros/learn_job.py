@@ -13,13 +13,11 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, check_choices
 from .learning import Demonstration, LearnerConfig, StableDS, learn
 from .learning.metrics import e_traj, e_velo, reproduce
 
 CANDIDATES = ("quadratic", "matrix", "elm")
-
-#: eps_RR of the paper's iCub experiment (Sec. V) for both networks.
-ICUB_CONFIG = LearnerConfig(ridge=1e-5, lyapunov_ridge=1e-5)
 
 Progress = Callable[[str, int, int, float], None]
 
@@ -27,6 +25,9 @@ Progress = Callable[[str, int, int, float], None]
 @dataclass(frozen=True)
 class LearnOptions:
     """What to read from the bags, how to check it and how to learn.
+
+    Defaults (and admissible ranges) are those of the learner parameter table,
+    :data:`stable_ds_ros.learn_params.LEARNER_PARAMS`.
 
     Parameters
     ----------
@@ -48,7 +49,8 @@ class LearnOptions:
         Largest allowed distance [task-space units, m] between two end points before they
         are aligned onto their mean: demonstrations that end far apart do not share a target.
     config : LearnerConfig
-        Both learning stages (default: eps_RR = 1e-5 as in the paper's iCub experiment).
+        Both learning stages (default :data:`~stable_ds_ros.learn_params.ICUB_CONFIG`:
+        eps_RR = 1e-5 as in the paper's iCub experiment).
     certify : bool
         Prove stability on Omega ex post (:func:`stable_ds_ros.learning.certify.certify`).
     allow_uncertified : bool
@@ -57,23 +59,23 @@ class LearnOptions:
         Time budget of each certificate.
     repair_rounds : int
         While the certificate is refuted, refit Alg. 1 with its counterexamples as extra
-        constraints, at most this many times (issue 7's repair).
+        constraints, at most this many times.
     """
 
-    candidate: str = "elm"
-    seed: int = 0
-    source: str = "joint_states"
-    topic: str = "/joint_states"
-    marker_topic: str = "/demonstration"
-    split: str = "auto"
-    min_samples: int = 50
-    min_demonstrations: int = 1
-    max_end_spread: float = 0.02
+    candidate: str = DEFAULTS["candidate"]
+    seed: int = DEFAULTS["seed"]
+    source: str = DEFAULTS["source"]
+    topic: str = DEFAULTS["topic"]
+    marker_topic: str = DEFAULTS["marker_topic"]
+    split: str = DEFAULTS["split"]
+    min_samples: int = DEFAULTS["min_samples"]
+    min_demonstrations: int = DEFAULTS["min_demonstrations"]
+    max_end_spread: float = DEFAULTS["max_end_spread"]
     config: LearnerConfig = field(default_factory=lambda: ICUB_CONFIG)
-    certify: bool = False
-    allow_uncertified: bool = False
-    certify_seconds: float = 60.0
-    repair_rounds: int = 3
+    certify: bool = DEFAULTS["certify"]
+    allow_uncertified: bool = DEFAULTS["allow_uncertified"]
+    certify_seconds: float = DEFAULTS["certify_seconds"]
+    repair_rounds: int = DEFAULTS["repair_rounds"]
 
     def __post_init__(self):
         if self.candidate not in CANDIDATES:
@@ -100,6 +102,25 @@ class LearnOptions:
     def with_config(self, **changes) -> "LearnOptions":
         """A copy whose LearnerConfig has ``changes`` applied."""
         return replace(self, config=replace(self.config, **changes))
+
+    @classmethod
+    def from_parameters(cls, values: dict) -> "LearnOptions":
+        """Options from ``{name: value}`` of the learner parameter table
+        (:data:`stable_ds_ros.learn_params.LEARNER_PARAMS`; the live-node-only entries are
+        ignored). Raises ValueError/TypeError naming a bad value.
+        """
+        check_choices(values)
+        config = LearnerConfig.from_dict({**ICUB_CONFIG.to_dict(),
+                                          **{n: values[n] for n in CONFIG_FIELDS}})
+        return cls(
+            candidate=values["candidate"], seed=int(values["seed"]), source=values["source"],
+            topic=values["topic"], marker_topic=values["marker_topic"], split=values["split"],
+            min_samples=int(values["min_samples"]),
+            min_demonstrations=int(values["min_demonstrations"]),
+            max_end_spread=float(values["max_end_spread"]), config=config,
+            certify=bool(values["certify"]), allow_uncertified=bool(values["allow_uncertified"]),
+            certify_seconds=float(values["certify_seconds"]),
+            repair_rounds=int(values["repair_rounds"]))
 
 
 @dataclass

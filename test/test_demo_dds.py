@@ -29,7 +29,8 @@ BAG = ROOT / "bags" / "icub_kinesthetic"
 
 @pytest.fixture(scope="module")
 def learned(tmp_path_factory):
-    options = LearnOptions(candidate="matrix", seed=0).with_config(n_candidates=20_000)
+    options = LearnOptions(candidate="matrix", seed=0, certify=False).with_config(
+        n_candidates=20_000)
     demos, figures = load_demonstrations(BAG, options)
     result = learn_model(demos, options, figures=figures, evaluate=False)
     path = save_model(result, tmp_path_factory.mktemp("model") / "icub_matrix.npz")

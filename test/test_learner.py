@@ -1,4 +1,5 @@
-"""One-shot learner (``stable-ds-learn --bag ...``): model, figures, atomic write, one-line errors."""
+"""One-shot learner (``stable-ds-learn --bag ...``): model, figures, atomic write, one-line errors;
+the learner parameter table behind it."""
 import os
 import subprocess
 import sys
@@ -8,10 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
+from stable_ds_ros.cli.learn import build_parser, main, read_params_file
 from stable_ds_ros.learn_job import LearnError, LearnOptions, load_demonstrations
-from stable_ds_ros.learning import StableDS
+from stable_ds_ros.learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, LEARNER_PARAMS
+from stable_ds_ros.learning import LearnerConfig, StableDS
 from stable_ds_ros.learning.metrics import rollout
-from stable_ds_ros.nodes.learner import main, parameter_defaults, read_params_file
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -103,11 +105,9 @@ def test_failed_learning_leaves_the_old_model_untouched(capsys, tmp_path):
 def test_config_yaml_holds_the_defaults():
     values = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
     params = values["stable_ds_learner"]["ros__parameters"]
-    defaults = parameter_defaults()
-    assert set(params) == set(defaults)
-    for name, value in defaults.items():
-        if name != "certify":  # the YAML asks for it; the code falls back if issue 7 is absent
-            assert params[name] == value, name
+    assert set(params) == set(DEFAULTS)
+    for name, value in DEFAULTS.items():
+        assert params[name] == value, name
     assert params["ridge"] == params["lyapunov_ridge"] == 1e-5  # eps_RR of the iCub experiment
 
 
@@ -129,3 +129,60 @@ def test_node_options_without_bag_are_refused(capsys):
         main(["--candidate", "elm"])
     assert exit_info.value.code == 2
     assert "only apply with --bag" in capsys.readouterr().err
+
+
+def test_learn_options_take_their_defaults_from_the_table():
+    options = LearnOptions()
+    assert LearnOptions.from_parameters(DEFAULTS) == options
+    for param in LEARNER_PARAMS:
+        if param.config:
+            assert getattr(options.config, param.name) == param.default, param.name
+        elif hasattr(options, param.name):
+            assert getattr(options, param.name) == param.default, param.name
+    assert options.config == ICUB_CONFIG
+
+
+def _inside(low, high):
+    """Values strictly inside [low, high] (ints: the ends too, which LearnerConfig accepts)."""
+    if isinstance(low, int) and isinstance(high, int):
+        return [low, (low + high) // 2, high]
+    width = high - low
+    return [low + 1e-6 * width, low + 0.5 * width, high - 1e-6 * width]
+
+
+def _outside(low, high):
+    if isinstance(low, int) and isinstance(high, int):
+        return [low - 1, high + 1]
+    return [low - 1e-6 * (high - low), high + 1e-6 * (high - low)]
+
+
+@pytest.mark.parametrize("param", [p for p in LEARNER_PARAMS if p.config], ids=lambda p: p.name)
+def test_config_ranges_agree_with_learner_config(param):
+    low, high = param.range
+    for value in _inside(low, high):
+        assert getattr(LearnerConfig(**{param.name: value}), param.name) == value
+    for value in _outside(low, high):
+        with pytest.raises(ValueError, match=param.name):
+            LearnerConfig(**{param.name: value})
+
+
+@pytest.mark.parametrize("name", ["seed", "min_samples", "min_demonstrations", "max_end_spread",
+                                  "certify_seconds", "repair_rounds"])
+def test_option_ranges_start_where_learn_options_refuse(name):
+    param = next(p for p in LEARNER_PARAMS if p.name == name)
+    low, high = param.range
+    for value in _inside(low, high):
+        assert getattr(LearnOptions(**{name: value}), name) == value
+    below = low - 1 if isinstance(low, int) else 0.0
+    with pytest.raises(ValueError, match=name):
+        LearnOptions(**{name: below})
+
+
+def test_cli_flags_come_from_the_table():
+    parser = build_parser()
+    flags = {flag for action in parser._actions for flag in action.option_strings}
+    for param in LEARNER_PARAMS:
+        flag = "--" + param.name.replace("_", "-")
+        assert (flag in flags) == param.one_shot, param.name
+    ns = parser.parse_args(["--bag", "b", "--n-candidates", "7", "--no-certify"])
+    assert ns.n_candidates == 7 and ns.certify is False and set(CONFIG_FIELDS) <= set(vars(ns))

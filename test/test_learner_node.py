@@ -1,8 +1,10 @@
 """Learner node in-process: described parameters, refused changes, recording by services and markers."""
-from functools import partial
 import json
+from functools import partial
+from pathlib import Path
 
 import pytest
+import yaml
 import rclpy
 from rcl_interfaces.msg import ParameterType
 from rclpy.executors import SingleThreadedExecutor
@@ -11,8 +13,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from stable_ds_ros.nodes.learner import NODE_NAME, LearnerNode, parameter_defaults
 from rostools import spin_until as spin_executor_until
+
+from stable_ds_ros.learn_params import DEFAULTS, PARAMS
+from stable_ds_ros.nodes.learner import NODE_NAME, LearnerNode
+
+ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -49,14 +55,16 @@ def ros(tmp_path):
 
 def test_every_parameter_is_described_with_ranges(ros):
     learner, *_ = ros
-    for name, default in parameter_defaults().items():
+    for name in DEFAULTS:
         descriptor = learner.describe_parameter(name)
-        assert descriptor.description, name
-        if descriptor.type == ParameterType.PARAMETER_DOUBLE and name != "max_end_spread":
-            assert descriptor.floating_point_range, name
+        assert descriptor.description == PARAMS[name].description, name
+        assert descriptor.read_only == PARAMS[name].read_only, name
+        if descriptor.type == ParameterType.PARAMETER_DOUBLE:
+            (declared,) = descriptor.floating_point_range
+            assert (declared.from_value, declared.to_value) == PARAMS[name].range, name
         if descriptor.type == ParameterType.PARAMETER_INTEGER:
-            assert descriptor.integer_range, name
-    assert learner.describe_parameter("ridge").floating_point_range[0].from_value > 0
+            (declared,) = descriptor.integer_range
+            assert (declared.from_value, declared.to_value) == PARAMS[name].range, name
     assert learner.describe_parameter("topic").read_only
     assert not learner.describe_parameter("candidate").read_only
 
@@ -65,7 +73,9 @@ def test_every_parameter_is_described_with_ranges(ros):
     ("candidate", "cubic", "candidate must be one of"),
     ("out", "model.pkl", "must end with .npz"),
     ("n_hidden", 0, ""),
-    ("satisfaction", 1.0, ""),
+    ("satisfaction", 1.0, "satisfaction must be in (0, 1)"),
+    ("ridge", 0.0, "ridge must be > 0"),
+    ("n_candidates", 0, ""),
     ("topic", "/other", ""),
 ])
 def test_bad_changes_are_refused(ros, name, value, reason):
@@ -111,3 +121,23 @@ def test_recording_by_services_and_markers(ros):
     assert statuses[-1]["state"] == "IDLE"
     cleared = call("clear")
     assert cleared.success and "cleared 1" in cleared.message
+
+
+def test_config_yaml_keys_are_declared_with_the_yaml_values_as_defaults():
+    """Every key of config/learner.yaml is a parameter LearnerNode() declares, with that default."""
+    params = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
+    params = params[NODE_NAME]["ros__parameters"]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        learner = LearnerNode(context=context)
+        try:
+            declared = {name: learner.get_parameter(name).value for name in params
+                        if learner.has_parameter(name)}
+        finally:
+            learner.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert sorted(set(params) - set(declared)) == []
+    for name, value in params.items():
+        assert declared[name] == value and type(declared[name]) is type(value), name

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..demos.samples import MARKER_TOPIC
 from ..learning.lasa import REPORT_SHAPES, load_lasa
 
 POSE_TOPIC = "/pose"
-MARKER_TOPIC = "/demonstration"
 
 
 def write_lasa_bag(shape: str, out, n_demos: int | None = None, rest: float = 0.5,

@@ -14,14 +14,14 @@ from typing import Sequence
 
 import numpy as np
 
+from ..bags import BagReader
 from ..learning.demonstration import Demonstration
 from .filtering import resample, smooth_and_differentiate, uniform_rate
-from ..bags import BagReader
-from .samples import JOINT_STATE, StreamReport, check_bag_paths, read_stream, source_types
-from .segments import split_at_markers, split_at_rests, trim_rests
+from .samples import (JOINT_STATE, MARKER_TOPIC, StreamReport, check_bag_paths, read_stream,
+                      source_types)
+from .segments import SPLITS, split_at_markers, split_at_rests, trim_rests
 
 _LOG = logging.getLogger(__name__)
-_SPLITS = ("auto", "markers", "rests", "none")
 
 
 @dataclass
@@ -84,13 +84,13 @@ def _end_spread(ends: np.ndarray) -> float:
 def extract_demonstrations_with_report(
         bags, source: str = "joint_states", topic: str = "/joint_states", *,
         joints: Sequence[str] | None = None, kinematics=None, split: str = "auto",
-        marker_topic: str = "/demonstration", rest_speed: float = 0.01,
+        marker_topic: str = MARKER_TOPIC, rest_speed: float = 0.01,
         rest_duration: float = 0.3, rate: float | None = None, smoothing: float = 0.11,
         min_samples: int = 20, align: bool = True, target: Sequence[float] | None = None,
 ) -> tuple[list[Demonstration], ExtractionReport]:
     """:func:`extract_demonstrations`, also returning the :class:`ExtractionReport`."""
-    if split not in _SPLITS:
-        raise ValueError(f"split must be one of {_SPLITS}, got {split!r}")
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     for name, value in (("rest_speed", rest_speed), ("rest_duration", rest_duration),
                         ("smoothing", smoothing)):
         if not np.isfinite(value) or value < 0:

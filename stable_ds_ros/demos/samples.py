@@ -12,6 +12,8 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE = "geometry_msgs/msg/PoseStamped"
 POINT = "geometry_msgs/msg/PointStamped"
 MARKER = "std_msgs/msg/String"
+#: Topic of the ``std_msgs/String`` start/stop markers around each demonstration.
+MARKER_TOPIC = "/demonstration"
 #: Types each ``source`` accepts on the demonstration topic.
 SOURCE_TYPES = {"joint_states": (JOINT_STATE,), "pose": (POSE,), "point": (POINT,),
                 "auto": (JOINT_STATE, POSE, POINT)}

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+#: How a recording is cut into demonstrations (``split`` of the extraction and the learner).
+SPLITS = ("auto", "markers", "rests", "none")
 _OPEN = ("start", "begin")
 _CLOSE = ("stop", "end")
 

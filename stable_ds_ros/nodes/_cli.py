@@ -1,15 +1,39 @@
-"""``--help`` for the nodes that take only ROS arguments (controller, sim arm)."""
+"""The one entry point of every node: ``--ros-args`` splitting, ``--help``, init/spin/shutdown."""
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 
-def answer_help(argv: list[str] | None, executable: str, node_name: str, summary: str,
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """``(own, ros)``: the program's own words, and the ``--ros-args ... [--]`` sections.
+
+    ``rclpy.utilities.remove_ros_args`` would also take every ``a:=b`` word outside
+    ``--ros-args`` as a (deprecated) global remap rule, which is the syntax of bag_play's
+    ``--remap``.
+    """
+    own, ros, inside = [], [], False
+    for word in argv:
+        if word == "--ros-args":
+            inside = True
+            ros.append(word)
+        elif inside and word == "--":
+            inside = False
+        elif inside:
+            ros.append(word)
+        else:
+            own.append(word)
+    return own, ros
+
+
+def answer_help(argv: Sequence[str] | None, executable: str, node_name: str, summary: str,
                 config: str) -> bool:
-    """Print usage and return True when ``-h``/``--help`` comes before any ``--ros-args``."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    user = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
-    if not ({"-h", "--help"} & set(user)):
+    """Print usage and return True when ``-h``/``--help`` comes outside ``--ros-args``."""
+    own, _ = split_ros_args(sys.argv[1:] if argv is None else argv)
+    if not ({"-h", "--help"} & set(own)):
         return False
     print(f"usage: {executable} [--ros-args -p NAME:=VALUE ... --params-file FILE ...]\n\n"
           f"{summary}\n\nNode name: {node_name}. Parameters (with descriptions and ranges, see "
@@ -18,24 +42,54 @@ def answer_help(argv: list[str] | None, executable: str, node_name: str, summary
     return True
 
 
-def run_node(factory, args=None, before_spin=None) -> None:
+def run_node(factory: Callable, args: Sequence[str] | None = None, *, prog: str,
+             threads: int = 1, before_spin: Callable[[], None] | None = None,
+             work: Callable | None = None, errors: tuple = (ValueError,)) -> int:
     """The ros2/examples main: init, build the node, spin until Ctrl-C or shutdown, clean up.
 
-    ``before_spin`` (optional) is called once the node exists, e.g. to freeze the collector.
-    """
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+    Parameters
+    ----------
+    factory : callable
+        Builds the node (after ``rclpy.init``).
+    args : sequence of str, optional
+        Passed to ``rclpy.init`` (program name first); None: ``sys.argv``.
+    prog : str
+        Names the program in the one error line.
+    threads : int
+        1: ``rclpy.spin``; more: a MultiThreadedExecutor with that many threads.
+    before_spin : callable, optional
+        Called once the node exists, e.g. to freeze the garbage collector.
+    work : callable, optional
+        ``work(node) -> int`` runs instead of spinning; its value is the exit status.
+    errors : tuple of exception types
+        Turned into ``prog: error: ...`` on stderr and exit status 1.
 
-    rclpy.init(args=args)
+    Returns
+    -------
+    int
+        Exit status: 0, or 1 after one of ``errors``.
+    """
+    rclpy.init(args=None if args is None else list(args))
     node = None
     try:
         node = factory()
         if before_spin is not None:
             before_spin()
-        rclpy.spin(node)
+        if work is not None:
+            return work(node)
+        if threads == 1:
+            rclpy.spin(node)
+        else:
+            executor = MultiThreadedExecutor(num_threads=threads)
+            executor.add_node(node)
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except errors as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return 0

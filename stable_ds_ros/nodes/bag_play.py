@@ -7,18 +7,21 @@ recorded log-time offset divided by ``--rate``. Waiting uses a coarse sleep and 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 
 from ..bags import BagError, BagReader, message_class, to_time
+from ..robot.realtime import set_realtime_priority
+from ._cli import run_node, split_ros_args
+
+PROG = "stable-ds-bag-play"
 
 #: Sleep until this long before a deadline, then spin; covers the OS timer's lateness.
 _SPIN_MARGIN = 0.0005
@@ -90,7 +93,8 @@ class BagPlayer(Node):
     options : PlayOptions
     """
 
-    def __init__(self, reader: BagReader, options: PlayOptions, node_name: str = "stable_ds_bag_play"):
+    def __init__(self, reader: BagReader, options: PlayOptions,
+                 node_name: str = "stable_ds_bag_play"):
         super().__init__(node_name)
         self.reader = reader
         self.options = options
@@ -107,8 +111,6 @@ class BagPlayer(Node):
                 cls, options.remap.get(topic, topic), _qos(reader, topic))
         self._clock_pub = None
         if options.clock_hz > 0:
-            from rosgraph_msgs.msg import Clock
-            self._clock_type = Clock
             self._clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.published = 0
         self._last_clock = 0
@@ -131,7 +133,7 @@ class BagPlayer(Node):
     def _publish_clock(self, bag_ns: int) -> None:
         # ticks are computed from wall time in floating point; never let /clock step back
         self._last_clock = max(self._last_clock, int(bag_ns))
-        self._clock_pub.publish(self._clock_type(clock=to_time(self._last_clock)))
+        self._clock_pub.publish(Clock(clock=to_time(self._last_clock)))
 
     def play_once(self, start: float) -> float:
         """Replay the bag once from wall time ``start`` (monotonic); return when it ended."""
@@ -166,23 +168,9 @@ class BagPlayer(Node):
             start = end + 1.0 / max(self.options.clock_hz, 100.0)
 
 
-def set_realtime_priority(priority: int) -> str:
-    """Run this process (and the threads it starts later) under SCHED_FIFO at ``priority``.
-
-    On a loaded machine the default scheduler may hold a woken player back for a time slice
-    (several ms); a real-time policy wakes it on time. Needs CAP_SYS_NICE; returns "" on success
-    or the reason it was refused.
-    """
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (AttributeError, OSError) as exc:
-        return str(exc)
-    return ""
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="stable-ds-bag-play",
+        prog=PROG,
         description="Replay a rosbag2 bag (folder, .mcap or .db3) with its recorded timing.")
     parser.add_argument("bag", help="bag folder or file")
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1.0)")
@@ -203,27 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
-    """``(own, ros)``: our options, and the ``--ros-args ... [--]`` sections for rclpy.
-
-    ``rclpy.utilities.remove_ros_args`` would also take every ``a:=b`` word as a (deprecated)
-    global remap rule, which is exactly the syntax of our ``--remap``.
-    """
-    own, ros, inside = [], [], False
-    for word in argv:
-        if word == "--ros-args":
-            inside = True
-            ros.append(word)
-        elif inside and word == "--":
-            inside = False
-        elif inside:
-            ros.append(word)
-        else:
-            own.append(word)
-    return own, ros
-
-
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``bag_play`` / ``stable-ds-bag-play``: 0, 1 (replay failed) or 2 (usage)."""
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(own)
     try:
@@ -233,28 +202,20 @@ def main(argv: list[str] | None = None) -> int:
                               wait_timeout=args.wait_timeout)
         reader = BagReader(args.bag)
     except (BagError, ValueError) as exc:
-        print(f"stable-ds-bag-play: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     refused = set_realtime_priority(args.priority) if args.priority > 0 else ""
-    rclpy.init(args=["bag_play", *ros_args])
-    node = None
-    try:
-        node = BagPlayer(reader, options)
+
+    def play(node: BagPlayer) -> int:
         if refused:
             node.get_logger().warning(f"--priority {args.priority} refused ({refused}); "
                                       "replaying with normal scheduling")
         sent = node.play()
         node.get_logger().info(f"replayed {sent} messages from {reader.path}")
         return 0
-    except (BagError, ValueError, TimeoutError) as exc:
-        print(f"stable-ds-bag-play: error: {exc}", file=sys.stderr)
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+
+    return run_node(lambda: BagPlayer(reader, options), ["bag_play", *ros_args], prog=PROG,
+                    work=play, errors=(BagError, ValueError, TimeoutError))
 
 
 if __name__ == "__main__":

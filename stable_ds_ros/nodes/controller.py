@@ -1,4 +1,4 @@
-"""Controller node: ``/joint_states`` -> learned DS at the hand -> joint targets (stable_ds_controller).
+"""Controller node ``stable_ds_controller``: joint states -> learned DS at the hand -> targets.
 
 Thin ROS shell around :class:`stable_ds_ros.robot.control.ArmController`: parameters, topics,
 a timer at ``rate``, model hot-reload through the ``model_path`` parameter.
@@ -8,7 +8,6 @@ from __future__ import annotations
 import gc
 import json
 import math
-import os
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -20,16 +19,18 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from stable_ds_ros.nodes._params import declare_all, describe
-from stable_ds_ros.robot.control import (
+from ..learning import StableDS
+from ..robot.control import (
     HALT_STALE_STATE,
     ArmController,
     ControllerConfig,
     PathPredictor,
     check_model,
 )
-from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
-from stable_ds_ros.nodes._cli import answer_help, run_node
+from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE, ArmKinematics
+from ..robot.realtime import set_realtime_priority
+from ._cli import answer_help, run_node
+from ._params import declare_all, describe
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
@@ -40,8 +41,6 @@ _CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_
 
 def load_model(path: str):
     """Load and check a StableDS model file; raises ValueError naming the file on any problem."""
-    from stable_ds_ros.learning import StableDS
-
     if not path:
         raise ValueError("model_path is empty")
     try:
@@ -52,58 +51,66 @@ def load_model(path: str):
 
 
 def _parameter_spec() -> dict:
+    ro = {"read_only": True}
     return {
-        "model_path": ("", describe("StableDS .npz model file (metres, base frame); setting it reloads the "
-                                    "model, a bad file is refused and the old model keeps running")),
-        "rate": (100.0, describe("control loop rate [Hz]", read_only=True, float_range=(1.0, 1000.0))),
-        "joints": (list(DEFAULT_ARM_JOINTS), describe("joints of the kinematic chain, in command order",
-                                                      read_only=True)),
-        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
-        "rest_positions": ([-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0],
-                           describe("posture the null-space term pulls toward, one value per joint [rad]",
-                                    read_only=True)),
-        "null_space_gain": (0.5, describe("gain of the null-space pull toward rest_positions [1/s]",
-                                          read_only=True, float_range=(0.0, 100.0))),
-        "ee_frame": ("r_hand", describe("end-effector frame", read_only=True)),
-        "base_frame": ("root_link", describe("frame of the model, commands and markers", read_only=True)),
-        "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]", float_range=(0.01, 10.0))),
+        "model_path": ("", describe(
+            "StableDS .npz model file (metres, base frame); setting it reloads the model, a bad "
+            "file is refused and the old model keeps running")),
+        "rate": (100.0, describe("control loop rate [Hz]", **ro, float_range=(1.0, 1000.0))),
+        "joints": (list(DEFAULT_ARM_JOINTS), describe(
+            "joints of the kinematic chain, in command order", **ro)),
+        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", **ro)),
+        "rest_positions": (list(HOME_POSTURE), describe(
+            "posture the null-space term pulls toward, one value per joint [rad]", **ro)),
+        "null_space_gain": (0.5, describe(
+            "gain of the null-space pull toward rest_positions [1/s]", **ro,
+            float_range=(0.0, 100.0))),
+        "ee_frame": ("r_hand", describe("end-effector frame", **ro)),
+        "base_frame": ("root_link", describe("frame of the model, commands and markers", **ro)),
+        "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]",
+                                               float_range=(0.01, 10.0))),
         "max_speed": (0.15, describe("hand speed clamp [m/s]", float_range=(0.001, 2.0))),
         "goal_tolerance": (0.005, describe("distance to target counted as CONVERGED [m]",
                                            float_range=(1e-4, 0.5))),
-        "state_timeout": (0.1, describe("joint state age that halts the arm [s]", float_range=(0.005, 10.0))),
-        "max_tracking_error": (0.05, describe("joint drift from the integrated reference that restarts it "
-                                              "from the measurement [rad]", float_range=(1e-3, 3.0))),
-        "hold_orientation": (False, describe("hold the hand orientation of the first state", read_only=True)),
-        "realtime_priority": (0, describe("SCHED_FIFO priority of the loop thread (1..99; 0 keeps the "
-                                          "default scheduler); needs CAP_SYS_NICE, else a warning",
-                                          read_only=True, int_range=(0, 99))),
-        "status_rate": (10.0, describe("status publishing rate [Hz]; changes are published at once",
-                                       read_only=True, float_range=(0.1, 1000.0))),
-        "marker_rate": (2.0, describe("predicted-path MarkerArray rate [Hz]", read_only=True,
+        "state_timeout": (0.1, describe("joint state age that halts the arm [s]",
+                                        float_range=(0.005, 10.0))),
+        "max_tracking_error": (0.05, describe(
+            "joint drift from the integrated reference that restarts it from the measurement "
+            "[rad]", float_range=(1e-3, 3.0))),
+        "hold_orientation": (False, describe("hold the hand orientation of the first state",
+                                             **ro)),
+        "realtime_priority": (0, describe(
+            "SCHED_FIFO priority of the loop thread (1..99; 0 keeps the default scheduler); "
+            "needs CAP_SYS_NICE, else a warning", **ro, int_range=(0, 99))),
+        "status_rate": (10.0, describe(
+            "status publishing rate [Hz]; changes are published at once", **ro,
+            float_range=(0.1, 1000.0))),
+        "marker_rate": (2.0, describe("predicted-path MarkerArray rate [Hz]", **ro,
                                       float_range=(0.1, 100.0))),
-        "prediction_horizon": (3.0, describe("predicted path length [s]", read_only=True,
+        "prediction_horizon": (3.0, describe("predicted path length [s]", **ro,
                                              float_range=(0.1, 30.0))),
-        "prediction_dt": (0.05, describe("predicted path step [s]", read_only=True, float_range=(0.001, 1.0))),
-        "joint_states_topic": ("/joint_states", describe("joint state input topic", read_only=True)),
-        "velocity_command_topic": ("~/velocity_command", describe("TwistStamped DS velocity at the hand",
-                                                                  read_only=True)),
-        "joint_command_topic": ("~/joint_command", describe("JointState joint targets (position, velocity)",
-                                                            read_only=True)),
-        "forward_command_topic": ("/forward_position_controller/commands",
-                                  describe("Float64MultiArray targets for a ros2_control forward position "
-                                           "controller; empty disables", read_only=True)),
-        "trajectory_topic": ("", describe("one-point JointTrajectory for a joint trajectory controller; "
-                                          "empty disables", read_only=True)),
-        "trajectory_time_from_start": (0.05, describe("time_from_start of the trajectory point [s]",
-                                                      float_range=(0.001, 10.0))),
-        "status_topic": ("~/status", describe("std_msgs/String with a JSON status", read_only=True)),
-        "markers_topic": ("~/markers", describe("MarkerArray of target, hand and predicted path",
-                                                read_only=True)),
+        "prediction_dt": (0.05, describe("predicted path step [s]", **ro,
+                                         float_range=(0.001, 1.0))),
+        "joint_states_topic": ("/joint_states", describe("joint state input topic", **ro)),
+        "velocity_command_topic": ("~/velocity_command", describe(
+            "TwistStamped DS velocity at the hand", **ro)),
+        "joint_command_topic": ("~/joint_command", describe(
+            "JointState joint targets (position, velocity)", **ro)),
+        "forward_command_topic": ("/forward_position_controller/commands", describe(
+            "Float64MultiArray targets for a ros2_control forward position controller; empty "
+            "disables", **ro)),
+        "trajectory_topic": ("", describe(
+            "one-point JointTrajectory for a joint trajectory controller; empty disables", **ro)),
+        "trajectory_time_from_start": (0.05, describe(
+            "time_from_start of the trajectory point [s]", float_range=(0.001, 10.0))),
+        "status_topic": ("~/status", describe("std_msgs/String with a JSON status", **ro)),
+        "markers_topic": ("~/markers", describe(
+            "MarkerArray of target, hand and predicted path", **ro)),
     }
 
 
 class ControllerNode(Node):
-    """Learned-DS servo: subscribes joint states, publishes velocity, joint targets, status, markers."""
+    """Learned-DS servo: joint states in; velocity, joint targets, status and markers out."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -165,11 +172,11 @@ class ControllerNode(Node):
 
     def _set_realtime(self, priority: int) -> None:
         """Run this thread (the one that will spin the loop) under SCHED_FIFO, if allowed."""
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        refused = set_realtime_priority(priority)
+        if refused:
+            self.get_logger().warning(f"realtime_priority {priority} not applied: {refused}")
+        else:
             self.get_logger().info(f"loop thread runs SCHED_FIFO priority {priority}")
-        except (AttributeError, OSError) as exc:
-            self.get_logger().warning(f"realtime_priority {priority} not applied: {exc}")
 
     # ------------------------------------------------------------------ parameters
     def set_model(self, model, path: str) -> None:
@@ -178,7 +185,8 @@ class ControllerNode(Node):
             self.controller = ArmController(self.kinematics, model, self.config)
         else:
             self.controller.set_model(model)
-        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"], self._p["prediction_dt"])
+        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
+                                       self._p["prediction_dt"])
         self.model_path = path
         cert = (getattr(model, "info", None) or {}).get("certificate") or {}
         # What the model file says about its ex-post stability proof (issue 7), for the status.
@@ -196,9 +204,11 @@ class ControllerNode(Node):
                     self.get_logger().error(str(exc))
                     return SetParametersResult(successful=False, reason=str(exc))
             elif param.name in _CONFIG_PARAMS or param.name == "joint_velocity_limit":
-                if not (isinstance(param.value, float) and math.isfinite(param.value) and param.value > 0):
-                    return SetParametersResult(successful=False,
-                                               reason=f"{param.name} must be a finite float > 0, got {param.value!r}")
+                value = param.value
+                if not (isinstance(value, float) and math.isfinite(value) and value > 0):
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f"{param.name} must be a finite float > 0, got {value!r}")
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
@@ -214,7 +224,8 @@ class ControllerNode(Node):
                 self.kinematics.velocity_limit = param.value
         self._pending_model = None
         if changes:
-            fields = {name: getattr(self.config, name) for name in ControllerConfig.__dataclass_fields__}
+            fields = {name: getattr(self.config, name)
+                      for name in ControllerConfig.__dataclass_fields__}
             fields.update(changes)
             self.config = ControllerConfig(**fields)
             if self.controller is not None:
@@ -260,7 +271,8 @@ class ControllerNode(Node):
         twist = TwistStamped()
         twist.header.stamp = stamp
         twist.header.frame_id = self.kinematics.base_frame
-        twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = (float(c) for c in out.velocity)
+        linear = twist.twist.linear
+        linear.x, linear.y, linear.z = (float(c) for c in out.velocity)
         self.pub_twist.publish(twist)
         positions = out.q_target.tolist()
         velocities = out.qdot.tolist()
@@ -277,9 +289,9 @@ class ControllerNode(Node):
             traj.header.stamp = stamp
             traj.joint_names = self._joint_names
             seconds = self.get_parameter("trajectory_time_from_start").value
+            since = Duration(sec=int(seconds), nanosec=int((seconds % 1.0) * 1e9))
             point = JointTrajectoryPoint(positions=positions, velocities=velocities,
-                                         time_from_start=Duration(sec=int(seconds),
-                                                                  nanosec=int((seconds % 1.0) * 1e9)))
+                                         time_from_start=since)
             traj.points = [point]
             self.pub_traj.publish(traj)
 
@@ -330,8 +342,8 @@ class ControllerNode(Node):
             return m
 
         target = marker(0, Marker.SPHERE, 0.02, (0.1, 0.8, 0.1))
-        target.pose.position = Point(x=float(self.controller.target[0]), y=float(self.controller.target[1]),
-                                     z=float(self.controller.target[2]))
+        goal = self.controller.target
+        target.pose.position = Point(x=float(goal[0]), y=float(goal[1]), z=float(goal[2]))
         hand = marker(1, Marker.SPHERE, 0.015, (0.2, 0.4, 1.0))
         x = self._last_out.position
         hand.pose.position = Point(x=float(x[0]), y=float(x[1]), z=float(x[2]))
@@ -341,17 +353,17 @@ class ControllerNode(Node):
         self.pub_markers.publish(MarkerArray(markers=[target, hand, path]))
 
 
-def main(args=None) -> None:
-    """Run the controller until shutdown."""
+def main(args=None) -> int:
+    """Run the controller until shutdown; the exit status."""
     if answer_help(args, "controller", NODE_NAME,
                    "Evaluates the learned stable DS at the hand position from /joint_states and\n"
                    "publishes the velocity command, joint targets, status and markers.",
                    "config/controller.yaml"):
-        return
+        return 0
     # Everything built with the node (model, Pinocchio data, message types) lives for the whole
     # run: gc.freeze keeps it out of the collector's scans, so collections stay short in the loop.
-    run_node(ControllerNode, args, before_spin=gc.freeze)
+    return run_node(ControllerNode, args, prog=NODE_NAME, before_spin=gc.freeze)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

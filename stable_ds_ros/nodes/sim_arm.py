@@ -1,4 +1,4 @@
-"""Simulated arm node (stable_ds_sim_arm): follows joint targets with a lag, publishes /joint_states.
+"""Simulated arm node ``stable_ds_sim_arm``: follows joint targets with a lag, publishes states.
 
 Thin ROS shell around :class:`stable_ds_ros.robot.sim.SimulatedArm`. Perturbations arrive on
 ``~/push`` (``geometry_msgs/Vector3Stamped``, a hand displacement in the base frame, metres) and
@@ -11,33 +11,35 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from stable_ds_ros.nodes._params import declare_all, describe
-from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
-from stable_ds_ros.robot.sim import SimulatedArm
-from stable_ds_ros.nodes._cli import answer_help, run_node
+from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE, ArmKinematics
+from ..robot.sim import SimulatedArm
+from ._cli import answer_help, run_node
+from ._params import declare_all, describe
 
 NODE_NAME = "stable_ds_sim_arm"
-_HOME = [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]
 
 
 def _parameter_spec() -> dict:
     return {
         "rate": (100.0, describe("simulation and /joint_states rate [Hz]", read_only=True,
                                  float_range=(1.0, 2000.0))),
-        "time_constant": (0.05, describe("first-order lag of every joint [s]", float_range=(0.001, 10.0))),
+        "time_constant": (0.05, describe("first-order lag of every joint [s]",
+                                         float_range=(0.001, 10.0))),
         "max_velocity": (3.0, describe("joint speed cap of the simulated motors [rad/s]",
                                        float_range=(0.01, 100.0))),
         "initial_joints": (list(DEFAULT_ARM_JOINTS), describe("joints given an initial position",
                                                               read_only=True)),
-        "initial_positions": (list(_HOME), describe("initial positions of initial_joints [rad]",
-                                                    read_only=True)),
+        "initial_positions": (list(HOME_POSTURE), describe(
+            "initial positions of initial_joints [rad]", read_only=True)),
         "joints": (list(DEFAULT_ARM_JOINTS), describe("chain moved by ~/push", read_only=True)),
-        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
+        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data",
+                                   read_only=True)),
         "ee_frame": ("r_hand", describe("frame displaced by ~/push", read_only=True)),
         "base_frame": ("root_link", describe("frame of ~/push displacements", read_only=True)),
         "command_topic": ("/stable_ds_controller/joint_command",
                           describe("sensor_msgs/JointState position targets", read_only=True)),
-        "joint_states_topic": ("/joint_states", describe("joint state output topic", read_only=True)),
+        "joint_states_topic": ("/joint_states", describe("joint state output topic",
+                                                         read_only=True)),
     }
 
 
@@ -49,14 +51,15 @@ class SimArmNode(Node):
         p = declare_all(self, _parameter_spec())
         joints, positions = list(p["initial_joints"]), list(p["initial_positions"])
         if len(joints) != len(positions):
-            raise ValueError(f"initial_joints ({len(joints)}) and initial_positions ({len(positions)}) "
-                             f"must have equal length")
+            raise ValueError(f"initial_joints ({len(joints)}) and initial_positions "
+                             f"({len(positions)}) must have equal length")
         # Pushes are solved to convergence in one go: no speed limit, no posture pull.
         kinematics = ArmKinematics(urdf_path=p["urdf_path"] or None, joints=list(p["joints"]),
                                    ee_frame=p["ee_frame"], base_frame=p["base_frame"],
                                    velocity_limit=100.0, null_space_gain=0.0)
         self.arm = SimulatedArm(kinematics, time_constant=p["time_constant"],
-                                initial=dict(zip(joints, positions)), max_velocity=p["max_velocity"])
+                                initial=dict(zip(joints, positions, strict=True)),
+                                max_velocity=p["max_velocity"])
         self.dt = 1.0 / p["rate"]
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_state = self.create_publisher(JointState, p["joint_states_topic"], 10)
@@ -97,7 +100,8 @@ class SimArmNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"push ignored: {exc}")
             return
-        self.get_logger().info(f"pushed hand by {[round(float(m), 4) for m in moved]} m (asked {want})")
+        moved = [round(float(m), 4) for m in moved]
+        self.get_logger().info(f"pushed hand by {moved} m (asked {want})")
 
     def _on_offset(self, msg: JointState) -> None:
         try:
@@ -115,15 +119,15 @@ class SimArmNode(Node):
         self.pub_state.publish(msg)
 
 
-def main(args=None) -> None:
-    """Run the simulated arm until shutdown."""
-    if answer_help(args, "sim_arm", "stable_ds_sim_arm",
+def main(args=None) -> int:
+    """Run the simulated arm until shutdown; the exit status."""
+    if answer_help(args, "sim_arm", NODE_NAME,
                    "Simulated iCub arm: follows joint position commands with a first-order lag,\n"
                    "publishes /joint_states, takes ~/push and ~/joint_offset perturbations.",
                    "config/sim_arm.yaml"):
-        return
-    run_node(SimArmNode, args)
+        return 0
+    return run_node(SimArmNode, args, prog=NODE_NAME)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,0 +1,148 @@
+"""``stable-ds-learn`` / ``ros2 run stable_ds_ros learner``: one-shot learning, or the node.
+
+* **One-shot** (``--bag`` given): ``stable-ds-learn --bag BAG [--bag ...] --out model.npz``
+  extracts the demonstrations, fits the Lyapunov candidate and the stabilised DS, prints progress
+  and the figures, writes the model atomically and exits (0; 1 with one line on bad input).
+* **Live node** (no ``--bag``): runs :class:`stable_ds_ros.nodes.learner.LearnerNode`; its
+  options come from ``--ros-args -p NAME:=VALUE`` / ``--params-file``.
+
+Both take their options and defaults from the learner parameter table
+(:data:`stable_ds_ros.learn_params.LEARNER_PARAMS`; ``config/learner.yaml`` holds the same values).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from ..learn_job import (
+    LearnError,
+    LearnOptions,
+    format_figures,
+    learn_model,
+    load_demonstrations,
+    save_model,
+)
+from ..learn_params import DEFAULTS, LEARNER_PARAMS, check_out
+from ..nodes import learner as learner_node
+from ..nodes._cli import split_ros_args
+
+PROG = "stable-ds-learn"
+
+
+def read_params_file(path: str | Path) -> dict:
+    """``stable_ds_learner: ros__parameters:`` (or ``/**:``) of a ROS 2 parameter YAML file."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise LearnError(f"--params-file {str(path)!r}: {exc}") from exc
+    values = {}
+    name = learner_node.NODE_NAME
+    for key in ("/**", name, "/" + name):
+        section = (data or {}).get(key) if isinstance(data, dict) else None
+        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+            values.update(section["ros__parameters"])
+    unknown = sorted(set(values) - set(DEFAULTS))
+    if unknown:
+        raise LearnError(f"--params-file {str(path)!r}: unknown parameters {unknown}")
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Flags of the one-shot mode: one per ``one_shot`` entry of the parameter table."""
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Learn a stable dynamical system from demonstration bags (one-shot, with "
+                    "--bag) or run the learner node (without --bag: records demonstrations, "
+                    "learns on ~/learn, announces the model; options then come from "
+                    "--ros-args -p NAME:=VALUE / --params-file).",
+        epilog="Defaults: config/learner.yaml. Exit status 1 with one line on bad input.")
+    parser.add_argument("--bag", action="append", default=[], metavar="BAG",
+                        help="bag folder or file (repeat for several)")
+    parser.add_argument("--params-file", default=None,
+                        help="ROS 2 parameter YAML (stable_ds_learner: ros__parameters:)")
+    for param in LEARNER_PARAMS:
+        if not param.one_shot:
+            continue
+        flag = "--" + param.name.replace("_", "-")
+        if isinstance(param.default, bool):
+            group = parser.add_mutually_exclusive_group()
+            group.add_argument(flag, dest=param.name, action="store_true", default=None,
+                               help=f"{param.description} (default {param.default})")
+            group.add_argument("--no-" + flag[2:], dest=param.name, action="store_false")
+            continue
+        parser.add_argument(flag, dest=param.name, type=type(param.default), default=None,
+                            choices=param.choices,
+                            metavar=None if param.choices else param.name.upper(),
+                            help=f"{param.description} (default {param.default})")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    return parser
+
+
+class ProgressPrinter:
+    """Prints ``stage iteration: constraint samples, satisfaction`` at most every ``period`` s."""
+
+    def __init__(self, write, period: float = 0.5):
+        self.write = write
+        self.period = period
+        self._last = {}
+
+    def __call__(self, stage: str, iteration: int, n_constraints: int, satisfaction: float):
+        now = time.monotonic()
+        if iteration == 0 or now - self._last.get(stage, -math.inf) >= self.period:
+            self._last[stage] = now
+            name = {"lyapunov": "L", "ds": "DS"}.get(stage, stage)
+            self.write(f"  [{name}] iteration {iteration}: {n_constraints} constraint samples, "
+                       f"satisfaction {satisfaction:.5f}")
+
+
+def run_one_shot(ns: argparse.Namespace) -> int:
+    """Learn from ``ns.bag`` and write ``ns.out``; return the exit status."""
+    values = dict(DEFAULTS)
+    if ns.params_file:
+        values.update(read_params_file(ns.params_file))
+    values.update({k: v for k, v in vars(ns).items() if k in values and v is not None})
+    options = LearnOptions.from_parameters(values)
+    out = check_out(values["out"])
+    say = (lambda line: None) if ns.quiet else (lambda line: print(line, flush=True))
+    say(f"reading {ns.bag} ({options.topic}, {options.source})")
+    demos, figures = load_demonstrations(ns.bag, options)
+    say(f"{len(demos)} demonstrations of {figures['samples']} samples; learning "
+        f"{options.candidate} (R={options.config.n_hidden}, N_C={options.config.n_candidates})")
+    result = learn_model(demos, options, progress=ProgressPrinter(say), figures=figures)
+    path = save_model(result, out)
+    print(format_figures(result.figures), flush=True)
+    print(f"model written to {path}", flush=True)
+    return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``learner`` / ``stable-ds-learn``: one-shot with ``--bag``, else the node."""
+    argv = list(sys.argv[1:] if args is None else args)
+    own, _ = split_ros_args(argv)
+    parser = build_parser()
+    ns = parser.parse_args(own)
+    if not ns.bag:
+        extra = [k for k, v in vars(ns).items()
+                 if v is not None and k not in ("bag", "quiet") and v is not False]
+        if extra:
+            parser.error(f"{', '.join('--' + k.replace('_', '-') for k in extra)} only apply with "
+                         "--bag; the node takes --ros-args -p NAME:=VALUE")
+        sys.exit(learner_node.main([sys.argv[0], *argv]))
+    try:
+        code = run_one_shot(ns)
+    except LearnError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        code = 1
+    except (ValueError, TypeError) as exc:
+        print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        code = 1
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

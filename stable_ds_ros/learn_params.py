@@ -1,0 +1,152 @@
+"""The learner's parameter table: every option of a learning job, declared once.
+
+One :class:`Param` per option (name, default, description, range, choices, read-only). The
+learner node declares its ROS parameters from :data:`LEARNER_PARAMS`, the one-shot CLI
+(``stable-ds-learn --bag``) builds its flags from it, :class:`stable_ds_ros.learn_job.LearnOptions`
+takes its defaults from it and ``config/learner.yaml`` is checked against it by a test.
+
+Ranges of :class:`~stable_ds_ros.learning.LearnerConfig` fields are the ones its
+``__post_init__`` accepts (closed here; where LearnerConfig excludes an end point, e.g.
+``ridge > 0`` or ``satisfaction < 1``, LearnerConfig refuses it with a message naming the field).
+Plain Python; never rclpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .demos.samples import MARKER_TOPIC, SOURCE_TYPES
+from .demos.segments import SPLITS
+from .learning import LearnerConfig
+from .learning.lyapunov import CANDIDATES
+
+#: eps_RR of the paper's iCub experiment (Sec. V) for both networks.
+ICUB_CONFIG = LearnerConfig(ridge=1e-5, lyapunov_ridge=1e-5)
+
+#: What the demonstration topic of a node can carry (one message type each).
+SOURCES = tuple(name for name in SOURCE_TYPES if name != "auto")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One learner option.
+
+    Attributes
+    ----------
+    name : str
+        Parameter name (node), field name (LearnOptions / LearnerConfig); the CLI flag is
+        ``--`` + name with ``-`` for ``_``.
+    default : bool, int, float, str or list of str
+        Default value; its type is the parameter's type.
+    description : str
+        One line for ``ros2 param describe`` and ``--help``.
+    range : (low, high), optional
+        Closed range of a number.
+    choices : tuple of str, optional
+        Admissible values of a string.
+    read_only : bool
+        Fixed once the node runs (topics, folders).
+    one_shot : bool
+        Also a flag of the one-shot CLI (False: only meaningful for the live node).
+    config : bool
+        A :class:`~stable_ds_ros.learning.LearnerConfig` field.
+    """
+
+    name: str
+    default: object
+    description: str
+    range: tuple | None = None
+    choices: tuple | None = None
+    read_only: bool = False
+    one_shot: bool = True
+    config: bool = False
+
+
+def _config(name: str, description: str, low, high) -> Param:
+    return Param(name, getattr(ICUB_CONFIG, name), description, range=(low, high), config=True)
+
+
+LEARNER_PARAMS: tuple[Param, ...] = (
+    Param("bags", [""], "bag folders/files to learn from at start ([''] or []: none; one-shot: "
+          "--bag)", read_only=True, one_shot=False),
+    Param("topic", "/joint_states", "demonstration topic (sensor_msgs/JointState, "
+          "geometry_msgs/PoseStamped or PointStamped, see source)", read_only=True),
+    Param("source", "joint_states", "what topic carries: joint_states (hand position through "
+          "the arm kinematics), pose or point", choices=SOURCES, read_only=True),
+    Param("marker_topic", MARKER_TOPIC, "std_msgs/String start/stop markers around each "
+          "demonstration", read_only=True),
+    Param("split", "auto", "how a bag is cut into demonstrations: auto, markers, rests or none",
+          choices=SPLITS),
+    Param("candidate", "elm", "Lyapunov candidate: quadratic (L_q), matrix (L_P) or elm (L_ELM)",
+          choices=tuple(CANDIDATES)),
+    Param("seed", 0, "seed of the random networks and the constraint sampling",
+          range=(0, 2 ** 31 - 1)),
+    Param("out", "model.npz", "model file (.npz), written atomically"),
+    Param("min_samples", 50, "demonstrations with fewer samples are dropped",
+          range=(2, 1_000_000)),
+    Param("min_demonstrations", 1, "fewer demonstrations than this is an error",
+          range=(1, 1000)),
+    Param("max_end_spread", 0.02, "largest distance between two demonstration end points [m]",
+          range=(1e-6, 10.0)),
+    Param("certify", True, "prove stability on Omega ex post before writing the model"),
+    Param("allow_uncertified", False, "write the model even if the certificate is not proven"),
+    Param("certify_seconds", 120.0, "time budget of each certificate [s]",
+          range=(1.0, 3600.0)),
+    Param("repair_rounds", 3, "refits with the certificate's counterexamples as constraints "
+          "while it is refuted", range=(0, 100)),
+    Param("model_topic", "~/model", "std_msgs/String (transient local) announcing each new "
+          "model path", read_only=True, one_shot=False),
+    Param("status_topic", "~/status", "std_msgs/String with a JSON status", read_only=True,
+          one_shot=False),
+    Param("controller_node", "/stable_ds_controller", "controller whose model_path is set after "
+          "learning; empty: only announce", one_shot=False),
+    Param("record_dir", "", "folder for the recorded bags of the live mode; empty: a temporary "
+          "folder", read_only=True, one_shot=False),
+    Param("max_record_seconds", 600.0, "longest demonstration recorded [s]; longer ones are cut",
+          range=(1.0, 36000.0), one_shot=False),
+    _config("n_hidden", "R: hidden neurons of the DS network", 1, 100_000),
+    _config("n_candidates", "N_C: candidate samples per iteration", 1, 10_000_000),
+    _config("max_iterations", "iterations of each sampling loop before it gives up",
+            0, 1_000_000),
+    _config("points_per_iteration", "violating samples added per iteration", 1, 10_000),
+    _config("lyapunov_n_hidden", "R of the L_ELM network", 1, 100_000),
+    _config("ridge", "eps_RR of the DS network (paper, iCub: 1e-5); > 0", 0.0, 1e6),
+    _config("lyapunov_ridge", "eps_RR of the L_ELM network (paper, iCub: 1e-5); > 0", 0.0, 1e6),
+    _config("satisfaction", "p: fraction of fresh candidates that must satisfy the constraints; "
+            "in (0, 1)", 0.0, 1.0),
+    _config("weight_range", "input weights uniform in [-range, range] (inputs in the unit box); "
+            "> 0", 0.0, 1e6),
+    _config("bias_range", "biases uniform in [-range, range]", 0.0, 1e6),
+    _config("lyapunov_input_range", "L_ELM input weights and biases uniform in [-range, range]; "
+            "6-10 lowers M where demonstrations move away from x*; > 0", 0.0, 1e6),
+    _config("alpha", "smallest eigenvalue of P for L_P; in (0, 1]", 0.0, 1.0),
+)
+
+#: ``{name: Param}`` of :data:`LEARNER_PARAMS`.
+PARAMS: dict[str, Param] = {p.name: p for p in LEARNER_PARAMS}
+
+#: ``{name: default}``: what ``config/learner.yaml`` holds.
+DEFAULTS: dict = {p.name: p.default for p in LEARNER_PARAMS}
+
+#: Names of the parameters that are LearnerConfig fields.
+CONFIG_FIELDS: tuple[str, ...] = tuple(p.name for p in LEARNER_PARAMS if p.config)
+
+
+def check_choices(values: dict) -> None:
+    """Raise ValueError naming the first string parameter whose value is not one of its choices."""
+    for param in LEARNER_PARAMS:
+        if param.choices is not None and values[param.name] not in param.choices:
+            raise ValueError(f"{param.name} must be one of {list(param.choices)}, got "
+                             f"{values[param.name]!r}")
+
+
+def check_out(out) -> Path:
+    """The model file ``out`` (user folder expanded); raise ValueError unless it ends in .npz."""
+    path = Path(str(out)).expanduser()
+    if path.suffix != ".npz":
+        raise ValueError(f"out must end with .npz, got {str(out)!r}")
+    return path
+
+
+__all__ = ["CONFIG_FIELDS", "DEFAULTS", "ICUB_CONFIG", "LEARNER_PARAMS", "PARAMS", "Param",
+           "SOURCES", "check_choices", "check_out"]
