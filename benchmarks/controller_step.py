@@ -20,9 +20,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.parameter import Parameter
 
 from stable_ds_ros.learning import Demonstration, LearnerConfig, StableDS, learn
+from stable_ds_ros.nodes.controller import ControllerNode
 from stable_ds_ros.robot import ArmController, ArmKinematics, SimulatedArm
+from stable_ds_ros.robot.realtime import set_realtime_priority
 
 TARGET_POSTURE = [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]
 RESULTS = Path(__file__).resolve().parent / "results" / "controller_step.md"
@@ -36,8 +40,10 @@ def synthetic_model(target: np.ndarray, n_hidden: int) -> StableDS:
     for corner in np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) * 0.04:
         bend = np.cross(corner, [0.0, 0.0, 1.0])
         bend *= 0.01 / np.linalg.norm(bend)
-        demos.append(Demonstration(t, target + corner - corner * s[:, None] + np.sin(np.pi * s)[:, None] * bend))
-    return learn(demos, candidate="quadratic", config=LearnerConfig(n_hidden=n_hidden, n_candidates=5000), seed=1)
+        path = target + corner - corner * s[:, None] + np.sin(np.pi * s)[:, None] * bend
+        demos.append(Demonstration(t, path))
+    config = LearnerConfig(n_hidden=n_hidden, n_candidates=5000)
+    return learn(demos, candidate="quadratic", config=config, seed=1)
 
 
 def stats_us(ns: np.ndarray) -> dict:
@@ -52,7 +58,8 @@ def main(argv=None) -> int:
     ap.add_argument("--model", type=Path, default=None, help="StableDS .npz (default: fit one)")
     ap.add_argument("--n-hidden", type=int, default=100, help="R of the fitted model")
     ap.add_argument("--realtime-priority", type=int, nargs="+", default=[0, 50],
-                    help="run once per priority: 0 = default scheduler, >0 = SCHED_FIFO for this process")
+                    help="run once per priority: 0 = default scheduler, >0 = SCHED_FIFO for "
+                         "this process")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
 
@@ -80,14 +87,13 @@ def main(argv=None) -> int:
 
 
 def _scheduler(priority: int) -> str:
+    """Switch this process to ``priority`` (0: default scheduler); the mode, as a table title."""
+    refused = set_realtime_priority(priority)
     if priority <= 0:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         return "default scheduler (SCHED_OTHER)"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return f"SCHED_FIFO priority {priority}"
-    except (AttributeError, OSError) as exc:
-        return f"default scheduler (SCHED_FIFO {priority} refused: {exc})"
+    if refused:
+        return f"default scheduler (SCHED_FIFO {priority} refused: {refused})"
+    return f"SCHED_FIFO priority {priority}"
 
 
 def measure(args, kin: ArmKinematics, model, priority: int) -> list[str]:
@@ -100,7 +106,7 @@ def measure(args, kin: ArmKinematics, model, priority: int) -> list[str]:
     push_kin = ArmKinematics(velocity_limit=100.0, null_space_gain=0.0)
     ctrl = ArmController(kin, model)
     rng = np.random.default_rng(0)
-    initial = dict(zip(kin.joints, TARGET_POSTURE))
+    initial = dict(zip(kin.joints, TARGET_POSTURE, strict=True))
     dt = 1.0 / ctrl.config.rate
     lo, hi = model.region
 
@@ -133,7 +139,8 @@ def measure(args, kin: ArmKinematics, model, priority: int) -> list[str]:
     for label, fn in (
         ("model.velocity (1 point)", lambda i: model.velocity(X[i][None, :])),
         ("forward kinematics (pose)", lambda i: kin.pose(qs[i])),
-        ("IK step (ik_velocity)", lambda i: kin.ik_velocity(qs[i], np.array([0.05, -0.02, 0.03]), dt)),
+        ("IK step (ik_velocity)",
+         lambda i: kin.ik_velocity(qs[i], np.array([0.05, -0.02, 0.03]), dt)),
     ):
         ns = np.empty(len(X), dtype=np.int64)
         for i in range(len(X)):
@@ -155,22 +162,19 @@ def measure(args, kin: ArmKinematics, model, priority: int) -> list[str]:
         "|---|---:|---:|---:|---:|---:|",
     ]
     for label, st in rows:
-        lines.append(f"| {label} | {st['median']:.1f} | {st['p90']:.1f} | {st['p99']:.1f} | {st['max']:.1f} | {st['n']} |")
+        lines.append(f"| {label} | {st['median']:.1f} | {st['p90']:.1f} | {st['p99']:.1f} | "
+                     f"{st['max']:.1f} | {st['n']} |")
     step = stats_us(step_ns)
     ok = step["median"] <= 100 and step["p99"] <= 300
-    lines += ["", f"Targets: median <= 100 us, p99 <= 300 us. Measured: median {step['median']:.1f} us, "
-                  f"p99 {step['p99']:.1f} us -> {'met' if ok else 'NOT met'}."]
+    lines += ["", f"Targets: median <= 100 us, p99 <= 300 us. Measured: median "
+                  f"{step['median']:.1f} us, p99 {step['p99']:.1f} us -> "
+                  f"{'met' if ok else 'NOT met'}."]
     print("\n".join(lines), flush=True)
     return lines
 
 
 def _node_callback(model, steps: int) -> dict:
     """Time ControllerNode's timer callback with a fed state; publishers have no subscribers."""
-    import rclpy
-
-    from stable_ds_ros.nodes.controller import ControllerNode
-    from rclpy.parameter import Parameter
-
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
@@ -179,7 +183,7 @@ def _node_callback(model, steps: int) -> dict:
             Parameter("trajectory_topic", value="/bench/joint_trajectory")])
         node.set_model(model, "<benchmark>")
         sim = SimulatedArm(ArmKinematics(velocity_limit=100.0, null_space_gain=0.0),
-                           initial=dict(zip(node.kinematics.joints, TARGET_POSTURE)))
+                           initial=dict(zip(node.kinematics.joints, TARGET_POSTURE, strict=True)))
         sim.push([0.03, -0.03, 0.02])
         ns = np.empty(steps, dtype=np.int64)
         for k in range(steps):

@@ -57,7 +57,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="measured seconds")
     ap.add_argument("--rate", type=float, default=100.0, help="controller rate [Hz]")
     ap.add_argument("--realtime-priority", type=int, nargs="+", default=[0, 50],
-                    help="controller SCHED_FIFO priorities to run, 0 = default scheduler (one run each)")
+                    help="controller SCHED_FIFO priorities to run, 0 = default scheduler (one "
+                         "run each)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -72,13 +73,15 @@ def main(argv=None) -> int:
     for priority in args.realtime_priority:
         tables += run(args, tmp, model_path, priority) + [""]
     text = "\n".join([
-        f"# Controller loop jitter at {args.rate:g} Hz over {args.duration:g} s (DDS, separate processes)",
+        f"# Controller loop jitter at {args.rate:g} Hz over {args.duration:g} s (DDS, separate "
+        "processes)",
         "",
         f"Command: `python benchmarks/loop_jitter.py {' '.join(argv or sys.argv[1:])}`",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs shared with other work; rclpy "
-        f"SingleThreadedExecutor timer; RMW {os.environ.get('RMW_IMPLEMENTATION', 'default (Fast DDS)')}. "
-        "Jitter = |period - 1/rate|; 'publish stamps' are the controller's header stamps (its loop), "
-        "'arrival' adds DDS delivery to another process.",
+        f"SingleThreadedExecutor timer; RMW "
+        f"{os.environ.get('RMW_IMPLEMENTATION', 'default (Fast DDS)')}. "
+        "Jitter = |period - 1/rate|; 'publish stamps' are the controller's header stamps (its "
+        "loop), 'arrival' adds DDS delivery to another process.",
         "",
     ] + tables)
     print(text)
@@ -100,7 +103,8 @@ def run(args, tmp: Path, model_path: Path, priority: int) -> list[str]:
         "stable_ds_sim_arm:\n  ros__parameters:\n"
         f"    initial_positions: {_floats(TARGET_POSTURE)}\n"
     )
-    procs = [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file", str(params)],
+    procs = [subprocess.Popen([sys.executable, "-m", mod, "--ros-args", "--params-file",
+                               str(params)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for mod in ("stable_ds_ros.nodes.sim_arm", "stable_ds_ros.nodes.controller")]
     context = rclpy.Context()
@@ -131,7 +135,8 @@ def run(args, tmp: Path, model_path: Path, priority: int) -> list[str]:
             if time.monotonic() >= next_push:
                 msg = Vector3Stamped()
                 msg.header.frame_id = "root_link"
-                msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in rng.uniform(-0.03, 0.03, 3))
+                vector = msg.vector
+                vector.x, vector.y, vector.z = (float(c) for c in rng.uniform(-0.03, 0.03, 3))
                 push.publish(msg)
                 next_push += 3.0
             executor.spin_once(timeout_sec=0.05)
@@ -158,12 +163,13 @@ def run(args, tmp: Path, model_path: Path, priority: int) -> list[str]:
     lines = [
         f"## Controller under {mode}; 1-min load average {load} at the end",
         "",
-        "| series | mean period [ms] | median jitter [ms] | p99 jitter [ms] | max jitter [ms] | periods > 1.5 T | n |",
+        "| series | mean period [ms] | median jitter [ms] | p99 jitter [ms] | max jitter [ms] | "
+        "periods > 1.5 T | n |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for label, st in rows:
-        lines.append(f"| {label} | {st['period_mean']:.3f} | {st['median']:.3f} | {st['p99']:.3f} | "
-                     f"{st['max']:.3f} | {st['late']} | {st['n']} |")
+        lines.append(f"| {label} | {st['period_mean']:.3f} | {st['median']:.3f} | "
+                     f"{st['p99']:.3f} | {st['max']:.3f} | {st['late']} | {st['n']} |")
     p99 = rows[0][1]["p99"]
     lines += ["", f"Target: p99 jitter <= 2 ms. Controller publish stamps: {p99:.3f} ms -> "
                   f"{'met' if p99 <= 2.0 else 'NOT met'}."]
