@@ -14,7 +14,7 @@ stable_ds_learner:
     min_samples: 50               # shorter demonstrations are dropped
     min_demonstrations: 1
     max_end_spread: 0.02          # [m] end points further apart do not share a target
-    certify: true                 # ex-post certificate (issue 7) before writing
+    certify: true                 # ex-post certificate before writing
     allow_uncertified: false      # write a model whose certificate is not proven
     certify_seconds: 120.0        # budget of each certificate [s]
     repair_rounds: 3              # refits with the counterexamples while refuted

@@ -27,7 +27,7 @@ class _Unsupported(Exception):
     """A layout this walker does not model (wide strings, long double)."""
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _slots(namespaces: tuple, name: str) -> tuple:
     module = importlib.import_module(".".join(namespaces))
     return tuple(getattr(module, name).SLOT_TYPES)

@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import BinaryIO
+
+import lz4.frame
+import zstandard
 
 from .errors import BagError
 
@@ -102,10 +106,8 @@ def _decompress(compression: str, data: bytes, size: int, where: str) -> bytes:
         if compression == "":
             return data
         if compression == "zstd":
-            import zstandard
             return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
         if compression == "lz4":
-            import lz4.frame
             return lz4.frame.decompress(data)
     except Exception as exc:  # the codecs raise their own error types for damaged input
         raise BagError(f"{where}: chunk data cannot be decompressed ({compression}: {exc}); "
@@ -144,15 +146,15 @@ class McapFile:
 
     def _read_summary(self, stream: BinaryIO) -> Summary:
         if self.size < 2 * len(MAGIC) + _FOOTER_SIZE:
-            return self._scan(stream, self._cut("too short for an MCAP footer"))
+            return self._scan(self._cut("too short for an MCAP footer"))
         stream.seek(self.size - len(MAGIC) - _FOOTER_SIZE)
         tail = stream.read(_FOOTER_SIZE + len(MAGIC))
         if tail[-len(MAGIC):] != MAGIC or tail[0] != OP_FOOTER:
-            return self._scan(stream, self._cut("no footer and closing magic at the end"))
+            return self._scan(self._cut("no footer and closing magic at the end"))
         summary_start = struct.unpack("<Q", tail[9:17])[0]
         footer_at = self.size - len(MAGIC) - _FOOTER_SIZE
         if summary_start == 0:
-            return self._scan(stream, "")
+            return self._scan("")
         if not len(MAGIC) <= summary_start <= footer_at:
             raise BagError(f"{self.path}: footer points to a summary at byte {summary_start}, "
                            f"outside the file's {self.size} bytes (corrupted)")
@@ -173,7 +175,7 @@ class McapFile:
                 summary.start_ns, summary.end_ns = cursor.u64(), cursor.u64()
         return summary
 
-    def _scan(self, stream: BinaryIO, problem: str) -> Summary:
+    def _scan(self, problem: str) -> Summary:
         """Collect channels and counts by reading the whole file (no usable summary)."""
         if problem and not self.recover:
             raise BagError(problem + "; open with recover=True to read the complete part")

@@ -35,7 +35,7 @@ def type_name_of(message) -> str:
     return f"{module[0]}/msg/{cls.__name__}"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_class(type_name: str) -> type:
     """The rclpy message class named ``pkg/msg/Name``.
 
@@ -97,7 +97,7 @@ def _dependencies(text: str, package: str) -> list[str]:
     return found
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(type_name: str) -> str:
     """The ``ros2msg`` schema text of ``type_name`` with all its dependencies appended.
 
@@ -131,7 +131,7 @@ def message_definition(type_name: str) -> str:
     return "\n".join(parts) + "\n"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(type_name: str) -> str:
     """The ``RIHS01_...`` type description hash of ``type_name``, or ``""`` when not installed."""
     path = _definition_file(type_name, ".json")

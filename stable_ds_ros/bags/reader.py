@@ -1,11 +1,11 @@
-"""Read rosbag2 bags: folders (``metadata.yaml`` + MCAP or sqlite3 files, split or not) or one file."""
+"""Read rosbag2 bags: folders (``metadata.yaml`` + MCAP or sqlite3 files, split or not), files."""
 from __future__ import annotations
 
 import re
 import sqlite3
 import warnings
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator
 
 from rclpy.serialization import deserialize_message
 

@@ -1,4 +1,4 @@
-"""Write rosbag2 bags: a folder with ``metadata.yaml`` (v9) and MCAP files of the ``ros2`` profile."""
+"""Write rosbag2 bags: a folder with ``metadata.yaml`` (v9) and MCAP files (``ros2`` profile)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,7 +9,7 @@ from rclpy.serialization import serialize_message
 from .. import __version__ as _package_version
 from .cdr import canonical_cdr
 from .errors import BagError
-from .metadata import FileInfo, TopicInfo, bag_information, yaml_text, write_metadata
+from .metadata import FileInfo, TopicInfo, bag_information, write_metadata, yaml_text
 from .msgtypes import message_definition, type_hash, type_name_of
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE,
@@ -159,7 +159,7 @@ class BagWriter:
         self._write_metadata()
         self._closed = True
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -12,6 +12,10 @@ import sys
 
 import numpy as np
 
+from ..learning.certify import certify
+from ..learning.modelfile import ModelFileError
+from ..learning.stable_ds import StableDS
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -34,10 +38,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from ..learning.certify import certify
-    from ..learning.modelfile import ModelFileError
-    from ..learning.stable_ds import StableDS
-
     try:
         model = StableDS.load(args.model)
     except (OSError, ModelFileError, ValueError) as exc:

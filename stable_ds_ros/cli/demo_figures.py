@@ -7,10 +7,12 @@
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
+
+from ..learning.metrics import rollout
 
 _TITLES = {"quadratic": "$L_q$", "matrix": "$L_P$", "elm": "$L_{ELM}$"}
 
@@ -78,7 +80,7 @@ def plot_recoveries(trials: Sequence, demos, target, region, tolerance: float,
     fig = plt.figure(figsize=(11.0, 4.8))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     _demos(ax, demos)
-    for i, trial in enumerate(trials):
+    for trial in trials:
         if trial.path is None or not len(trial.path):
             continue
         color = "tab:blue" if trial.converged else "tab:red"
@@ -116,8 +118,6 @@ def plot_recoveries(trials: Sequence, demos, target, region, tolerance: float,
 def plot_rollouts(model, starts: np.ndarray, demos, path: str | Path, dt: float = 0.02,
                   n_steps: int = 1500) -> tuple[Path, np.ndarray]:
     """Model-only RK4 rollouts from ``starts`` (Fig. 7 second, no robot); returns final errors."""
-    from ..learning.metrics import rollout
-
     plt = _pyplot()
     paths = rollout(model.velocity, starts, dt, n_steps)
     final = np.linalg.norm(paths[-1] - model.target, axis=1)

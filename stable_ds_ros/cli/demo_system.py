@@ -6,6 +6,7 @@ run trials side by side so the 75 starts of Sec. V fit the time budget at the ar
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
@@ -13,12 +14,19 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
+from ..bags import BagReader
+from ..demos.samples import MARKER_TOPIC
 from ..robot.kinematics import DEFAULT_ARM_JOINTS, TORSO_JOINTS, ArmKinematics
 
 #: The torso helps the arm: without it the iCub's right hand sits on a joint limit
@@ -30,8 +38,6 @@ def _die_with_parent() -> None:
     """In the child before exec: SIGTERM when the parent dies (Linux), so no node outlives a
     killed demo or test run; elsewhere a no-op."""
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
@@ -49,7 +55,7 @@ def isolated_environment(domain_id: int | None = None) -> dict:
 
 
 def posture_from_bag(bag, joints: Sequence[str] = CHAIN, topic: str = "/joint_states",
-                     marker_topic: str = "/demonstration") -> np.ndarray:
+                     marker_topic: str = MARKER_TOPIC) -> np.ndarray:
     """Joint positions (n,) of ``joints`` at the first ``stop`` marker: where the tutor ended.
 
     Raises
@@ -57,8 +63,6 @@ def posture_from_bag(bag, joints: Sequence[str] = CHAIN, topic: str = "/joint_st
     ValueError
         No ``stop`` marker after a joint state in the bag.
     """
-    from ..bags import BagReader
-
     reader = BagReader(bag)
     last = None
     for name, msg, _ in reader.messages([topic, marker_topic]):
@@ -186,14 +190,7 @@ class ArmSystem:
     """
 
     def __init__(self, model_path, posture, workdir, env: dict, n_lanes: int = 1,
-                 joints: Sequence[str] = CHAIN, controller: dict | None = None,
-                 extra_processes: dict | None = None):
-        import rclpy
-        from geometry_msgs.msg import Vector3Stamped
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-
+                 joints: Sequence[str] = CHAIN, controller: dict | None = None):
         if n_lanes < 1:
             raise ValueError(f"n_lanes must be >= 1, got {n_lanes}")
         self.workdir = Path(workdir)
@@ -217,7 +214,8 @@ class ArmSystem:
                         [sys.executable, "-m", module, "--ros-args", "-r",
                          f"__ns:={lane.namespace}", "--params-file", str(params)], watch=True)
             # rcl reads the domain when its context is initialised: match the processes.
-            saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+            saved = {k: os.environ.get(k)
+                     for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
             os.environ.update({k: env[k] for k in saved if k in env})
             self.context = rclpy.Context()
             rclpy.init(context=self.context)
@@ -237,7 +235,6 @@ class ArmSystem:
                                               lambda m, ln=lane: self._on_status(ln, m), 20)
                 self._push_pubs[lane.namespace] = self.node.create_publisher(
                     Vector3Stamped, lane.topic("stable_ds_sim_arm/push"), 10)
-            self._vector_type = Vector3Stamped
         except BaseException:
             self.close()
             raise
@@ -267,13 +264,12 @@ class ArmSystem:
         for log in self._logs:
             log.close()
         if self.context is not None:
-            import rclpy
             self.executor.shutdown()
             self.node.destroy_node()
             rclpy.shutdown(context=self.context)
             self.context = None
 
-    def __enter__(self) -> "ArmSystem":
+    def __enter__(self) -> ArmSystem:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -316,7 +312,7 @@ class ArmSystem:
         return bool(condition())
 
     def push(self, lane: Lane, displacement) -> None:
-        msg = self._vector_type()
+        msg = Vector3Stamped()
         msg.header.frame_id = "root_link"
         msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in displacement)
         self._push_pubs[lane.namespace].publish(msg)
@@ -376,8 +372,8 @@ class ArmSystem:
                 if job["phase"] == "push":
                     moved = np.linalg.norm(lane.hand - job["before"])
                     wanted = np.linalg.norm(trial.requested - job["before"])
-                    if moved >= 0.5 * wanted or np.linalg.norm(lane.hand - trial.requested) < 0.005 \
-                            or now - job["t0"] > push_timeout:
+                    there = np.linalg.norm(lane.hand - trial.requested) < 0.005
+                    if moved >= 0.5 * wanted or there or now - job["t0"] > push_timeout:
                         trial.start = lane.hand.copy()
                         trial.start_distance = float(np.linalg.norm(trial.start - target))
                         job.update(phase="run", t1=now)
@@ -402,7 +398,7 @@ class ArmSystem:
                     trial.final_error = distance
                     trial.status = str(lane.status.get("state", ""))
                     if lane.path:
-                        times, points = zip(*lane.path)
+                        times, points = zip(*lane.path, strict=True)
                         times = np.asarray(times) - job["t1"]
                         keep = times >= 0.0  # from the first sample after the push
                         trial.times = times[keep]

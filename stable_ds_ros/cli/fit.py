@@ -1,4 +1,4 @@
-"""``stable-ds-fit``: learn a stable DS from a LASA shape, print the paper's measures, plot Fig. 5."""
+"""``stable-ds-fit``: a stable DS learned from a LASA shape, the paper's measures, Fig. 5."""
 from __future__ import annotations
 
 import argparse
@@ -8,15 +8,16 @@ import time
 import numpy as np
 
 from stable_ds_ros.learning import LearnerConfig, StableDS, fit_elm, learn
-from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
 from stable_ds_ros.learning.demonstration import mean_duration
+from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
 from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo, reproduce
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stable-ds-fit", description=__doc__)
     parser.add_argument("--lasa", required=True, help="LASA shape, e.g. Angle, JShape_2")
-    parser.add_argument("--candidate", default="elm", choices=["quadratic", "matrix", "elm", "none"],
+    parser.add_argument("--candidate", default="elm",
+                        choices=["quadratic", "matrix", "elm", "none"],
                         help="Lyapunov candidate; 'none' fits the unconstrained ELM of Fig. 3")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--demos", type=int, default=None, help="use the first N demonstrations")
@@ -83,7 +84,8 @@ def main(argv=None) -> int:
     print(f"time [s]        {seconds:.3f}")
     if args.candidate != "none":
         print(f"M (Eq. 12)      {info['violation']:.5f}")
-        print(f"iterations      {info['lyapunov'].get('iterations', 0)} (L) + {info['iterations']} (DS)")
+        print(f"iterations      {info['lyapunov'].get('iterations', 0)} (L) + "
+              f"{info['iterations']} (DS)")
         print(f"constraints     {info['lyapunov'].get('constraint_samples', 0)} (L) + "
               f"{info['constraint_samples']} (DS)")
         print(f"satisfaction    {info['satisfaction']:.5f}")

@@ -13,8 +13,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
+from std_msgs.msg import String
 
-from ..demos.samples import MARKER_TOPIC
+from ..bags import BagWriter, to_time
+from ..demos.samples import MARKER, MARKER_TOPIC
 from ..learning.lasa import REPORT_SHAPES, load_lasa
 
 POSE_TOPIC = "/pose"
@@ -23,17 +26,12 @@ POSE_TOPIC = "/pose"
 def write_lasa_bag(shape: str, out, n_demos: int | None = None, rest: float = 0.5,
                    frame_id: str = "lasa", start_time: float = 1_700_000_000.0) -> Path:
     """Write the demonstrations of LASA ``shape`` as a bag at ``out`` (must not exist)."""
-    from geometry_msgs.msg import PoseStamped
-    from std_msgs.msg import String
-
-    from ..bags import BagWriter, to_time
-
     demos = load_lasa(shape, n_demos=n_demos)
     t = start_time
 
     with BagWriter(out) as bag:
         bag.add_topic(POSE_TOPIC, "geometry_msgs/msg/PoseStamped")
-        bag.add_topic(MARKER_TOPIC, "std_msgs/msg/String")
+        bag.add_topic(MARKER_TOPIC, MARKER)
         for demo in demos:
             dt = float(np.median(np.diff(demo.times)))
             positions = demo.positions * 1e-3  # LASA is in mm
@@ -44,7 +42,7 @@ def write_lasa_bag(shape: str, out, n_demos: int | None = None, rest: float = 0.
                               rest + demo.times[-1] - demo.times[0] + (1 + np.arange(rests)) * dt]
             stamps_ns = np.round(times * 1e9).astype(np.int64)
             bag.write(MARKER_TOPIC, String(data="start"), int(stamps_ns[0]))
-            for ns, point in zip(stamps_ns.tolist(), padded):
+            for ns, point in zip(stamps_ns.tolist(), padded, strict=True):
                 msg = PoseStamped()
                 msg.header.stamp = to_time(ns)
                 msg.header.frame_id = frame_id

@@ -9,16 +9,23 @@ demonstrations: align the end points to one common target.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
 from ..bags import BagReader
 from ..learning.demonstration import Demonstration
+from ..robot.kinematics import ArmKinematics
 from .filtering import resample, smooth_and_differentiate, uniform_rate
-from .samples import (JOINT_STATE, MARKER_TOPIC, StreamReport, check_bag_paths, read_stream,
-                      source_types)
+from .samples import (
+    JOINT_STATE,
+    MARKER_TOPIC,
+    StreamReport,
+    check_bag_paths,
+    read_stream,
+    source_types,
+)
 from .segments import SPLITS, split_at_markers, split_at_rests, trim_rests
 
 _LOG = logging.getLogger(__name__)
@@ -177,7 +184,6 @@ def _read(bag, topic, source, joints, kinematics, marker_topic):
     if reader.check_topic(topic, source_types(source)) != JOINT_STATE:
         return read_stream(reader, topic, source, marker_topic=marker_topic), kinematics
     if kinematics is None:
-        from ..robot.kinematics import ArmKinematics
         kinematics = ArmKinematics(joints=joints)
     stream = read_stream(reader, topic, source, joints=tuple(kinematics.joints),
                          marker_topic=marker_topic)

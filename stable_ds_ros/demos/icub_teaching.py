@@ -19,6 +19,12 @@ from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from ..bags import BagWriter, to_time
+from ..robot.kinematics import ArmKinematics
+from .samples import MARKER, MARKER_TOPIC
 
 #: Waypoints [m] in ``root_link``: right of the tower, around its front, its top, its left.
 TOWER_PATH = np.array([
@@ -104,7 +110,6 @@ def teaching_session(seed: int = 0, cfg: TeachingConfig = TeachingConfig(), kine
     kinematics : ArmKinematics
     """
     if kinematics is None:
-        from ..robot.kinematics import ArmKinematics
         kinematics = ArmKinematics(null_space_gain=0.2, velocity_limit=2.0)
     rng = np.random.default_rng(seed)
     dt = 1.0 / cfg.rate
@@ -150,11 +155,6 @@ def teaching_session(seed: int = 0, cfg: TeachingConfig = TeachingConfig(), kine
 def write_teaching_bag(out, seed: int = 0, cfg: TeachingConfig = TeachingConfig(),
                        start_time: float = 1_700_000_000.0) -> Path:
     """Write the session of ``seed`` as a rosbag2 bag at ``out``; return its path."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
-    from ..bags import BagWriter, to_time
-
     times, q, markers, kin = teaching_session(seed, cfg)
     rng = np.random.default_rng([seed, 1])
     names = list(TORSO) + list(kin.joints)
@@ -169,10 +169,10 @@ def write_teaching_bag(out, seed: int = 0, cfg: TeachingConfig = TeachingConfig(
     events += [(int(round((start_time + tm) * 1e9)), 1, text) for tm, text in markers]
     with BagWriter(out) as bag:
         bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
-        bag.add_topic("/demonstration", "std_msgs/msg/String")
+        bag.add_topic(MARKER_TOPIC, MARKER)
         for log_time, kind, item in sorted(events, key=lambda e: (e[0], e[1])):
             if kind == 1:
-                bag.write("/demonstration", String(data=item), log_time)
+                bag.write(MARKER_TOPIC, String(data=item), log_time)
                 continue
             k = item
             msg = JointState()

@@ -1,8 +1,8 @@
 """Samples of one demonstration topic read from a bag: times and task-space positions."""
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 

@@ -12,7 +12,7 @@ _CLOSE = ("stop", "end")
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """``[start, stop)`` index ranges where ``mask`` (M,) is True."""
     edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
-    return list(zip(edges[0::2], edges[1::2]))
+    return list(zip(edges[0::2], edges[1::2], strict=True))
 
 
 def split_at_rests(speed: np.ndarray, rate: float, rest_speed: float, rest_duration: float

@@ -189,7 +189,7 @@ class ControllerNode(Node):
                                        self._p["prediction_dt"])
         self.model_path = path
         cert = (getattr(model, "info", None) or {}).get("certificate") or {}
-        # What the model file says about its ex-post stability proof (issue 7), for the status.
+        # What the model file says about its ex-post stability proof, for the status.
         self.model_certificate = {k: cert.get(k) for k in ("status", "proven", "certified_fraction")
                                   if k in cert} or None
 
