@@ -11,7 +11,12 @@ import yaml
 
 from stable_ds_ros.cli.learn import build_parser, main, read_params_file
 from stable_ds_ros.learn_job import LearnError, LearnOptions, load_demonstrations
-from stable_ds_ros.learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, LEARNER_PARAMS
+from stable_ds_ros.learn_params import (
+    CONFIG_FIELDS,
+    DEFAULTS,
+    ICUB_CONFIG,
+    LEARNER_PARAMS,
+)
 from stable_ds_ros.learning import LearnerConfig, StableDS
 from stable_ds_ros.learning.metrics import rollout
 

@@ -1,19 +1,19 @@
-"""Learner node in-process: described parameters, refused changes, recording by services and markers."""
+"""Learner node in-process: described parameters, refused changes, recording by services and
+markers; config/learner.yaml against the declared defaults."""
 import json
 from functools import partial
 from pathlib import Path
 
 import pytest
-import yaml
 import rclpy
+import yaml
 from rcl_interfaces.msg import ParameterType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rostools import spin_until as spin_executor_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-
-from rostools import spin_until as spin_executor_until
 
 from stable_ds_ros.learn_params import DEFAULTS, PARAMS
 from stable_ds_ros.nodes.learner import NODE_NAME, LearnerNode
