@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 
 from results_log import machine_line, publish
 from stable_ds_ros.bags import BagReader
-from stable_ds_ros.nodes.bag_play import set_realtime_priority
+from stable_ds_ros.robot.realtime import set_realtime_priority
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "icub_kinesthetic"

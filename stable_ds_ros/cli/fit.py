@@ -7,10 +7,10 @@ import time
 
 import numpy as np
 
-from stable_ds_ros.learning import LearnerConfig, StableDS, fit_elm, learn
-from stable_ds_ros.learning.demonstration import mean_duration
-from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
-from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo, reproduce
+from ..learning import LearnerConfig, StableDS, fit_elm, learn
+from ..learning.demonstration import mean_duration
+from ..learning.lasa import lasa_shapes, load_lasa
+from ..learning.metrics import convergence, e_traj, e_velo, reproduce
 
 
 def build_parser() -> argparse.ArgumentParser:
