@@ -8,7 +8,7 @@ takes its defaults from it and ``config/learner.yaml`` is checked against it by 
 Ranges of :class:`~stable_ds_ros.learning.LearnerConfig` fields are the ones its
 ``__post_init__`` accepts (closed here; where LearnerConfig excludes an end point, e.g.
 ``ridge > 0`` or ``satisfaction < 1``, LearnerConfig refuses it with a message naming the field).
-Plain Python; never rclpy.
+No node code: the node, the CLI and :mod:`stable_ds_ros.learn_job` import it.
 """
 from __future__ import annotations
 
