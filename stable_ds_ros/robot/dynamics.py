@@ -1,0 +1,368 @@
+"""A rigid-body simulated arm without ROS: Pinocchio forward dynamics under a joint-level PD loop.
+
+:class:`DynamicArm` has the interface of :class:`~stable_ds_ros.robot.sim.SimulatedArm` (joint
+targets and velocities in; positions, velocities and efforts out; ``push`` and ``offset``) and
+adds an external wrench at the hand. The chain's joints are integrated with the articulated-body
+algorithm (``pinocchio.aba``) of the URDF reduced to the chain (every other joint locked), at
+1 kHz with semi-implicit Euler; the joints outside the chain keep the lag model of the base class.
+
+Per sub-step of length :math:`h`, with :math:`e = q_t - q` and :math:`\\dot e = \\dot q_t - \\dot q`:
+
+.. math::
+    \\tau_m &= \\mathrm{clip}(K e + D \\dot e + g(q), \\pm\\tau_{max}) \\\\
+    \\tau &= \\tau_m - b \\dot q - f_c \\tanh(\\dot q / v_f) + J^T F \\\\
+    (M(q) + A + h B)\\,\\ddot q &= \\tau - C(q, \\dot q)\\dot q - g(q), \\quad
+    B = D + h K + b + f_c / v_f \\,\\mathrm{sech}^2(\\dot q / v_f) \\\\
+    \\dot q' &= \\dot q + h \\ddot q, \\quad q' = q + h \\dot q'
+
+The :math:`h B` term makes the joint-local spring, dampers and friction implicit (linearised
+backward Euler): :math:`K e' + D \\dot e'` evaluated at the *new* state equals the explicit
+:math:`\\tau_m` minus :math:`h (D + h K) \\ddot q`. It is a diagonal term, so it rides on
+Pinocchio's armature at no cost, and any gain the user sets stays stable at 1 kHz. A joint whose
+motor torque saturates applies exactly :math:`\\pm\\tau_{max}` and drops its PD part from
+:math:`B`. Joint limits are an inelastic clamp: a joint that would pass a limit stops on it
+(position clipped, outward velocity zeroed).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from stable_ds_ros.robot.kinematics import ArmKinematics
+from stable_ds_ros.robot.sim import SimulatedArm
+
+PHYSICS_DT = 0.001
+"""Integration step [s] (1 kHz, the rate of the iCub's joint-level loops)."""
+
+MAX_FORCE = 200.0
+"""Largest external force [N] :meth:`DynamicArm.apply_wrench` takes (a hard shove)."""
+
+MAX_TORQUE = 20.0
+"""Largest external torque [N m] :meth:`DynamicArm.apply_wrench` takes."""
+
+MAX_WRENCH_DURATION = 10.0
+"""Longest wrench application [s]."""
+
+# Per-joint defaults: armature A [kg m^2], stiffness K [N m/rad], damping D [N m s/rad],
+# viscous friction b [N m s/rad], Coulomb friction f_c [N m]. Reasons in docs/dynamics.md: A is an
+# assumed reflected rotor inertia (order 2e-6 kg m^2 through 100:1 for shoulder and elbow, 2e-7
+# for the wrist), K puts every joint near a 40 rad/s (6 Hz) position bandwidth, D damps it
+# near critically, b and f_c are a few percent of the gravity torques.
+_ARM = {"shoulder_pitch": (0.02, 100.0, 5.0, 0.3, 0.3),
+        "shoulder_roll": (0.02, 100.0, 5.0, 0.3, 0.3),
+        "shoulder_yaw": (0.02, 60.0, 2.5, 0.2, 0.2),
+        "elbow": (0.02, 60.0, 2.5, 0.2, 0.2),
+        "wrist_prosup": (0.002, 5.0, 0.2, 0.01, 0.02),
+        "wrist_pitch": (0.002, 5.0, 0.2, 0.01, 0.02),
+        "wrist_yaw": (0.002, 5.0, 0.2, 0.01, 0.02)}
+JOINT_DEFAULTS: dict[str, tuple[float, float, float, float, float]] = {
+    **{f"{side}_{name}": values for side in ("r", "l") for name, values in _ARM.items()},
+    **{f"torso_{name}": (0.05, 300.0, 15.0, 0.5, 0.5) for name in ("pitch", "roll", "yaw")},
+}
+"""(armature, joint_stiffness, joint_damping, viscous_damping, coulomb_friction) per joint."""
+
+_FIELDS = ("armature", "joint_stiffness", "joint_damping", "viscous_damping", "coulomb_friction")
+
+
+def _per_joint(name: str, value, joints: Sequence[str], field: int | None) -> np.ndarray:
+    """``value`` (scalar, (n,) or None = :data:`JOINT_DEFAULTS`) as a finite array >= 0."""
+    n = len(joints)
+    if value is None:
+        missing = [j for j in joints if j not in JOINT_DEFAULTS]
+        if field is None or missing:
+            raise ValueError(f"{name}: no default for joints {missing}; pass a scalar or ({n},) array")
+        return np.array([JOINT_DEFAULTS[j][field] for j in joints])
+    if isinstance(value, bool):
+        raise TypeError(f"{name} must be a number or a sequence of numbers, got {value!r}")
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {arr.shape}")
+    if not (np.isfinite(arr).all() and (arr >= 0).all()):
+        raise ValueError(f"{name} must be finite and >= 0, got {arr.tolist()}")
+    return arr
+
+
+def _vector3(name: str, value) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class DynamicArm(SimulatedArm):
+    """The chain of a :class:`SimulatedArm` driven by rigid-body dynamics and a joint PD loop.
+
+    Parameters
+    ----------
+    kinematics : ArmKinematics
+        Chain, end-effector (``ee_frame``, where wrenches act) and base frame (must be fixed to
+        the world); its URDF and locked configuration give the dynamic model.
+    initial : mapping of str to float, optional
+        Start positions [rad], as for :class:`SimulatedArm`.
+    joint_stiffness, joint_damping : float or array_like (n,), optional
+        PD gains :math:`K` [N m/rad] and :math:`D` [N m s/rad] on the commanded position and
+        velocity; default :data:`JOINT_DEFAULTS`.
+    gravity_compensation : bool
+        Add the model's gravity torque :math:`g(q)` to the motor torque.
+    viscous_damping, coulomb_friction : float or array_like (n,), optional
+        Passive joint friction :math:`b` [N m s/rad] and :math:`f_c` [N m] (the URDF's uniform
+        ``damping=1 friction=0`` are placeholders and not used).
+    friction_velocity : float
+        :math:`v_f` [rad/s] of the ``tanh`` smoothing of Coulomb friction.
+    armature : float or array_like (n,), optional
+        Reflected rotor inertia :math:`A` [kg m^2] added to the mass matrix.
+    torque_limit : float or array_like (n,), optional
+        :math:`\\tau_{max}` [N m]; default the URDF's effort limits.
+    gravity : bool
+        False: simulate without gravity.
+    time_constant, max_velocity : float
+        Lag model of the joints outside the chain (see :class:`SimulatedArm`).
+
+    Raises
+    ------
+    ValueError
+        Bad names, shapes, negative or non-finite parameters, or a moving base frame.
+    """
+
+    def __init__(self, kinematics: ArmKinematics, initial: Mapping[str, float] | None = None, *,
+                 joint_stiffness=None, joint_damping=None, gravity_compensation: bool = True,
+                 viscous_damping=None, coulomb_friction=None, friction_velocity: float = 0.01,
+                 armature=None, torque_limit=None, gravity: bool = True,
+                 time_constant: float = 0.05, max_velocity: float = 3.0) -> None:
+        super().__init__(kinematics, time_constant=time_constant, initial=initial,
+                         max_velocity=max_velocity)
+        for label, flag in (("gravity_compensation", gravity_compensation), ("gravity", gravity)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise TypeError(f"{label} must be a bool, got {flag!r}")
+        if not (math.isfinite(friction_velocity) and friction_velocity > 0):
+            raise ValueError(f"friction_velocity must be finite and > 0, got {friction_velocity}")
+        joints = kinematics.joints
+        self.model, self._perm = self._reduced_model(kinematics)
+        self.data = self.model.createData()
+        if not gravity:
+            self.model.gravity.linear = np.zeros(3)
+        values = {f: _per_joint(f, v, joints, i) for i, (f, v) in enumerate(zip(_FIELDS, (
+            armature, joint_stiffness, joint_damping, viscous_damping, coulomb_friction)))}
+        limit = self.model.effortLimit[self._perm] if torque_limit is None else torque_limit
+        values["torque_limit"] = _per_joint("torque_limit", limit, joints, None)
+        if not (values["torque_limit"] > 0).all():
+            raise ValueError(f"torque_limit must be > 0, got {values['torque_limit'].tolist()}")
+        # Parameters in the model's (tree) order; the public arrays stay in the caller's order.
+        inv = np.argsort(self._perm)
+        self._inv = inv
+        self.armature, self.joint_stiffness, self.joint_damping = (
+            values[f][inv] for f in _FIELDS[:3])
+        self.viscous_damping, self.coulomb_friction = (values[f][inv] for f in _FIELDS[3:])
+        self.torque_limit = values["torque_limit"][inv]
+        self.gravity_compensation = bool(gravity_compensation)
+        self.friction_velocity = float(friction_velocity)
+        self.target_velocities = np.zeros(len(self.names))
+        self.efforts = np.zeros(len(self.names))
+        self._ee = self.model.getFrameId(kinematics.ee_frame)
+        base = self.model.getFrameId(kinematics.base_frame)
+        if self.model.frames[base].parentJoint != 0:
+            raise ValueError(f"base_frame {kinematics.base_frame!r} moves with the chain; "
+                             f"DynamicArm needs a base fixed to the world")
+        pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
+        self._R_base = self.data.oMf[base].rotation.copy()
+        self._wrench = np.zeros(6)
+        self._wrench_steps = 0
+        self._inv_vf = 1.0 / self.friction_velocity
+        h = PHYSICS_DT
+        self._pd = h * (self.joint_damping + h * self.joint_stiffness)
+        self._passive = self.armature + h * self.viscous_damping + self._pd
+        self._fc_slope = h * self.coulomb_friction * self._inv_vf
+        self._armature_view = self.model.armature  # a view: writing it changes what aba uses
+        self._lower_model = self.model.lowerPositionLimit.copy()
+        self._upper_model = self.model.upperPositionLimit.copy()
+
+    @staticmethod
+    def _reduced_model(kinematics: ArmKinematics) -> tuple[pin.Model, np.ndarray]:
+        """URDF model with the chain free and every other joint at the kinematics' positions."""
+        full = pin.buildModelFromUrdf(str(kinematics.urdf_path))
+        q_ref = pin.neutral(full)
+        for name, value in kinematics.model_positions.items():
+            q_ref[full.joints[full.getJointId(name)].idx_q] = value
+        keep = set(kinematics.joints)
+        lock = [i for i in range(1, full.njoints) if full.names[i] not in keep]
+        model = pin.buildReducedModel(full, lock, q_ref)
+        names = list(model.names)
+        perm = np.array([model.joints[names.index(j)].idx_q for j in kinematics.joints])
+        return model, perm
+
+    # ------------------------------------------------------------------ commands
+    def command(self, names: Sequence[str], positions: Sequence[float],
+                velocities: Sequence[float] | None = None) -> int:
+        """Set position targets [rad] and, optionally, velocity targets [rad/s].
+
+        Non-finite positions are dropped (their joints keep the old target); a joint given a
+        position without a finite velocity gets velocity target 0.
+
+        Returns
+        -------
+        int
+            Number of position targets taken.
+
+        Raises
+        ------
+        ValueError
+            Unknown joint names or unequal lengths.
+        """
+        if velocities is not None and len(velocities) != len(names):
+            raise ValueError(f"names and velocities must have equal length, got {len(names)} "
+                             f"and {len(velocities)}")
+        taken = super().command(names, positions)
+        idx = self._indices(names)
+        ok = np.isfinite(np.asarray(positions, dtype=float))
+        vel = np.zeros(len(names)) if velocities is None else np.asarray(velocities, dtype=float)
+        self.target_velocities[idx[ok]] = np.where(np.isfinite(vel[ok]), vel[ok], 0.0)
+        return taken
+
+    def apply_wrench(self, force: Sequence[float], torque: Sequence[float] | None = None,
+                     duration: float = 0.2) -> int:
+        """Apply a force [N] and torque [N m] at the hand, base-frame axes, for ``duration`` [s].
+
+        It enters as :math:`J^T F` with the ``LOCAL_WORLD_ALIGNED`` frame Jacobian of the hand,
+        from the next sub-step on, and replaces any wrench still active.
+
+        Returns
+        -------
+        int
+            Number of 1 kHz sub-steps it will act for.
+
+        Raises
+        ------
+        ValueError
+            Non-finite or wrongly shaped ``force``/``torque``, magnitudes above
+            :data:`MAX_FORCE` / :data:`MAX_TORQUE`, ``duration`` not in (0, 10] s.
+        """
+        f = _vector3("force", force)
+        t = np.zeros(3) if torque is None else _vector3("torque", torque)
+        if float(np.linalg.norm(f)) > MAX_FORCE:
+            raise ValueError(f"force must be at most {MAX_FORCE} N, got {np.linalg.norm(f):.1f} N")
+        if float(np.linalg.norm(t)) > MAX_TORQUE:
+            raise ValueError(f"torque must be at most {MAX_TORQUE} N m, got "
+                             f"{np.linalg.norm(t):.1f} N m")
+        if isinstance(duration, bool) or not (math.isfinite(duration)
+                                               and 0 < duration <= MAX_WRENCH_DURATION):
+            raise ValueError(f"duration must be in (0, {MAX_WRENCH_DURATION}] s, got {duration!r}")
+        self._wrench = np.concatenate((self._R_base @ f, self._R_base @ t))
+        self._wrench_steps = max(1, int(round(duration / PHYSICS_DT)))
+        return self._wrench_steps
+
+    @property
+    def wrench_active(self) -> bool:
+        """True while an external wrench still acts."""
+        return self._wrench_steps > 0
+
+    def push(self, displacement: Sequence[float], iterations: int = 100,
+             max_step: float = 0.01) -> np.ndarray:
+        """Displace the hand kinematically, as :meth:`SimulatedArm.push`; the chain stops."""
+        moved = super().push(displacement, iterations, max_step)
+        self.velocities[self._chain] = 0.0
+        self.target_velocities[self._chain] = 0.0
+        return moved
+
+    def offset(self, names: Sequence[str], offsets: Sequence[float]) -> None:
+        """Add joint offsets [rad], as :meth:`SimulatedArm.offset`; those joints stop."""
+        super().offset(names, offsets)
+        idx = self._indices(names)
+        self.velocities[idx] = 0.0
+        self.target_velocities[idx] = 0.0
+
+    # ------------------------------------------------------------------ state
+    def kinetic_energy(self) -> float:
+        """:math:`\\tfrac12 \\dot q^T (M(q) + A) \\dot q` [J] of the chain."""
+        q, v = self._state()
+        return float(pin.computeKineticEnergy(self.model, self.data, q, v)
+                     + 0.5 * float(self.armature @ (v * v)))
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        chain = self._chain[self._inv]
+        return self.positions[chain].copy(), self.velocities[chain].copy()
+
+    # ------------------------------------------------------------------ integration
+    def step(self, dt: float) -> None:
+        """Advance ``dt`` [s] in ``round(dt / 0.001)`` (at least one) sub-steps of 1 ms.
+
+        Joints outside the chain follow the lag model; the chain follows the dynamics.
+        """
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be finite and > 0, got {dt}")
+        q, v = self._state()
+        chain = self._chain[self._inv]
+        qt = self.targets[chain]
+        vt = self.target_velocities[chain]
+        super().step(dt)  # the other joints; the chain's values are overwritten below
+        effort = self.efforts[chain]
+        for _ in range(max(1, int(round(dt / PHYSICS_DT)))):
+            self._substep(q, v, qt, vt, effort)
+        self.positions[chain] = q
+        self.velocities[chain] = v
+        self.efforts[chain] = effort
+
+    def _substep(self, q: np.ndarray, v: np.ndarray, qt: np.ndarray, vt: np.ndarray,
+                 effort: np.ndarray) -> None:
+        """One semi-implicit Euler step of 1 ms; updates ``q``, ``v`` and ``effort`` in place."""
+        model, data, limit = self.model, self.data, self.torque_limit
+        tau_m = self.joint_stiffness * (qt - q)
+        tau_m += self.joint_damping * (vt - v)
+        if self.gravity_compensation:
+            tau_m += pin.computeGeneralizedGravity(model, data, q)
+        th = np.tanh(v * self._inv_vf)
+        tau = tau_m - self.viscous_damping * v
+        tau -= self.coulomb_friction * th
+        if self._wrench_steps > 0:
+            J = pin.computeFrameJacobian(model, data, q, self._ee, pin.LOCAL_WORLD_ALIGNED)
+            tau += J.T @ self._wrench
+            self._wrench_steps -= 1
+        # Implicit joint-local terms ride on the armature: h (b + f_c'(v)) and h (D + h K).
+        np.multiply(self._fc_slope, 1.0 - th * th, out=self._armature_view)
+        self._armature_view += self._passive
+        a = pin.aba(model, data, q, v, tau)
+        # Motor torque at the new state: the explicit one minus the implicit correction.
+        applied = tau_m - self._pd * a
+        if (np.abs(applied) > limit).any():
+            a, applied = self._saturate(q, v, tau, tau_m)
+        v += PHYSICS_DT * a
+        q += PHYSICS_DT * v
+        effort[:] = applied
+        if (q < self._lower_model).any() or (q > self._upper_model).any():
+            # Inelastic stop on the limit: clip the position, drop the outward velocity.
+            below, above = q < self._lower_model, q > self._upper_model
+            np.clip(q, self._lower_model, self._upper_model, out=q)
+            v[below] = np.maximum(v[below], 0.0)
+            v[above] = np.minimum(v[above], 0.0)
+
+    def _saturate(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                  tau_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Re-solve a sub-step with the motors that exceed their limit held at it.
+
+        A saturated motor applies exactly :math:`\pm\tau_{max}` and loses its implicit PD term;
+        motors are added one round at a time until no free one exceeds its limit.
+        """
+        limit = self.torque_limit
+        passive = self._armature_view - self._pd  # the armature without the PD part
+        free = np.ones(q.size, dtype=bool)
+        motor = tau_m.copy()
+        applied = tau_m
+        tau = tau.copy()
+        for _ in range(q.size):
+            over = free & (np.abs(applied) > limit)
+            if not over.any():
+                break
+            clipped = np.clip(applied, -limit, limit)
+            tau += np.where(over, clipped - motor, 0.0)
+            motor = np.where(over, clipped, motor)
+            free &= ~over
+            self._armature_view[:] = passive + np.where(free, self._pd, 0.0)
+            a = pin.aba(self.model, self.data, q, v, tau)
+            applied = np.where(free, tau_m - self._pd * a, motor)
+        return a, applied
