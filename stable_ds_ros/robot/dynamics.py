@@ -281,8 +281,11 @@ class DynamicArm(SimulatedArm):
     def kinetic_energy(self) -> float:
         """:math:`\\tfrac12 \\dot q^T (M(q) + A) \\dot q` [J] of the chain."""
         q, v = self._state()
-        return float(pin.computeKineticEnergy(self.model, self.data, q, v)
-                     + 0.5 * float(self.armature @ (v * v)))
+        # Links only (Pinocchio's own armature term is not the full 1/2 A v^2); every sub-step
+        # rewrites the armature before it integrates.
+        self._armature_view[:] = 0.0
+        links = pin.computeKineticEnergy(self.model, self.data, q, v)
+        return float(links + 0.5 * float(self.armature @ (v * v)))
 
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
         chain = self._chain[self._inv]
@@ -330,7 +333,7 @@ class DynamicArm(SimulatedArm):
         # Motor torque at the new state: the explicit one minus the implicit correction.
         applied = tau_m - self._pd * a
         if (np.abs(applied) > limit).any():
-            a, applied = self._saturate(q, v, tau, tau_m)
+            a, applied = self._saturate(q, v, tau, tau_m, a, applied)
         v += PHYSICS_DT * a
         q += PHYSICS_DT * v
         effort[:] = applied
@@ -341,18 +344,17 @@ class DynamicArm(SimulatedArm):
             v[below] = np.maximum(v[below], 0.0)
             v[above] = np.minimum(v[above], 0.0)
 
-    def _saturate(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
-                  tau_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _saturate(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, tau_m: np.ndarray,
+                  a: np.ndarray, applied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Re-solve a sub-step with the motors that exceed their limit held at it.
 
-        A saturated motor applies exactly :math:`\pm\tau_{max}` and loses its implicit PD term;
+        A saturated motor applies exactly :math:`\\pm\\tau_{max}` and loses its implicit PD term;
         motors are added one round at a time until no free one exceeds its limit.
         """
         limit = self.torque_limit
         passive = self._armature_view - self._pd  # the armature without the PD part
         free = np.ones(q.size, dtype=bool)
         motor = tau_m.copy()
-        applied = tau_m
         tau = tau.copy()
         for _ in range(q.size):
             over = free & (np.abs(applied) > limit)
