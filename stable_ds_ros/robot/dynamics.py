@@ -6,7 +6,7 @@ adds an external wrench at the hand. The chain's joints are integrated with the 
 algorithm (``pinocchio.aba``) of the URDF reduced to the chain (every other joint locked), at
 1 kHz with semi-implicit Euler; the joints outside the chain keep the lag model of the base class.
 
-Per sub-step of length :math:`h`, with :math:`e = q_t - q` and :math:`\\dot e = \\dot q_t - \\dot q`:
+Per sub-step of length :math:`h`, with :math:`e = q_t - q`, :math:`\\dot e = \\dot q_t - \\dot q`:
 
 .. math::
     \\tau_m &= \\mathrm{clip}(K e + D \\dot e + g(q), \\pm\\tau_{max}) \\\\
@@ -73,7 +73,8 @@ def _per_joint(name: str, value, joints: Sequence[str], field: int | None) -> np
     if value is None:
         missing = [j for j in joints if j not in JOINT_DEFAULTS]
         if field is None or missing:
-            raise ValueError(f"{name}: no default for joints {missing}; pass a scalar or ({n},) array")
+            raise ValueError(f"{name}: no default for joints {missing}; "
+                             f"pass a scalar or a ({n},) array")
         return np.array([JOINT_DEFAULTS[j][field] for j in joints])
     if isinstance(value, bool):
         raise TypeError(f"{name} must be a number or a sequence of numbers, got {value!r}")
