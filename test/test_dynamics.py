@@ -62,7 +62,7 @@ def test_free_chain_conserves_kinetic_energy(kin, armature):
         arm.step(0.01)
         energies.append(arm.kinetic_energy())
     assert kin.within_limits(arm.chain_positions, tol=-1e-6), "a joint reached a limit"
-    assert np.max(np.abs(np.array(energies) / e0 - 1.0)) < 5e-3
+    assert np.max(np.abs(np.array(energies) / e0 - 1.0)) < 1e-4  # measured: 1e-6 and 4e-6
     assert np.abs(chain(arm, arm.velocities)).max() > 0.05  # it kept moving
 
 
