@@ -144,7 +144,8 @@ def test_wrench_torque_turns_the_hand_about_its_axis(kin):
 def test_torque_limits_are_never_exceeded(kin, limit):
     arm = DynamicArm(kin, initial=central(kin), torque_limit=limit,
                      joint_stiffness=[400, 400, 300, 300, 40, 40, 40])
-    bound = arm.torque_limit[arm._perm]  # model order -> the chain's order
+    bound = arm.torque_limit
+    assert limit is not None or np.array_equal(bound, arm.model.effortLimit[arm._perm])
     rng = np.random.default_rng(3)
     touched = np.zeros(kin.n, dtype=bool)
     for _ in range(6):
@@ -183,6 +184,22 @@ def test_tracks_a_moving_target_with_its_velocity(kin):
         if k > 20:
             worst = max(worst, float(np.abs(arm.chain_positions - (q0 + rate * 0.01 * k)).max()))
     assert worst < 0.01  # rad: with the velocity feed-forward only friction is left to lag on
+
+
+def test_configure_switches_the_joint_loop_at_run_time(kin):
+    arm = DynamicArm(kin)
+    start = arm.hand()
+    with pytest.raises(ValueError, match="joint_damping must be finite and >= 0"):
+        arm.configure(joint_stiffness=0.0, joint_damping=-1.0)
+    with pytest.raises(TypeError, match="unknown parameters"):
+        arm.configure(stiffness=0.0)
+    arm.step(1.0)
+    assert np.linalg.norm(arm.hand() - start) < 1e-6  # the refused change left the gains alone
+    arm.configure(joint_stiffness=0.0)
+    arm.gravity_compensation = False
+    assert not arm.joint_stiffness.any() and arm.joint_damping[0] == 5.0
+    arm.step(2.0)
+    assert start[2] - arm.hand()[2] >= 0.05
 
 
 def test_sub_steps_are_one_millisecond(kin):
@@ -263,7 +280,7 @@ def test_bad_parameter_types_and_steps_are_refused(kin):
     with pytest.raises(ValueError, match="dt"):
         DynamicArm(kin).step(-0.01)
     neck = ArmKinematics(joints=["neck_pitch", "neck_roll"], ee_frame="head")
-    with pytest.raises(ValueError, match="armature: no default for joints"):
+    with pytest.raises(ValueError, match=r"joint_stiffness: no default for joints \[.neck_pitch., .neck_roll.\]"):
         DynamicArm(neck)
     with pytest.raises(ValueError, match="base_frame"):
         DynamicArm(ArmKinematics(joints=["torso_pitch", "r_shoulder_pitch"], base_frame="chest"))

@@ -142,28 +142,20 @@ class DynamicArm(SimulatedArm):
         for label, flag in (("gravity_compensation", gravity_compensation), ("gravity", gravity)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise TypeError(f"{label} must be a bool, got {flag!r}")
-        if not (math.isfinite(friction_velocity) and friction_velocity > 0):
-            raise ValueError(f"friction_velocity must be finite and > 0, got {friction_velocity}")
-        joints = kinematics.joints
         self.model, self._perm = self._reduced_model(kinematics)
+        self._inv = np.argsort(self._perm)  # caller order -> the model's (tree) order
         self.data = self.model.createData()
         if not gravity:
             self.model.gravity.linear = np.zeros(3)
-        values = {f: _per_joint(f, v, joints, i) for i, (f, v) in enumerate(zip(_FIELDS, (
-            armature, joint_stiffness, joint_damping, viscous_damping, coulomb_friction)))}
-        limit = self.model.effortLimit[self._perm] if torque_limit is None else torque_limit
-        values["torque_limit"] = _per_joint("torque_limit", limit, joints, None)
-        if not (values["torque_limit"] > 0).all():
-            raise ValueError(f"torque_limit must be > 0, got {values['torque_limit'].tolist()}")
-        # Parameters in the model's (tree) order; the public arrays stay in the caller's order.
-        inv = np.argsort(self._perm)
-        self._inv = inv
-        self.armature, self.joint_stiffness, self.joint_damping = (
-            values[f][inv] for f in _FIELDS[:3])
-        self.viscous_damping, self.coulomb_friction = (values[f][inv] for f in _FIELDS[3:])
-        self.torque_limit = values["torque_limit"][inv]
+        self._armature_view = self.model.armature  # a view: writing it changes what aba uses
+        self._lower_model = self.model.lowerPositionLimit.copy()
+        self._upper_model = self.model.upperPositionLimit.copy()
+        self._params: dict[str, np.ndarray] = {}
+        self.configure(joint_stiffness=joint_stiffness, joint_damping=joint_damping,
+                       viscous_damping=viscous_damping, coulomb_friction=coulomb_friction,
+                       armature=armature, torque_limit=torque_limit,
+                       friction_velocity=friction_velocity, defaults=True)
         self.gravity_compensation = bool(gravity_compensation)
-        self.friction_velocity = float(friction_velocity)
         self.target_velocities = np.zeros(len(self.names))
         self.efforts = np.zeros(len(self.names))
         self._ee = self.model.getFrameId(kinematics.ee_frame)
@@ -175,14 +167,65 @@ class DynamicArm(SimulatedArm):
         self._R_base = self.data.oMf[base].rotation.copy()
         self._wrench = np.zeros(6)
         self._wrench_steps = 0
+
+    def configure(self, *, defaults: bool = False, friction_velocity: float | None = None,
+                  **params) -> None:
+        """Set joint parameters (``joint_stiffness``, ``joint_damping``, ``viscous_damping``,
+        ``coulomb_friction``, ``armature``, ``torque_limit``: scalar or (n,), chain order) and
+        ``friction_velocity``; others keep their values. All are checked before any is set.
+
+        Raises
+        ------
+        ValueError, TypeError
+            An unknown name, a bad shape, a negative or non-finite value.
+        """
+        unknown = sorted(set(params) - set(_FIELDS) - {"torque_limit"})
+        if unknown:
+            raise TypeError(f"configure: unknown parameters {unknown}")
+        joints = self.kinematics.joints
+        new = {}
+        for name, value in params.items():
+            if value is None and not defaults:
+                continue
+            if name == "torque_limit":
+                limit = self.model.effortLimit[self._perm] if value is None else value
+                arr = _per_joint(name, limit, joints, None)
+                if not (arr > 0).all():
+                    raise ValueError(f"torque_limit must be > 0, got {arr.tolist()}")
+            else:
+                arr = _per_joint(name, value, joints, _FIELDS.index(name))
+            new[name] = arr[self._inv]
+        if friction_velocity is not None and not (
+                isinstance(friction_velocity, (int, float)) and math.isfinite(friction_velocity)
+                and friction_velocity > 0):
+            raise ValueError(f"friction_velocity must be finite and > 0, got {friction_velocity!r}")
+        self._params.update(new)
+        if friction_velocity is not None:
+            self.friction_velocity = float(friction_velocity)
+        p, h = self._params, PHYSICS_DT
+        self._K, self._D, self._b, self._fc = (p[f] for f in (
+            "joint_stiffness", "joint_damping", "viscous_damping", "coulomb_friction"))
+        self._limit = p["torque_limit"]
         self._inv_vf = 1.0 / self.friction_velocity
-        h = PHYSICS_DT
-        self._pd = h * (self.joint_damping + h * self.joint_stiffness)
-        self._passive = self.armature + h * self.viscous_damping + self._pd
-        self._fc_slope = h * self.coulomb_friction * self._inv_vf
-        self._armature_view = self.model.armature  # a view: writing it changes what aba uses
-        self._lower_model = self.model.lowerPositionLimit.copy()
-        self._upper_model = self.model.upperPositionLimit.copy()
+        self._pd = h * (self._D + h * self._K)
+        self._passive = p["armature"] + h * self._b + self._pd
+        self._fc_slope = h * self._fc * self._inv_vf
+
+    def _chain_order(self, name: str) -> np.ndarray:
+        return self._params[name][self._perm]
+
+    joint_stiffness = property(lambda self: self._chain_order("joint_stiffness"),
+                               doc="K [N m/rad], shape (n,), chain order (set with configure).")
+    joint_damping = property(lambda self: self._chain_order("joint_damping"),
+                             doc="D [N m s/rad], shape (n,), chain order.")
+    viscous_damping = property(lambda self: self._chain_order("viscous_damping"),
+                               doc="b [N m s/rad], shape (n,), chain order.")
+    coulomb_friction = property(lambda self: self._chain_order("coulomb_friction"),
+                                doc="f_c [N m], shape (n,), chain order.")
+    armature = property(lambda self: self._chain_order("armature"),
+                        doc="A [kg m^2], shape (n,), chain order.")
+    torque_limit = property(lambda self: self._chain_order("torque_limit"),
+                            doc="tau_max [N m], shape (n,), chain order.")
 
     @staticmethod
     def _reduced_model(kinematics: ArmKinematics) -> tuple[pin.Model, np.ndarray]:
@@ -286,7 +329,7 @@ class DynamicArm(SimulatedArm):
         # rewrites the armature before it integrates.
         self._armature_view[:] = 0.0
         links = pin.computeKineticEnergy(self.model, self.data, q, v)
-        return float(links + 0.5 * float(self.armature @ (v * v)))
+        return float(links + 0.5 * float(self._params["armature"] @ (v * v)))
 
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
         chain = self._chain[self._inv]
@@ -315,14 +358,14 @@ class DynamicArm(SimulatedArm):
     def _substep(self, q: np.ndarray, v: np.ndarray, qt: np.ndarray, vt: np.ndarray,
                  effort: np.ndarray) -> None:
         """One semi-implicit Euler step of 1 ms; updates ``q``, ``v`` and ``effort`` in place."""
-        model, data, limit = self.model, self.data, self.torque_limit
-        tau_m = self.joint_stiffness * (qt - q)
-        tau_m += self.joint_damping * (vt - v)
+        model, data, limit = self.model, self.data, self._limit
+        tau_m = self._K * (qt - q)
+        tau_m += self._D * (vt - v)
         if self.gravity_compensation:
             tau_m += pin.computeGeneralizedGravity(model, data, q)
         th = np.tanh(v * self._inv_vf)
-        tau = tau_m - self.viscous_damping * v
-        tau -= self.coulomb_friction * th
+        tau = tau_m - self._b * v
+        tau -= self._fc * th
         if self._wrench_steps > 0:
             J = pin.computeFrameJacobian(model, data, q, self._ee, pin.LOCAL_WORLD_ALIGNED)
             tau += J.T @ self._wrench
@@ -352,7 +395,7 @@ class DynamicArm(SimulatedArm):
         A saturated motor applies exactly :math:`\\pm\\tau_{max}` and loses its implicit PD term;
         motors are added one round at a time until no free one exceeds its limit.
         """
-        limit = self.torque_limit
+        limit = self._limit
         passive = self._armature_view - self._pd  # the armature without the PD part
         free = np.ones(q.size, dtype=bool)
         motor = tau_m.copy()
