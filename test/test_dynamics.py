@@ -210,6 +210,12 @@ def test_sub_steps_are_one_millisecond(kin):
         c.step(0.001)
     assert np.array_equal(b.positions, c.positions)
     assert not np.array_equal(a.positions, b.positions)
+    # Periods that are not whole milliseconds add up: 40 x 2.5 ms = 100 sub-steps.
+    d = DynamicArm(kin, joint_stiffness=0.0)
+    for _ in range(40):
+        d.step(0.0025)
+    b.step(0.05)
+    assert np.array_equal(b.positions, d.positions)
 
 
 def test_push_and_offset_move_and_stop_the_chain(kin):

@@ -167,6 +167,7 @@ class DynamicArm(SimulatedArm):
         self._R_base = self.data.oMf[base].rotation.copy()
         self._wrench = np.zeros(6)
         self._wrench_steps = 0
+        self._time_debt = 0.0  # simulated time owed by the rounding of step(dt) [s]
 
     def configure(self, *, defaults: bool = False, friction_velocity: float | None = None,
                   **params) -> None:
@@ -337,9 +338,11 @@ class DynamicArm(SimulatedArm):
 
     # ------------------------------------------------------------------ integration
     def step(self, dt: float) -> None:
-        """Advance ``dt`` [s] in ``round(dt / 0.001)`` (at least one) sub-steps of 1 ms.
+        """Advance ``dt`` [s] in ``round(dt / 0.001)`` sub-steps of 1 ms.
 
-        Joints outside the chain follow the lag model; the chain follows the dynamics.
+        The rounding remainder is carried to the next call, so periods that are not whole
+        milliseconds (a jittering timer) add up to the right simulated time. Joints outside the
+        chain follow the lag model; the chain follows the dynamics.
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {dt}")
@@ -349,7 +352,9 @@ class DynamicArm(SimulatedArm):
         vt = self.target_velocities[chain]
         super().step(dt)  # the other joints; the chain's values are overwritten below
         effort = self.efforts[chain]
-        for _ in range(max(1, int(round(dt / PHYSICS_DT)))):
+        steps = int(round((dt + self._time_debt) / PHYSICS_DT))
+        self._time_debt += dt - steps * PHYSICS_DT
+        for _ in range(steps):
             self._substep(q, v, qt, vt, effort)
         self.positions[chain] = q
         self.velocities[chain] = v
