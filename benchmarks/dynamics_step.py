@@ -32,7 +32,7 @@ CENTRAL = [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]
 
 def stats_us(ns: list[int]) -> dict:
     us = np.asarray(ns, dtype=float) / 1e3
-    return {"median": np.median(us), "p90": np.percentile(us, 90), "p99": np.percentile(us, 99),
+    return {"median": np.median(us), "mean": us.mean(), "p90": np.percentile(us, 90), "p99": np.percentile(us, 99),
             "max": us.max(), "n": len(us)}
 
 
@@ -81,7 +81,7 @@ def closed_loop(seconds: float) -> dict:
     arm = DynamicArm(ArmKinematics(velocity_limit=50.0, null_space_gain=0.0), initial=initial)
     dt = 1.0 / ctrl.config.rate
     n = int(round(seconds / dt))
-    sim_ns, ctrl_ns = 0, 0
+    sim_ns, ctrl_ns = [], 0
     clock = time.perf_counter_ns
     wall0 = clock()
     for k in range(n):
@@ -95,10 +95,11 @@ def closed_loop(seconds: float) -> dict:
             arm.command(kin.joints, out.q_target, out.qdot)
         t1 = clock()
         arm.step(dt)
-        sim_ns += clock() - t1
+        sim_ns.append(clock() - t1)
         ctrl_ns += t1 - t0
     wall = (clock() - wall0) / 1e9
-    return {"seconds": seconds, "wall": wall, "sim": sim_ns / 1e9, "ctrl": ctrl_ns / 1e9,
+    return {"seconds": seconds, "wall": wall, "sim": sum(sim_ns) / 1e9, "ctrl": ctrl_ns / 1e9,
+            "sim_median_us": float(np.median(sim_ns)) / 1e3,
             "distance": float(np.linalg.norm(arm.hand() - model.target))}
 
 
@@ -147,13 +148,15 @@ def main(argv=None) -> int:
         "",
         f"Target: one 1 kHz sub-step <= 50 us median. Measured: worst situation median "
         f"{worst:.1f} us -> {'met' if worst <= 50 else 'NOT met'}.",
-        f"Real-time factor of the dynamics alone (10 ms / median ROS period): "
-        f"{10_000 / rows[3][1]['median']:.0f}x.",
+        f"Real-time factor of the dynamics alone: {10_000 / rows[3][1]['median']:.0f}x from the "
+        f"median ROS period, {10_000 / rows[3][1]['mean']:.0f}x from the mean (which carries "
+        f"the preemptions of a shared machine).",
         "",
         f"Closed loop (ArmController + DynamicArm, bag model, 100 Hz, a 40 N +x push every 3 s): "
         f"{loop['seconds']:.0f} s simulated in {loop['wall']:.2f} s wall "
         f"(real-time factor {loop['seconds'] / loop['wall']:.1f}x; arm {loop['sim']:.2f} s, i.e. "
-        f"{loop['seconds'] / loop['sim']:.1f}x for the simulation alone; controller "
+        f"{loop['seconds'] / loop['sim']:.1f}x for the simulation alone, median period "
+        f"{loop['sim_median_us']:.0f} us; controller "
         f"{loop['ctrl']:.2f} s); final distance to the target {loop['distance'] * 1e3:.2f} mm. "
         f"Target: the sim >= 10x real time -> "
         f"{'met' if loop['seconds'] / loop['sim'] >= 10 else 'NOT met'}.",
