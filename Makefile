@@ -18,6 +18,7 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/stable-ds-demo --out report
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
 	MPLBACKEND=Agg $(PY) -m pytest -q test
 
 bench: $(STAMP)
