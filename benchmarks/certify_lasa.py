@@ -20,10 +20,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_log import machine_line, publish  # noqa: E402
 
+from stable_ds_ros.demos import extract_demonstrations  # noqa: E402
 from stable_ds_ros.learning import QuadraticCandidate, fit_elm, learn  # noqa: E402
-from stable_ds_ros.learning.certify import certify, certify_and_repair  # noqa: E402
+from stable_ds_ros.learning.certify import certify  # noqa: E402
 from stable_ds_ros.learning.lasa import REPORT_SHAPES, load_lasa  # noqa: E402
 from stable_ds_ros.learning.metrics import e_velo, rollout  # noqa: E402
+from stable_ds_ros.learning.repair import certify_and_repair  # noqa: E402
 
 
 def _row(name, demos, learn_seconds, model, first, final, rounds, repair_seconds, e0, e1):
@@ -49,7 +51,7 @@ def shape_row(name: str, demos, max_seconds: float, max_rounds: int, seed: int) 
         repaired, final = certify_and_repair(demos, seed=seed, max_rounds=max_rounds,
                                              max_seconds=max_seconds, model=model)
         repair_seconds = time.perf_counter() - t0
-        rounds = repaired.info["repair_rounds"]
+        rounds = repaired.report.repair_rounds
     e1 = e_velo(repaired.velocity, demos)
     print(f"{name}: {final.summary()}", flush=True)
     return _row(name, demos, learn_seconds, model, first, final, rounds, repair_seconds, e0, e1)
@@ -97,8 +99,6 @@ def main(argv=None) -> int:
         rows.append(shape_row(name, load_lasa(name), args.max_seconds, args.max_rounds,
                               args.seed))
     if args.icub:
-        from stable_ds_ros.demos import extract_demonstrations
-
         bag = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
         rows.append(shape_row("iCub kinesthetic", extract_demonstrations(bag),
                               args.icub_max_seconds, args.max_rounds, args.seed))

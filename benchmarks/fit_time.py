@@ -1,4 +1,4 @@
-"""Fit time and quality of the learning library on the four report shapes (learning issue).
+"""Fit time and quality of the learning library on the four report shapes.
 
 For each of Angle, JShape_2, Sharpc, Sshape (all 7 demonstrations, R = 100, eps_RR = 1e-8,
 N_C = 1e5) and each method (unconstrained ELM, L_q, L_P, L_ELM): fit time of both stages, M,
@@ -22,10 +22,11 @@ import numpy as np
 from stable_ds_ros.learning import LearnerConfig, fit_elm, learn
 from stable_ds_ros.learning.lasa import REPORT_SHAPES, load_lasa
 from stable_ds_ros.learning.demonstration import mean_duration
+from stable_ds_ros.learning.lyapunov import CANDIDATES
 from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo
 from stable_ds_ros.learning.region import sample_region, sampling_box, unit_distance
 
-METHODS = ("none", "quadratic", "matrix", "elm")
+METHODS = ("none", *CANDIDATES)
 LABEL = {"none": "ELM (unconstrained)", "quadratic": "L_q", "matrix": "L_P", "elm": "L_ELM"}
 
 
@@ -46,9 +47,9 @@ def evaluate(shape: str, method: str, seed: int, config: LearnerConfig, repeat: 
         U = sample_region(box, 100_000, rng)
         U = U[unit_distance(U, model.target, model.region) > config.exclude_radius]
         row["ldot_negative"] = float(np.mean(model.lyapunov_derivative(U) < 0))
-        row["M"] = model.info["violation"]
-        row["constraints"] = (model.info["lyapunov"].get("constraint_samples", 0)
-                              + model.info["constraint_samples"])
+        row["M"] = model.report.violation
+        row["constraints"] = (model.report.lyapunov.get("constraint_samples", 0)
+                              + model.report.constraint_samples)
     starts = sample_region(model.region, 100, rng)
     data_range = np.ptp(np.vstack([d.positions for d in demos]), axis=0).max()
     with np.errstate(all="ignore"):

@@ -25,23 +25,26 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import argparse  # noqa: E402
-import inspect  # noqa: E402
 import json  # noqa: E402
 import multiprocessing  # noqa: E402
 import platform  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import scipy  # noqa: E402
 
 from stable_ds_ros.learning import metrics  # noqa: E402
 from stable_ds_ros.learning.config import LearnerConfig  # noqa: E402
-from stable_ds_ros.learning.demonstration import mean_duration, stack  # noqa: E402
+from stable_ds_ros.learning.demonstration import stack  # noqa: E402
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa  # noqa: E402
 from stable_ds_ros.learning.region import default_region  # noqa: E402
 from stable_ds_ros.learning.seds import fit_seds  # noqa: E402
+from stable_ds_ros.learning.stable_ds import fit_elm, learn  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -118,14 +121,12 @@ def load_shape(shape: str, protocol: Protocol):
     demos = load_lasa(shape, subsample=protocol.subsample)
     X, _ = stack(demos)
     target = np.mean([d.positions[-1] for d in demos], axis=0)
-    region = default_region(X, target, LearnerConfig().region_margin)
+    region = default_region(X, LearnerConfig().region_margin)
     return demos, target, region
 
 
 def fit_method(method: str, demos, target, region, seed: int, protocol: Protocol):
     """Fit ``method``; return the model. The library's defaults, no per-method tuning."""
-    from stable_ds_ros.learning.stable_ds import fit_elm, learn
-
     if method == "elm":
         return fit_elm(demos, seed=seed, target=target, region=region)
     if method == "seds":
@@ -136,60 +137,13 @@ def fit_method(method: str, demos, target, region, seed: int, protocol: Protocol
     raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
 
 
-def random_starts(region: np.ndarray, n: int, shape: str, seed: int) -> np.ndarray:
-    """``n`` starts uniform in Omega, drawn from (shape, seed) only, so all methods share them."""
-    key = [int(seed), sum(ord(c) for c in shape), len(shape)]
-    rng = np.random.default_rng(np.random.SeedSequence(key))
-    return rng.uniform(region[0], region[1], size=(n, region.shape[1]))
-
-
 def evaluate(model, demos, target, region, starts, protocol: Protocol,
              has_candidate: bool = True) -> dict:
-    """The table's measures of one fitted model, with the library's metric functions.
-
-    Returns ``violation`` (M, library definition), ``violation_fraction`` (share of samples
-    with grad L^T v > 0, Eq. 11-12 with a step), ``e_velo`` (Eq. 16), ``e_traj`` (Eq. 17),
-    ``reached`` (share of random starts ending within the tolerance of x*),
-    ``reached_early`` (the same after ``early_horizon``), ``left_region`` (share of
-    starts whose rollout ends outside Omega or not finite), ``final_distance_median``,
-    ``final_distance_max`` and ``tolerance``. M is None for a model without a candidate; SEDS is judged with
-    its quadratic energy function L_q.
-    """
-    X, V = stack(demos)
-    out = {}
-    with np.errstate(all="ignore"):
-        if has_candidate:
-            if "region" in inspect.signature(metrics.violation).parameters:
-                out["violation"] = metrics.violation(model.lyapunov_gradient, X, V, region)
-            else:
-                out["violation"] = metrics.violation(model.lyapunov_gradient, X, V)
-            out["violation_fraction"] = metrics.violation_fraction(model.lyapunov_gradient, X, V)
-        else:
-            out["violation"] = out["violation_fraction"] = None
-        out["e_velo"] = metrics.e_velo(model.velocity, demos)
-        out["e_traj"] = metrics.e_traj(model.velocity, demos, horizon=protocol.traj_horizon)
-        duration = mean_duration(demos)
-        tol = protocol.tolerance * float(np.linalg.norm(region[1] - region[0]))
-        states = rollout_states(model.velocity, starts, region, duration, protocol)
-        dist = np.linalg.norm(states - target, axis=2)
-        dist = np.where(np.isfinite(dist), dist, np.inf)
-        early, dist = dist[0], dist[1]
-        outside = np.any((states[1] < region[0]) | (states[1] > region[1])
-                         | ~np.isfinite(states[1]), axis=1)
-    out["reached"] = float(np.mean(dist <= tol))
-    out["left_region"] = float(np.mean(outside))
-    out["reached_early"] = float(np.mean(early <= tol))
-    out["final_distance_median"] = float(np.median(dist))
-    out["final_distance_max"] = float(np.max(dist))
-    out["tolerance"] = tol
-    return out
-
-
-def rollout_states(velocity, starts, region, duration: float, protocol: Protocol) -> np.ndarray:
-    """States ``(2, n, d)`` of the random-start rollouts after ``early_horizon`` and
-    ``start_horizon`` mean durations (:func:`metrics.flow`)."""
-    times = [protocol.early_horizon * duration, protocol.start_horizon * duration]
-    return metrics.flow(velocity, starts, times, region)
+    """:func:`metrics.evaluate` with the horizons and tolerance of ``protocol``."""
+    return metrics.evaluate(model, demos, target, region, starts, tolerance=protocol.tolerance,
+                            traj_horizon=protocol.traj_horizon,
+                            early_horizon=protocol.early_horizon,
+                            start_horizon=protocol.start_horizon, has_candidate=has_candidate)
 
 
 def run_one(task: tuple) -> dict:
@@ -202,14 +156,18 @@ def run_one(task: tuple) -> dict:
         start = time.perf_counter()
         model = fit_method(method, demos, target, region, seed, protocol)
         record["time"] = time.perf_counter() - start
-        starts = random_starts(region, protocol.n_starts, shape, seed)
+        starts = metrics.random_starts(region, protocol.n_starts, shape, seed)
         record.update(evaluate(model, demos, target, region, starts, protocol,
                                has_candidate=method != "elm"))
-        info = getattr(model, "info", {}) or {}
-        record["iterations"] = info.get("iterations")
-        record["constraint_samples"] = info.get("constraint_samples")
-        if method == "lelm":
-            record["lyapunov_iterations"] = info.get("lyapunov", {}).get("iterations")
+        report = getattr(model, "report", None)
+        if report is not None:
+            record["iterations"] = report.iterations
+            record["constraint_samples"] = report.constraint_samples
+            if method == "lelm":
+                record["lyapunov_iterations"] = report.lyapunov.get("iterations")
+        else:  # SEDS
+            record["iterations"] = model.info.get("iterations")
+            record["constraint_samples"] = model.info.get("constraint_samples")
         record["ok"] = True
     except Exception as exc:  # noqa: BLE001 - a failed fit is a result of the benchmark
         record["error"] = f"{type(exc).__name__}: {exc}"
@@ -373,8 +331,12 @@ def claims(groups: list[dict]) -> list[str]:
             if med is not None:
                 out.append(f"- {verdict(med <= 52.0 / 25)}: L_ELM median fit time on "
                            f"{g['label']} {med:.2f} s <= 52 s / 25 = 2.08 s "
-                           f"(SEDS median {g['methods'].get('seds', {}).get('time_per_fit', {}).get('median', float('nan')):.2f} s)")
+                           f"(SEDS median {_seds_median(g):.2f} s)")
     return out
+
+
+def _seds_median(group: dict) -> float:
+    return group["methods"].get("seds", {}).get("time_per_fit", {}).get("median", float("nan"))
 
 
 def machine() -> str:
@@ -386,16 +348,12 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    import scipy
-
     return (f"{cpu}, {os.cpu_count()} cores, Linux {platform.release()}, Python "
             f"{platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")
 
 
 def provenance() -> dict:
     """Git commit of the work tree and the library files that differ from it (if any)."""
-    import subprocess
-
     root = Path(__file__).resolve().parents[1]
 
     def git(*cmd):
@@ -419,10 +377,11 @@ def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: 
                    figures: list[str], command: list[str] | None = None):
     config = LearnerConfig()
     n_ok = sum(r["ok"] for r in records)
+    shown = ["benchmarks/lasa_table.py"] + (sys.argv[1:] if command is None else command)
     lines = [
         "# LASA benchmark: the paper's Table I, measured here",
         "",
-        f"Command: `{' '.join(['benchmarks/lasa_table.py'] + (sys.argv[1:] if command is None else command))}` "
+        f"Command: `{' '.join(shown)}` "
         f"({len(records)} fits, {n_ok} succeeded, {wall / 60:.1f} min wall with "
         f"--jobs {args.jobs}). Every run: `lasa_table.json` next to this file. Code: "
         f"commit {args.provenance['commit']}"
@@ -494,8 +453,6 @@ def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: 
 
 # --------------------------------------------------------------------------- figures
 def _field_panel(ax, model, demos, region, title, starts=None, protocol=Protocol()):
-    import matplotlib.pyplot as plt  # noqa: F401
-
     gx = np.linspace(region[0, 0], region[1, 0], 60)
     gy = np.linspace(region[0, 1], region[1, 1], 60)
     GX, GY = np.meshgrid(gx, gy)
@@ -544,10 +501,6 @@ def _level_panel(ax, model, demos, region, title):
 
 def make_figures(out: Path, protocol: Protocol, methods: list[str]) -> list[str]:
     """Fig. 3-like unstable ELM (A-shape, sharp-C) and Fig. 5-like J-2 panels; return paths."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     folder = out / "figures"
     folder.mkdir(parents=True, exist_ok=True)
     written = []
@@ -557,7 +510,7 @@ def make_figures(out: Path, protocol: Protocol, methods: list[str]) -> list[str]
             demos, target, region = load_shape(shape, protocol)
             demos = demos[:3]     # Fig. 3: three demonstrations each
             model = fit_method("elm", demos, target, region, 0, protocol)
-            starts = random_starts(region, 20, shape, 0)
+            starts = metrics.random_starts(region, 20, shape, 0)
             _field_panel(ax, model, demos, region, f"unconstrained ELM, {shape} (3 demos)",
                          starts, protocol)
         fig.suptitle("Fig. 3-like: ELM without stability (black: from demo starts, blue: "
@@ -568,7 +521,7 @@ def make_figures(out: Path, protocol: Protocol, methods: list[str]) -> list[str]
         plt.close(fig)
         written.append(str(path))
     demos, target, region = load_shape("JShape_2", protocol)
-    starts = random_starts(region, 12, "JShape_2", 0)
+    starts = metrics.random_starts(region, 12, "JShape_2", 0)
     fig, axes = plt.subplots(2, len(methods), figsize=(3.2 * len(methods), 6.4), squeeze=False)
     for col, method in enumerate(methods):
         try:

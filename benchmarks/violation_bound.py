@@ -61,7 +61,7 @@ def main() -> None:
         demos = load_lasa(shape)
         X, V = stack(demos)
         target = np.mean([d.positions[-1] for d in demos], axis=0)
-        region = default_region(X, target, 0.1)
+        region = default_region(X, 0.1)
         bounds = [violation_lower_bound(X, V, target, region, CELL, t).value for t in TURNS]
         needed = turn_needed(X, V, target, region, TARGET_M)
         cand = fit_lyapunov(demos, target, kind="elm", seed=0, region=region)

@@ -1,7 +1,8 @@
 """One learning job: demonstrations from bags -> checks -> L and the stable DS -> model file.
 
-Shared by the learner node (one-shot and live mode) and the end-to-end demo. Plain numpy and
-the learning library; never rclpy (the bag reader uses the rosidl message classes only).
+Shared by the learner node (one-shot and live mode) and the end-to-end demo. No node, no
+executor: plain numpy and the learning library, and rclpy only where the bag reader
+(:mod:`stable_ds_ros.bags.reader`) deserialises messages with ``rclpy.serialization``.
 """
 from __future__ import annotations
 
@@ -9,19 +10,19 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
+from .demos import extract_demonstrations_with_report
 from .learning import Demonstration, LearnerConfig, StableDS, learn
+from .learning.lyapunov import CANDIDATES
+from .learning.lyapunov_fit import Progress
 from .learning.metrics import e_traj, e_velo, reproduce
-
-CANDIDATES = ("quadratic", "matrix", "elm")
+from .learning.repair import certify_and_repair
 
 #: eps_RR of the paper's iCub experiment (Sec. V) for both networks.
 ICUB_CONFIG = LearnerConfig(ridge=1e-5, lyapunov_ridge=1e-5)
-
-Progress = Callable[[str, int, int, float], None]
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class LearnOptions:
         Time budget of each certificate.
     repair_rounds : int
         While the certificate is refuted, refit Alg. 1 with its counterexamples as extra
-        constraints, at most this many times (issue 7's repair).
+        constraints, at most this many times (:func:`stable_ds_ros.learning.certify_and_repair`).
     """
 
     candidate: str = "elm"
@@ -77,14 +78,15 @@ class LearnOptions:
 
     def __post_init__(self):
         if self.candidate not in CANDIDATES:
-            raise ValueError(f"candidate must be one of {CANDIDATES}, got {self.candidate!r}")
+            raise ValueError(f"candidate must be one of {tuple(CANDIDATES)}, got "
+                             f"{self.candidate!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
         if isinstance(self.min_samples, bool) or not isinstance(self.min_samples, int) \
                 or self.min_samples < 2:
             raise ValueError(f"min_samples must be an int >= 2, got {self.min_samples!r}")
-        if isinstance(self.min_demonstrations, bool) or not isinstance(self.min_demonstrations, int) \
-                or self.min_demonstrations < 1:
+        if isinstance(self.min_demonstrations, bool) \
+                or not isinstance(self.min_demonstrations, int) or self.min_demonstrations < 1:
             raise ValueError(f"min_demonstrations must be an int >= 1, got "
                              f"{self.min_demonstrations!r}")
         if not (isinstance(self.max_end_spread, (int, float)) and self.max_end_spread > 0):
@@ -133,15 +135,6 @@ class LearnError(ValueError):
     """The job cannot produce a model (bad input, failed fit or refused certificate)."""
 
 
-def certify_available() -> bool:
-    """True if :mod:`stable_ds_ros.learning.certify` can be imported (issue 7)."""
-    try:
-        from .learning.certify import certify_and_repair  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions
                         ) -> tuple[list[Demonstration], dict]:
     """Demonstrations of ``bags`` checked against ``options``.
@@ -158,8 +151,6 @@ def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions
         One line naming the problem: a missing or damaged bag, a wrong topic or type, no
         demonstration, too few of them, or end points further apart than ``max_end_spread``.
     """
-    from .demos import extract_demonstrations_with_report
-
     t0 = time.perf_counter()
     try:
         demos, report = extract_demonstrations_with_report(
@@ -170,13 +161,14 @@ def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions
     figures = {"n_demos": len(demos), "samples": list(report.samples),
                "end_spread": float(report.end_spread),
                "seconds_extract": time.perf_counter() - t0}
-    check_demonstrations(demos, figures["end_spread"], options, report.too_short)
+    check_count_and_end_spread(demos, figures["end_spread"], options, report.too_short)
     return demos, figures
 
 
-def check_demonstrations(demos: Sequence[Demonstration], end_spread: float,
-                         options: LearnOptions, too_short: int = 0) -> None:
-    """Raise LearnError if ``demos`` are too few or end further apart than allowed."""
+def check_count_and_end_spread(demos: Sequence[Demonstration], end_spread: float,
+                               options: LearnOptions, too_short: int = 0) -> None:
+    """Raise LearnError if ``demos`` are fewer than ``options.min_demonstrations`` or end
+    further apart than ``options.max_end_spread`` (then they do not share one target)."""
     if len(demos) < options.min_demonstrations:
         raise LearnError(f"need at least {options.min_demonstrations} demonstrations of "
                          f">= {options.min_samples} samples, got {len(demos)} "
@@ -206,15 +198,13 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
                       seed=options.seed, progress=progress)
     except (ValueError, TypeError, RuntimeError) as exc:
         raise LearnError(f"learning {options.candidate} failed: {_one_line(exc)}") from exc
-    info = model.info
+    report = model.report
     figures.update(
         candidate=options.candidate, seconds_learn=time.perf_counter() - t0,
-        seconds_lyapunov=float(info.get("seconds_lyapunov", math.nan)),
-        seconds_ds=float(info.get("seconds_ds", math.nan)),
-        iterations=int(info.get("iterations", 0)),
-        constraint_samples=int(info.get("constraint_samples", 0)),
-        satisfaction=float(info.get("satisfaction", math.nan)),
-        violation=float(info.get("violation", math.nan)))
+        seconds_lyapunov=float(report.seconds_lyapunov), seconds_ds=float(report.seconds_ds),
+        iterations=int(report.iterations), constraint_samples=int(report.constraint_samples),
+        satisfaction=float(report.satisfaction),
+        violation=math.nan if report.violation is None else float(report.violation))
     if options.certify:
         model, figures["certificate"] = _certify(model, demos, options)
     reproductions = []
@@ -227,17 +217,14 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
 
 def _certify(model: StableDS, demos, options: LearnOptions) -> tuple[StableDS, dict]:
     """Certify (and repair while refuted); raise LearnError if not proven and not allowed."""
-    from .learning.certify import certify_and_repair
-
     t0 = time.perf_counter()
-    model, cert = certify_and_repair(list(demos), candidate=options.candidate,
-                                     config=options.config, seed=options.seed,
+    model, cert = certify_and_repair(list(demos), seed=options.seed,
                                      max_rounds=options.repair_rounds,
                                      max_seconds=options.certify_seconds, model=model)
     summary = {"proven": bool(cert.proven), "status": str(cert.status),
                "certified_fraction": float(cert.certified_fraction),
                "counterexamples": int(len(cert.counterexamples)),
-               "repair_rounds": int(model.info.get("repair_rounds", 0)),
+               "repair_rounds": int(model.report.repair_rounds),
                "seconds": time.perf_counter() - t0}
     if not cert.proven and not options.allow_uncertified:
         where = ""
@@ -250,14 +237,14 @@ def _certify(model: StableDS, demos, options: LearnOptions) -> tuple[StableDS, d
 
 
 def save_model(result: LearnResult, out: str | Path) -> Path:
-    """Write ``result.model`` to ``out`` (``.npz``) atomically; the figures go into its info."""
+    """Write ``result.model`` to ``out`` (``.npz``) atomically, with the job's figures (the
+    certificate itself is in the model's report)."""
     out = Path(out)
     if out.suffix != ".npz":
         raise LearnError(f"model path must end with .npz, got {str(out)!r}")
-    result.model.info["figures"] = {k: v for k, v in result.figures.items()
-                                    if k != "certificate"}
+    figures = {k: v for k, v in result.figures.items() if k != "certificate"}
     out.parent.mkdir(parents=True, exist_ok=True)
-    result.path = Path(result.model.save(out))
+    result.path = Path(result.model.save(out, meta={"figures": figures}))
     return result.path
 
 
@@ -287,6 +274,6 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-__all__ = ["CANDIDATES", "ICUB_CONFIG", "LearnError", "LearnOptions", "LearnResult",
-           "certify_available", "check_demonstrations", "format_figures", "learn_model",
-           "load_demonstrations", "save_model"]
+__all__ = ["ICUB_CONFIG", "LearnError", "LearnOptions", "LearnResult",
+           "check_count_and_end_spread", "format_figures", "learn_model", "load_demonstrations",
+           "save_model"]

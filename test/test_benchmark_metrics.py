@@ -1,6 +1,6 @@
-"""benchmarks/lasa_table.py: its metric code agrees with the library's and with the paper's formulas."""
-import importlib.util
-import inspect
+"""The LASA table's measures (``metrics.evaluate``) agree with the paper's formulas; the
+benchmark script aggregates and reports them."""
+import json
 import sys
 from pathlib import Path
 
@@ -11,11 +11,8 @@ from stable_ds_ros.learning import metrics
 from stable_ds_ros.learning.demonstration import Demonstration, mean_duration, stack
 from stable_ds_ros.learning.seds import fit_seds
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "lasa_table.py"
-_spec = importlib.util.spec_from_file_location("lasa_table", _PATH)
-lasa_table = importlib.util.module_from_spec(_spec)
-sys.modules["lasa_table"] = lasa_table      # dataclasses look their module up there
-_spec.loader.exec_module(lasa_table)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import lasa_table  # noqa: E402  (the benchmark script: aggregation and report only)
 
 
 class LinearField:
@@ -51,8 +48,8 @@ def _spiral_demos(n=80):
     return demos, A
 
 
-def _protocol():
-    return lasa_table.Protocol(n_starts=30, start_horizon=3.0, early_horizon=1.5)
+#: Short horizons for the tests (the table uses 50 and 10 mean durations).
+HORIZONS = {"start_horizon": 3.0, "early_horizon": 1.5}
 
 
 def test_evaluate_matches_library_functions():
@@ -61,18 +58,14 @@ def test_evaluate_matches_library_functions():
     model = LinearField(0.7 * A + np.array([[0.0, 0.5], [0.0, 0.0]]), target)
     X, V = stack(demos)
     region = np.array([[-6.0, -6.0], [6.0, 6.0]])
-    protocol = _protocol()
-    starts = lasa_table.random_starts(region, protocol.n_starts, "Spiral", 0)
-    out = lasa_table.evaluate(model, demos, target, region, starts, protocol)
-    if "region" in inspect.signature(metrics.violation).parameters:
-        assert out["violation"] == metrics.violation(model.lyapunov_gradient, X, V, region)
-    else:
-        assert out["violation"] == metrics.violation(model.lyapunov_gradient, X, V)
+    starts = metrics.random_starts(region, 30, "Spiral", 0)
+    out = metrics.evaluate(model, demos, target, region, starts, **HORIZONS)
+    assert out["violation"] == metrics.violation(model.lyapunov_gradient, X, V, region)
     assert out["violation_fraction"] == metrics.violation_fraction(model.lyapunov_gradient, X, V)
     assert out["e_velo"] == metrics.e_velo(model.velocity, demos)
-    assert out["e_traj"] == metrics.e_traj(model.velocity, demos, horizon=protocol.traj_horizon)
+    assert out["e_traj"] == metrics.e_traj(model.velocity, demos, horizon=3.0)
     final = metrics.convergence(model.velocity, starts, target,
-                                protocol.start_horizon * mean_duration(demos), region)
+                                HORIZONS["start_horizon"] * mean_duration(demos), region)
     assert out["reached"] == np.mean(final <= out["tolerance"])
     np.testing.assert_allclose(out["tolerance"], 0.01 * np.linalg.norm([12.0, 12.0]))
 
@@ -82,9 +75,8 @@ def test_measures_follow_the_paper_formulas():
     target = np.zeros(2)
     X, V = stack(demos)
     region = np.array([[-6.0, -6.0], [6.0, 6.0]])
-    protocol = _protocol()
-    starts = lasa_table.random_starts(region, protocol.n_starts, "Spiral", 1)
-    exact = lasa_table.evaluate(LinearField(A, target), demos, target, region, starts, protocol)
+    starts = metrics.random_starts(region, 30, "Spiral", 1)
+    exact = metrics.evaluate(LinearField(A, target), demos, target, region, starts, **HORIZONS)
     # the data follow the field: no velocity error, reproductions on the demonstrations
     assert exact["e_velo"] < 1e-4     # only the eps of Eq. 16 remains
     # (what remains is the gap between samples: min over the discrete x(l) of Eq. 17)
@@ -94,23 +86,23 @@ def test_measures_follow_the_paper_formulas():
     # L_q is never violated by a contracting spiral (grad L^T v = 2 x^T A x < 0)
     assert exact["violation"] == 0.0 and exact["violation_fraction"] == 0.0
     # Eq. 16 by hand for a field at half the speed: cosine term 0, magnitude term 1/4
-    slow = lasa_table.evaluate(LinearField(0.5 * A, target), demos, target, region, starts,
-                               protocol)
+    slow = metrics.evaluate(LinearField(0.5 * A, target), demos, target, region, starts,
+                            **HORIZONS)
     speed2 = np.sum(V * V, axis=1)
     keep = speed2 > 0
     by_hand = np.mean(np.sqrt(0.4 * 0.25 * speed2[keep] / (speed2[keep] + 1e-6)))
     np.testing.assert_allclose(slow["e_velo"], by_hand, rtol=1e-6)
     # a stretched candidate the spiral data violate in part: Eq. 11-12 by hand
     P = np.diag([1.0, 12.0])
-    skew = lasa_table.evaluate(LinearField(A, target, P), demos, target, region, starts,
-                               protocol)
+    skew = metrics.evaluate(LinearField(A, target, P), demos, target, region, starts,
+                            **HORIZONS)
     dot = np.einsum("ni,ni->n", 2.0 * X @ P, V)
     assert skew["violation_fraction"] == pytest.approx(np.mean(dot > 0))
     assert 0.1 < skew["violation_fraction"] < 0.9
     assert skew["violation"] > 0.0 and exact["violation"] == 0.0
     # an expanding field: nothing reaches x*
-    grown = lasa_table.evaluate(LinearField(np.eye(2), target), demos, target, region,
-                                starts, protocol)
+    grown = metrics.evaluate(LinearField(np.eye(2), target), demos, target, region, starts,
+                             **HORIZONS)
     assert grown["reached"] == 0.0 and grown["reached_early"] == 0.0
     assert grown["left_region"] == 1.0
     assert grown["final_distance_max"] > 6.0
@@ -121,13 +113,11 @@ def test_seds_is_judged_with_its_quadratic_energy():
     model = fit_seds(demos, target=target, n_components=2, max_iter=30)
     X, V = stack(demos)
     region = np.array([[-6.0, -6.0], [6.0, 6.0]])
-    protocol = _protocol()
-    starts = lasa_table.random_starts(region, 10, "Spiral", 0)
-    out = lasa_table.evaluate(model, demos, target, region, starts, protocol)
+    starts = metrics.random_starts(region, 10, "Spiral", 0)
+    out = metrics.evaluate(model, demos, target, region, starts, **HORIZONS)
     lq = LinearField(np.zeros((2, 2)), target)
-    extra = (region,) if "region" in inspect.signature(metrics.violation).parameters else ()
     assert out["violation"] == pytest.approx(
-        metrics.violation(lq.lyapunov_gradient, X, V, *extra))
+        metrics.violation(lq.lyapunov_gradient, X, V, region))
     assert out["violation_fraction"] == pytest.approx(
         np.mean(np.einsum("ni,ni->n", 2.0 * X, V) > 0))
     assert out["reached"] == 1.0
@@ -135,9 +125,9 @@ def test_seds_is_judged_with_its_quadratic_energy():
 
 def test_random_starts_are_shared_and_inside_omega():
     region = np.array([[-1.0, 2.0], [3.0, 5.0]])
-    a = lasa_table.random_starts(region, 50, "Angle", 3)
-    b = lasa_table.random_starts(region, 50, "Angle", 3)
-    c = lasa_table.random_starts(region, 50, "Angle", 4)
+    a = metrics.random_starts(region, 50, "Angle", 3)
+    b = metrics.random_starts(region, 50, "Angle", 3)
+    c = metrics.random_starts(region, 50, "Angle", 4)
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
     assert np.all((a >= region[0]) & (a <= region[1]))
@@ -192,7 +182,7 @@ def test_report_is_rebuilt_from_the_json(tmp_path):
     payload = {"command": ["lasa_table.py", "--shapes", "Angle", "--jobs", "2"],
                "protocol": {}, "wall_seconds": 3.0, "shapes": ["Angle"], "seeds": [0, 1],
                "runs": runs}
-    (tmp_path / "lasa_table.json").write_text(__import__("json").dumps(payload))
+    (tmp_path / "lasa_table.json").write_text(json.dumps(payload))
     args = lasa_table.parse_args(["--report-only", "--out", str(tmp_path), "--shapes", "Angle"])
     assert lasa_table.rewrite_report(tmp_path, args) == 0
     text = (tmp_path / "lasa_table.md").read_text()

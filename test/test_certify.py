@@ -201,9 +201,10 @@ def test_learned_model_certificate_round_trips_through_the_model_file(small_mode
     assert cert.proven, cert.summary()
     assert np.all(small_model.lyapunov_derivative(
         np.random.default_rng(0).uniform(*small_model.region, size=(5000, 2))) < 0)
-    small_model.info["certificate"] = cert.to_dict()
-    path = small_model.save(tmp_path / "model.npz")
-    loaded = Certificate.from_dict(StableDS.load(path).info["certificate"])
+    certified = small_model.with_report(small_model.report.with_changes(certificate=cert))
+    assert small_model.report.certificate is None
+    path = certified.save(tmp_path / "model.npz")
+    loaded = StableDS.load(path).report.certificate
     assert loaded.proven and loaded.boxes == cert.boxes
     assert np.array_equal(loaded.region, cert.region)
     assert loaded.to_dict() == json.loads(json.dumps(cert.to_dict()))
@@ -215,7 +216,7 @@ def test_cli_exit_codes(small_model, tmp_path, capsys):
     assert "PROVEN" in capsys.readouterr().out
     bad = StableDS(small_model.layer, -small_model.readout, small_model.speed_scale,
                    small_model.target, small_model.region, small_model.candidate,
-                   small_model.config, {})
+                   small_model.config)
     assert certify_main([str(bad.save(tmp_path / "bad.npz")), "--json"]) == 1
     assert json.loads(capsys.readouterr().out)["status"] == "refuted"
     assert certify_main([str(tmp_path / "missing.npz")]) == 2
@@ -224,7 +225,7 @@ def test_cli_exit_codes(small_model, tmp_path, capsys):
     assert certify_main([str(good), "--region", *map(str, far)]) == 2
     assert "outside the region" in capsys.readouterr().err
     assert certify_main([str(good), "--write"]) == 0
-    assert StableDS.load(good).info["certificate"]["proven"] is True
+    assert StableDS.load(good).report.certificate.proven is True
 
 
 def test_bad_input_is_named(small_model, angle_elm):

@@ -173,7 +173,7 @@ def test_status_reports_the_models_certificate(ros, model_files, tmp_path):
     context, add, _ = ros
     model = StableDS.load(model_files["a"][0])
     cert = certify(model, max_seconds=30.0)
-    model.info["certificate"] = cert.to_dict()
+    model = model.with_report(model.report.with_changes(certificate=cert))
     certified = model.save(tmp_path / "certified.npz")
     node = add(_controller(context, model_files["a"][0]))
     assert node.model_certificate is None  # that file carries no certificate

@@ -4,9 +4,11 @@ import json
 import numpy as np
 import pytest
 
-from stable_ds_ros.learning import (Demonstration, LearnerConfig, ModelFileError, StableDS,
-                                    fit_elm, fit_lyapunov, fit_stable_ds, learn)
+from stable_ds_ros.learning import (Certificate, Demonstration, FitReport, LearnerConfig,
+                                    ModelFileError, StableDS, fit_elm, fit_lyapunov,
+                                    fit_stable_ds, learn)
 from stable_ds_ros.learning.lasa import load_lasa
+from stable_ds_ros.learning.lyapunov import CANDIDATES
 from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.metrics import convergence
 from stable_ds_ros.learning.region import sample_region, sampling_box, unit_distance
@@ -19,7 +21,7 @@ def demos():
     return load_lasa("Sharpc", n_demos=4, subsample=10)
 
 
-@pytest.fixture(scope="module", params=["quadratic", "matrix", "elm"])
+@pytest.fixture(scope="module", params=list(CANDIDATES))
 def model(request, demos):
     return learn(demos, candidate=request.param, config=CONFIG, seed=3)
 
@@ -47,11 +49,28 @@ def test_rollouts_from_random_starts_reach_the_target(model, demos):
     assert np.all(dist < 0.01 * data_range)
 
 
-def test_info_reports_the_training(model):
-    info = model.info
-    assert info["iterations"] >= 1 and info["satisfaction"] > CONFIG.satisfaction
-    assert info["constraint_samples"] >= 0 and info["seconds"] > 0
-    assert 0.0 <= info["violation"] <= 1.0
+def test_report_tells_the_training_and_is_frozen(model):
+    report = model.report
+    assert report.iterations >= 1 and report.satisfaction > CONFIG.satisfaction
+    assert report.constraint_samples >= 0 and report.seconds > 0
+    assert 0.0 <= report.violation <= 1.0
+    assert report.candidate == model.candidate.kind and report.certificate is None
+    with pytest.raises(AttributeError):
+        report.iterations = 0
+    with pytest.raises(TypeError):
+        report.lyapunov["iterations"] = 0
+
+
+def test_save_with_meta_keeps_the_model_and_stores_the_meta(model, tmp_path):
+    before = model.report
+    path = model.save(tmp_path / "model.npz", meta={"figures": {"e_traj": np.float64(0.5)}})
+    assert model.report is before
+    assert StableDS.load_meta(path) == {"figures": {"e_traj": 0.5}}
+    loaded = StableDS.load(path)
+    assert loaded.report.to_dict() == json.loads(json.dumps(model.report.to_dict()))
+    assert isinstance(loaded.report, FitReport)
+    assert loaded.report.iterations == model.report.iterations
+    assert loaded.report.violation == model.report.violation
 
 
 def test_save_and_load_give_identical_velocities(model, tmp_path):
@@ -99,6 +118,38 @@ def test_model_of_another_format_version_is_refused(saved, tmp_path):
     np.savez(tmp_path / "v99.npz", __meta__=np.array(json.dumps(meta)), **arrays)
     with pytest.raises(ModelFileError, match="format version 99"):
         StableDS.load(tmp_path / "v99.npz")
+
+
+def test_model_file_of_the_layout_before_the_report_loads(saved, tmp_path):
+    """Files written before the fit report kept one ``info`` dict: the fit's figures, and,
+    from a certified job, ``certificate``, ``repair_rounds``, ``repair_points`` and the
+    job's ``figures``."""
+    model = StableDS.load(saved)
+    with np.load(saved, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays.pop("__meta__")))
+    del meta["report"], meta["job"]
+    d = model.n_dims
+    cert = Certificate(proven=True, status="proven", certified_fraction=1.0,
+                       counterexamples=np.zeros((0, d)), nonpositive=np.zeros((0, d)),
+                       region=model.region, exclude_radius=0.01, residual_radius=0.0,
+                       boxes=1234, seconds=0.5, positive_fraction=1.0, level=0.1)
+    meta["info"] = {"iterations": 7, "draws": 3, "constraint_samples": 6, "exact_solves": 1,
+                    "satisfaction": 0.999995, "seconds_ds": 0.2, "seconds_lyapunov": 0.0,
+                    "seconds": 0.2, "lyapunov": {"seconds": 0.0}, "violation": 0.03,
+                    "candidate": "quadratic", "repair_points": [[1.0, 2.0]],
+                    "seconds_repair": 0.4, "repair_rounds": 1,
+                    "certificate": cert.to_dict(), "figures": {"n_demos": 4}}
+    np.savez(tmp_path / "old.npz", __meta__=np.array(json.dumps(meta)), **arrays)
+    old = StableDS.load(tmp_path / "old.npz")
+    X = sample_region(model.region, 200, np.random.default_rng(4))
+    np.testing.assert_array_equal(old.velocity(X), model.velocity(X))
+    report = old.report
+    assert (report.iterations, report.draws, report.constraint_samples) == (7, 3, 6)
+    assert report.violation == 0.03 and report.candidate == "quadratic"
+    assert report.repair_rounds == 1 and report.repair_points.tolist() == [[1.0, 2.0]]
+    assert report.certificate.proven and report.certificate.boxes == 1234
+    assert StableDS.load_meta(tmp_path / "old.npz") == {"figures": {"n_demos": 4}}
 
 
 def test_truncated_model_is_refused(saved, tmp_path):

@@ -172,7 +172,7 @@ def test_e_velo_values():
 def test_violation_counts_only_samples_against_the_gradient():
     demo = line_demo()
     X, V = demo.positions, demo.velocities
-    region = default_region(X, np.zeros(2), 0.1)
+    region = default_region(X, 0.1)
     assert violation(lambda Y: 2 * Y, X, V, region) == 0.0
     assert violation(lambda Y: -2 * Y, X, V, region) > 0.05
 

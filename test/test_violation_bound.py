@@ -45,7 +45,7 @@ def test_the_bound_holds_for_a_candidate_that_meets_its_assumption():
     demos = load_lasa("JShape_2", subsample=4)
     X, V = stack(demos)
     target = np.mean([d.positions[-1] for d in demos], axis=0)
-    region = default_region(X, target, 0.1)
+    region = default_region(X, 0.1)
     far = np.linalg.norm(X - target, axis=1) > 5.0  # around x* L_q's gradient turns fully
     X, V = X[far], V[far]
     cand = QuadraticCandidate(target, region)

@@ -59,8 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(json.dumps(cert.to_dict(), indent=1) if args.json else cert.summary())
     if args.write:
-        model.info["certificate"] = cert.to_dict()
-        model.save(args.model)
+        model.with_report(model.report.with_changes(certificate=cert)).save(
+            args.model, meta=StableDS.load_meta(args.model))
     return 0 if cert.proven else 1
 
 

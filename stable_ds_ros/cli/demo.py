@@ -22,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..learn_job import (CANDIDATES, LearnError, LearnOptions, certify_available,
-                         format_figures, learn_model, load_demonstrations, save_model)
+from ..learn_job import (LearnError, LearnOptions, format_figures, learn_model,
+                         load_demonstrations, save_model)
+from ..learning.lyapunov import CANDIDATES
+from ..learning.modelfile import _jsonable
 
 BAG = Path("bags") / "icub_kinesthetic"
 
@@ -79,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _learn_all(bag: Path, args, say) -> dict:
-    options = LearnOptions(seed=args.seed, certify=args.certify_seconds > 0 and certify_available(),
+    options = LearnOptions(seed=args.seed, certify=args.certify_seconds > 0,
                            allow_uncertified=True,
                            certify_seconds=max(args.certify_seconds, 1.0))
     if args.n_candidates:
@@ -184,19 +186,9 @@ def run(args) -> dict:
         "wall_seconds": time.perf_counter() - wall0,
         "trials": [t.to_dict() for t in trials],
     }
-    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=1))
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary, finite=True), indent=1))
     (out / "summary.md").write_text(summary_markdown(summary))
     return summary
-
-
-def _finite(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite(v) for v in value]
-    return value
 
 
 def _mm(stats: dict, key: str) -> str:

@@ -9,6 +9,7 @@ import numpy as np
 
 from stable_ds_ros.learning import LearnerConfig, StableDS, fit_elm, learn
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
+from stable_ds_ros.learning.lyapunov import CANDIDATES
 from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo, reproduce
 
@@ -16,7 +17,7 @@ from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo, reproduc
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stable-ds-fit", description=__doc__)
     parser.add_argument("--lasa", required=True, help="LASA shape, e.g. Angle, JShape_2")
-    parser.add_argument("--candidate", default="elm", choices=["quadratic", "matrix", "elm", "none"],
+    parser.add_argument("--candidate", default="elm", choices=[*CANDIDATES, "none"],
                         help="Lyapunov candidate; 'none' fits the unconstrained ELM of Fig. 3")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--demos", type=int, default=None, help="use the first N demonstrations")
@@ -78,15 +79,16 @@ def main(argv=None) -> int:
     starts = np.random.default_rng(args.seed).uniform(model.region[0], model.region[1], (100, 2))
     dist = convergence(model.velocity, starts, model.target, 50 * mean_duration(demos),
                        model.region)
-    info = model.info
+    report = model.report
     print(f"shape {args.lasa}  candidate {args.candidate}  seed {args.seed}")
     print(f"time [s]        {seconds:.3f}")
     if args.candidate != "none":
-        print(f"M (Eq. 12)      {info['violation']:.5f}")
-        print(f"iterations      {info['lyapunov'].get('iterations', 0)} (L) + {info['iterations']} (DS)")
-        print(f"constraints     {info['lyapunov'].get('constraint_samples', 0)} (L) + "
-              f"{info['constraint_samples']} (DS)")
-        print(f"satisfaction    {info['satisfaction']:.5f}")
+        print(f"M (Eq. 12)      {report.violation:.5f}")
+        print(f"iterations      {report.lyapunov.get('iterations', 0)} (L) + "
+              f"{report.iterations} (DS)")
+        print(f"constraints     {report.lyapunov.get('constraint_samples', 0)} (L) + "
+              f"{report.constraint_samples} (DS)")
+        print(f"satisfaction    {report.satisfaction:.5f}")
     print(f"E_velo (Eq. 16) {e_velo(model.velocity, demos):.4f}")
     print(f"E_traj (Eq. 17) {e_traj(model.velocity, demos):.4f}")
     print(f"random starts reaching x* (1% of range): {int(np.sum(dist < 0.01 * data_range))}/100")

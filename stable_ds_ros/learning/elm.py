@@ -92,6 +92,11 @@ class InputLayer:
         """``W^inp x_n + b`` for ``X`` of shape (n, d); returns (n, R)."""
         return self.normalizer(X) @ self.weights.T + self.biases
 
+    def folded(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(W, b)`` with the normaliser folded in: ``a = W x + b`` on original coordinates."""
+        W = self.weights * self.normalizer.scale[None, :]
+        return W, self.biases - W @ self.normalizer.offset
+
     def hidden(self, X: np.ndarray) -> np.ndarray:
         """Hidden states ``h(x)`` of Eq. 3, shape (n, R)."""
         return fermi(self.preactivation(X))
@@ -134,8 +139,7 @@ class InputLayer:
             call to call: a new array of 40 MB costs as much in page faults as the tanh).
         """
         d, n = self.n_dims, X.shape[0]
-        W = self.weights * self.normalizer.scale[None, :]
-        b = self.biases - W @ self.normalizer.offset
+        W, b = self.folded()
         Wb = (0.5 * np.hstack([W, b[:, None]])).astype(np.float32)
         Xb = np.empty((d + 1, n), dtype=np.float32)
         Xb[:d] = X.T

@@ -9,6 +9,7 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+from scipy.io import loadmat
 
 from .demonstration import Demonstration
 
@@ -52,8 +53,6 @@ def load_lasa(name: str, n_demos: int | None = None, subsample: int = 1) -> list
     list of Demonstration
         Positions ``(1000 // subsample, 2)``, with the data set's own velocities.
     """
-    from scipy.io import loadmat
-
     path = lasa_folder() / f"{name}.mat"
     if not path.is_file():
         raise ValueError(f"unknown LASA shape {name!r}; known: {', '.join(lasa_shapes())}")

@@ -28,6 +28,11 @@ class QuadraticCandidate:
     def gradient(self, X) -> np.ndarray:
         return 2.0 * (as_points(X, self.target.shape[0]) - self.target)
 
+    def sigmoid_form(self) -> tuple:
+        """``(P, W, b, w)`` of ``L = 1/2 (x - x*)^T P (x - x*) + w^T f(W x + b)``: ``P = 2 I``."""
+        d = self.target.shape[0]
+        return 2.0 * np.eye(d), np.zeros((0, d)), np.zeros(0), np.zeros(0)
+
     def sublevel_box(self, level: float) -> np.ndarray:
         """Bounding box ``(2, d)`` of ``{x : L(x) <= level}`` (a ball)."""
         half = np.full(self.target.shape, np.sqrt(level))
@@ -61,6 +66,12 @@ class MatrixCandidate:
 
     def gradient(self, X) -> np.ndarray:
         return (as_points(X, self.target.shape[0]) - self.target) @ self.P
+
+    def sigmoid_form(self) -> tuple:
+        """``(P, W, b, w)`` of ``L = 1/2 (x - x*)^T P (x - x*) + w^T f(W x + b)``: no neurons."""
+        d = self.target.shape[0]
+        P = np.asarray(self.P, dtype=float)
+        return 0.5 * (P + P.T), np.zeros((0, d)), np.zeros(0), np.zeros(0)
 
     def sublevel_box(self, level: float) -> np.ndarray:
         """Bounding box ``(2, d)`` of the ellipsoid ``{x : L(x) <= level}``."""
@@ -106,6 +117,12 @@ class ElmCandidate:
         h = self.layer.hidden(as_points(X, self.target.shape[0]))
         slope = h * (1.0 - h) * self.readout
         return slope @ (self.layer.weights * self.layer.normalizer.scale[None, :])
+
+    def sigmoid_form(self) -> tuple:
+        """``(P, W, b, w)`` of ``L = 1/2 (x - x*)^T P (x - x*) + w^T f(W x + b)``: ``P = 0``,
+        the input layer with its normaliser folded in (:meth:`.elm.InputLayer.folded`)."""
+        d = self.target.shape[0]
+        return (np.zeros((d, d)), *self.layer.folded(), np.asarray(self.readout, dtype=float))
 
     def gradient_fast(self, X: np.ndarray, workspace=None) -> np.ndarray:
         """Eq. 15 in float32 for scoring many candidate points in Alg. 1, transposed:

@@ -10,11 +10,13 @@ from scipy.optimize import minimize
 from .config import LearnerConfig
 from .demonstration import Demonstration, check_demonstrations, stack
 from .elm import InputLayer, Workspace, random_input_layer
-from .lyapunov import ElmCandidate, MatrixCandidate, QuadraticCandidate
+from .lyapunov import CANDIDATES, ElmCandidate, MatrixCandidate, QuadraticCandidate
+from .metrics import violation
 from .qp import SampledConstraintQP
 from .region import check_region, default_region, enlarge
 from .sampling import Candidates, Scored, draw_candidates, sampling_loop
 
+#: ``progress(stage, iteration, n_constraints, satisfaction)``, stage "lyapunov" or "ds".
 Progress = Callable[[str, int, int, float], None]
 
 
@@ -37,8 +39,6 @@ def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, regio
     judged by. The returned ``P`` acts on original coordinates (``S P_unit S``, ``S`` the box
     scaling).
     """
-    from .metrics import violation
-
     d = X.shape[1]
     scale = 2.0 / (region[1] - region[0])
     iu = np.triu_indices(d)
@@ -189,6 +189,7 @@ def fit_lyapunov(demos: Sequence[Demonstration], target=None, kind: str = "elm",
     target : array_like, shape (d,), optional
         x*; the mean end point of the demonstrations when omitted.
     kind : str
+        A key of ``lyapunov.CANDIDATES``.
     config : LearnerConfig, optional
     seed : int
         Seeds the random input layer and the candidate draws.
@@ -203,17 +204,24 @@ def fit_lyapunov(demos: Sequence[Demonstration], target=None, kind: str = "elm",
     QuadraticCandidate, MatrixCandidate or ElmCandidate
         With ``value(X)``, ``gradient(X)``, ``target``, ``region`` and ``info``.
     """
-    demos, X, V, target, region, config = prepare_data(demos, target, config, region)
+    _, X, V, target, region, config = prepare_data(demos, target, config, region)
+    return fit_candidate(X, V, target, region, kind, config, seed, progress)
+
+
+def fit_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: np.ndarray,
+                  kind: str, config: LearnerConfig, seed: int = 0,
+                  progress: Progress | None = None):
+    """:func:`fit_lyapunov` on data already checked and stacked by :func:`prepare_data`."""
+    if kind not in CANDIDATES:
+        raise ValueError(f"kind must be one of {sorted(CANDIDATES)}, got {kind!r}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
     t0 = time.perf_counter()
     if kind == "quadratic":
         cand = QuadraticCandidate(target, region, info={})
     elif kind == "matrix":
         cand = fit_matrix_candidate(X, V, target, region, config.alpha, rng)
-    elif kind == "elm":
-        cand = fit_elm_candidate(X, V, target, region, config, rng, progress)
     else:
-        raise ValueError(f"kind must be 'quadratic', 'matrix' or 'elm', got {kind!r}")
+        cand = fit_elm_candidate(X, V, target, region, config, rng, progress)
     cand.info.setdefault("seconds", time.perf_counter() - t0)
     return cand
 
@@ -230,9 +238,8 @@ def prepare_data(demos: Sequence[Demonstration], target, config: LearnerConfig |
     demos = check_demonstrations(demos)
     X, V = stack(demos)
     target = resolve_target(demos, target)
-    region = (default_region(X, target, config.region_margin) if region is None
-              else check_region(region, X.shape[1], target))
-    check_region(region, X.shape[1], target)
+    region = check_region(default_region(X, config.region_margin) if region is None else region,
+                          X.shape[1], target)
     return demos, X, V, target, region, config
 
 

@@ -1,11 +1,12 @@
-"""Measures of the paper: violation M (Eq. 12), E_velo (Eq. 16), E_traj (Eq. 17), and rollouts."""
+"""Measures of the paper: violation M (Eq. 12), E_velo (Eq. 16), E_traj (Eq. 17), rollouts,
+and the judgement of a fitted model from random starts (:func:`evaluate`)."""
 from __future__ import annotations
 
 from typing import Callable, Sequence
 
 import numpy as np
 
-from .demonstration import Demonstration, check_demonstrations, stack
+from .demonstration import Demonstration, check_demonstrations, mean_duration, stack
 
 VectorField = Callable[[np.ndarray], np.ndarray]
 
@@ -261,3 +262,84 @@ def convergence(velocity: VectorField, starts: np.ndarray, target: np.ndarray, h
     where the path diverged or left Omega."""
     dist = np.linalg.norm(flow(velocity, starts, [horizon], region)[-1] - target, axis=1)
     return np.where(np.isfinite(dist), dist, np.inf)
+
+
+# -- judging a fitted model: the measures of the LASA table -----------------------------
+
+def random_starts(region: np.ndarray, n: int, shape: str, seed: int) -> np.ndarray:
+    """``n`` starts uniform in Omega, drawn from (shape, seed) only, so all methods share them."""
+    key = [int(seed), sum(ord(c) for c in shape), len(shape)]
+    rng = np.random.default_rng(np.random.SeedSequence(key))
+    return rng.uniform(region[0], region[1], size=(n, region.shape[1]))
+
+
+def rollout_states(velocity: VectorField, starts: np.ndarray, region: np.ndarray,
+                   duration: float, early_horizon: float, start_horizon: float) -> np.ndarray:
+    """States ``(2, n, d)`` of the random-start rollouts after ``early_horizon`` and
+    ``start_horizon`` times ``duration`` (:func:`flow`)."""
+    times = [early_horizon * duration, start_horizon * duration]
+    return flow(velocity, starts, times, region)
+
+
+def evaluate(model, demos: Sequence[Demonstration], target: np.ndarray, region: np.ndarray,
+             starts: np.ndarray, tolerance: float = 0.01, traj_horizon: float = 3.0,
+             early_horizon: float = 10.0, start_horizon: float = 50.0,
+             has_candidate: bool = True) -> dict:
+    """The measures of one fitted model (``velocity``, ``lyapunov_gradient``) on ``demos``.
+
+    Parameters
+    ----------
+    model
+        Anything with ``velocity(X)`` and, if ``has_candidate``, ``lyapunov_gradient(X)``
+        (SEDS is judged with its quadratic energy function L_q).
+    demos : sequence of Demonstration
+    target : ndarray, shape (d,)
+    region : ndarray, shape (2, d)
+        Omega.
+    starts : ndarray, shape (n, d)
+        Random starts (:func:`random_starts`).
+    tolerance : float
+        A rollout reaches the target when its final distance is at most this fraction of the
+        diagonal of Omega.
+    traj_horizon : float
+        Reproductions for E_traj run this many demonstration durations.
+    early_horizon, start_horizon : float
+        Random-start rollouts are judged after these many mean demonstration durations.
+    has_candidate : bool
+
+    Returns
+    -------
+    dict
+        ``violation`` (M, :func:`violation`), ``violation_fraction`` (share of samples with
+        grad L^T v > 0, Eq. 11-12 with a step), ``e_velo`` (Eq. 16), ``e_traj`` (Eq. 17),
+        ``reached`` (share of starts ending within the tolerance of x*), ``reached_early``
+        (the same after ``early_horizon``), ``left_region`` (share of starts whose rollout ends
+        outside Omega or not finite), ``final_distance_median``, ``final_distance_max`` and
+        ``tolerance`` (absolute). M is None without a candidate.
+    """
+    X, V = stack(demos)
+    out = {}
+    with np.errstate(all="ignore"):
+        if has_candidate:
+            out["violation"] = violation(model.lyapunov_gradient, X, V, region)
+            out["violation_fraction"] = violation_fraction(model.lyapunov_gradient, X, V)
+        else:
+            out["violation"] = out["violation_fraction"] = None
+        out["e_velo"] = e_velo(model.velocity, demos)
+        out["e_traj"] = e_traj(model.velocity, demos, horizon=traj_horizon)
+        duration = mean_duration(demos)
+        tol = tolerance * float(np.linalg.norm(region[1] - region[0]))
+        states = rollout_states(model.velocity, starts, region, duration, early_horizon,
+                                start_horizon)
+        dist = np.linalg.norm(states - target, axis=2)
+        dist = np.where(np.isfinite(dist), dist, np.inf)
+        early, dist = dist[0], dist[1]
+        outside = np.any((states[1] < region[0]) | (states[1] > region[1])
+                         | ~np.isfinite(states[1]), axis=1)
+    out["reached"] = float(np.mean(dist <= tol))
+    out["left_region"] = float(np.mean(outside))
+    out["reached_early"] = float(np.mean(early <= tol))
+    out["final_distance_median"] = float(np.median(dist))
+    out["final_distance_max"] = float(np.max(dist))
+    out["tolerance"] = tol
+    return out

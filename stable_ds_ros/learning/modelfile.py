@@ -14,6 +14,7 @@ reader never sees a half-written model.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 import zipfile
@@ -28,6 +29,26 @@ FORMAT_VERSION = 1
 
 class ModelFileError(ValueError):
     """A model file that cannot be read: missing, truncated, of another format or tampered."""
+
+
+def _jsonable(value, finite: bool = False):
+    """``value`` with numpy arrays and scalars turned into lists and Python numbers.
+
+    Mappings become dicts with string keys and tuples lists, recursively. With ``finite``,
+    NaN and inf become None (strict JSON, e.g. for a status message); otherwise they stay
+    (``json`` writes them as ``NaN``/``Infinity`` and reads them back).
+    """
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v, finite) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v, finite) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist(), finite) if finite else value.tolist()
+    if isinstance(value, np.generic):
+        value = value.item()
+    if finite and isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def save_model_file(path, kind: str, arrays: Mapping[str, np.ndarray], meta: Mapping) -> Path:

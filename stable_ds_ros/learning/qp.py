@@ -23,6 +23,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
+from scipy.optimize import nnls
 
 
 def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
@@ -188,8 +189,6 @@ def least_distance(y0: np.ndarray, rows: np.ndarray, lower: np.ndarray,
     ``r = E u - f``; the constraints are infeasible iff ``r = 0``, else ``x = -r[:n] / r[n]``.
     The result is accepted when no row is violated by more than ``tol`` (rows have unit norm).
     """
-    from scipy.optimize import nnls
-
     low, up = np.isfinite(lower), np.isfinite(upper)
     G = np.vstack([rows[low], -rows[up]])
     h = np.r_[lower[low], -upper[up]] - G @ y0

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def default_region(X: np.ndarray, target: np.ndarray, margin: float) -> np.ndarray:
+def default_region(X: np.ndarray, margin: float) -> np.ndarray:
     """Bounding box of the data, enlarged on every side by ``margin`` of its extent.
 
     The target must lie inside it (:func:`check_region` raises otherwise): a target away from
@@ -32,7 +32,8 @@ def check_region(region, n_dims: int, target: np.ndarray | None = None) -> np.nd
     """Validate a box ``(2, d)`` with lower < upper; the target, if given, must lie inside."""
     region = np.asarray(region, dtype=float)
     if region.shape != (2, n_dims):
-        raise ValueError(f"region must have shape (2, {n_dims}) as [lower; upper], got {region.shape}")
+        raise ValueError(f"region must have shape (2, {n_dims}) as [lower; upper], "
+                         f"got {region.shape}")
     if not np.all(np.isfinite(region)):
         raise ValueError("region contains NaN or inf")
     if np.any(region[1] <= region[0]):
@@ -67,7 +68,7 @@ def sampling_box(candidate, region: np.ndarray, margin: float) -> np.ndarray:
     form (L_q, L_P), also the bounding box of the sublevel set through Omega's highest corner:
     a trajectory from any start in Omega stays in that set while L decreases, so every point
     it can reach is among the sampled region. (For L_ELM, whose sublevel sets have no closed
-    form, the enlarged box alone is used; issue the certificate to bound its reach.)
+    form, the enlarged box alone is used; the certificate bounds its reach.)
     """
     box = enlarge(region, margin)
     sublevel = getattr(candidate, "sublevel_box", None)

@@ -1,4 +1,4 @@
-"""The sampling loop shared by Alg. 1 and Alg. 2: draw candidates, count, add the worst, re-solve."""
+"""The sampling loop of Alg. 1 and Alg. 2: draw candidates, count, add the worst, re-solve."""
 from __future__ import annotations
 
 import time
@@ -7,7 +7,7 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from .qp import SampledConstraintQP
+from .qp import ConstraintError, SampledConstraintQP
 from .region import sample_region, unit_distance
 
 
@@ -134,8 +134,6 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
         From the QP (infeasible or solver failure, with the iteration and constraint count), or
         when ``max_iterations`` are used up without reaching ``satisfaction``.
     """
-    from .qp import ConstraintError
-
     deadline = time.monotonic() + max_seconds
     w = qp.solve(iteration=0)
     caches, fresh, draws, totals = None, False, 0, []

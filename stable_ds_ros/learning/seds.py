@@ -36,7 +36,7 @@ from scipy.optimize import minimize
 
 from .demonstration import Demonstration, check_demonstrations, stack
 from .gmm import fit_gmm
-from .modelfile import load_model_file, save_model_file
+from .modelfile import _jsonable, load_model_file, save_model_file
 
 KIND = "seds"
 #: Margin ``eps`` of ``A_k + A_k^T <= -2 eps I`` (normalised units).
@@ -190,14 +190,6 @@ class SEDSModel:
                    arrays["matrices"], arrays["target"], meta["scale_x"], meta["scale_v"],
                    dict(meta.get("info", {})))
 
-
-def _jsonable(info: dict) -> dict:
-    out = {}
-    for key, value in info.items():
-        if isinstance(value, (np.floating, np.integer)):
-            value = value.item()
-        out[str(key)] = value
-    return out
 
 
 # --------------------------------------------------------------------------- parametrisation

@@ -3,19 +3,19 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from .config import LearnerConfig
-from .demonstration import Demonstration, check_demonstrations, stack
-from .elm import InputLayer, Workspace, as_points, random_input_layer, ridge_readout
+from .demonstration import Demonstration
+from .elm import InputLayer, as_points, random_input_layer, ridge_readout
 from .lyapunov import CANDIDATES
-from .lyapunov_fit import Progress, fit_lyapunov, prepare_data
-from .modelfile import ModelFileError, load_model_file, save_model_file
-from .qp import SampledConstraintQP
-from .region import sampling_box
-from .sampling import Candidates, Scored, draw_candidates, sampling_loop
+from .lyapunov_fit import Progress, fit_candidate, prepare_data
+from .metrics import violation
+from .modelfile import ModelFileError, _jsonable, load_model_file, save_model_file
+from .readout import stable_readout
+from .report import FitReport
 
 
 class StableDS:
@@ -35,13 +35,14 @@ class StableDS:
     candidate : Lyapunov candidate or None
         None for the unconstrained ELM of :func:`fit_elm`.
     config : LearnerConfig
-    info : dict
-        Training figures (iterations, constraint samples, seconds per stage, satisfaction, M).
+    report : FitReport
+        What the fit measured, the certificate and the repair rounds (frozen; a certificate
+        or a repair gives a new model via :meth:`with_report`).
     """
 
     def __init__(self, layer: InputLayer, readout: np.ndarray, speed_scale: float,
                  target: np.ndarray, region: np.ndarray, candidate, config: LearnerConfig,
-                 info: dict):
+                 report: FitReport | None = None):
         self.layer = layer
         self.readout = readout
         self.speed_scale = float(speed_scale)
@@ -49,11 +50,20 @@ class StableDS:
         self.region = region
         self.candidate = candidate
         self.config = config
-        self.info = info
+        if report is None:
+            report = FitReport(candidate=None if candidate is None else candidate.kind)
+        if not isinstance(report, FitReport):
+            raise TypeError(f"report must be a FitReport, got {type(report).__name__}")
+        self.report = report
 
     @property
     def n_dims(self) -> int:
         return int(self.target.shape[0])
+
+    def with_report(self, report: FitReport) -> "StableDS":
+        """The same field (arrays shared) with another report."""
+        return StableDS(self.layer, self.readout, self.speed_scale, self.target, self.region,
+                        self.candidate, self.config, report)
 
     def velocity(self, X) -> np.ndarray:
         """``v(x)`` of Eq. 3 for ``X`` of shape (n, d) (or one point (d,)); returns (n, d)."""
@@ -80,21 +90,30 @@ class StableDS:
         return np.einsum("ni,ni->n", self.lyapunov_gradient(X), self.velocity(X))
 
     # -- files ---------------------------------------------------------------------------
-    def save(self, path) -> Path:
-        """Write the model as ``.npz`` + JSON metadata (see :mod:`.modelfile`), atomically."""
+    def save(self, path, meta: Mapping | None = None) -> Path:
+        """Write the model as ``.npz`` + JSON metadata (see :mod:`.modelfile`), atomically.
+
+        ``meta`` is what a job adds about the model (e.g. its figures), stored as ``job``
+        and read back by :meth:`load_meta`; the model itself is not changed.
+        """
         arrays = self.layer.to_arrays("ds_")
         arrays.update(ds_readout=self.readout, target=self.target, region=self.region)
-        meta = {"speed_scale": self.speed_scale, "config": self.config.to_dict(),
-                "info": _jsonable(self.info), "candidate": None}
+        header = {"speed_scale": self.speed_scale, "config": self.config.to_dict(),
+                  "report": self.report.to_dict(), "candidate": None,
+                  "job": _jsonable(dict(meta or {}))}
         if self.candidate is not None:
             arrays.update(self.candidate.to_arrays())
-            meta["candidate"] = {"kind": self.candidate.kind,
-                                 "info": _jsonable(self.candidate.info)}
-        return save_model_file(path, "stable_ds", arrays, meta)
+            header["candidate"] = {"kind": self.candidate.kind,
+                                   "info": _jsonable(self.candidate.info)}
+        return save_model_file(path, "stable_ds", arrays, header)
 
     @classmethod
     def load(cls, path) -> "StableDS":
-        """Read a model written by :meth:`save`; raises ModelFileError on any inconsistency."""
+        """Read a model written by :meth:`save`; raises ModelFileError on any inconsistency.
+
+        Files written before the fit report existed (an ``info`` dict instead of ``report``)
+        load too: their figures become the report.
+        """
         arrays, meta = load_model_file(path, kind="stable_ds")
         try:
             layer = InputLayer.from_arrays(arrays, "ds_")
@@ -113,156 +132,93 @@ class StableDS:
                     raise ValueError(f"unknown candidate kind {kind!r}")
                 candidate = CANDIDATES[kind].from_arrays(arrays, target, region,
                                                          meta["candidate"].get("info", {}))
+            report = FitReport.from_dict(meta["report"] if "report" in meta
+                                         else meta.get("info", {}))
             return cls(layer, readout, float(meta["speed_scale"]), target, region, candidate,
-                       config, meta.get("info", {}))
+                       config, report)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFileError(f"model file {str(path)!r} is inconsistent: {exc}") from exc
 
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+    @staticmethod
+    def load_meta(path) -> dict:
+        """What a job stored with :meth:`save` (``meta``); for older files the ``figures``
+        of their ``info`` dict."""
+        _, meta = load_model_file(path, kind="stable_ds")
+        if "job" in meta:
+            return dict(meta["job"])
+        figures = meta.get("info", {}).get("figures")
+        return {} if figures is None else {"figures": figures}
 
 
-def _prepare(demos, target, config, region):
-    demos, X, V, target, region, config = prepare_data(demos, target, config, region)
+def _speed(V: np.ndarray) -> float:
     speed = float(np.max(np.linalg.norm(V, axis=1)))
     if speed <= 0:
         raise ValueError("the demonstrations have zero velocity everywhere")
-    return demos, X, V, target, region, config, speed
+    return speed
 
 
 def fit_elm(demos: Sequence[Demonstration], config: LearnerConfig | None = None, seed: int = 0,
             target=None, region=None) -> StableDS:
     """The unconstrained ELM of Fig. 3: ridge read-out (Eq. 4), no stability constraint."""
     t0 = time.perf_counter()
-    demos, X, V, target, region, config, speed = _prepare(demos, target, config, region)
+    _, X, V, target, region, config = prepare_data(demos, target, config, region)
+    speed = _speed(V)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 2]))
     layer = random_input_layer(region, config.n_hidden, config.weight_range, config.bias_range, rng)
     readout = ridge_readout(layer.hidden(X), V / speed, config.ridge)
-    info = {"seconds_ds": time.perf_counter() - t0, "iterations": 0, "constraint_samples": 0}
-    return StableDS(layer, readout, speed, target, region, None, config, info)
+    report = FitReport(seconds_ds=time.perf_counter() - t0)
+    return StableDS(layer, readout, speed, target, region, None, config, report)
 
 
 def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConfig | None = None,
                   seed: int = 0, progress: Progress | None = None) -> StableDS:
-    """Alg. 1: the read-out of Eq. 7, ridge regression s.t. ``v(x*) = 0`` and sampled L-dot < 0.
-
-    Starting from the ridge solution with the equalities ``v(x*) = 0``, each iteration draws
-    ``n_candidates`` points uniformly in the sampling box S (:func:`.region.sampling_box`;
-    outside the ball of ``exclude_radius`` around x*), counts those with ``L-dot(u) = grad L(u)^T v(u) < 0`` (Eq. 6), stops when more than
-    ``satisfaction`` of them do, and otherwise adds the most violating point as the constraint
-    ``(grad L(u) / |grad L(u)|)^T v(u) / s <= -gamma r`` (``s`` the speed scale, ``r`` the unit-box
-    distance to x*) and solves the QP again, warm-started. ``points_per_iteration > 1`` adds the
-    worst point of each of that many slices of the candidates (see ``LearnerConfig``).
+    """Alg. 1 on a fresh random layer: the read-out of Eq. 7 (:func:`.readout.stable_readout`).
 
     Parameters
     ----------
     demos : sequence of Demonstration
     candidate : Lyapunov candidate
-        From :func:`fit_lyapunov`; supplies ``target`` and ``region``.
+        From :func:`.lyapunov_fit.fit_lyapunov`; supplies ``target`` and ``region``.
     config : LearnerConfig, optional
     seed : int
     progress : callable, optional
         ``progress("ds", iteration, n_constraints, satisfaction)``.
     """
     t0 = time.perf_counter()
-    demos, X, V, target, region, config, speed = _prepare(demos, candidate.target, config,
-                                                          candidate.region)
+    _, X, V, _, _, config = prepare_data(demos, candidate.target, config, candidate.region)
+    return _fit_readout(X, V, candidate, config, seed, progress, t0)
+
+
+def _fit_readout(X, V, candidate, config: LearnerConfig, seed: int, progress, t0: float
+                 ) -> StableDS:
+    speed = _speed(V)
+    target, region = candidate.target, candidate.region
     d = X.shape[1]
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 2]))
     layer = random_input_layer(region, config.n_hidden, config.weight_range, config.bias_range, rng)
-    R = layer.n_hidden
-    H = layer.hidden(X)
-    n = X.shape[0]
-    gram = np.kron(np.eye(d), H.T @ H / n)  # mean squared error: see ridge_readout
-    linear = (H.T @ (V / speed)).T.reshape(-1) / n  # output-major: w[i*R:(i+1)*R] = W^out[i]
-    h_star = layer.hidden(target[None, :])[0]
-    qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
-                             eps=config.osqp_eps, name="stable read-out (Alg. 1)")
-    box = sampling_box(candidate, region, config.sampling_margin)
-    result = sampling_loop(
-        qp, [DecreaseConstraint(layer, candidate, config.constraint_margin)],
-        lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
-                                rng),
-        config.satisfaction, config.max_iterations, config.points_per_iteration,
-        None if progress is None else (lambda k, n, f: progress("ds", k, n, f)),
-        max_seconds=config.max_seconds)
-    w, k, fraction = result.readout, result.iterations, result.fractions[0]
-    info = {"iterations": k, "draws": result.draws, "constraint_samples": qp.n_constraints,
-            "exact_solves": qp.n_exact,
-            "satisfaction": fraction,
-            "seconds_ds": time.perf_counter() - t0,
-            "seconds_lyapunov": float(candidate.info.get("seconds", 0.0)),
-            "lyapunov": dict(candidate.info)}
-    info["seconds"] = info["seconds_ds"] + info["seconds_lyapunov"]
-    return StableDS(layer, w.reshape(d, R), speed, target, region, candidate, config, info)
-
-
-class DecreaseConstraint:
-    """Eq. 6 as a sampled family: ``(grad L / |grad L|)^T W^out h(u) < 0`` (speed scale left out)."""
-
-    def __init__(self, layer: InputLayer, candidate, gamma: float):
-        self.layer, self.candidate, self.gamma = layer, candidate, gamma
-        # The candidate's hidden states are scratch (gradient_fast returns a new array), so
-        # the vector field's hidden states may take the same buffer afterwards.
-        self._workspace = Workspace()
-
-    @staticmethod
-    def _unit(G):
-        return G / np.maximum(np.linalg.norm(G, axis=1, keepdims=True), np.finfo(G.dtype).tiny)
-
-    def _direction(self, points):
-        return self._unit(self.candidate.gradient(points))
-
-    def prepare(self, cand: Candidates) -> Scored:
-        fast = getattr(self.candidate, "gradient_fast", None)
-        if fast is not None:
-            G = fast(cand.points, workspace=self._workspace)  # (d, n) float32
-        else:
-            G = self._direction(cand.points).T.astype(np.float32)
-        G /= np.maximum(np.linalg.norm(G, axis=0), np.finfo(np.float32).tiny)
-        features = (G, self.layer.hidden_fast(cand.points, workspace=self._workspace))
-        return Scored(cand.points, self.gamma * cand.radius, features)
-
-    def value(self, features, w):
-        G, H = features
-        W = w.reshape(G.shape[0], -1).astype(np.float32)
-        total = G[0] * (W[0] @ H)
-        for i in range(1, G.shape[0]):
-            total += G[i] * (W[i] @ H)
-        return total
-
-    def rows(self, points, margin):
-        G, H = self._direction(points), self.layer.hidden(points)
-        rows = (G[:, :, None] * H[:, None, :]).reshape(points.shape[0], -1)
-        return rows, np.full(points.shape[0], -np.inf), -margin
-
-    def exact(self, points, w):
-        return self.rows(points, np.zeros(points.shape[0]))[0] @ w
+    result, n_constraints, n_exact = stable_readout(
+        layer, X, V, speed, candidate, config, rng,
+        progress=None if progress is None else (lambda k, n, f: progress("ds", k, n, f)))
+    report = FitReport(candidate=candidate.kind, iterations=result.iterations,
+                       draws=result.draws, constraint_samples=n_constraints,
+                       exact_solves=n_exact, satisfaction=result.fractions[0],
+                       seconds_ds=time.perf_counter() - t0,
+                       seconds_lyapunov=float(candidate.info.get("seconds", 0.0)),
+                       lyapunov=dict(candidate.info))
+    return StableDS(layer, result.readout.reshape(d, layer.n_hidden), speed, target, region,
+                    candidate, config, report)
 
 
 def learn(demos: Sequence[Demonstration], target=None, candidate: str = "elm",
           config: LearnerConfig | None = None, seed: int = 0, region=None,
           progress: Progress | None = None) -> StableDS:
-    """Both stages: fit the candidate (``"quadratic"``, ``"matrix"`` or ``"elm"``), then Alg. 1.
+    """Both stages: fit the candidate (a kind of ``lyapunov.CANDIDATES``), then Alg. 1.
 
     ``target`` None means the mean end point of the demonstrations. The returned model's
-    ``info`` also holds the violation M (Eq. 12) of its candidate on the data.
+    ``report`` also holds the violation M (Eq. 12) of its candidate on the data.
     """
-    from .metrics import violation
-
-    cand = fit_lyapunov(demos, target, kind=candidate, config=config, seed=seed, region=region,
-                        progress=progress)
-    model = fit_stable_ds(demos, cand, config=config, seed=seed, progress=progress)
-    X, V = stack(check_demonstrations(demos))
-    model.info["violation"] = violation(cand.gradient, X, V, model.region)
-    model.info["candidate"] = candidate
-    return model
+    _, X, V, target, region, config = prepare_data(demos, target, config, region)
+    cand = fit_candidate(X, V, target, region, candidate, config, seed, progress)
+    model = _fit_readout(X, V, cand, config, seed, progress, time.perf_counter())
+    return model.with_report(model.report.with_changes(
+        violation=violation(cand.gradient, X, V, model.region)))

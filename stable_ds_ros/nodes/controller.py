@@ -180,10 +180,11 @@ class ControllerNode(Node):
             self.controller.set_model(model)
         self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"], self._p["prediction_dt"])
         self.model_path = path
-        cert = (getattr(model, "info", None) or {}).get("certificate") or {}
-        # What the model file says about its ex-post stability proof (issue 7), for the status.
-        self.model_certificate = {k: cert.get(k) for k in ("status", "proven", "certified_fraction")
-                                  if k in cert} or None
+        cert = getattr(getattr(model, "report", None), "certificate", None)
+        # What the model file says about its ex-post stability proof, for the status.
+        self.model_certificate = None if cert is None else {
+            "status": cert.status, "proven": cert.proven,
+            "certified_fraction": cert.certified_fraction}
 
     def _validate_parameters(self, params) -> SetParametersResult:
         """Check a batch of changes; load a new model here so a bad file is refused up front."""

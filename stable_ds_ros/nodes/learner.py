@@ -40,9 +40,11 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bags import BagWriter
-from ..learn_job import (CANDIDATES, ICUB_CONFIG, LearnError, LearnOptions, certify_available,
-                         format_figures, learn_model, load_demonstrations, save_model)
+from ..learn_job import (ICUB_CONFIG, LearnError, LearnOptions, format_figures, learn_model,
+                         load_demonstrations, save_model)
 from ..learning import LearnerConfig
+from ..learning.lyapunov import CANDIDATES
+from ..learning.modelfile import _jsonable
 from ._params import declare_all, describe
 
 NODE_NAME = "stable_ds_learner"
@@ -73,7 +75,7 @@ def parameter_defaults() -> dict:
         "min_samples": 50,
         "min_demonstrations": 1,
         "max_end_spread": 0.02,
-        "certify": certify_available(),
+        "certify": True,
         "allow_uncertified": False,
         "certify_seconds": 120.0,
         "repair_rounds": 3,
@@ -229,8 +231,6 @@ def run_one_shot(ns: argparse.Namespace) -> int:
         values.update(read_params_file(ns.params_file))
     values.update({k: v for k, v in vars(ns).items() if k in values and v is not None})
     options = options_from(values)
-    if options.certify and not certify_available():
-        raise LearnError("--certify: stable_ds_ros.learning.certify is not available")
     out = Path(values["out"]).expanduser()
     if out.suffix != ".npz":
         raise LearnError(f"--out must end with .npz, got {str(out)!r}")
@@ -326,8 +326,6 @@ class LearnerNode(Node):
             out = Path(str(merged["out"]))
             if out.suffix != ".npz":
                 raise ValueError(f"out must end with .npz, got {str(out)!r}")
-            if merged["certify"] and not certify_available():
-                raise ValueError("certify: stable_ds_ros.learning.certify is not available")
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -561,7 +559,7 @@ class LearnerNode(Node):
                     "recording_samples": (len(self._current["samples"])
                                           if self._current else 0),
                     "model_path": self.model_path, "learn_count": self.learn_count,
-                    "figures": _jsonable(self.figures)}
+                    "figures": _jsonable(self.figures, finite=True)}
             self._published_message = self.message
         self.pub_status.publish(String(data=json.dumps(body)))
 
@@ -569,16 +567,6 @@ class LearnerNode(Node):
 
 def _absolute(topic: str) -> str:
     return topic if topic.startswith("/") else "/" + topic
-
-
-def _jsonable(figures: dict) -> dict:
-    out = {}
-    for key, value in figures.items():
-        if isinstance(value, float) and not math.isfinite(value):
-            out[key] = None
-        elif isinstance(value, (int, float, str, bool, list, dict)) or value is None:
-            out[key] = value
-    return out
 
 
 def run_node(argv: list[str]) -> int:
