@@ -83,12 +83,13 @@ def main() -> int:
                 _write_sqlite(path, args.messages)
             reader = BagReader(path)
             size = sum(f.stat().st_size for f in reader.files) / 1e6
-            raw_s, n_raw = _best(lambda: sum(1 for _ in reader.raw_messages()), args.repeat)
-            msg_s, n_msg = _best(lambda: sum(1 for _ in reader.messages()), args.repeat)
+            raw_s, n_raw = _best(lambda r=reader: sum(1 for _ in r.raw_messages()), args.repeat)
+            msg_s, n_msg = _best(lambda r=reader: sum(1 for _ in r.messages()), args.repeat)
             assert n_raw == n_msg == args.messages
             rows.append(f"{storage:>8} {codec:>5} {n_msg:>8d} {size:>8.2f} "
                         f"{n_raw / raw_s:>12,.0f} {n_msg / msg_s:>14,.0f}")
-    header = f"{'storage':>8} {'codec':>5} {'messages':>8} {'MB':>8} {'raw msg/s':>12} {'rclpy msg/s':>14}"
+    header = (f"{'storage':>8} {'codec':>5} {'messages':>8} {'MB':>8} {'raw msg/s':>12} "
+              f"{'rclpy msg/s':>14}")
     publish("bag_read_throughput", "\n".join(
         [f"JointState (10 joints), best of {args.repeat}; {machine_line()}", header, *rows]))
     return 0

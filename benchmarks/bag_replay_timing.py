@@ -4,7 +4,8 @@ For every pair of consecutive ``/joint_states`` messages the subscriber's inter-
 compared with the recorded log-time interval divided by the rate; the table gives the error
 percentiles for two arrival clocks: ``dds``, the middleware's reception timestamp in the
 subscriber process (``MessageInfo.received_timestamp``), and ``callback``, the time the Python
-executor ran the callback (adds the subscriber's own scheduling delay on a loaded machine). Writes ``benchmarks/results/bag_replay_timing.txt``.
+executor ran the callback (adds the subscriber's own scheduling delay on a loaded machine).
+Writes ``benchmarks/results/bag_replay_timing.txt``.
 
 Run: ``MPLBACKEND=Agg .venv/bin/python benchmarks/bag_replay_timing.py [--rate 1.0]``.
 """

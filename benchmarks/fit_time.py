@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from stable_ds_ros.learning import LearnerConfig, fit_elm, learn
-from stable_ds_ros.learning.lasa import REPORT_SHAPES, load_lasa
 from stable_ds_ros.learning.demonstration import mean_duration
+from stable_ds_ros.learning.lasa import REPORT_SHAPES, load_lasa
 from stable_ds_ros.learning.lyapunov import CANDIDATES
 from stable_ds_ros.learning.metrics import convergence, e_traj, e_velo
 from stable_ds_ros.learning.region import sample_region, sampling_box, unit_distance

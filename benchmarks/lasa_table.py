@@ -288,7 +288,7 @@ def _mean(group, method, measure):
 
 
 def claims(groups: list[dict]) -> list[str]:
-    """The issue's acceptance claims, each with PASS/FAIL and the numbers."""
+    """The acceptance claims, each with PASS/FAIL and the numbers."""
     out = []
     by_label = {g["label"]: g for g in groups}
     allg = by_label.get("LASA all") or next((g for g in groups if len(g["shapes"]) > 1), None)

@@ -4,7 +4,7 @@ For each shape (all 7 demonstrations, every sample, x* the mean end point, Omega
 default): the lower bound of :func:`stable_ds_ros.learning.violation_bound.violation_lower_bound`
 on M for every candidate that meets (d) of Eq. 14 at the data and whose gradient directions
 within each 1 mm cell lie within 10, 30 or 60 degrees of one direction, and the least such turn
-that lets the bound drop below the issue's 1e-4; then the L_ELM of Alg. 2 (library defaults,
+that lets the bound drop below the target M of 1e-4; then the L_ELM of Alg. 2 (library defaults,
 seed 0): its M, how far its gradient directions spread within 1 mm cells, the bound at that
 turn, and whether it meets (d) at the samples of the cells that carry that bound (then the
 bound applies to it).
@@ -17,8 +17,8 @@ import argparse
 import time
 
 import numpy as np
-
 from results_log import machine_line, publish
+
 from stable_ds_ros.learning import fit_lyapunov
 from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import REPORT_SHAPES, lasa_shapes, load_lasa
@@ -28,7 +28,7 @@ from stable_ds_ros.learning.violation_bound import gradient_turn, violation_lowe
 
 CELL = 1.0  # mm
 TURNS = (10.0, 30.0, 60.0)
-TARGET_M = 1e-4  # the learning issue's target
+TARGET_M = 1e-4  # the M the project aims for
 def turn_needed(X, V, target, region, level: float) -> float:
     """Least turn (degrees, to 0.5) at which the bound drops below ``level`` (it does not
     grow with the turn), by bisection."""

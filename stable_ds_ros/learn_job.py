@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -99,7 +99,7 @@ class LearnOptions:
                 or self.repair_rounds < 0:
             raise ValueError(f"repair_rounds must be an int >= 0, got {self.repair_rounds!r}")
 
-    def with_config(self, **changes) -> "LearnOptions":
+    def with_config(self, **changes) -> LearnOptions:
         """A copy whose LearnerConfig has ``changes`` applied."""
         return replace(self, config=replace(self.config, **changes))
 

@@ -6,13 +6,18 @@ import pytest
 from scipy.optimize import brentq
 
 from stable_ds_ros.cli.certify import main as certify_main
-from stable_ds_ros.learning import (Demonstration, ElmCandidate, LearnerConfig,
-                                    MatrixCandidate, QuadraticCandidate, StableDS, fit_elm,
-                                    learn)
-from stable_ds_ros.learning.bounds import (SigmoidField, SigmoidScalar,
-                                           lie_derivative_enclosure)
-from stable_ds_ros.learning.certify import (Certificate, _decrease_bound, _positive_bound,
-                                            certify)
+from stable_ds_ros.learning import (
+    Demonstration,
+    ElmCandidate,
+    LearnerConfig,
+    MatrixCandidate,
+    QuadraticCandidate,
+    StableDS,
+    fit_elm,
+    learn,
+)
+from stable_ds_ros.learning.bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure
+from stable_ds_ros.learning.certify import Certificate, _decrease_bound, _positive_bound, certify
 from stable_ds_ros.learning.elm import random_input_layer
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import rollout

@@ -1,15 +1,25 @@
-"""The stable DS as users meet it: learn(), its stability on fresh points, model files, bad input."""
+"""The stable DS as users meet it: learn(), its stability on fresh points, model files, bad
+input."""
 import json
 
 import numpy as np
 import pytest
 
-from stable_ds_ros.learning import (Certificate, Demonstration, FitReport, LearnerConfig,
-                                    ModelFileError, StableDS, fit_elm, fit_lyapunov,
-                                    fit_stable_ds, learn)
+from stable_ds_ros.learning import (
+    Certificate,
+    Demonstration,
+    FitReport,
+    LearnerConfig,
+    ModelFileError,
+    StableDS,
+    fit_elm,
+    fit_lyapunov,
+    fit_stable_ds,
+    learn,
+)
+from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.lyapunov import CANDIDATES
-from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.metrics import convergence
 from stable_ds_ros.learning.region import sample_region, sampling_box, unit_distance
 

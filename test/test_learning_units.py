@@ -1,12 +1,19 @@
-"""Each equation on its own: ELM gradients (Eq. 15), ridge read-out (Eq. 4), candidates, QP, metrics."""
+"""Each equation on its own: ELM gradients (Eq. 15), ridge read-out (Eq. 4), candidates, QP,
+metrics."""
 import numpy as np
 import pytest
 
 from stable_ds_ros.learning import ConstraintError, Demonstration, LearnerConfig, fit_lyapunov
 from stable_ds_ros.learning.elm import random_input_layer, ridge_readout
 from stable_ds_ros.learning.lasa import load_lasa
-from stable_ds_ros.learning.metrics import (e_traj, e_velo, integrate, resample_path, rollout,
-                                            violation)
+from stable_ds_ros.learning.metrics import (
+    e_traj,
+    e_velo,
+    integrate,
+    resample_path,
+    rollout,
+    violation,
+)
 from stable_ds_ros.learning.qp import SampledConstraintQP, least_distance
 from stable_ds_ros.learning.region import default_region, sample_region, sampling_box
 

@@ -1,4 +1,5 @@
-"""SEDS baseline: stable by construction, GMR regression, analytic gradients, files, input checks."""
+"""SEDS baseline: stable by construction, GMR regression, analytic gradients, files, input
+checks."""
 import numpy as np
 import pytest
 from scipy.optimize import approx_fprime

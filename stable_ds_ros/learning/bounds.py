@@ -41,7 +41,8 @@ _CRITICAL_VALUES = {k: tuple(float(fermi_derivatives(np.array(c), k)[k]) for c i
                     for k in CRITICAL}
 
 
-def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int
+                    ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Exact enclosures ``(mid, rad)`` of ``f^(k)`` on ``[lo, hi]`` for k = 0..order.
 
     ``f^(k)`` is smooth, so its extrema over an interval are at the end points or at interior
@@ -167,7 +168,7 @@ class SigmoidField:
         object.__setattr__(self, "_layer", _Layer(W, self.biases, self.out, 2))
 
     @classmethod
-    def linear(cls, A, target, region=None) -> "SigmoidField":
+    def linear(cls, A, target, region=None) -> SigmoidField:
         """``v(x) = A (x - x*)``."""
         target = np.asarray(target, dtype=float)
         d = target.shape[0]
@@ -175,8 +176,9 @@ class SigmoidField:
                    np.zeros((d, 0)), None if region is None else np.asarray(region, dtype=float))
 
     @classmethod
-    def from_model(cls, model) -> "SigmoidField":
-        """The field of a :class:`~.stable_ds.StableDS` (``layer``, ``readout``, ``speed_scale``)."""
+    def from_model(cls, model) -> SigmoidField:
+        """The field of a :class:`~.stable_ds.StableDS` (``layer``, ``readout``,
+        ``speed_scale``)."""
         if isinstance(model, SigmoidField):
             return model
         try:
@@ -255,7 +257,7 @@ class SigmoidScalar:
         object.__setattr__(self, "_layer", _Layer(W, self.biases, self.out[None, :], 3))
 
     @classmethod
-    def from_candidate(cls, candidate) -> "SigmoidScalar":
+    def from_candidate(cls, candidate) -> SigmoidScalar:
         """From any candidate with ``target`` and ``sigmoid_form() -> (P, W, b, w)``."""
         if isinstance(candidate, SigmoidScalar):
             return candidate

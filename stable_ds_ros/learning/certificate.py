@@ -85,7 +85,7 @@ class Certificate:
                 "reason": self.reason}
 
     @classmethod
-    def from_dict(cls, values: dict) -> "Certificate":
+    def from_dict(cls, values: dict) -> Certificate:
         """Inverse of :meth:`to_dict`; missing or malformed fields raise ValueError."""
         if not isinstance(values, dict):
             raise TypeError(f"certificate must be a dict, got {type(values).__name__}")

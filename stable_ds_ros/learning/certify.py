@@ -35,9 +35,8 @@ import numpy as np
 
 from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure
 from .certificate import Certificate
-from .taylor import (affine_lyapunov_lower, local_lie_model, local_lyapunov_model,
-                     taylor_lie_upper)
 from .region import check_region
+from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model, taylor_lie_upper
 
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
 CHUNK = 4096
@@ -160,7 +159,7 @@ def _residual(value_upper: float, slope: float, mu: float) -> float:
     return max((slope + np.sqrt(disc)) / mu, 0.0)
 
 
-def _local(vf: SigmoidField, lyap: SigmoidScalar, target, s, radius):
+def _local(vf: SigmoidField, lyap: SigmoidScalar, s, radius):
     """Curvature argument on the ball of ``radius`` (unit box) around x*; see module docstring.
 
     With ``t = |y|``: ``phi <= phi0 + slope t - (mu - K radius) t^2`` for ``t <= radius``
@@ -179,16 +178,16 @@ def _local(vf: SigmoidField, lyap: SigmoidScalar, target, s, radius):
             "residual_decrease": float(res_dec), "residual_positive": float(res_pos)}
 
 
-def _local_radius(vf, lyap, target, s, radius, part, halvings=10):
+def _local_radius(vf, lyap, s, radius, part, halvings=10):
     """Largest of ``radius, radius/2, ...`` where the ``part`` ("decrease" or "positive") of
     the local argument holds, and its outcome; the first radius if none does."""
-    first = _local(vf, lyap, target, s, radius)
+    first = _local(vf, lyap, s, radius)
     local, r = first, radius
     for _ in range(halvings):
         if local[f"{part}_ok"]:
             return r, local
         r *= 0.5
-        local = _local(vf, lyap, target, s, r)
+        local = _local(vf, lyap, s, r)
     return (r, local) if local[f"{part}_ok"] else (radius, first)
 
 
@@ -328,8 +327,8 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
         return -np.asarray(value(X))
 
     s = 2.0 / (region[1] - region[0])
-    radius, local = _local_radius(vf, lyap, target, s, float(exclude_radius), "decrease")
-    radius_pos, local_pos = _local_radius(vf, lyap, target, s, float(exclude_radius), "positive")
+    radius, local = _local_radius(vf, lyap, s, float(exclude_radius), "decrease")
+    radius_pos, local_pos = _local_radius(vf, lyap, s, float(exclude_radius), "positive")
     local = {"decrease_ok": local["decrease_ok"], "mu_decrease": local["mu_decrease"],
              "residual_decrease": local["residual_decrease"],
              "positive_ok": local_pos["positive_ok"], "mu_positive": local_pos["mu_positive"],

@@ -52,10 +52,9 @@ class LearnerConfig:
     lyapunov_input_range : float
         Input weights and biases of the L_ELM network are drawn uniformly from
         [-range, range] (unit-box inputs; the paper gives no range). Steeper features let
-        L_ELM follow demonstrations that move away from x*: over the 26 LASA shapes, 3 seeds,
-        mean M 5.5e-3 at 3 (default), 3.7e-3 at 6 and 3.5e-3 at 10, while the median time of
-        Alg. 2 grows from 0.38 s to 0.71 s and 0.67 s and Angle, JShape_2, Sharpc, Sshape
-        do not change (``benchmarks/lyapunov_input_range.py``).
+        L_ELM follow demonstrations that move away from x* at the price of a slower Alg. 2;
+        ``benchmarks/lyapunov_input_range.py`` measures M and time per range (results in
+        ``benchmarks/results/lyapunov_input_range.txt``).
     alpha : float
         Smallest admissible eigenvalue of P for L_P (Eq. 9; paper: 0.1).
     osqp_eps : float
@@ -116,7 +115,8 @@ class LearnerConfig:
             if getattr(self, name) <= 0:
                 raise ValueError(f"LearnerConfig.{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.satisfaction < 1:
-            raise ValueError(f"LearnerConfig.satisfaction must be in (0, 1), got {self.satisfaction}")
+            raise ValueError(f"LearnerConfig.satisfaction must be in (0, 1), "
+                             f"got {self.satisfaction}")
         if not 0 < self.alpha <= 1:
             raise ValueError(f"LearnerConfig.alpha must be in (0, 1], got {self.alpha}")
 
@@ -124,7 +124,7 @@ class LearnerConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, values: dict) -> "LearnerConfig":
+    def from_dict(cls, values: dict) -> LearnerConfig:
         """Config from a dict; unknown keys raise ValueError naming them."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)

@@ -1,8 +1,8 @@
 """One demonstrated movement: sampled positions, times and velocities (Sec. II-A, data set D)."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -70,7 +70,8 @@ class Demonstration:
         if times.shape[0] < 2:
             raise ValueError(f"a demonstration needs at least 2 samples, got {times.shape[0]}")
         if positions.shape[1] < 1:
-            raise ValueError(f"positions must have at least one column, got shape {positions.shape}")
+            raise ValueError(f"positions must have at least one column, got shape "
+                             f"{positions.shape}")
         steps = np.diff(times)
         if np.any(steps <= 0):
             k = int(np.argmax(steps <= 0))

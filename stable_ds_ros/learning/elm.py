@@ -1,4 +1,5 @@
-"""Extreme learning machine: fixed random input layer, Fermi activation (Eq. 3), ridge read-out (Eq. 4).
+"""Extreme learning machine: fixed random input layer, Fermi activation (Eq. 3), ridge read-out
+(Eq. 4).
 
 Inputs are mapped to the unit box of Omega before the random layer (``Normalizer``), so one
 weight range serves data in millimetres (LASA) and metres (iCub) alike; the mapping is part of
@@ -31,13 +32,14 @@ def as_points(X, n_dims: int, name: str = "X") -> np.ndarray:
 
 @dataclass(frozen=True)
 class Normalizer:
-    """Affine map of the box ``[lower, upper]`` onto ``[-1, 1]^d``: ``x_n = (x - offset) * scale``."""
+    """Affine map of the box ``[lower, upper]`` onto ``[-1, 1]^d``:
+    ``x_n = (x - offset) * scale``."""
 
     offset: np.ndarray
     scale: np.ndarray
 
     @classmethod
-    def from_box(cls, region: np.ndarray) -> "Normalizer":
+    def from_box(cls, region: np.ndarray) -> Normalizer:
         region = np.asarray(region, dtype=float)
         half = 0.5 * (region[1] - region[0])
         if np.any(half <= 0):
@@ -117,7 +119,7 @@ class InputLayer:
         return h, dh
 
     def hidden_fast(self, X: np.ndarray, radial_about: np.ndarray | None = None,
-                    workspace: "Workspace | None" = None):
+                    workspace: Workspace | None = None):
         """Hidden states in float32, transposed, for scoring many candidate points (Alg. 1, 2).
 
         Returns ``(R, n)`` arrays (one row per neuron): a read-out then scores all candidates
@@ -164,7 +166,7 @@ class InputLayer:
                 f"{prefix}offset": self.normalizer.offset, f"{prefix}scale": self.normalizer.scale}
 
     @classmethod
-    def from_arrays(cls, arrays: dict, prefix: str) -> "InputLayer":
+    def from_arrays(cls, arrays: dict, prefix: str) -> InputLayer:
         weights = np.asarray(arrays[f"{prefix}weights"], dtype=float)
         biases = np.asarray(arrays[f"{prefix}biases"], dtype=float)
         offset = np.asarray(arrays[f"{prefix}offset"], dtype=float)
@@ -180,7 +182,8 @@ class InputLayer:
 
 def random_input_layer(region: np.ndarray, n_hidden: int, weight_range: float,
                        bias_range: float, rng: np.random.Generator) -> InputLayer:
-    """Draw ``W^inp ~ U[-weight_range, weight_range]^{R x d}``, ``b ~ U[-bias_range, bias_range]^R``.
+    """Draw ``W^inp ~ U[-weight_range, weight_range]^{R x d}`` and
+    ``b ~ U[-bias_range, bias_range]^R``.
 
     Parameters
     ----------

@@ -13,7 +13,7 @@ from scipy.io import loadmat
 
 from .demonstration import Demonstration
 
-#: The four shapes the learning issue reports on.
+#: The four shapes the benchmarks and the documentation report on.
 REPORT_SHAPES = ("Angle", "JShape_2", "Sharpc", "Sshape")
 
 

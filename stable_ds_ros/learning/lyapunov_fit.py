@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
@@ -27,7 +27,8 @@ def _symmetric(params: np.ndarray, d: int) -> np.ndarray:
 
 
 def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: np.ndarray,
-                         alpha: float, rng: np.random.Generator, restarts: int = 4) -> MatrixCandidate:
+                         alpha: float, rng: np.random.Generator, restarts: int = 4
+                         ) -> MatrixCandidate:
     """L_P with ``P = argmin M(L_P)`` over symmetric P with eigenvalues in [alpha, 1] (Eq. 9-10).
 
     Solved by successive quadratic programming with quasi-Newton updates (scipy SLSQP), as in the
@@ -88,12 +89,9 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
       resp. (d), and stop when both fractions exceed ``p`` on a fresh draw.
     * (d) is scored first and (b) only on iterations where (d) already meets ``p`` on the
       draw (see :func:`.sampling.sampling_loop`): L rising along a ray makes it positive
-      there, so (b) points added while (d) is still violated are mostly redundant. Measured
-      on Angle, JShape_2, Sharpc, Sshape with seeds 0-2 (12 fits): Alg. 2 took 27 % less
-      time in total (one fit 4 % slower), with fewer constraints and the same M.
+      there, so (b) points added while (d) is still violated are mostly redundant.
     """
     t0 = time.perf_counter()
-    d = X.shape[1]
     layer = random_input_layer(region, config.lyapunov_n_hidden, config.lyapunov_input_range,
                                config.lyapunov_input_range, rng)
     scale = layer.normalizer.scale
@@ -157,7 +155,8 @@ class _Positive:
         self.features, self.gamma = features, gamma
 
     def prepare(self, cand: Candidates) -> Scored:
-        return Scored(cand.points, self.gamma * cand.radius ** 2, self.features.of(cand)[self.index])
+        return Scored(cand.points, self.gamma * cand.radius ** 2,
+                      self.features.of(cand)[self.index])
 
     def value(self, features, w):
         return -(w.astype(np.float32) @ features)
@@ -250,7 +249,8 @@ def resolve_target(demos: Sequence[Demonstration], target=None) -> np.ndarray:
         return np.mean([demo.positions[-1] for demo in demos], axis=0)
     target = np.asarray(target, dtype=float)
     if target.shape != (d,):
-        raise ValueError(f"target must have shape ({d},) like the demonstrations, got {target.shape}")
+        raise ValueError(f"target must have shape ({d},) like the demonstrations, "
+                         f"got {target.shape}")
     if not np.all(np.isfinite(target)):
         raise ValueError("target contains NaN or inf")
     return target

@@ -2,7 +2,7 @@
 and the judgement of a fitted model from random starts (:func:`evaluate`)."""
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 

@@ -1,7 +1,7 @@
 """Alg. 1: the read-out QP of Eq. 7 and its sampling loop, shared by the fit and the repair."""
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

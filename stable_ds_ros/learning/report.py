@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
@@ -79,7 +79,7 @@ class FitReport:
         """Seconds of both learning stages (repairs not included)."""
         return self.seconds_ds + self.seconds_lyapunov
 
-    def with_changes(self, **changes) -> "FitReport":
+    def with_changes(self, **changes) -> FitReport:
         """A new report with ``changes`` applied."""
         return replace(self, **changes)
 
@@ -91,7 +91,7 @@ class FitReport:
         return _jsonable(out)
 
     @classmethod
-    def from_dict(cls, values: Mapping) -> "FitReport":
+    def from_dict(cls, values: Mapping) -> FitReport:
         """Inverse of :meth:`to_dict`; also reads the ``info`` dict of older model files
         (its keys outside the report, such as a job's ``figures``, are ignored)."""
         if not isinstance(values, Mapping):

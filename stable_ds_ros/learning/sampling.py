@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -97,8 +98,7 @@ def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
     Near x* a constraint value is a small difference of large float32 terms. A point whose
     row is already in the QP (so the exact solution meets it with its margin) could still
     score as violated, or as the point nearest to violation, and be added again and again
-    while the real violator waits: the loop would never meet p (Khamesh seed 5 re-added one
-    point for 2000 iterations while one other point of the draw stayed violated).
+    while the real violator waits: the loop would never meet p.
     """
     v = family.value(cache.features, w)
     near = np.flatnonzero(v + cache.margin >= 0)

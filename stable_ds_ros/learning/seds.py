@@ -28,8 +28,8 @@ normalised by one position scale ``s_x`` and one velocity scale ``s_v``
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 from scipy.optimize import minimize
@@ -183,7 +183,7 @@ class SEDSModel:
         return save_model_file(path, KIND, arrays, meta)
 
     @classmethod
-    def load(cls, path) -> "SEDSModel":
+    def load(cls, path) -> SEDSModel:
         """Read a model written by :meth:`save`."""
         arrays, meta = load_model_file(path, kind=KIND)
         return cls(arrays["priors"], arrays["means"], arrays["covariances"],
@@ -209,7 +209,7 @@ class _Packing:
 
     def unpack(self, theta: np.ndarray):
         K, d = self.K, self.d
-        logits, mu, c, l, s = np.split(theta, self.splits)
+        logits, mu, c, lower, s = np.split(theta, self.splits)
         priors = np.exp(logits - logits.max())
         priors /= priors.sum()
         means = mu.reshape(K, d)
@@ -218,7 +218,7 @@ class _Packing:
         chol = np.zeros((K, d, d))
         chol[:, self.tril[0], self.tril[1]] = c
         L = np.zeros((K, d, d))
-        L[:, self.tril[0], self.tril[1]] = l.reshape(K, self.nt)
+        L[:, self.tril[0], self.tril[1]] = lower.reshape(K, self.nt)
         S = np.zeros((K, d, d))
         S[:, self.triu1[0], self.triu1[1]] = s.reshape(K, self.ns)
         S = S - np.swapaxes(S, 1, 2)
@@ -284,7 +284,8 @@ def mse_objective(theta: np.ndarray, packing: _Packing, Xn: np.ndarray,
     gC = cinv_t @ zzq - q.sum(axis=0)[:, None, None] * np.eye(d) / np.diagonal(
         chol, axis1=1, axis2=2)[:, None, :]
     gc = gC[:, packing.tril[0], packing.tril[1]]
-    gc[:, packing.diag_in_tril] *= chol[:, packing.tril[0], packing.tril[1]][:, packing.diag_in_tril]
+    diag = chol[:, packing.tril[0], packing.tril[1]][:, packing.diag_in_tril]
+    gc[:, packing.diag_in_tril] *= diag
     gL = -(gA + np.swapaxes(gA, 1, 2)) @ L
     gl = gL[:, packing.tril[0], packing.tril[1]]
     gs = gA[:, packing.triu1[0], packing.triu1[1]] - gA[:, packing.triu1[1], packing.triu1[0]]

@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -60,7 +60,7 @@ class StableDS:
     def n_dims(self) -> int:
         return int(self.target.shape[0])
 
-    def with_report(self, report: FitReport) -> "StableDS":
+    def with_report(self, report: FitReport) -> StableDS:
         """The same field (arrays shared) with another report."""
         return StableDS(self.layer, self.readout, self.speed_scale, self.target, self.region,
                         self.candidate, self.config, report)
@@ -108,7 +108,7 @@ class StableDS:
         return save_model_file(path, "stable_ds", arrays, header)
 
     @classmethod
-    def load(cls, path) -> "StableDS":
+    def load(cls, path) -> StableDS:
         """Read a model written by :meth:`save`; raises ModelFileError on any inconsistency.
 
         Files written before the fit report existed (an ``info`` dict instead of ``report``)

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bounds import (INFLATE, SigmoidField, SigmoidScalar, _Layer, fermi_derivatives,
-                     fermi_intervals)
+from .bounds import INFLATE, SigmoidField, SigmoidScalar, _Layer, fermi_derivatives, fermi_intervals
 
 
 def _quad_max(M: np.ndarray, radius: np.ndarray) -> np.ndarray:
