@@ -6,6 +6,7 @@ import pytest
 from stable_ds_ros.learning import ConstraintError, Demonstration, LearnerConfig, fit_lyapunov
 from stable_ds_ros.learning.elm import random_input_layer, ridge_readout
 from stable_ds_ros.learning.lasa import load_lasa
+from stable_ds_ros.learning.lyapunov import CANDIDATES
 from stable_ds_ros.learning.metrics import (
     e_traj,
     e_velo,
@@ -63,7 +64,7 @@ def test_ridge_readout_zeroes_the_gradient_of_eq4(layer):
     assert np.abs(grad).max() < 1e-10
 
 
-@pytest.mark.parametrize("kind", ["quadratic", "matrix", "elm"])
+@pytest.mark.parametrize("kind", list(CANDIDATES))
 def test_candidate_gradients_match_finite_differences(kind):
     demos = load_lasa("Angle", n_demos=3, subsample=20)
     cand = fit_lyapunov(demos, kind=kind, config=LearnerConfig(n_candidates=20_000), seed=1)
