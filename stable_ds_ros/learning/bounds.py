@@ -89,7 +89,7 @@ def iadd(*terms: tuple) -> tuple[np.ndarray, np.ndarray]:
     return mid, rad
 
 
-class _Layer:
+class SigmoidLayer:
     """``y = C f(W x + b)`` with derivative tensors up to a fixed order (original coordinates).
 
     ``coeff[k]`` has shape (R, m * d**k): ``C[m, r] W[r, i1] ... W[r, ik]``.
@@ -165,7 +165,7 @@ class SigmoidField:
             raise ValueError(f"SigmoidField needs weights (R, {d}), biases (R,), out ({d}, R); got "
                              f"{W.shape}, {np.asarray(self.biases).shape}, "
                              f"{np.asarray(self.out).shape}")
-        object.__setattr__(self, "_layer", _Layer(W, self.biases, self.out, 2))
+        object.__setattr__(self, "_layer", SigmoidLayer(W, self.biases, self.out, 2))
 
     @classmethod
     def linear(cls, A, target, region=None) -> SigmoidField:
@@ -254,7 +254,7 @@ class SigmoidScalar:
         P = np.asarray(self.P)
         if not np.allclose(P, P.T, rtol=1e-12, atol=1e-300):
             raise ValueError(f"SigmoidScalar.P must be symmetric, got {P.tolist()}")
-        object.__setattr__(self, "_layer", _Layer(W, self.biases, self.out[None, :], 3))
+        object.__setattr__(self, "_layer", SigmoidLayer(W, self.biases, self.out[None, :], 3))
 
     @classmethod
     def from_candidate(cls, candidate) -> SigmoidScalar:

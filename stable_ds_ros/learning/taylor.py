@@ -9,7 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bounds import INFLATE, SigmoidField, SigmoidScalar, _Layer, fermi_derivatives, fermi_intervals
+from .bounds import (
+    INFLATE,
+    SigmoidField,
+    SigmoidLayer,
+    SigmoidScalar,
+    fermi_derivatives,
+    fermi_intervals,
+)
 
 
 def _quad_max(M: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -31,7 +38,7 @@ def _add_affine(c0, C1, spread, D, right, slope):
     return c0 + D @ right, C1 + slope[None], spread + np.abs(D) @ np.abs(right)
 
 
-def _taylor1(layer: _Layer, centre: np.ndarray, radius: np.ndarray, shift: int):
+def _taylor1(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift: int):
     """First-order Taylor model of ``y^(shift) = D^shift (C f(W x + b))`` over boxes.
 
     Returns the value and Jacobian at the centre, exact up to rounding, shapes
@@ -121,7 +128,7 @@ def affine_lyapunov_lower(lyap: SigmoidScalar, centre: np.ndarray,
 FOURTH_DERIVATIVE_MAX = 0.12769
 
 
-def _taylor2(layer: _Layer, centre: np.ndarray, radius: np.ndarray, shift: int):
+def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift: int):
     """Second-order Taylor model of ``D^shift (C f(W x + b))`` over boxes (shift 0 or 1).
 
     Returns value (n, m), Jacobian (n, m, d), Hessian (n, m, d, d) at the centre, the
