@@ -1,12 +1,20 @@
-"""Each equation on its own: ELM gradients (Eq. 15), ridge read-out (Eq. 4), candidates, QP, metrics."""
+"""Each equation on its own: ELM gradients (Eq. 15), ridge read-out (Eq. 4), candidates, QP,
+metrics."""
 import numpy as np
 import pytest
 
 from stable_ds_ros.learning import ConstraintError, Demonstration, LearnerConfig, fit_lyapunov
 from stable_ds_ros.learning.elm import random_input_layer, ridge_readout
 from stable_ds_ros.learning.lasa import load_lasa
-from stable_ds_ros.learning.metrics import (e_traj, e_velo, integrate, resample_path, rollout,
-                                            violation)
+from stable_ds_ros.learning.lyapunov import CANDIDATES
+from stable_ds_ros.learning.metrics import (
+    e_traj,
+    e_velo,
+    integrate,
+    resample_path,
+    rollout,
+    violation,
+)
 from stable_ds_ros.learning.qp import SampledConstraintQP, least_distance
 from stable_ds_ros.learning.region import default_region, sample_region, sampling_box
 
@@ -56,7 +64,7 @@ def test_ridge_readout_zeroes_the_gradient_of_eq4(layer):
     assert np.abs(grad).max() < 1e-10
 
 
-@pytest.mark.parametrize("kind", ["quadratic", "matrix", "elm"])
+@pytest.mark.parametrize("kind", list(CANDIDATES))
 def test_candidate_gradients_match_finite_differences(kind):
     demos = load_lasa("Angle", n_demos=3, subsample=20)
     cand = fit_lyapunov(demos, kind=kind, config=LearnerConfig(n_candidates=20_000), seed=1)
@@ -172,7 +180,7 @@ def test_e_velo_values():
 def test_violation_counts_only_samples_against_the_gradient():
     demo = line_demo()
     X, V = demo.positions, demo.velocities
-    region = default_region(X, np.zeros(2), 0.1)
+    region = default_region(X, 0.1)
     assert violation(lambda Y: 2 * Y, X, V, region) == 0.0
     assert violation(lambda Y: -2 * Y, X, V, region) > 0.05
 

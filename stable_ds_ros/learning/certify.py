@@ -33,139 +33,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import (SigmoidField, SigmoidScalar, affine_lyapunov_lower,
-                     lie_derivative_enclosure, local_lie_model, local_lyapunov_model,
-                     taylor_lie_upper)
+from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure
+from .certificate import Certificate
 from .region import check_region
+from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model, taylor_lie_upper
 
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
 CHUNK = 4096
-
-
-@dataclass
-class Certificate:
-    """Result of :func:`certify`.
-
-    Attributes
-    ----------
-    proven : bool
-        L-dot < 0 and L > 0 proven on all of Omega minus x* (up to ``residual_radius``) and
-        a positive certified level exists.
-    status : str
-        ``"proven"``, ``"refuted"`` (confirmed counterexamples) or ``"undecided"`` (time or box
-        limit reached, or a local argument failed without a counterexample).
-    certified_fraction : float
-        Fraction of Omega's volume where L-dot < 0 is proven (boxes plus the local ball).
-    counterexamples : ndarray, shape (k, d)
-        Points with L-dot >= 0, each confirmed by evaluating the model.
-    nonpositive : ndarray, shape (k, d)
-        Points of Omega minus x* with L <= 0, confirmed likewise.
-    region : ndarray, shape (2, d)
-        The box Omega that was checked.
-    exclude_radius : float
-        Radius (unit-box coordinates of Omega) of the ball around x* covered by the local part.
-    residual_radius : float
-        Radius (unit-box coordinates) of the ball around x* where the local part does not
-        exclude L-dot >= 0 or L <= 0: set by the round-off of ``v(x*) = 0`` and
-        ``grad L(x*) = 0``; 0 for exact systems.
-    boxes : int
-        Boxes bounded (both branch and bound runs).
-    seconds : float
-    positive_fraction : float
-        Fraction of Omega's volume where L > 0 is proven.
-    level : float or None
-        Certified lower bound of min L on the boundary of Omega: ``{L < level}`` is the certified
-        region of attraction when ``proven``.
-    attraction_fraction : float or None
-        Monte Carlo estimate (20000 uniform points) of the volume fraction of Omega in
-        ``{L < level}``.
-    local : dict
-        Local part: ``mu_decrease``, ``mu_positive`` (curvature margins in unit-box
-        coordinates), ``decrease_ok``, ``positive_ok``.
-    reason : str
-        One line saying why the certificate is not proven ("" when proven).
-    """
-
-    proven: bool
-    status: str
-    certified_fraction: float
-    counterexamples: np.ndarray
-    nonpositive: np.ndarray
-    region: np.ndarray
-    exclude_radius: float
-    residual_radius: float
-    boxes: int
-    seconds: float
-    positive_fraction: float
-    level: float | None = None
-    attraction_fraction: float | None = None
-    local: dict = field(default_factory=dict)
-    reason: str = ""
-
-    def to_dict(self) -> dict:
-        """JSON-able dict (for ``model.info["certificate"]``)."""
-        return {"proven": bool(self.proven), "status": self.status,
-                "certified_fraction": float(self.certified_fraction),
-                "counterexamples": np.asarray(self.counterexamples, dtype=float).tolist(),
-                "nonpositive": np.asarray(self.nonpositive, dtype=float).tolist(),
-                "region": np.asarray(self.region, dtype=float).tolist(),
-                "exclude_radius": float(self.exclude_radius),
-                "residual_radius": float(self.residual_radius), "boxes": int(self.boxes),
-                "seconds": float(self.seconds),
-                "positive_fraction": float(self.positive_fraction),
-                "level": None if self.level is None else float(self.level),
-                "attraction_fraction": (None if self.attraction_fraction is None
-                                        else float(self.attraction_fraction)),
-                "local": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
-                          for k, v in self.local.items()},
-                "reason": self.reason}
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "Certificate":
-        """Inverse of :meth:`to_dict`; missing or malformed fields raise ValueError."""
-        if not isinstance(values, dict):
-            raise TypeError(f"certificate must be a dict, got {type(values).__name__}")
-        try:
-            region = np.asarray(values["region"], dtype=float)
-            d = region.shape[1]
-            cex = np.asarray(values["counterexamples"], dtype=float).reshape(-1, d)
-            nonpos = np.asarray(values.get("nonpositive", []), dtype=float).reshape(-1, d)
-            return cls(proven=bool(values["proven"]), status=str(values["status"]),
-                       certified_fraction=float(values["certified_fraction"]),
-                       counterexamples=cex, nonpositive=nonpos, region=region,
-                       exclude_radius=float(values["exclude_radius"]),
-                       residual_radius=float(values.get("residual_radius", 0.0)),
-                       boxes=int(values["boxes"]), seconds=float(values["seconds"]),
-                       positive_fraction=float(values.get("positive_fraction", 0.0)),
-                       level=None if values.get("level") is None else float(values["level"]),
-                       attraction_fraction=(None if values.get("attraction_fraction") is None
-                                            else float(values["attraction_fraction"])),
-                       local=dict(values.get("local", {})), reason=str(values.get("reason", "")))
-        except (KeyError, IndexError, TypeError, ValueError) as exc:
-            raise ValueError(f"malformed certificate dict: {exc!r}") from exc
-
-    def summary(self) -> str:
-        """A few lines for people (CLI, logs)."""
-        lines = [f"certificate: {self.status.upper()}",
-                 f"  L-dot < 0 proven on {100 * self.certified_fraction:.4f} % of Omega, "
-                 f"L > 0 on {100 * self.positive_fraction:.4f} %",
-                 f"  region {np.asarray(self.region).tolist()}",
-                 f"  local ball radius {self.exclude_radius:g} (unit box), residual "
-                 f"{self.residual_radius:.3g}",
-                 f"  {self.boxes} boxes in {self.seconds:.2f} s"]
-        if self.level is not None:
-            frac = ("" if self.attraction_fraction is None
-                    else f" (~{100 * self.attraction_fraction:.1f} % of Omega)")
-            lines.append(f"  certified region of attraction: L < {self.level:.6g}{frac}")
-        if len(self.counterexamples):
-            lines.append(f"  {len(self.counterexamples)} counterexample(s) with L-dot >= 0, "
-                         f"first {np.asarray(self.counterexamples[0]).tolist()}")
-        if len(self.nonpositive):
-            lines.append(f"  {len(self.nonpositive)} point(s) with L <= 0, first "
-                         f"{np.asarray(self.nonpositive[0]).tolist()}")
-        if self.reason:
-            lines.append(f"  reason: {self.reason}")
-        return "\n".join(lines)
 
 
 # -- the pieces --------------------------------------------------------------------------
@@ -285,7 +159,7 @@ def _residual(value_upper: float, slope: float, mu: float) -> float:
     return max((slope + np.sqrt(disc)) / mu, 0.0)
 
 
-def _local(vf: SigmoidField, lyap: SigmoidScalar, target, s, radius):
+def _local(vf: SigmoidField, lyap: SigmoidScalar, s, radius):
     """Curvature argument on the ball of ``radius`` (unit box) around x*; see module docstring.
 
     With ``t = |y|``: ``phi <= phi0 + slope t - (mu - K radius) t^2`` for ``t <= radius``
@@ -304,16 +178,16 @@ def _local(vf: SigmoidField, lyap: SigmoidScalar, target, s, radius):
             "residual_decrease": float(res_dec), "residual_positive": float(res_pos)}
 
 
-def _local_radius(vf, lyap, target, s, radius, part, halvings=10):
+def _local_radius(vf, lyap, s, radius, part, halvings=10):
     """Largest of ``radius, radius/2, ...`` where the ``part`` ("decrease" or "positive") of
     the local argument holds, and its outcome; the first radius if none does."""
-    first = _local(vf, lyap, target, s, radius)
+    first = _local(vf, lyap, s, radius)
     local, r = first, radius
     for _ in range(halvings):
         if local[f"{part}_ok"]:
             return r, local
         r *= 0.5
-        local = _local(vf, lyap, target, s, r)
+        local = _local(vf, lyap, s, r)
     return (r, local) if local[f"{part}_ok"] else (radius, first)
 
 
@@ -453,8 +327,8 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
         return -np.asarray(value(X))
 
     s = 2.0 / (region[1] - region[0])
-    radius, local = _local_radius(vf, lyap, target, s, float(exclude_radius), "decrease")
-    radius_pos, local_pos = _local_radius(vf, lyap, target, s, float(exclude_radius), "positive")
+    radius, local = _local_radius(vf, lyap, s, float(exclude_radius), "decrease")
+    radius_pos, local_pos = _local_radius(vf, lyap, s, float(exclude_radius), "positive")
     local = {"decrease_ok": local["decrease_ok"], "mu_decrease": local["mu_decrease"],
              "residual_decrease": local["residual_decrease"],
              "positive_ok": local_pos["positive_ok"], "mu_positive": local_pos["mu_positive"],
@@ -512,109 +386,3 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
                        seconds=time.perf_counter() - t0, positive_fraction=float(positive),
                        level=level, attraction_fraction=attraction, local=local_info,
                        reason=reason)
-
-
-# -- repair: counterexamples become constraints -------------------------------------------
-
-def refit_with_points(model, demos, points: np.ndarray, seed: int = 0):
-    """Alg. 1 again on ``model``'s layer and candidate, with ``points`` as extra constraints.
-
-    Every point ``u`` of ``points`` (k, d) demands ``(grad L / |grad L|)^T v(u) / s <= -gamma r``
-    from the start, as a sampled point of Alg. 1 would; then the sampling loop runs as in
-    :func:`~.stable_ds.fit_stable_ds` with fresh draws.
-
-    Returns
-    -------
-    StableDS
-        Same layer, candidate, target, region and config; new read-out.
-    """
-    from .demonstration import check_demonstrations, stack
-    from .qp import SampledConstraintQP
-    from .region import enlarge, unit_distance
-    from .sampling import draw_candidates, sampling_loop
-    from .stable_ds import StableDS
-
-    t0 = time.perf_counter()
-    config, layer, candidate = model.config, model.layer, model.candidate
-    target, region = model.target, model.region
-    points = np.asarray(points, dtype=float).reshape(-1, model.n_dims)
-    X, V = stack(check_demonstrations(demos))
-    speed = float(np.max(np.linalg.norm(V, axis=1)))
-    d, R, n = X.shape[1], layer.n_hidden, X.shape[0]
-    H = layer.hidden(X)
-    gram = np.kron(np.eye(d), H.T @ H / n)
-    linear = (H.T @ (V / speed)).T.reshape(-1) / n
-    h_star = layer.hidden(target[None, :])[0]
-    qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
-                             eps=config.osqp_eps, name="stable read-out (Alg. 1, repair)")
-    from .stable_ds import DecreaseConstraint
-
-    family = DecreaseConstraint(layer, candidate, config.constraint_margin)
-    prior = np.asarray(model.info.get("repair_points", np.zeros((0, d))), dtype=float)
-    points = np.vstack([prior.reshape(-1, d), points])
-    if points.shape[0]:
-        qp.add(*family.rows(points, config.constraint_margin
-                            * unit_distance(points, target, region)))
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7, points.shape[0]]))
-    box = enlarge(region, config.sampling_margin)
-    result = sampling_loop(
-        qp, [family],
-        lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
-                                rng),
-        config.satisfaction, config.max_iterations, config.points_per_iteration)
-    info = dict(model.info)
-    info.update(iterations=result.iterations, draws=result.draws,
-                constraint_samples=qp.n_constraints, satisfaction=result.fractions[0],
-                seconds_repair=info.get("seconds_repair", 0.0) + time.perf_counter() - t0,
-                repair_points=points.tolist())
-    return StableDS(layer, result.readout.reshape(d, R), speed, target, region, candidate,
-                    config, info)
-
-
-def certify_and_repair(demos, candidate: str = "elm", config=None, seed: int = 0,
-                       max_rounds: int = 5, target=None, region=None,
-                       max_seconds: float = 60.0, model=None):
-    """Learn (``learn``), certify, and while refuted add the counterexamples as constraints.
-
-    Parameters
-    ----------
-    demos : sequence of Demonstration
-    candidate : str
-        ``"quadratic"``, ``"matrix"`` or ``"elm"`` (see :func:`~.stable_ds.learn`).
-    config : LearnerConfig, optional
-    seed : int
-    max_rounds : int
-        Refits after the first fit; 0 only certifies.
-    target, region : optional
-        As for :func:`~.stable_ds.learn`.
-    max_seconds : float
-        Budget of each certificate.
-    model : StableDS, optional
-        Start from this model instead of learning one.
-
-    Returns
-    -------
-    model : StableDS
-        The last model; ``info["certificate"]`` holds :meth:`Certificate.to_dict` and
-        ``info["repair_rounds"]`` the number of refits.
-    certificate : Certificate
-        Of the returned model. Refits stop when it is proven, when a round finds no L-dot
-        counterexample to add (L <= 0 points or an undecided budget are not repaired here),
-        or after ``max_rounds``.
-    """
-    from .stable_ds import learn
-
-    if isinstance(max_rounds, bool) or not isinstance(max_rounds, int) or max_rounds < 0:
-        raise ValueError(f"max_rounds must be an int >= 0, got {max_rounds!r}")
-    if model is None:
-        model = learn(demos, target=target, candidate=candidate, config=config, seed=seed,
-                      region=region)
-    cert = certify(model, max_seconds=max_seconds)
-    rounds = 0
-    while not cert.proven and len(cert.counterexamples) and rounds < max_rounds:
-        rounds += 1
-        model = refit_with_points(model, demos, cert.counterexamples, seed=seed + rounds)
-        cert = certify(model, max_seconds=max_seconds)
-    model.info["repair_rounds"] = rounds
-    model.info["certificate"] = cert.to_dict()
-    return model, cert

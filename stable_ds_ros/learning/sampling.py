@@ -1,13 +1,14 @@
-"""The sampling loop shared by Alg. 1 and Alg. 2: draw candidates, count, add the worst, re-solve."""
+"""The sampling loop of Alg. 1 and Alg. 2: draw candidates, count, add the worst, re-solve."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
-from .qp import SampledConstraintQP
+from .qp import ConstraintError, SampledConstraintQP
 from .region import sample_region, unit_distance
 
 
@@ -97,8 +98,7 @@ def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
     Near x* a constraint value is a small difference of large float32 terms. A point whose
     row is already in the QP (so the exact solution meets it with its margin) could still
     score as violated, or as the point nearest to violation, and be added again and again
-    while the real violator waits: the loop would never meet p (Khamesh seed 5 re-added one
-    point for 2000 iterations while one other point of the draw stayed violated).
+    while the real violator waits: the loop would never meet p.
     """
     v = family.value(cache.features, w)
     near = np.flatnonzero(v + cache.margin >= 0)
@@ -134,8 +134,6 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
         From the QP (infeasible or solver failure, with the iteration and constraint count), or
         when ``max_iterations`` are used up without reaching ``satisfaction``.
     """
-    from .qp import ConstraintError
-
     deadline = time.monotonic() + max_seconds
     w = qp.solve(iteration=0)
     caches, fresh, draws, totals = None, False, 0, []

@@ -38,6 +38,7 @@ from ..learn_job import (
     save_model,
 )
 from ..learn_params import LEARNER_PARAMS, SOURCES, check_out
+from ..learning.modelfile import _jsonable
 from ._cli import run_node
 from ._params import RemoteParameter, declare_all, spec_from_table
 
@@ -309,7 +310,7 @@ class LearnerNode(Node):
                     "recording_samples": (len(self._current["samples"])
                                           if self._current else 0),
                     "model_path": self.model_path, "learn_count": self.learn_count,
-                    "figures": _jsonable(self.figures)}
+                    "figures": _jsonable(self.figures, finite=True)}
             self._published_message = self.message
         self.pub_status.publish(String(data=json.dumps(body)))
 
@@ -318,14 +319,7 @@ def _absolute(topic: str) -> str:
     return topic if topic.startswith("/") else "/" + topic
 
 
-def _jsonable(figures: dict) -> dict:
-    out = {}
-    for key, value in figures.items():
-        if isinstance(value, float) and not math.isfinite(value):
-            out[key] = None
-        elif isinstance(value, (int, float, str, bool, list, dict)) or value is None:
-            out[key] = value
-    return out
+
 
 
 def main(args: list[str] | None = None) -> int:
