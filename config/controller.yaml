@@ -1,8 +1,15 @@
-# Parameters of the controller node (stable_ds_controller); load with
-#   ros2 run stable_ds_ros controller --ros-args --params-file config/controller.yaml
-stable_ds_controller:
+# Parameters of the controller node (stable_ds_controller), in any namespace; load with
+#   ros2 run stable_ds_ros controller --ros-args --params-file config/controller.yaml [-r __ns:=/r1]
+# Topics (relative: they follow the namespace; rename with remapping, e.g.
+# -r joint_states:=/robot/joint_states): joint_states in, stable_ds_learner/model in,
+# ~/joint_command, ~/velocity_command, ~/status, ~/markers, forward_command_topic out;
+# ~/enable (std_srvs/SetBool); /diagnostics.
+/**/stable_ds_controller:
   ros__parameters:
     model_path: ""                # StableDS .npz (metres, base frame); set at run time to reload
+    model_topic: stable_ds_learner/model   # announced model paths (transient local); "" disables
+    autostart: false              # true: command as soon as model + joint state; false: ~/enable
+    enable_ramp: 0.2              # commands ramp in over this after enabling / a model swap [s]
     rate: 100.0                   # control loop [Hz]
     joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
              r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]
@@ -14,7 +21,7 @@ stable_ds_controller:
     joint_velocity_limit: 1.0     # [rad/s]; the URDF's are placeholders
     max_speed: 0.15               # hand speed clamp [m/s]
     goal_tolerance: 0.005         # CONVERGED within [m]
-    state_timeout: 0.1            # older joint states halt the arm [s]
+    state_timeout: 0.1            # older joint states halt the arm [s] (node and steady clock)
     max_tracking_error: 0.05      # re-anchor the joint reference beyond this drift [rad]
     hold_orientation: false
     realtime_priority: 0          # SCHED_FIFO priority of the loop (needs CAP_SYS_NICE); 0: default scheduler
@@ -22,11 +29,6 @@ stable_ds_controller:
     marker_rate: 2.0              # [Hz]
     prediction_horizon: 3.0       # [s]
     prediction_dt: 0.05           # [s]
-    joint_states_topic: /joint_states
-    velocity_command_topic: ~/velocity_command
-    joint_command_topic: ~/joint_command
-    forward_command_topic: /forward_position_controller/commands   # "" disables
-    trajectory_topic: ""          # e.g. /joint_trajectory_controller/joint_trajectory
+    forward_command_topic: forward_position_controller/commands   # "" disables
+    trajectory_topic: ""          # e.g. joint_trajectory_controller/joint_trajectory
     trajectory_time_from_start: 0.05
-    status_topic: ~/status
-    markers_topic: ~/markers

@@ -1,8 +1,10 @@
-# Parameters of the simulated arm (stable_ds_sim_arm); load with
-#   ros2 run stable_ds_ros sim_arm --ros-args --params-file config/sim_arm.yaml
-stable_ds_sim_arm:
+# Parameters of the simulated arm (stable_ds_sim_arm), in any namespace; load with
+#   ros2 run stable_ds_ros sim_arm --ros-args --params-file config/sim_arm.yaml [-r __ns:=/r1]
+# Topics (relative; remap to rename): joint_states out, stable_ds_controller/joint_command in,
+# ~/push, ~/joint_offset in; /diagnostics.
+/**/stable_ds_sim_arm:
   ros__parameters:
-    rate: 100.0                   # simulation and /joint_states [Hz]
+    rate: 100.0                   # simulation and joint_states [Hz]
     time_constant: 0.05           # first-order lag [s]
     max_velocity: 3.0             # motor speed cap [rad/s]
     initial_joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
@@ -13,5 +15,3 @@ stable_ds_sim_arm:
     urdf_path: ""
     ee_frame: r_hand
     base_frame: root_link
-    command_topic: /stable_ds_controller/joint_command
-    joint_states_topic: /joint_states

@@ -58,8 +58,9 @@ def ros():
     rclpy.shutdown(context=context)
 
 
-def _controller(context, model_path="", **overrides):
+def _controller(context, model_path="", autostart=True, **overrides):
     params = [Parameter("model_path", value=str(model_path)),
+              Parameter("autostart", value=autostart),
               Parameter("rest_positions", value=[float(v) for v in TARGET_POSTURE])]
     params += [Parameter(k, value=v) for k, v in overrides.items()]
     return ControllerNode(context=context, parameter_overrides=params)

@@ -43,6 +43,7 @@ def system(learned, tmp_path_factory):
     arms = ArmSystem(path, posture_from_bag(BAG, CHAIN), tmp_path_factory.mktemp("lanes"), env,
                      n_lanes=2)
     try:
+        arms.enable(timeout=40.0)
         arms.wait_ready(model.target, 0.01, timeout=40.0)
         yield arms
     finally:

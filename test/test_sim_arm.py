@@ -25,13 +25,12 @@ def sim():
     node = SimArmNode(context=context, parameter_overrides=[
         Parameter("initial_joints", value=list(KIN.joints) + ["torso_pitch"]),
         Parameter("initial_positions", value=START + [0.2]),
-        Parameter("command_topic", value="/test/joint_command"),
     ])
     probe = rclpy.create_node("probe", context=context)
     states = []
     probe.create_subscription(JointState, "/joint_states", states.append, 50)
     pubs = {
-        "command": probe.create_publisher(JointState, "/test/joint_command", 10),
+        "command": probe.create_publisher(JointState, "/stable_ds_controller/joint_command", 10),
         "push": probe.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10),
         "offset": probe.create_publisher(JointState, "/stable_ds_sim_arm/joint_offset", 10),
     }

@@ -146,6 +146,7 @@ def run(args) -> dict:
                 f"from {trial.start_distance:.3f} m, final error {trial.final_error * 1000:.2f} mm")
 
     with ArmSystem(arm.path, posture, out / "logs", env, n_lanes=args.lanes) as system:
+        system.enable(timeout=60.0)  # the controllers start disabled
         system.wait_ready(model.target, 0.02, timeout=60.0)
         startup = time.perf_counter() - t1
         t2 = time.perf_counter()

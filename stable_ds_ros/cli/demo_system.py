@@ -88,7 +88,6 @@ def lane_params(namespace: str, model_path: str | Path | None, joints: Sequence[
              f"    model_path: '{model_path or ''}'",
              f"    joints: {_names(joints)}",
              f"    rest_positions: {_floats(posture)}",
-             "    joint_states_topic: joint_states",
              "    forward_command_topic: ''"]
     for key, value in (controller or {}).items():
         lines.append(f"    {key}: {value!r}" if not isinstance(value, str) else
@@ -96,9 +95,7 @@ def lane_params(namespace: str, model_path: str | Path | None, joints: Sequence[
     lines += [f"{namespace}/stable_ds_sim_arm:", "  ros__parameters:",
               f"    joints: {_names(joints)}",
               f"    initial_joints: {_names(joints)}",
-              f"    initial_positions: {_floats(posture)}",
-              "    command_topic: stable_ds_controller/joint_command",
-              "    joint_states_topic: joint_states"]
+              f"    initial_positions: {_floats(posture)}"]
     return "\n".join(lines) + "\n"
 
 
@@ -321,12 +318,33 @@ class ArmSystem:
         msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in displacement)
         self._push_pubs[lane.namespace].publish(msg)
 
+    def enable(self, timeout: float = 20.0) -> None:
+        """Call every lane's ``stable_ds_controller/enable`` (SetBool true); raise unless accepted.
+
+        The controllers start disabled (``autostart`` false): nothing moves before this.
+        """
+        from std_srvs.srv import SetBool
+
+        for lane in self.lanes:
+            client = self.node.create_client(SetBool, lane.topic("stable_ds_controller/enable"))
+            try:
+                if not self.spin_until(client.service_is_ready, timeout):
+                    raise RuntimeError(f"{client.srv_name} not available after {timeout} s")
+                future = client.call_async(SetBool.Request(data=True))
+                if not self.spin_until(future.done, timeout) or not future.result().success:
+                    answer = future.result().message if future.done() else "no answer"
+                    raise RuntimeError(f"{client.srv_name} refused: {answer}")
+            finally:
+                self.node.destroy_client(client)
+
     def wait_ready(self, target, tolerance: float, timeout: float = 60.0) -> None:
-        """Every lane's controller runs a model and its hand is within ``tolerance`` of target."""
+        """Every lane's controller runs a model, is enabled, and its hand is within
+        ``tolerance`` of target."""
         target = np.asarray(target, dtype=float)
 
         def ready():
-            return all(ln.hand is not None and ln.status.get("state") not in (None, "NO_MODEL")
+            return all(ln.hand is not None
+                       and ln.status.get("state") not in (None, "NO_MODEL", "DISABLED")
                        and np.linalg.norm(ln.hand - target) < tolerance for ln in self.lanes)
         if not self.spin_until(ready, timeout):
             raise RuntimeError("lanes not ready: " + "; ".join(

@@ -1,7 +1,10 @@
-"""Controller node: ``/joint_states`` -> learned DS at the hand -> joint targets (stable_ds_controller).
+"""Controller node: ``joint_states`` -> learned DS at the hand -> joint targets.
 
-Thin ROS shell around :class:`stable_ds_ros.robot.control.ArmController`: parameters, topics,
-a timer at ``rate``, model hot-reload through the ``model_path`` parameter.
+Thin ROS shell around :class:`stable_ds_ros.robot.control.ArmController` (node
+``stable_ds_controller``): parameters, topics, a loop timer at ``rate``, ``~/enable``
+(``std_srvs/SetBool``), model hand-off through the ``model_path`` parameter and the learner's
+transient-local ``stable_ds_learner/model`` topic, ``/diagnostics``. Every topic name is relative
+or private, so ``-r __ns:=/r1`` moves the whole pair; rename with ROS remapping.
 """
 from __future__ import annotations
 
@@ -9,105 +12,60 @@ import gc
 import json
 import math
 import os
+import time
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import Point, TwistStamped
+from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
-from stable_ds_ros.nodes._params import declare_all, describe
+from stable_ds_ros.nodes._params import declare_all
+from stable_ds_ros.nodes.controller_params import build_markers, load_model, parameter_spec
+from stable_ds_ros.nodes.diagnostics import WARN, Diagnostics, Report
 from stable_ds_ros.robot.control import (
+    DISABLED,
     HALT_STALE_STATE,
     ArmController,
     ControllerConfig,
     PathPredictor,
-    check_model,
+    State,
 )
-from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
+from stable_ds_ros.robot.kinematics import ArmKinematics
 from stable_ds_ros.nodes._cli import answer_help, run_node
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
 
 # Parameters that map one-to-one onto ControllerConfig fields and may change at run time.
-_CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error")
-
-
-def load_model(path: str):
-    """Load and check a StableDS model file; raises ValueError naming the file on any problem."""
-    from stable_ds_ros.learning import StableDS
-
-    if not path:
-        raise ValueError("model_path is empty")
-    try:
-        model = StableDS.load(path)
-        return check_model(model)
-    except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
-        raise ValueError(f"model_path {path!r} refused: {type(exc).__name__}: {exc}") from exc
-
-
-def _parameter_spec() -> dict:
-    return {
-        "model_path": ("", describe("StableDS .npz model file (metres, base frame); setting it reloads the "
-                                    "model, a bad file is refused and the old model keeps running")),
-        "rate": (100.0, describe("control loop rate [Hz]", read_only=True, float_range=(1.0, 1000.0))),
-        "joints": (list(DEFAULT_ARM_JOINTS), describe("joints of the kinematic chain, in command order",
-                                                      read_only=True)),
-        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
-        "rest_positions": ([-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0],
-                           describe("posture the null-space term pulls toward, one value per joint [rad]",
-                                    read_only=True)),
-        "null_space_gain": (0.5, describe("gain of the null-space pull toward rest_positions [1/s]",
-                                          read_only=True, float_range=(0.0, 100.0))),
-        "ee_frame": ("r_hand", describe("end-effector frame", read_only=True)),
-        "base_frame": ("root_link", describe("frame of the model, commands and markers", read_only=True)),
-        "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]", float_range=(0.01, 10.0))),
-        "max_speed": (0.15, describe("hand speed clamp [m/s]", float_range=(0.001, 2.0))),
-        "goal_tolerance": (0.005, describe("distance to target counted as CONVERGED [m]",
-                                           float_range=(1e-4, 0.5))),
-        "state_timeout": (0.1, describe("joint state age that halts the arm [s]", float_range=(0.005, 10.0))),
-        "max_tracking_error": (0.05, describe("joint drift from the integrated reference that restarts it "
-                                              "from the measurement [rad]", float_range=(1e-3, 3.0))),
-        "hold_orientation": (False, describe("hold the hand orientation of the first state", read_only=True)),
-        "realtime_priority": (0, describe("SCHED_FIFO priority of the loop thread (1..99; 0 keeps the "
-                                          "default scheduler); needs CAP_SYS_NICE, else a warning",
-                                          read_only=True, int_range=(0, 99))),
-        "status_rate": (10.0, describe("status publishing rate [Hz]; changes are published at once",
-                                       read_only=True, float_range=(0.1, 1000.0))),
-        "marker_rate": (2.0, describe("predicted-path MarkerArray rate [Hz]", read_only=True,
-                                      float_range=(0.1, 100.0))),
-        "prediction_horizon": (3.0, describe("predicted path length [s]", read_only=True,
-                                             float_range=(0.1, 30.0))),
-        "prediction_dt": (0.05, describe("predicted path step [s]", read_only=True, float_range=(0.001, 1.0))),
-        "joint_states_topic": ("/joint_states", describe("joint state input topic", read_only=True)),
-        "velocity_command_topic": ("~/velocity_command", describe("TwistStamped DS velocity at the hand",
-                                                                  read_only=True)),
-        "joint_command_topic": ("~/joint_command", describe("JointState joint targets (position, velocity)",
-                                                            read_only=True)),
-        "forward_command_topic": ("/forward_position_controller/commands",
-                                  describe("Float64MultiArray targets for a ros2_control forward position "
-                                           "controller; empty disables", read_only=True)),
-        "trajectory_topic": ("", describe("one-point JointTrajectory for a joint trajectory controller; "
-                                          "empty disables", read_only=True)),
-        "trajectory_time_from_start": (0.05, describe("time_from_start of the trajectory point [s]",
-                                                      float_range=(0.001, 10.0))),
-        "status_topic": ("~/status", describe("std_msgs/String with a JSON status", read_only=True)),
-        "markers_topic": ("~/markers", describe("MarkerArray of target, hand and predicted path",
-                                                read_only=True)),
-    }
+_CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error",
+                  "enable_ramp")
+# Reliable, transient local, depth 1: what the learner's ~/model publisher offers.
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class ControllerNode(Node):
-    """Learned-DS servo: subscribes joint states, publishes velocity, joint targets, status, markers."""
+    """Learned-DS servo: joint states in; velocity, joint targets, status, markers out.
+
+    Starts disabled unless ``autostart``: no command on any command topic until ``~/enable``
+    (``std_srvs/SetBool``) is called with true. While ``HALT_STALE_STATE`` the node keeps
+    publishing the held joint target (the last reference, zero velocity, zero twist); when the
+    node's own clock stops (``use_sim_time`` and no ``/clock``), a steady-clock watchdog takes
+    over the loop, so the halt and the diagnostics still come within ``state_timeout``.
+    """
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        p = declare_all(self, _parameter_spec())
+        p = declare_all(self, parameter_spec())
         self._p = p
         if p["realtime_priority"] > 0:
             self._set_realtime(p["realtime_priority"])
@@ -126,41 +84,59 @@ class ControllerNode(Node):
         )
         self.controller: ArmController | None = None
         self.predictor: PathPredictor | None = None
+        self._enabled = bool(p["autostart"])  # before a model exists
         # Predicted-path steps per control period: one full rollout per marker period.
         steps = max(1, int(round(p["prediction_horizon"] / p["prediction_dt"])))
         self._predict_chunk = max(1, math.ceil(steps * p["marker_rate"] / p["rate"]))
         self.model_path = ""
         self.model_certificate = None
+        self.model_refused = ""  # why the latest model offered was refused ("" after a load)
+        self.counters = {"commands": 0, "models_loaded": 0, "models_refused": 0,
+                         "enables": 0, "watchdog_ticks": 0}
         self._pending_model = None
         if p["model_path"]:
             try:
                 self.set_model(load_model(p["model_path"]), p["model_path"])
             except ValueError as exc:
+                self._refused(str(exc))
                 self.get_logger().error(f"{exc}; running without a model (no commands)")
 
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self.pub_twist = self.create_publisher(TwistStamped, p["velocity_command_topic"], 10)
-        self.pub_joint = self.create_publisher(JointState, p["joint_command_topic"], 10)
-        self.pub_forward = (self.create_publisher(Float64MultiArray, p["forward_command_topic"], 10)
-                            if p["forward_command_topic"] else None)
+        self.pub_twist = self.create_publisher(TwistStamped, "~/velocity_command", 10)
+        self.pub_joint = self.create_publisher(JointState, "~/joint_command", 10)
+        self.pub_forward = (self.create_publisher(Float64MultiArray, p["forward_command_topic"],
+                                                  10) if p["forward_command_topic"] else None)
         self.pub_traj = (self.create_publisher(JointTrajectory, p["trajectory_topic"], 10)
                          if p["trajectory_topic"] else None)
-        self.pub_status = self.create_publisher(String, p["status_topic"], 10)
-        self.pub_markers = self.create_publisher(MarkerArray, p["markers_topic"], 1)
-        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, 10)
+        self.pub_status = self.create_publisher(String, "~/status", 10)
+        self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 1)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, 10)
+        if p["model_topic"]:
+            self.sub_model = self.create_subscription(String, p["model_topic"],
+                                                      self._on_model_announced, LATCHED)
+        self.create_service(SetBool, "~/enable", self._srv_enable)
 
         self._last_status = ""
         self._last_status_time = -math.inf
         self._last_out = None
+        self._last_message = ""
         self._status_period = 1.0 / p["status_rate"]
         self._joint_names = list(self.kinematics.joints)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_tick_wall = time.monotonic()
+        self._ticks = 0
+        self._rate_window = (time.monotonic(), 0)
+        self.loop_rate = math.nan
         self.create_timer(1.0 / self.config.rate, self._on_timer)
+        self.create_timer(min(0.05, self.config.state_timeout / 2), self._on_watchdog,
+                          clock=self._steady)
         self.create_timer(1.0 / p["marker_rate"], self._publish_markers)
+        self.diagnostics = Diagnostics(self, self._diagnose)
         self.get_logger().info(
             f"controlling {self._joint_names} at {self.config.rate} Hz, model "
-            f"{self.model_path or '(none)'}"
+            f"{self.model_path or '(none)'}, {'enabled' if self._enabled else 'disabled'}"
         )
 
     def _set_realtime(self, priority: int) -> None:
@@ -171,19 +147,35 @@ class ControllerNode(Node):
         except (AttributeError, OSError) as exc:
             self.get_logger().warning(f"realtime_priority {priority} not applied: {exc}")
 
+    @property
+    def enabled(self) -> bool:
+        """True while the node commands the arm."""
+        return self._enabled if self.controller is None else self.controller.enabled
+
     # ------------------------------------------------------------------ parameters
     def set_model(self, model, path: str) -> None:
-        """Use ``model`` (already checked) from now on; ``path`` labels it in the status."""
+        """Use ``model`` (already checked) from now on; ``path`` labels it in the status.
+
+        A swap while enabled blends the old field into the new one over ``enable_ramp``.
+        """
         if self.controller is None:
-            self.controller = ArmController(self.kinematics, model, self.config)
+            self.controller = ArmController(self.kinematics, model, self.config,
+                                            enabled=self._enabled)
         else:
-            self.controller.set_model(model)
-        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"], self._p["prediction_dt"])
+            self.controller.set_model(model, now=self._now())
+        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
+                                       self._p["prediction_dt"])
         self.model_path = path
+        self.model_refused = ""
+        self.counters["models_loaded"] += 1
         cert = (getattr(model, "info", None) or {}).get("certificate") or {}
         # What the model file says about its ex-post stability proof (issue 7), for the status.
         self.model_certificate = {k: cert.get(k) for k in ("status", "proven", "certified_fraction")
                                   if k in cert} or None
+
+    def _refused(self, why: str) -> None:
+        self.model_refused = why
+        self.counters["models_refused"] += 1
 
     def _validate_parameters(self, params) -> SetParametersResult:
         """Check a batch of changes; load a new model here so a bad file is refused up front."""
@@ -194,11 +186,16 @@ class ControllerNode(Node):
                     self._pending_model = (load_model(param.value), param.value)
                 except ValueError as exc:
                     self.get_logger().error(str(exc))
+                    self._refused(str(exc))
                     return SetParametersResult(successful=False, reason=str(exc))
             elif param.name in _CONFIG_PARAMS or param.name == "joint_velocity_limit":
-                if not (isinstance(param.value, float) and math.isfinite(param.value) and param.value > 0):
-                    return SetParametersResult(successful=False,
-                                               reason=f"{param.name} must be a finite float > 0, got {param.value!r}")
+                low = 0.0 if param.name == "enable_ramp" else math.nextafter(0.0, 1.0)
+                if not (isinstance(param.value, float) and math.isfinite(param.value)
+                        and param.value >= low):
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f"{param.name} must be a finite float >= {low}, got "
+                               f"{param.value!r}")
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
@@ -214,11 +211,62 @@ class ControllerNode(Node):
                 self.kinematics.velocity_limit = param.value
         self._pending_model = None
         if changes:
-            fields = {name: getattr(self.config, name) for name in ControllerConfig.__dataclass_fields__}
+            fields = {name: getattr(self.config, name)
+                      for name in ControllerConfig.__dataclass_fields__}
             fields.update(changes)
             self.config = ControllerConfig(**fields)
             if self.controller is not None:
                 self.controller.config = self.config
+
+    def _on_model_announced(self, msg: String) -> None:
+        """A path on ``model_topic``: load it through ``model_path`` (same checks, one path)."""
+        path = msg.data.strip()
+        if path == self.model_path:
+            return
+        self.get_logger().info(f"model announced on {self.sub_model.topic_name}: {path}")
+        result = self.set_parameters([Parameter("model_path", value=path)])[0]
+        if not result.successful:
+            self.get_logger().error(f"announced model kept out: {result.reason}; still running "
+                                    f"{self.model_path or '(no model)'}")
+
+    # ------------------------------------------------------------------ enable
+    def _srv_enable(self, request, response):
+        """``~/enable`` (SetBool): true arms from the measured state, false stops there.
+
+        ``success`` tells whether the controller is now in the requested state; ``message``
+        says why (or why not).
+        """
+        if request.data:
+            if self.controller is None:
+                response.success = False
+                response.message = "no model loaded: set model_path or announce one"
+            elif self.controller.enabled:
+                response.success, response.message = True, "already enabled"
+            else:
+                self.controller.enable()
+                self.counters["enables"] += 1
+                response.success = True
+                response.message = (f"enabled: commands start at the measured joints and ramp "
+                                    f"in over {self.config.enable_ramp} s")
+        else:
+            if not self.enabled:
+                response.success, response.message = True, "already disabled"
+            else:
+                self._enabled = False
+                hold = self.controller.disable() if self.controller is not None else None
+                if hold is not None:
+                    self._publish_hold(hold)
+                response.success = True
+                response.message = ("disabled: holding the measured joints" if hold is not None
+                                    else "disabled")
+        self.get_logger().info(f"~/enable {request.data}: {response.message}")
+        self._tick(self._now(), time.monotonic())  # the new state is published at once
+        return response
+
+    def _publish_hold(self, q: np.ndarray) -> None:
+        """One last command on every command topic: stay at ``q``, zero velocity."""
+        zero = np.zeros(3)
+        self._publish_commands(_Hold(zero, q, np.zeros_like(q)))
 
     # ------------------------------------------------------------------ loop
     def _now(self) -> float:
@@ -227,17 +275,30 @@ class ControllerNode(Node):
     def _on_joint_state(self, msg: JointState) -> None:
         if self.controller is None:
             return
-        if not self.controller.update_state(msg.name, msg.position, self._now()):
+        if not self.controller.update_state(msg.name, msg.position, self._now(),
+                                            wall=time.monotonic()):
             self.get_logger().warning(f"joint state ignored: {self.controller.last_invalid}",
                                       throttle_duration_sec=1.0)
 
     def _on_timer(self) -> None:
-        now = self._now()
+        self._last_tick_wall = time.monotonic()
+        self._ticks += 1
+        self._tick(self._now(), self._last_tick_wall)
+
+    def _on_watchdog(self) -> None:
+        """Steady clock: run the loop when its own timer has stopped (a stopped /clock)."""
+        wall = time.monotonic()
+        if wall - self._last_tick_wall > self.config.state_timeout:
+            self.counters["watchdog_ticks"] += 1
+            self._tick(self._now(), wall)
+
+    def _tick(self, now: float, wall: float) -> None:
         if self.controller is None:
-            self._status(now, {"state": NO_MODEL, "message": "no model loaded (set model_path)"})
+            self._status(now, {"state": NO_MODEL, "message": "no model loaded (set model_path "
+                               "or announce one)"})
             return
         try:
-            out = self.controller.step(now)
+            out = self.controller.step(now, wall)
         except Exception as exc:  # noqa: BLE001 -- log, command nothing, keep the node alive
             self.get_logger().error(f"control step failed: {type(exc).__name__}: {exc}",
                                     throttle_duration_sec=1.0)
@@ -249,11 +310,43 @@ class ControllerNode(Node):
         if out.status == HALT_STALE_STATE and self._last_status != HALT_STALE_STATE:
             self.get_logger().warning(out.message)
         self._status(now, out)
-        if out.position is not None:
+        if out.position is not None and out.status != DISABLED:
             # A few rollout steps per period instead of a whole rollout in the marker callback.
             if self.predictor.idle:
                 self.predictor.restart(out.position)
             self.predictor.advance(self._predict_chunk)
+
+    def _diagnose(self) -> Report:
+        """The diagnostic status: level from the state, and what a monitor plots."""
+        wall = time.monotonic()
+        since, ticks = self._rate_window
+        if wall - since > 0:
+            self.loop_rate = (self._ticks - ticks) / (wall - since)
+        self._rate_window = (wall, self._ticks)
+        state = State[self._last_status or NO_MODEL]
+        level, message = state.level, self._last_message or state.name
+        ctrl = self.controller
+        age = math.inf if ctrl is None else ctrl.state_age
+        if ctrl is not None and ctrl.q_meas is not None:
+            age = max(age, wall - ctrl.state_wall_time)
+        if state == State.DISABLED and age > self.config.state_timeout:
+            level, message = max(level, WARN), f"{message}; joint state {age:.3g} s old"
+        if self.model_refused:
+            level, message = max(level, WARN), f"{message}; model refused: {self.model_refused}"
+        cert = self.model_certificate or {}
+        out = self._last_out
+        values = {
+            "state": state.name, "code": int(state), "enabled": self.enabled,
+            "model_path": self.model_path, "model_refused": self.model_refused,
+            "certificate": cert.get("status", "none"),
+            "certified_fraction": cert.get("certified_fraction"),
+            "loop_rate": self.loop_rate, "rate": self.config.rate, "state_age": age,
+            "state_timeout": self.config.state_timeout,
+            "distance": None if out is None or math.isnan(out.distance) else out.distance,
+            "invalid_states": 0 if ctrl is None else ctrl.invalid_states,
+            **self.counters,
+        }
+        return Report(level, message, values)
 
     def _publish_commands(self, out) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -262,6 +355,7 @@ class ControllerNode(Node):
         twist.header.frame_id = self.kinematics.base_frame
         twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = (float(c) for c in out.velocity)
         self.pub_twist.publish(twist)
+        self.counters["commands"] += 1
         positions = out.q_target.tolist()
         velocities = out.qdot.tolist()
         js = JointState()
@@ -288,6 +382,7 @@ class ControllerNode(Node):
         if state == self._last_status and now - self._last_status_time < self._status_period:
             return
         self._last_status, self._last_status_time = state, now
+        self._last_message = out["message"] if isinstance(out, dict) else out.message
         if isinstance(out, dict):
             body = dict(out)
         else:
@@ -303,49 +398,39 @@ class ControllerNode(Node):
             if out.position is not None:
                 value = self.controller.lyapunov(out.position)
                 body["lyapunov"] = None if math.isnan(value) else value
+        body["code"] = int(State[state])
+        body["enabled"] = self.enabled
         body["stamp"] = now
         body["model_path"] = self.model_path
+        body["model_refused"] = self.model_refused
         body["certificate"] = self.model_certificate
         body["invalid_states"] = 0 if self.controller is None else self.controller.invalid_states
         self.pub_status.publish(String(data=json.dumps(body)))
 
+
     def _publish_markers(self) -> None:
         if self.controller is None or self._last_out is None or self._last_out.position is None:
             return
-        stamp = self.get_clock().now().to_msg()
-        frame = self.kinematics.base_frame
-
-        def marker(mid: int, kind: int, scale: float, rgb: tuple[float, float, float]) -> Marker:
-            m = Marker()
-            m.header.stamp = stamp
-            m.header.frame_id = frame
-            m.ns = "stable_ds"
-            m.id = mid
-            m.type = kind
-            m.action = Marker.ADD
-            m.pose.orientation.w = 1.0
-            m.scale.x = m.scale.y = m.scale.z = scale
-            m.color.r, m.color.g, m.color.b = rgb
-            m.color.a = 1.0
-            return m
-
-        target = marker(0, Marker.SPHERE, 0.02, (0.1, 0.8, 0.1))
-        target.pose.position = Point(x=float(self.controller.target[0]), y=float(self.controller.target[1]),
-                                     z=float(self.controller.target[2]))
-        hand = marker(1, Marker.SPHERE, 0.015, (0.2, 0.4, 1.0))
         x = self._last_out.position
-        hand.pose.position = Point(x=float(x[0]), y=float(x[1]), z=float(x[2]))
-        path = marker(2, Marker.LINE_STRIP, 0.004, (1.0, 0.5, 0.0))
-        pred = self.predictor.path if self.predictor.path is not None else x[None, :]
-        path.points = [Point(x=a, y=b, z=c) for a, b, c in pred.tolist()]
-        self.pub_markers.publish(MarkerArray(markers=[target, hand, path]))
+        path = self.predictor.path if self.predictor.path is not None else x[None, :]
+        self.pub_markers.publish(build_markers(self.get_clock().now().to_msg(),
+                                               self.kinematics.base_frame,
+                                               self.controller.target, x, path))
+
+
+class _Hold:
+    """A command that holds joints ``q_target`` with zero velocity (what disabling sends)."""
+
+    def __init__(self, velocity, q_target, qdot):
+        self.velocity, self.q_target, self.qdot = velocity, q_target, qdot
 
 
 def main(args=None) -> None:
     """Run the controller until shutdown."""
     if answer_help(args, "controller", NODE_NAME,
-                   "Evaluates the learned stable DS at the hand position from /joint_states and\n"
-                   "publishes the velocity command, joint targets, status and markers.",
+                   "Evaluates the learned stable DS at the hand position from joint_states and\n"
+                   "publishes the velocity command, joint targets, status and markers once\n"
+                   "enabled (~/enable, std_srvs/SetBool; or autostart:=true).",
                    "config/controller.yaml"):
         return
     # Everything built with the node (model, Pinocchio data, message types) lives for the whole

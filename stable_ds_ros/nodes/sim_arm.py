@@ -1,10 +1,16 @@
-"""Simulated arm node (stable_ds_sim_arm): follows joint targets with a lag, publishes /joint_states.
+"""Simulated arm node (stable_ds_sim_arm): follows joint targets with a lag, publishes joint_states.
 
-Thin ROS shell around :class:`stable_ds_ros.robot.sim.SimulatedArm`. Perturbations arrive on
-``~/push`` (``geometry_msgs/Vector3Stamped``, a hand displacement in the base frame, metres) and
-``~/joint_offset`` (``sensor_msgs/JointState``, position offsets in radians).
+Thin ROS shell around :class:`stable_ds_ros.robot.sim.SimulatedArm`. Topics are relative, so the
+arm and its controller share a namespace: ``joint_states`` out, ``stable_ds_controller/
+joint_command`` in (remap to rename). Perturbations arrive on ``~/push``
+(``geometry_msgs/Vector3Stamped``, a hand displacement in the base frame, metres) and
+``~/joint_offset`` (``sensor_msgs/JointState``, position offsets in radians). Diagnostics on
+``/diagnostics``.
 """
 from __future__ import annotations
+
+import math
+import time
 
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
@@ -12,6 +18,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from stable_ds_ros.nodes._params import declare_all, describe
+from stable_ds_ros.nodes.diagnostics import OK, STALE, Diagnostics, Report
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, ArmKinematics
 from stable_ds_ros.robot.sim import SimulatedArm
 from stable_ds_ros.nodes._cli import answer_help, run_node
@@ -35,9 +42,6 @@ def _parameter_spec() -> dict:
         "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
         "ee_frame": ("r_hand", describe("frame displaced by ~/push", read_only=True)),
         "base_frame": ("root_link", describe("frame of ~/push displacements", read_only=True)),
-        "command_topic": ("/stable_ds_controller/joint_command",
-                          describe("sensor_msgs/JointState position targets", read_only=True)),
-        "joint_states_topic": ("/joint_states", describe("joint state output topic", read_only=True)),
     }
 
 
@@ -59,14 +63,21 @@ class SimArmNode(Node):
                                 initial=dict(zip(joints, positions)), max_velocity=p["max_velocity"])
         self.dt = 1.0 / p["rate"]
         self.add_on_set_parameters_callback(self._on_set)
-        self.pub_state = self.create_publisher(JointState, p["joint_states_topic"], 10)
-        self.create_subscription(JointState, p["command_topic"], self._on_command, 10)
+        self.pub_state = self.create_publisher(JointState, "joint_states", 10)
+        self.sub_command = self.create_subscription(
+            JointState, "stable_ds_controller/joint_command", self._on_command, 10)
         self.create_subscription(Vector3Stamped, "~/push", self._on_push, 10)
         self.create_subscription(JointState, "~/joint_offset", self._on_offset, 10)
         self._names = list(self.arm.names)
+        self.counters = {"steps": 0, "commands": 0, "commands_refused": 0, "pushes": 0}
+        self._last_command_wall = -math.inf
+        self._last_step_wall = time.monotonic()
+        self._rate_window = (time.monotonic(), 0)
         self.create_timer(self.dt, self._on_timer)
+        self.diagnostics = Diagnostics(self, self._diagnose)
         self.get_logger().info(f"simulating {len(self._names)} joints at {p['rate']} Hz, "
-                               f"tau {p['time_constant']} s; commands from {p['command_topic']}")
+                               f"tau {p['time_constant']} s; commands from "
+                               f"{self.sub_command.topic_name}")
 
     def _on_set(self, params) -> SetParametersResult:
         for param in params:
@@ -80,8 +91,11 @@ class SimArmNode(Node):
         try:
             taken = self.arm.command(msg.name, msg.position)
         except ValueError as exc:
+            self.counters["commands_refused"] += 1
             self.get_logger().error(f"joint command ignored: {exc}", throttle_duration_sec=1.0)
             return
+        self.counters["commands"] += 1
+        self._last_command_wall = time.monotonic()
         if taken < len(msg.name):
             self.get_logger().warning("joint command had non-finite positions; those were dropped",
                                       throttle_duration_sec=1.0)
@@ -97,6 +111,7 @@ class SimArmNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"push ignored: {exc}")
             return
+        self.counters["pushes"] += 1
         self.get_logger().info(f"pushed hand by {[round(float(m), 4) for m in moved]} m (asked {want})")
 
     def _on_offset(self, msg: JointState) -> None:
@@ -105,7 +120,25 @@ class SimArmNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"joint offset ignored: {exc}")
 
+    def _diagnose(self) -> Report:
+        """SIMULATING (OK), or STALLED (STALE) when no step came for 5 periods of wall time
+        (e.g. a stopped /clock under use_sim_time)."""
+        wall = time.monotonic()
+        since, steps = self._rate_window
+        rate = (self.counters["steps"] - steps) / (wall - since) if wall > since else math.nan
+        self._rate_window = (wall, self.counters["steps"])
+        silent = wall - self._last_step_wall
+        stalled = silent > 5 * self.dt
+        values = {"state": "STALLED" if stalled else "SIMULATING", "rate": 1.0 / self.dt,
+                  "step_rate": rate, "command_age": wall - self._last_command_wall,
+                  "time_constant": self.arm.time_constant, **self.counters}
+        if stalled:
+            return Report(STALE, f"no simulation step for {silent:.3g} s", values)
+        return Report(OK, f"{len(self._names)} joints at {rate:.3g} Hz", values)
+
     def _on_timer(self) -> None:
+        self._last_step_wall = time.monotonic()
+        self.counters["steps"] += 1
         self.arm.step(self.dt)
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -119,7 +152,7 @@ def main(args=None) -> None:
     """Run the simulated arm until shutdown."""
     if answer_help(args, "sim_arm", "stable_ds_sim_arm",
                    "Simulated iCub arm: follows joint position commands with a first-order lag,\n"
-                   "publishes /joint_states, takes ~/push and ~/joint_offset perturbations.",
+                   "publishes joint_states, takes ~/push and ~/joint_offset perturbations.",
                    "config/sim_arm.yaml"):
         return
     run_node(SimArmNode, args)

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from enum import IntEnum
 from typing import Protocol
 
 import numpy as np
 
 from stable_ds_ros.robot.kinematics import ArmKinematics
+from stable_ds_ros.robot.prediction import PathPredictor
 
 WAITING_FOR_STATE = "WAITING_FOR_STATE"
 MOVING = "MOVING"
@@ -23,9 +25,54 @@ SINGULARITY = "SINGULARITY"
 HALT_STALE_STATE = "HALT_STALE_STATE"
 INVALID_STATE = "INVALID_STATE"
 MODEL_ERROR = "MODEL_ERROR"
+DISABLED = "DISABLED"
 STATES = (WAITING_FOR_STATE, MOVING, CONVERGED, JOINT_LIMIT, SINGULARITY, HALT_STALE_STATE,
-          INVALID_STATE, MODEL_ERROR)
+          INVALID_STATE, MODEL_ERROR, DISABLED)
 """Every status the step reports."""
+
+# Diagnostic levels, the values of diagnostic_msgs/DiagnosticStatus (kept here without ROS).
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+
+class State(IntEnum):
+    """Every state of the controller node, with the stable ``code`` of its status.
+
+    The values never change; a new state gets the next free number. ``~/status`` carries the
+    code as ``code``, ``/diagnostics`` the name as ``state`` (docs/robot.md lists them).
+    """
+
+    CONVERGED = 0
+    MOVING = 1
+    DISABLED = 2
+    NO_MODEL = 3
+    WAITING_FOR_STATE = 4
+    JOINT_LIMIT = 5
+    SINGULARITY = 6
+    INVALID_STATE = 7
+    HALT_STALE_STATE = 8
+    MODEL_ERROR = 9
+    INTERNAL_ERROR = 10
+
+    @property
+    def level(self) -> int:
+        """Diagnostic level: OK, WARN, ERROR or STALE (a halt on stale input)."""
+        return _LEVELS[self]
+
+
+_LEVELS = {
+    State.CONVERGED: OK, State.MOVING: OK, State.DISABLED: OK,
+    State.NO_MODEL: WARN, State.WAITING_FOR_STATE: WARN, State.JOINT_LIMIT: WARN,
+    State.SINGULARITY: WARN, State.INVALID_STATE: WARN,
+    State.HALT_STALE_STATE: STALE, State.MODEL_ERROR: ERROR, State.INTERNAL_ERROR: ERROR,
+}
+
+
+def ramp_gain(elapsed: float, duration: float) -> float:
+    """Smoothstep from 0 to 1 over ``duration`` [s] (1 at once if ``duration`` is 0)."""
+    if duration <= 0.0 or elapsed >= duration:
+        return 1.0
+    s = max(0.0, elapsed / duration)
+    return s * s * (3.0 - 2.0 * s)
 
 
 class VelocityModel(Protocol):
@@ -57,6 +104,10 @@ class ControllerConfig:
         push, a slow arm), the reference restarts from the measurement.
     hold_orientation : bool
         Hold the hand orientation seen at the first fresh state.
+    enable_ramp : float
+        After :meth:`ArmController.enable` the DS velocity is scaled from 0 to 1 over this many
+        seconds, and after a model swap the old field blends into the new one over it [s];
+        0: at once.
     """
 
     rate: float = 100.0
@@ -65,6 +116,7 @@ class ControllerConfig:
     state_timeout: float = 0.1
     max_tracking_error: float = 0.05
     hold_orientation: bool = False
+    enable_ramp: float = 0.2
 
     def __post_init__(self) -> None:
         for name in ("rate", "max_speed", "goal_tolerance", "state_timeout", "max_tracking_error"):
@@ -73,6 +125,10 @@ class ControllerConfig:
                 raise TypeError(f"ControllerConfig.{name} must be a number, got {value!r}")
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ControllerConfig.{name} must be finite and > 0, got {value}")
+        ramp = self.enable_ramp
+        if isinstance(ramp, bool) or not isinstance(ramp, (int, float)) or not (
+                math.isfinite(ramp) and ramp >= 0):
+            raise ValueError(f"ControllerConfig.enable_ramp must be finite and >= 0, got {ramp!r}")
         if not isinstance(self.hold_orientation, bool):
             raise TypeError(f"ControllerConfig.hold_orientation must be a bool, got {self.hold_orientation!r}")
 
@@ -143,20 +199,29 @@ class ArmController:
     model : VelocityModel
         3-D model in the kinematics' base frame, metres.
     config : ControllerConfig, optional
+    enabled : bool, optional
+        False: :meth:`step` commands nothing (DISABLED) until :meth:`enable`.
 
     Notes
     -----
     Joint targets are integrated from a reference that starts at the measured joints and follows
     the commands, so a position-controlled arm with some lag still moves at the commanded speed;
     the DS is always evaluated at the *measured* hand position, which closes the loop.
+    Enabling restarts the reference at the measurement and ramps the velocity in, so the first
+    target equals the measured joints; a model swap while enabled blends the two fields over
+    ``config.enable_ramp``, so the velocity does not jump either.
     """
 
     def __init__(self, kinematics: ArmKinematics, model: VelocityModel,
-                 config: ControllerConfig | None = None) -> None:
+                 config: ControllerConfig | None = None, enabled: bool = True) -> None:
         if not isinstance(kinematics, ArmKinematics):
             raise TypeError(f"kinematics must be an ArmKinematics, got {type(kinematics).__name__}")
         self.kinematics = kinematics
         self.config = ControllerConfig() if config is None else config
+        self.enabled = bool(enabled)
+        self._ramp_start: float | None = None  # first commanding step after enable()
+        self._blend = None  # (previous model, swap time) while the fields blend
+        self.model = None
         self.set_model(model)
         self.n = kinematics.n
         self._zero_v = np.zeros(3)
@@ -164,15 +229,38 @@ class ArmController:
         self.reset()
 
     # ------------------------------------------------------------------ setup
-    def set_model(self, model: VelocityModel) -> None:
-        """Swap the model (checked first; on error the old one stays)."""
-        self.model = check_model(model)
+    def set_model(self, model: VelocityModel, now: float | None = None) -> None:
+        """Swap the model (checked first; on error the old one stays).
+
+        With ``now`` [s] while enabled, the old field blends into the new one from ``now`` on.
+        """
+        checked = check_model(model)
+        if self.model is not None and self.enabled and now is not None:
+            self._blend = (self.model, float(now))
+        self.model = checked
         self.target = np.asarray(model.target, dtype=float).copy()
+
+    def enable(self) -> None:
+        """Arm from the next measured state: the reference restarts there and the command ramps
+        in over ``config.enable_ramp`` from the first step that commands."""
+        self.enabled = True
+        self.q_ref = None
+        self._ramp_start = None
+        self._blend = None
+
+    def disable(self) -> np.ndarray | None:
+        """Stop commanding; return the measured joints (where to hold the arm), None if unknown."""
+        self.enabled = False
+        self.q_ref = None
+        self._blend = None
+        return None if self.q_meas is None else self.q_meas.copy()
 
     def reset(self) -> None:
         """Forget the state: no command until the next fresh joint state."""
         self.q_meas: np.ndarray | None = None
         self.state_time = -math.inf
+        self.state_wall_time = -math.inf
+        self.state_age = math.inf
         self.q_ref: np.ndarray | None = None
         self.orientation: np.ndarray | None = None
         self.invalid_states = 0
@@ -180,7 +268,8 @@ class ArmController:
         self._invalid_since_step = False
 
     # ------------------------------------------------------------------ input
-    def update_state(self, names: Sequence[str], positions: Sequence[float], stamp: float) -> bool:
+    def update_state(self, names: Sequence[str], positions: Sequence[float], stamp: float,
+                     wall: float | None = None) -> bool:
         """Take a joint state received at time ``stamp`` [s].
 
         Parameters
@@ -189,6 +278,9 @@ class ArmController:
             Any joint order; joints outside the chain are ignored.
         stamp : float
             Receipt time on the same clock as :meth:`step`'s ``now``.
+        wall : float, optional
+            Receipt time on a steady clock (the ``wall`` of :meth:`step`): under simulated time
+            a stopped clock then still ages the state.
 
         Returns
         -------
@@ -205,6 +297,8 @@ class ArmController:
             return self._reject(f"non-finite joint positions for {bad}")
         self.q_meas = q
         self.state_time = float(stamp)
+        if wall is not None:
+            self.state_wall_time = float(wall)
         return True
 
     def _reject(self, why: str) -> bool:
@@ -214,15 +308,28 @@ class ArmController:
         return False
 
     # ------------------------------------------------------------------ step
-    def step(self, now: float) -> ControlOutput:
-        """One control period at time ``now`` [s]; see :class:`ControlOutput`."""
+    def step(self, now: float, wall: float | None = None) -> ControlOutput:
+        """One control period at time ``now`` [s]; see :class:`ControlOutput`.
+
+        The state's age is ``now`` minus its stamp and, given ``wall`` (a steady clock), at
+        least ``wall`` minus its steady receipt time. Disabled: status DISABLED, no command.
+        """
         invalid, self._invalid_since_step = self._invalid_since_step, False
         if self.q_meas is None:
             status = INVALID_STATE if invalid else WAITING_FOR_STATE
+            status = DISABLED if not self.enabled else status
             return ControlOutput(status, False, None, self._zero_v, None, self._zero_qdot,
                                  message=self.last_invalid if invalid else "no joint state yet")
         kin = self.kinematics
         age = now - self.state_time
+        if wall is not None:
+            age = max(age, wall - self.state_wall_time)
+        self.state_age = age
+        if not self.enabled:
+            x = kin.forward(self.q_meas)
+            return ControlOutput(DISABLED, False, x, self._zero_v, None, self._zero_qdot,
+                                 float(np.linalg.norm(x - self.target)),
+                                 message="disabled: no commands until ~/enable")
         if age > self.config.state_timeout:
             # MoveIt Servo's command timeout, inverted: no fresh state, no motion. Hold the last
             # target (where the arm was heading) with zero velocity.
@@ -240,11 +347,15 @@ class ArmController:
         delta = x - self.target
         distance = math.sqrt(float(delta @ delta))
         status, message = MOVING, ""
-        try:
-            v = np.asarray(self.model.velocity(x[None, :]), dtype=float).reshape(3)
-        except Exception as exc:  # noqa: BLE001 -- a failing model must stop the arm, not the loop
-            v = np.full(3, math.nan)
-            message = f"model velocity failed: {type(exc).__name__}: {exc}"
+        v, message = self._field(self.model, x)
+        if self._blend is not None and np.isfinite(v).all():
+            old, since = self._blend
+            s = ramp_gain(now - since, self.config.enable_ramp)
+            v_old, _ = self._field(old, x)
+            if s >= 1.0 or not np.isfinite(v_old).all():
+                self._blend = None
+            else:
+                v = s * v + (1.0 - s) * v_old
         if not np.isfinite(v).all():
             v, status = self._zero_v, MODEL_ERROR
             message = message or f"model velocity is not finite at {x.tolist()}"
@@ -252,7 +363,14 @@ class ArmController:
             speed = math.sqrt(float(v @ v))
             if speed > self.config.max_speed:
                 v = v * (self.config.max_speed / speed)
+        if self._ramp_start is None:
+            self._ramp_start = now
+        gain = ramp_gain(now - self._ramp_start, self.config.enable_ramp)
         res = kin.ik_velocity(self.q_ref, v, 1.0 / self.config.rate, orientation=self.orientation)
+        if gain < 1.0:  # the whole step, task and null space, ramps in from rest
+            v = gain * v
+            res = replace(res, q_next=self.q_ref + gain * (res.q_next - self.q_ref),
+                          qdot=gain * res.qdot)
         self.q_ref = res.q_next
         if status == MOVING:
             if invalid:
@@ -264,6 +382,14 @@ class ArmController:
             elif res.near_singularity:
                 status, message = SINGULARITY, f"manipulability {res.manipulability:.2e} below threshold"
         return ControlOutput(status, True, x, v, res.q_next, res.qdot, distance, res.manipulability, message)
+
+    @staticmethod
+    def _field(model, x: np.ndarray) -> tuple[np.ndarray, str]:
+        """``model.velocity`` at ``x`` (3,); nan and the reason if the model fails there."""
+        try:
+            return np.asarray(model.velocity(x[None, :]), dtype=float).reshape(3), ""
+        except Exception as exc:  # noqa: BLE001 -- a failing model must stop the arm, not the loop
+            return np.full(3, math.nan), f"model velocity failed: {type(exc).__name__}: {exc}"
 
     # ------------------------------------------------------------------ extras
     def lyapunov(self, x: np.ndarray) -> float:
@@ -295,55 +421,3 @@ class ArmController:
         predictor.restart(x0)
         predictor.advance(predictor.steps)
         return predictor.path
-
-
-class PathPredictor:
-    """Predicted hand path, computed a few steps per control period to keep the loop on time.
-
-    Parameters
-    ----------
-    controller : ArmController
-    horizon, dt : float
-        Path length and step [s]; ``steps = round(horizon / dt)``.
-    """
-
-    def __init__(self, controller: ArmController, horizon: float, dt: float) -> None:
-        if not (horizon > 0 and dt > 0):
-            raise ValueError(f"horizon and dt must be > 0, got {horizon} and {dt}")
-        self.controller = controller
-        self.dt = float(dt)
-        self.steps = max(1, int(round(horizon / dt)))
-        self._buffer = np.empty((self.steps + 1, 3))
-        self._k = -1  # idle
-        self.path: np.ndarray | None = None
-        """Latest finished path, shape (k+1, 3), or None."""
-
-    @property
-    def idle(self) -> bool:
-        """True if no rollout is in progress."""
-        return self._k < 0
-
-    def restart(self, x0: np.ndarray) -> None:
-        """Start a new rollout from ``x0`` (3,)."""
-        self._buffer[0] = x0
-        self._k = 0
-
-    def advance(self, n: int) -> bool:
-        """Compute up to ``n`` more steps; True once the rollout is finished (then :attr:`path`)."""
-        if self._k < 0:
-            return True
-        ctrl = self.controller
-        for _ in range(n):
-            x = ctrl.euler_step(self._buffer[self._k], self.dt)
-            if x is None:
-                return self._finish(self._k + 1)
-            self._k += 1
-            self._buffer[self._k] = x
-            if self._k == self.steps or np.linalg.norm(x - ctrl.target) <= ctrl.config.goal_tolerance:
-                return self._finish(self._k + 1)
-        return False
-
-    def _finish(self, length: int) -> bool:
-        self.path = self._buffer[:length].copy()
-        self._k = -1
-        return True

@@ -1,0 +1,112 @@
+"""What the controller node is configured with and shows: its parameter table (declaration,
+descriptions, ranges; ``config/controller.yaml`` mirrors it), the model loader, the markers."""
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Point
+from visualization_msgs.msg import Marker, MarkerArray
+
+from stable_ds_ros.nodes._params import describe
+from stable_ds_ros.robot.control import check_model
+from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS
+
+
+def load_model(path: str):
+    """Load and check a StableDS model file; raises ValueError naming the file on any problem."""
+    from stable_ds_ros.learning import StableDS
+
+    if not path:
+        raise ValueError("model_path is empty")
+    try:
+        model = StableDS.load(path)
+        return check_model(model)
+    except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
+        raise ValueError(f"model_path {path!r} refused: {type(exc).__name__}: {exc}") from exc
+
+
+def parameter_spec() -> dict:
+    """``{name: (default, ParameterDescriptor)}`` of every controller parameter."""
+    ro = {"read_only": True}
+    return {
+        "model_path": ("", describe(
+            "StableDS .npz model file (metres, base frame); setting it reloads the model, a bad "
+            "file is refused and the old model keeps running")),
+        "model_topic": ("stable_ds_learner/model", describe(
+            "std_msgs/String (reliable, transient local) announcing model paths, each loaded "
+            "like model_path; empty disables", **ro)),
+        "autostart": (False, describe(
+            "command the arm as soon as a model and a joint state exist; false: wait for "
+            "~/enable (std_srvs/SetBool)", **ro)),
+        "enable_ramp": (0.2, describe(
+            "after enabling (and after a model swap) the command ramps in over this time [s]",
+            float_range=(0.0, 10.0))),
+        "rate": (100.0, describe("control loop rate [Hz]", float_range=(1.0, 1000.0), **ro)),
+        "joints": (list(DEFAULT_ARM_JOINTS),
+                   describe("joints of the kinematic chain, in command order", **ro)),
+        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", **ro)),
+        "rest_positions": ([-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0], describe(
+            "posture the null-space term pulls toward, one value per joint [rad]", **ro)),
+        "null_space_gain": (0.5, describe("gain of the null-space pull toward rest_positions "
+                                          "[1/s]", float_range=(0.0, 100.0), **ro)),
+        "ee_frame": ("r_hand", describe("end-effector frame", **ro)),
+        "base_frame": ("root_link", describe("frame of the model, commands and markers", **ro)),
+        "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]",
+                                               float_range=(0.01, 10.0))),
+        "max_speed": (0.15, describe("hand speed clamp [m/s]", float_range=(0.001, 2.0))),
+        "goal_tolerance": (0.005, describe("distance to target counted as CONVERGED [m]",
+                                           float_range=(1e-4, 0.5))),
+        "state_timeout": (0.1, describe(
+            "joint state age that halts the arm [s], on the node clock and on a steady clock",
+            float_range=(0.005, 10.0))),
+        "max_tracking_error": (0.05, describe(
+            "joint drift from the integrated reference that restarts it from the measurement "
+            "[rad]", float_range=(1e-3, 3.0))),
+        "hold_orientation": (False, describe("hold the hand orientation of the first state",
+                                             **ro)),
+        "realtime_priority": (0, describe(
+            "SCHED_FIFO priority of the loop thread (1..99; 0 keeps the default scheduler); "
+            "needs CAP_SYS_NICE, else a warning", int_range=(0, 99), **ro)),
+        "status_rate": (10.0, describe("status publishing rate [Hz]; changes are published at "
+                                       "once", float_range=(0.1, 1000.0), **ro)),
+        "marker_rate": (2.0, describe("predicted-path MarkerArray rate [Hz]",
+                                      float_range=(0.1, 100.0), **ro)),
+        "prediction_horizon": (3.0, describe("predicted path length [s]",
+                                             float_range=(0.1, 30.0), **ro)),
+        "prediction_dt": (0.05, describe("predicted path step [s]", float_range=(0.001, 1.0),
+                                         **ro)),
+        "forward_command_topic": ("forward_position_controller/commands", describe(
+            "Float64MultiArray targets for a ros2_control forward position controller "
+            "(relative: follows the namespace; remap to rename); empty disables", **ro)),
+        "trajectory_topic": ("", describe(
+            "one-point JointTrajectory for a joint trajectory controller, e.g. "
+            "joint_trajectory_controller/joint_trajectory; empty disables", **ro)),
+        "trajectory_time_from_start": (0.05, describe(
+            "time_from_start of the trajectory point [s]", float_range=(0.001, 10.0))),
+    }
+
+
+def build_markers(stamp, frame: str, target: np.ndarray, hand: np.ndarray,
+                  path: np.ndarray) -> MarkerArray:
+    """Target sphere (id 0), hand sphere (1) and predicted path (2, line strip) in ``frame``."""
+
+    def marker(mid: int, kind: int, scale: float, rgb: tuple[float, float, float]) -> Marker:
+        m = Marker()
+        m.header.stamp = stamp
+        m.header.frame_id = frame
+        m.ns = "stable_ds"
+        m.id = mid
+        m.type = kind
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = scale
+        m.color.r, m.color.g, m.color.b = rgb
+        m.color.a = 1.0
+        return m
+
+    goal = marker(0, Marker.SPHERE, 0.02, (0.1, 0.8, 0.1))
+    goal.pose.position = Point(x=float(target[0]), y=float(target[1]), z=float(target[2]))
+    tip = marker(1, Marker.SPHERE, 0.015, (0.2, 0.4, 1.0))
+    tip.pose.position = Point(x=float(hand[0]), y=float(hand[1]), z=float(hand[2]))
+    line = marker(2, Marker.LINE_STRIP, 0.004, (1.0, 0.5, 0.0))
+    line.points = [Point(x=a, y=b, z=c) for a, b, c in np.asarray(path).tolist()]
+    return MarkerArray(markers=[goal, tip, line])
