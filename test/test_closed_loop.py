@@ -21,6 +21,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import SetBool
 
 from stable_ds_ros.learning import Demonstration, LearnerConfig, learn
 from stable_ds_ros.robot import ArmKinematics
@@ -172,6 +173,11 @@ def system(model_file, tmp_path_factory):
     executor.add_node(probe)
     sysm = System(probe, executor, processes)
     try:
+        # The controller starts disabled: enable it explicitly, as a user would.
+        enable = probe.create_client(SetBool, "/stable_ds_controller/enable")
+        assert sysm.spin_until(enable.service_is_ready, 30.0), "no ~/enable service"
+        answer = enable.call_async(SetBool.Request(data=True))
+        assert sysm.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
         assert sysm.spin_until(lambda: probe.status.get("state") in ("CONVERGED", "MOVING"), 30.0), \
             f"controller never reported a moving/converged state: {probe.status}"
         yield sysm
