@@ -317,3 +317,61 @@ def test_model_learned_from_the_icub_bag_drives_the_arm_to_its_target(kin, push_
         assert start > 0.15
         assert np.linalg.norm(sim.hand() - model.target) < 0.01, outs[-1].status
         assert all(kin.within_limits(o.q_target) for o in outs)
+
+
+def test_state_codes_are_stable_and_every_status_has_one():
+    from stable_ds_ros.robot.control import STATES, State
+
+    # The documented values (docs/robot.md): monitors rely on them never changing.
+    assert {s.name: int(s) for s in State} == {
+        "CONVERGED": 0, "MOVING": 1, "DISABLED": 2, "NO_MODEL": 3, "WAITING_FOR_STATE": 4,
+        "JOINT_LIMIT": 5, "SINGULARITY": 6, "INVALID_STATE": 7, "HALT_STALE_STATE": 8,
+        "MODEL_ERROR": 9, "INTERNAL_ERROR": 10}
+    assert set(STATES) <= {s.name for s in State}
+    assert State.MOVING.level == 0 and State.HALT_STALE_STATE.level == 3
+    assert State.MODEL_ERROR.level == 2 and State.NO_MODEL.level == 1
+
+
+def test_disabled_step_commands_nothing_and_enable_ramps_in_from_the_measurement(kin):
+    from stable_ds_ros.robot.control import DISABLED
+
+    target = kin.forward(kin.home()) + 0.05
+    ctrl = ArmController(kin, LinearDS(target), ControllerConfig(enable_ramp=0.2), enabled=False)
+    sim = SimulatedArm(kin)
+    outs = _run(ctrl, sim, 0.3)
+    assert all(o.status == DISABLED and not o.command for o in outs)
+    assert outs[-1].distance == pytest.approx(np.linalg.norm(kin.forward(kin.home()) - target))
+    ctrl.enable()
+    outs = _run(ctrl, sim, 0.5, t0=0.3)
+    np.testing.assert_allclose(outs[0].q_target, kin.home(), atol=1e-12)
+    speeds = np.array([np.linalg.norm(o.velocity) for o in outs])
+    assert speeds[0] == 0.0 and np.all(np.diff(speeds[:20]) >= -1e-12)
+    assert speeds[25] > 5 * speeds[3]
+    hold = ctrl.disable()
+    np.testing.assert_array_equal(hold, ctrl.q_meas)
+    assert ctrl.step(0.9).status == DISABLED
+
+
+def test_model_swap_while_enabled_blends_the_fields(kin):
+    home = kin.forward(kin.home())
+    ctrl = ArmController(kin, LinearDS(home + 0.04), ControllerConfig(enable_ramp=0.2))
+    sim = SimulatedArm(kin)
+    before = _run(ctrl, sim, 0.5)
+    ctrl.set_model(LinearDS(home - 0.04), now=0.5)
+    after = _run(ctrl, sim, 0.3, t0=0.5)
+    v = np.array([o.velocity for o in before[-1:] + after])
+    jumps = np.linalg.norm(np.diff(v, axis=0), axis=1)
+    swing = np.linalg.norm(v[-1] - v[0])
+    assert swing > 0.05  # the fields point in opposite directions
+    assert jumps.max() < 0.15 * swing, (jumps.max(), swing)
+
+
+def test_a_stopped_node_clock_still_ages_the_state_on_the_steady_clock(kin):
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05),
+                         ControllerConfig(state_timeout=0.1))
+    sim = SimulatedArm(kin)
+    ctrl.update_state(sim.names, sim.positions, 5.0, wall=100.0)
+    assert ctrl.step(5.0, wall=100.05).status != HALT_STALE_STATE
+    out = ctrl.step(5.0, wall=100.2)  # sim time stands still, the wall clock does not
+    assert out.status == HALT_STALE_STATE and not out.velocity.any()
+    assert ctrl.state_age == pytest.approx(0.2)
