@@ -176,6 +176,7 @@ def _node_callback(model, steps: int) -> dict:
     try:
         node = ControllerNode(context=context, parameter_overrides=[
             Parameter("rest_positions", value=[float(v) for v in TARGET_POSTURE]),
+            Parameter("autostart", value=True),
             Parameter("trajectory_topic", value="/bench/joint_trajectory")])
         node.set_model(model, "<benchmark>")
         sim = SimulatedArm(ArmKinematics(velocity_limit=100.0, null_space_gain=0.0),

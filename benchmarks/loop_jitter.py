@@ -95,7 +95,7 @@ def run(args, tmp: Path, model_path: Path, priority: int) -> list[str]:
     params.write_text(
         "stable_ds_controller:\n  ros__parameters:\n"
         f"    model_path: '{model_path}'\n    rate: {args.rate}\n"
-        f"    realtime_priority: {priority}\n"
+        f"    realtime_priority: {priority}\n    autostart: true\n"
         f"    rest_positions: {_floats(TARGET_POSTURE)}\n"
         "stable_ds_sim_arm:\n  ros__parameters:\n"
         f"    initial_positions: {_floats(TARGET_POSTURE)}\n"
