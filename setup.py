@@ -1,12 +1,19 @@
 """ament_python / pip build of stable_ds_ros.
 
-The same entry points serve ``ros2 run stable_ds_ros <exe>`` (colcon installs them into
-``lib/stable_ds_ros`` via ``setup.cfg``) and a pip venv (console scripts ``stable-ds-*``).
+A pip install (venv) gets only the ``stable-ds-*`` console scripts on its ``bin/``. Under colcon
+(``setup.py install --install-scripts <prefix>/lib/stable_ds_ros``, or ``develop`` with
+setup.cfg's ``script_dir``) the scripts land in ``lib/stable_ds_ros``, and the commands below add
+the short ``ros2 run`` names (``controller``, ``learner``, ...) there, and only there.
 """
 import os
+import stat
+import sys
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
+from setuptools.command.develop import develop as _develop
+from setuptools.command.install_scripts import install_scripts as _install_scripts
 
 PACKAGE = "stable_ds_ros"
 
@@ -21,7 +28,7 @@ def tree(folder):
     return entries
 
 
-# ros2 run names (lib/stable_ds_ros/<exe>) and their pip console-script twins.
+# ros2 run names (lib/stable_ds_ros/<exe>, colcon only) and their console-script twins (pip too).
 EXECUTABLES = {
     "learner": ("stable-ds-learn", "stable_ds_ros.nodes.learner:main"),
     "controller": ("stable-ds-controller", "stable_ds_ros.nodes.controller:main"),
@@ -35,10 +42,45 @@ CLI_ONLY = {
     "stable-ds-demo": "stable_ds_ros.cli.demo:main",
 }
 
-console_scripts = []
-for exe, (alias, target) in EXECUTABLES.items():
-    console_scripts += [f"{exe} = {target}", f"{alias} = {target}"]
+console_scripts = [f"{alias} = {target}" for alias, target in EXECUTABLES.values()]
 console_scripts += [f"{name} = {target}" for name, target in CLI_ONLY.items()]
+
+
+def _ros_lib(folder) -> bool:
+    """True for ``<prefix>/lib/stable_ds_ros``: where ``ros2 run`` looks, never a venv's bin/."""
+    return folder is not None and Path(folder).parts[-2:] == ("lib", PACKAGE)
+
+
+def write_short_names(folder) -> list:
+    """Write the ``ros2 run`` launchers (``controller``, ...) into ``folder``; return their paths."""
+    paths = []
+    for exe, (_alias, target) in EXECUTABLES.items():
+        module, func = target.split(":")
+        path = Path(folder) / exe
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(f"#!{sys.executable}\n# ros2 run stable_ds_ros {exe} (written by setup.py)\n"
+                        f"import sys\n\nfrom {module} import {func}\n\nsys.exit({func}())\n")
+        path.chmod(path.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+        paths.append(str(path))
+    return paths
+
+
+class install_scripts(_install_scripts):
+    """Console scripts as usual; the short names too when installing into lib/stable_ds_ros."""
+
+    def run(self):
+        super().run()
+        if _ros_lib(self.install_dir):
+            self.outfiles += write_short_names(self.install_dir)
+
+
+class develop(_develop):
+    """``colcon build --symlink-install``: the short names go to setup.cfg's script_dir."""
+
+    def install_wrapper_scripts(self, dist):
+        super().install_wrapper_scripts(dist)
+        if _ros_lib(getattr(self, "script_dir", None)) and not self.uninstall:
+            write_short_names(self.script_dir)
 
 setup(
     name=PACKAGE,
@@ -48,6 +90,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         *tree("bags"),
     ],
     python_requires=">=3.10",
@@ -83,4 +126,5 @@ setup(
     description="Neural learning of stable dynamical systems with learned Lyapunov candidates",
     license="Apache-2.0",
     entry_points={"console_scripts": console_scripts},
+    cmdclass={"install_scripts": install_scripts, "develop": develop},
 )

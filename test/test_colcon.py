@@ -12,7 +12,8 @@ pytestmark = pytest.mark.timeout(150)
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = ("learner", "controller", "sim_arm", "bag_play")
 #: What the package build reads; the copy leaves out the venv, .git, egg-info and caches.
-SOURCES = ("package.xml", "setup.py", "setup.cfg", "resource", "stable_ds_ros", "config", "bags")
+SOURCES = ("package.xml", "setup.py", "setup.cfg", "resource", "stable_ds_ros", "config", "bags",
+           "launch")
 
 
 @pytest.fixture(scope="module")
@@ -46,9 +47,26 @@ def test_layout(install):
         assert (share / "config" / name).is_file(), name
     bag = share / "bags" / "icub_kinesthetic"
     assert (bag / "metadata.yaml").is_file() and list(bag.glob("*.mcap"))
-    for exe in EXECUTABLES:
+    for name in ("arm.launch.py", "teach.launch.py"):
+        assert (share / "launch" / name).read_text() == (ROOT / "launch" / name).read_text()
+    for exe in EXECUTABLES + ("stable-ds-controller", "stable-ds-sim-arm"):
         path = prefix / "lib" / "stable_ds_ros" / exe
         assert path.is_file() and os.access(path, os.X_OK), exe
+    # Nothing lands on a bin/ of the prefix (that would be on PATH after sourcing).
+    assert not (prefix / "bin").exists() or not any((prefix / "bin").iterdir())
+
+
+def test_pip_venv_gets_only_the_prefixed_console_scripts():
+    """This venv was made by ``pip install -e .``: the short names are not on its PATH."""
+    from importlib.metadata import distribution
+
+    scripts = {ep.name for ep in distribution("stable_ds_ros").entry_points
+               if ep.group == "console_scripts"}
+    assert scripts and all(name.startswith("stable-ds-") for name in scripts), scripts
+    bin_dir = Path(sys.executable).parent
+    assert (bin_dir / "stable-ds-controller").is_file()
+    for exe in EXECUTABLES:
+        assert not (bin_dir / exe).exists(), f"{exe} is on the venv's PATH ({bin_dir})"
 
 
 def _installed_env(install: Path) -> dict:

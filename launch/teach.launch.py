@@ -1,0 +1,63 @@
+"""Teaching: the recorder or the live learner, and the controller that runs what is learned.
+
+    ros2 launch stable_ds_ros teach.launch.py mode:=learn          # live learner + controller
+    ros2 launch stable_ds_ros teach.launch.py mode:=record         # recorder + controller
+    ros2 launch stable_ds_ros teach.launch.py sim:=true            # with the simulated arm
+
+``mode:=learn`` starts the learner in live mode (``config/learner.yaml``): it records between
+``/demonstration`` markers or ``~/start_recording`` / ``~/stop_recording`` calls, learns on
+``~/learn`` and announces the model on ``stable_ds_learner/model``; the controller, in the same
+namespace, loads it from there (transient local, so also when it starts later). ``controller_node``
+is set empty: the hand-off goes over the topic, which follows the namespace. ``mode:=record``
+starts the bag recorder (``record``) instead. The controller waits for ``~/enable``.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+PACKAGE = "stable_ds_ros"
+
+
+def generate_launch_description():
+    config = os.path.join(get_package_share_directory(PACKAGE), "config")
+    mode = LaunchConfiguration("mode")
+    namespace = LaunchConfiguration("namespace")
+    use_sim_time = ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)
+    autostart = ParameterValue(LaunchConfiguration("autostart"), value_type=bool)
+    model_path = ParameterValue(LaunchConfiguration("model_path"), value_type=str)
+    out = ParameterValue(LaunchConfiguration("out"), value_type=str)
+    is_mode = lambda name: IfCondition(PythonExpression(["'", mode, f"' == '{name}'"]))  # noqa: E731
+    return LaunchDescription([
+        DeclareLaunchArgument("mode", default_value="learn", choices=["learn", "record"],
+                              description="learn: live learner; record: bag recorder only"),
+        DeclareLaunchArgument("namespace", default_value="", description="namespace of all nodes"),
+        DeclareLaunchArgument("model_path", default_value="",
+                              description="model the controller starts with (empty: none yet)"),
+        DeclareLaunchArgument("out", default_value="model.npz",
+                              description="where the learner writes each model"),
+        DeclareLaunchArgument("use_sim_time", default_value="false", description="follow /clock"),
+        DeclareLaunchArgument("autostart", default_value="false",
+                              description="command at once instead of waiting for ~/enable"),
+        DeclareLaunchArgument("sim", default_value="false",
+                              description="also start the simulated arm"),
+        Node(package=PACKAGE, executable="learner", name="stable_ds_learner",
+             namespace=namespace, output="screen", condition=is_mode("learn"),
+             parameters=[os.path.join(config, "learner.yaml"),
+                         {"out": out, "controller_node": "", "use_sim_time": use_sim_time}]),
+        Node(package=PACKAGE, executable="record", namespace=namespace, output="screen",
+             condition=is_mode("record"), parameters=[{"use_sim_time": use_sim_time}]),
+        Node(package=PACKAGE, executable="sim_arm", name="stable_ds_sim_arm",
+             namespace=namespace, output="screen", condition=IfCondition(LaunchConfiguration("sim")),
+             parameters=[os.path.join(config, "sim_arm.yaml"), {"use_sim_time": use_sim_time}]),
+        Node(package=PACKAGE, executable="controller", name="stable_ds_controller",
+             namespace=namespace, output="screen",
+             parameters=[os.path.join(config, "controller.yaml"),
+                         {"model_path": model_path, "autostart": autostart,
+                          "use_sim_time": use_sim_time}]),
+    ])
