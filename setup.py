@@ -52,13 +52,13 @@ def _ros_lib(folder) -> bool:
 
 
 def write_short_names(folder) -> list:
-    """Write the ``ros2 run`` launchers (``controller``, ...) into ``folder``; return their paths."""
+    """Write the ``ros2 run`` launchers (``controller``, ...) into ``folder``; return the paths."""
     paths = []
     for exe, (_alias, target) in EXECUTABLES.items():
         module, func = target.split(":")
         path = Path(folder) / exe
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(f"#!{sys.executable}\n# ros2 run stable_ds_ros {exe} (written by setup.py)\n"
+        path.write_text(f"#!{sys.executable}\n# ros2 run stable_ds_ros {exe} (by setup.py)\n"
                         f"import sys\n\nfrom {module} import {func}\n\nsys.exit({func}())\n")
         path.chmod(path.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
         paths.append(str(path))

@@ -96,8 +96,8 @@ def main(argv=None) -> int:
     with ArmSystem(path, posture_from_bag(BAG, CHAIN), work / "lane", env, n_lanes=1) as system:
         lane = system.lanes[0]
         watch = CommandWatch(system.kinematics)
-        system.node.create_subscription(JointState, lane.topic("stable_ds_controller/joint_command"),
-                                        watch, 200)
+        system.node.create_subscription(
+            JointState, lane.topic("stable_ds_controller/joint_command"), watch, 200)
         system.enable(timeout=60.0)
         system.wait_ready(model.target, 0.02, timeout=60.0)
         pids = {name: proc.pid for name, proc in lane.processes.items()}

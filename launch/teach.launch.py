@@ -32,7 +32,10 @@ def generate_launch_description():
     autostart = ParameterValue(LaunchConfiguration("autostart"), value_type=bool)
     model_path = ParameterValue(LaunchConfiguration("model_path"), value_type=str)
     out = ParameterValue(LaunchConfiguration("out"), value_type=str)
-    is_mode = lambda name: IfCondition(PythonExpression(["'", mode, f"' == '{name}'"]))  # noqa: E731
+
+    def is_mode(name):
+        return IfCondition(PythonExpression(["'", mode, f"' == '{name}'"]))
+
     return LaunchDescription([
         DeclareLaunchArgument("mode", default_value="learn", choices=["learn", "record"],
                               description="learn: live learner; record: bag recorder only"),
@@ -53,7 +56,8 @@ def generate_launch_description():
         Node(package=PACKAGE, executable="record", namespace=namespace, output="screen",
              condition=is_mode("record"), parameters=[{"use_sim_time": use_sim_time}]),
         Node(package=PACKAGE, executable="sim_arm", name="stable_ds_sim_arm",
-             namespace=namespace, output="screen", condition=IfCondition(LaunchConfiguration("sim")),
+             namespace=namespace, output="screen",
+             condition=IfCondition(LaunchConfiguration("sim")),
              parameters=[os.path.join(config, "sim_arm.yaml"), {"use_sim_time": use_sim_time}]),
         Node(package=PACKAGE, executable="controller", name="stable_ds_controller",
              namespace=namespace, output="screen",

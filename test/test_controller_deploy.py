@@ -1,4 +1,4 @@
-"""Controller node in-process, deployment behaviour: enable, model hand-off, diagnostics, sim time."""
+"""Controller node in-process, deployment: enable, model hand-off, diagnostics, sim time."""
 from functools import partial
 
 import numpy as np

@@ -42,14 +42,16 @@ def imports(folder: str) -> tuple[set, set]:
                 required |= {a.name.split(".")[0] for a in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 required.add(node.module.split(".")[0])
-            elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) \
-                    and isinstance(node.args[0].value, str):
+            elif (isinstance(node, ast.Call) and node.args
+                  and isinstance(node.args[0], ast.Constant)
+                  and isinstance(node.args[0].value, str)):
                 func = node.func.attr if isinstance(node.func, ast.Attribute) else ""
                 if func == "distribution":
                     required.add(node.args[0].value)
                 elif func == "find_spec" and "." not in node.args[0].value:
                     optional.add(node.args[0].value)
-    drop = set(sys.stdlib_module_names) | LOCAL | {p.stem for p in (ROOT / "test").glob("test_*.py")}
+    tests = {p.stem for p in (ROOT / "test").glob("test_*.py")}
+    drop = set(sys.stdlib_module_names) | LOCAL | tests
     return required - drop, optional - drop - required
 
 

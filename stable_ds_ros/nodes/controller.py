@@ -220,9 +220,7 @@ class ControllerNode(Node):
 
     def _on_model_announced(self, msg: String) -> None:
         """A path on ``model_topic``: load it through ``model_path`` (same checks, one path)."""
-        path = msg.data.strip()
-        if path == self.model_path:
-            return
+        path = msg.data.strip()  # the same path again is a new file there (the learner's out)
         self.get_logger().info(f"model announced on {self.sub_model.topic_name}: {path}")
         result = self.set_parameters([Parameter("model_path", value=path)])[0]
         if not result.successful:
