@@ -18,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory
 from stable_ds_ros.nodes.controller import LATCHED, ControllerNode
 from stable_ds_ros.nodes.diagnostics import ERROR, Diagnostics, Report
 from stable_ds_ros.nodes.sim_arm import SimArmNode
-from stable_ds_ros.robot.control import State
+from stable_ds_ros.robot.control import State, ramp_gain
 from test_closed_loop import TARGET_POSTURE
 from test_controller_node import model_files  # noqa: F401 -- module fixture
 from rostools import spin_until as spin_executor_until
@@ -122,21 +122,28 @@ def test_disabled_commands_nothing_enable_ramps_in_disable_holds(ros, model_file
     first = watch.commands[0]
     np.testing.assert_allclose(first.position, chain, atol=1e-12)  # starts where the arm is
     assert not np.any(first.velocity)
-    speeds = [np.linalg.norm(np.asarray(c.velocity)) for c in watch.commands[:40]]
-    ramp_steps = int(0.2 * 100)
-    assert max(speeds[:ramp_steps // 4]) < 0.25 * max(speeds[ramp_steps:]), speeds
-    assert all(b >= a - 1e-9 for a, b in zip(speeds[:ramp_steps // 2],
-                                             speeds[1:ramp_steps // 2])), speeds
+    # The ramp follows the loop's clock (header stamps), whatever the executor's timing here:
+    # every joint speed stays under ramp_gain(t) x joint_velocity_limit.
+    t = np.array([c.header.stamp.sec + 1e-9 * c.header.stamp.nanosec for c in watch.commands])
+    speeds = np.array([np.abs(np.asarray(c.velocity)).max() for c in watch.commands])
+    limit = ctrl.get_parameter("joint_velocity_limit").value
+    envelope = np.array([ramp_gain(dt, 0.2) for dt in t - t[0]]) * limit
+    assert np.all(speeds <= envelope + 0.02 * limit), np.c_[t - t[0], speeds, envelope][:25]
+    assert speeds.max() > 0.3 * limit  # the field does move the arm
     assert len(watch.other) >= 2  # forward and trajectory topics carry commands too
 
     answer = _call(probe, spin_until, False)
     assert answer.success and "holding" in answer.message
-    n = len(watch.commands)
-    hold = watch.commands[-1]
-    np.testing.assert_allclose(hold.position, ctrl.controller.q_meas, atol=1e-12)
-    assert not np.any(hold.velocity)
     seen = watch.reports
     assert spin_until(lambda: watch.reports >= seen + 3, 10.0)
+    n = len(watch.commands)
+    hold = watch.commands[-1]  # the last command: the measured joints, zero velocity
+    assert not np.any(hold.velocity)
+    assert spin_until(lambda: np.abs(ctrl.kinematics.select(sim.arm.names, sim.arm.positions)
+                                     - hold.position).max() < 1e-6, 5.0)  # the arm stops there
+    assert np.abs(np.asarray(hold.position) - watch.commands[-2].position).max() < 0.05
+    seen = watch.reports
+    assert spin_until(lambda: watch.reports >= seen + 2, 10.0)
     assert len(watch.commands) == n and watch.diag()[1]["state"] == "DISABLED"
     assert _call(probe, spin_until, False).success  # already disabled: still the asked state
 
