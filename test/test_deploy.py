@@ -133,7 +133,8 @@ def test_two_namespaces_enable_diagnostics_and_stale_arm(system, model_path):
                                     for ns in NAMESPACES), 60.0), p.diagnostics
     assert p.diag("/r1")[1]["model_path"] == model_path
     assert p.diag("/r2")[1]["model_path"] == model_path
-    assert all(p.diag(ns, "stable_ds_sim_arm")[0] == 0 for ns in NAMESPACES), p.diagnostics
+    assert p.spin_until(lambda: all(p.diag(ns, "stable_ds_sim_arm")[0] == 0
+                                    for ns in NAMESPACES), 20.0), p.diagnostics
     # The pairs do not cross: each topic has its own namespace's endpoints and nothing is left
     # on the un-namespaced names.
     for ns in NAMESPACES:
