@@ -164,7 +164,8 @@ def test_two_namespaces_enable_diagnostics_and_stale_arm(system, model_path):
     assert answer.success, answer.message
     assert p.spin_until(lambda: p.diag("/r2")[1].get("state") == "CONVERGED", 60.0), \
         p.diag("/r2")
-    assert p.diag("/r1")[0] == 0 and p.diag("/r2")[0] == 0
+    assert p.spin_until(lambda: p.diag("/r1")[0] == 0 and p.diag("/r2")[0] == 0, 5.0), \
+        p.diagnostics
 
     # /r1's arm stops: its controller's level leaves OK within a few seconds, /r2 stays OK.
     arm = p.processes.pop("r1_sim_arm")
