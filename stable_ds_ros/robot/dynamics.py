@@ -31,8 +31,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from stable_ds_ros.robot.kinematics import ArmKinematics
-from stable_ds_ros.robot.sim import SimulatedArm
+from .kinematics import ArmKinematics
+from .sim import SimulatedArm
 
 PHYSICS_DT = 0.001
 """Integration step [s] (1 kHz, the rate of the iCub's joint-level loops)."""
