@@ -50,8 +50,10 @@ def imports(folder: str) -> tuple[set, set]:
                     required.add(node.args[0].value)
                 elif func == "find_spec" and "." not in node.args[0].value:
                     optional.add(node.args[0].value)
-    tests = {p.stem for p in (ROOT / "test").glob("test_*.py")}
-    drop = set(sys.stdlib_module_names) | LOCAL | tests
+    # Test modules and the benchmark scripts (tests import some of them) are this repository's.
+    scripts = {p.stem for p in (ROOT / "test").glob("test_*.py")}
+    scripts |= {p.stem for p in (ROOT / "benchmarks").glob("*.py")}
+    drop = set(sys.stdlib_module_names) | LOCAL | scripts
     return required - drop, optional - drop - required
 
 
