@@ -27,6 +27,7 @@ EXECUTABLES = {
     "controller": ("stable-ds-controller", "stable_ds_ros.nodes.controller:main"),
     "sim_arm": ("stable-ds-sim-arm", "stable_ds_ros.nodes.sim_arm:main"),
     "bag_play": ("stable-ds-bag-play", "stable_ds_ros.nodes.bag_play:main"),
+    "record": ("stable-ds-record", "stable_ds_ros.nodes.record:main"),
 }
 CLI_ONLY = {
     "stable-ds-fit": "stable_ds_ros.cli.fit:main",

@@ -125,12 +125,22 @@ class BagWriter:
         data = canonical_cdr(serialize_message(message), type(message))
         self.write_serialized(topic, type_name, data, stamp_ns)
 
-    def write_serialized(self, topic: str, type_name: str, data: bytes, stamp_ns: int) -> None:
-        """Append already CDR-serialized ``data`` of ``type_name`` on ``topic``."""
+    def write_serialized(self, topic: str, type_name: str, data: bytes, stamp_ns: int,
+                         publish_ns: int | None = None) -> None:
+        """Append already CDR-serialized ``data`` of ``type_name`` on ``topic``.
+
+        ``stamp_ns`` is the log (receive) time; ``publish_ns``, when known, the time the
+        publisher sent it (MCAP ``publish_time``, rosbag2's ``send_timestamp``), else the same.
+        """
         self._check_open()
         if not isinstance(stamp_ns, int) or isinstance(stamp_ns, bool) or stamp_ns < 0:
             raise ValueError(f"stamp_ns must be a non-negative int (nanoseconds), got "
                              f"{stamp_ns!r}")
+        if publish_ns is None:
+            publish_ns = stamp_ns
+        elif not isinstance(publish_ns, int) or isinstance(publish_ns, bool) or publish_ns < 0:
+            raise ValueError(f"publish_ns must be a non-negative int (nanoseconds) or None, "
+                             f"got {publish_ns!r}")
         info = self._topics.get(topic)
         if info is None or info.type != type_name:
             self.add_topic(topic, type_name)
@@ -140,8 +150,8 @@ class BagWriter:
             self._open_next_file()
         current = self._file
         channel = current.channels[topic]
-        current.writer.add_message(channel, log_time=stamp_ns, data=data, publish_time=stamp_ns,
-                                   sequence=info.message_count)
+        current.writer.add_message(channel, log_time=stamp_ns, data=data,
+                                   publish_time=publish_ns, sequence=info.message_count)
         file_info = current.info
         if file_info.message_count == 0:
             file_info.starting_time_ns = current.end_ns = stamp_ns
