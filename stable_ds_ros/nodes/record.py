@@ -39,7 +39,12 @@ NODE_NAME = "stable_ds_recorder"
 MARKER_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 #: Messages taken from one subscription per callback before the executor looks at the others.
-_BATCH = 64
+_BATCH = 256
+#: After a wake-up that recorded messages the loop lets this long pass before the next one, so
+#: that one wake-up takes several messages: rclpy's cost per executor wake-up (a few hundred
+#: microseconds) otherwise dominates the recorder's CPU time on a 1 kHz stream. Messages wait
+#: in the reader meanwhile (reliable topics keep all).
+_COALESCE = 0.005
 #: History depth of best-effort subscriptions (reliable ones keep all).
 _BEST_EFFORT_DEPTH = 1000
 
@@ -67,7 +72,7 @@ class RecorderNode(Node):
     """
 
     def __init__(self, session: RecordingSession, progress=None, node_name: str = NODE_NAME):
-        super().__init__(node_name)
+        super().__init__(node_name, start_parameter_services=False)
         self.session = session
         options = session.options
         self._wanted = {self.resolve_topic_name(t) for t in options.topics}
@@ -256,7 +261,10 @@ def main(argv: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and not session.expired() and rclpy.ok():
+            before = session.total
             executor.spin_once(timeout_sec=0.05)
+            if session.total != before:
+                time.sleep(_COALESCE)
         node.drain()
     finally:
         session.close()
