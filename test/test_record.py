@@ -312,3 +312,30 @@ def test_a_recorded_teaching_session_is_learned(ros, tmp_path):
     starts = np.array([d.positions[0] for d in demos])
     final = rollout(model.velocity, starts, 0.02, 2000)[-1]
     assert np.all(np.linalg.norm(final - model.target, axis=1) < 0.01)
+
+
+def test_drain_takes_every_message_waiting_in_the_reader(ros, tmp_path):
+    """What the executor has not handled yet when the signal comes is written by drain()."""
+    from stable_ds_ros.bags.recording import RecordingSession
+    from stable_ds_ros.nodes.record import RecorderNode
+
+    node, executor = ros
+    states = node.create_publisher(JointState, "/drain_test", KEEP_ALL)
+    session = RecordingSession(RecordOptions(out=tmp_path / "drained", topics=("/drain_test",)))
+    recorder = RecorderNode(session, node_name="drain_test_recorder")
+    try:
+        recorder_executor = SingleThreadedExecutor()
+        recorder_executor.add_node(recorder)
+        assert spin_until(recorder_executor, lambda: states.get_subscription_count() >= 1, 10)
+        n = 250
+        for k in range(n):
+            states.publish(joint_state(NAMES, np.full(32, k * 1e-3), T0_NS + k))
+        acked(states)  # all in the recorder's reader; its executor has not run since
+        assert session.total == 0
+        assert recorder.drain() == n
+        recorder_executor.shutdown()
+    finally:
+        session.close()
+        recorder.destroy_node()
+    values = [round(m.position[0] * 1e3) for _, _, m in read_back(tmp_path / "drained")]
+    assert values == list(range(n))
