@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from mcap.reader import make_reader
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -152,6 +153,10 @@ def test_round_trip_records_every_message_and_the_markers(ros, tmp_path):
     counts = {e["topic_metadata"]["name"]: e["message_count"]
               for e in info["topics_with_message_count"]}
     assert counts == {"/joint_states": n, "/demonstration": 4}
+    with open(next(bag.glob("*.mcap")), "rb") as stream:  # send time <= reception time
+        times = [(m.publish_time, m.log_time) for _s, _c, m in make_reader(stream).iter_messages()]
+    assert len(times) == n + 4 and all(0 < sent <= got for sent, got in times)
+    assert any(sent < got for sent, got in times)
     assert "/joint_states 400 (" in log  # the progress line
     assert f"{n + 4} messages written to {bag}" in log
 
@@ -339,3 +344,24 @@ def test_drain_takes_every_message_waiting_in_the_reader(ros, tmp_path):
         recorder.destroy_node()
     values = [round(m.position[0] * 1e3) for _, _, m in read_back(tmp_path / "drained")]
     assert values == list(range(n))
+
+
+def test_relative_names_follow_the_namespace(ros, tmp_path):
+    node, executor = ros
+    bag = tmp_path / "ns"
+    recorder = Recorder(tmp_path, "--topics", "joint_states", "--marker-topic", "markers",
+                        "--out", bag, "--ros-args", "-r", "__ns:=/arm")
+    try:
+        states = node.create_publisher(JointState, "/arm/joint_states", KEEP_ALL)
+        matched(node, executor, states)
+        message = call(node, executor, node.create_client(
+            Trigger, "/arm/stable_ds_recorder/mark_start"))
+        assert message == "published 'start' on /arm/markers (not recorded: the topic is not " \
+                          "among the recorded ones)"
+        states.publish(joint_state(NAMES, np.zeros(32), T0_NS))
+        acked(states)
+        code, log = recorder.stop(signal.SIGINT)
+    finally:
+        recorder.kill()
+    assert code == 0, log
+    assert [topic for topic, _, _ in read_back(bag)] == ["/arm/joint_states"]
