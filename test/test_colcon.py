@@ -10,7 +10,7 @@ import pytest
 pytestmark = pytest.mark.timeout(150)
 
 ROOT = Path(__file__).resolve().parents[1]
-EXECUTABLES = ("learner", "controller", "sim_arm", "bag_play")
+EXECUTABLES = ("learner", "controller", "sim_arm", "bag_play", "record")
 #: What the package build reads; the copy leaves out the venv, .git, egg-info and caches.
 SOURCES = ("package.xml", "setup.py", "setup.cfg", "resource", "stable_ds_ros", "config", "bags")
 

@@ -45,3 +45,30 @@ def test_realtime_priority_reports_refusals_and_restores_the_default():
     assert set_realtime_priority(1000) != ""  # outside 1..99: refused with the reason
     assert set_realtime_priority(0) == ""
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_run_node_without_signal_handlers_leaves_the_context_up_after_sigint():
+    """The recorder's case: its own SIGINT handler notes the signal, the context stays usable."""
+    import signal
+
+    import rclpy
+
+    class Fake:
+        def destroy_node(self):
+            pass
+
+    noted = []
+    previous = signal.signal(signal.SIGINT, lambda number, _frame: noted.append(number))
+
+    def work(_node):
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):  # Python runs the handler between bytecodes, at once in practice
+            if noted:
+                break
+        return 0 if noted and rclpy.ok() else 3
+
+    try:
+        assert run_node(Fake, ["prog"], prog="p", work=work, signal_handlers=False) == 0
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert noted == [signal.SIGINT]

@@ -6,6 +6,7 @@ from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -44,7 +45,8 @@ def answer_help(argv: Sequence[str] | None, executable: str, node_name: str, sum
 
 def run_node(factory: Callable, args: Sequence[str] | None = None, *, prog: str,
              threads: int = 1, before_spin: Callable[[], None] | None = None,
-             work: Callable | None = None, errors: tuple = (ValueError,)) -> int:
+             work: Callable | None = None, errors: tuple = (ValueError,),
+             signal_handlers: bool = True) -> int:
     """The ros2/examples main: init, build the node, spin until Ctrl-C or shutdown, clean up.
 
     Parameters
@@ -63,13 +65,19 @@ def run_node(factory: Callable, args: Sequence[str] | None = None, *, prog: str,
         ``work(node) -> int`` runs instead of spinning; its value is the exit status.
     errors : tuple of exception types
         Turned into ``prog: error: ...`` on stderr and exit status 1.
+    signal_handlers : bool
+        False: ``rclpy.init`` installs no SIGINT/SIGTERM handlers (rclpy's would shut the
+        context down, so a ``work`` that handles the signals itself, e.g. draining a recording,
+        could no longer take messages).
 
     Returns
     -------
     int
         Exit status: 0, or 1 after one of ``errors``.
     """
-    rclpy.init(args=None if args is None else list(args))
+    rclpy.init(args=None if args is None else list(args),
+               signal_handler_options=(SignalHandlerOptions.ALL if signal_handlers
+                                       else SignalHandlerOptions.NO))
     node = None
     try:
         node = factory()

@@ -24,16 +24,16 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bags import BagError, message_class
 from ..bags.recording import (COMPRESSIONS, MARKER_TYPE, RecordingSession, RecordOptions,
                               adapt_to_offers, default_bag_name, is_hidden)
-from .bag_play import split_ros_args
+from ._cli import run_node, split_ros_args
 
 NODE_NAME = "stable_ds_recorder"
+PROG = "stable-ds-record"
 #: The markers' QoS: what ``stable_ds_learner`` subscribes with (reliable, volatile; a late
 #: subscriber must not see an old "start").
 MARKER_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -213,7 +213,7 @@ def _stderr_progress():
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="stable-ds-record",
+        prog=PROG,
         description="Record topics into a rosbag2 bag (MCAP, metadata v9) as ros2 bag record "
                     "does; ~/mark_start and ~/mark_stop publish demonstration markers.",
         epilog="Stop with Ctrl-C (SIGINT) or SIGTERM: the bag is closed with every message "
@@ -248,16 +248,14 @@ def main(argv: list[str] | None = None) -> int:
             poll_interval=args.poll_interval)
         session = RecordingSession(options)
     except (BagError, ValueError, OSError) as exc:
-        print(f"stable-ds-record: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     stop = []
     previous = {sig: signal.signal(sig, lambda number, _frame: stop.append(number))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=["record", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    node = None
     progress = None if args.quiet else _stderr_progress()
-    try:
-        node = RecorderNode(session, progress)
+
+    def record(node: RecorderNode) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and not session.expired() and rclpy.ok():
@@ -266,19 +264,22 @@ def main(argv: list[str] | None = None) -> int:
             if session.total != before:
                 time.sleep(_COALESCE)
         node.drain()
+        return 0
+
+    try:
+        # Our handlers only note the signal; rclpy's would shut the context down before drain().
+        return run_node(lambda: RecorderNode(session, progress), ["record", *ros_args], prog=PROG,
+                        work=record, errors=(BagError, ValueError, OSError),
+                        signal_handlers=False)
     finally:
         session.close()
         if progress is not None:
             print(("\n" if sys.stderr.isatty() else "") + session.progress_line(),
                   file=sys.stderr, flush=True)
-        print(f"stable-ds-record: {session.total} messages written to {options.out}",
+        print(f"{PROG}: {session.total} messages written to {options.out}",
               file=sys.stderr, flush=True)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    return 0
 
 
 if __name__ == "__main__":
