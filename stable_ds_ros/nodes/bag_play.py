@@ -1,23 +1,34 @@
-"""``stable-ds-bag-play`` / ``ros2 run stable_ds_ros bag_play``: replay a bag with its timing.
+"""``stable-ds-bag-play`` / ``ros2 run stable_ds_ros bag_play``: replay bags with their timing.
 
-Messages are republished as recorded CDR bytes (no deserialization) on their topics, each at its
-recorded log-time offset divided by ``--rate``. Waiting uses a coarse sleep and a short spin on
-``time.monotonic`` so that late wake-ups of the OS timer do not pile up as timing error.
+Messages are republished as recorded CDR bytes (no deserialization) on their topics, those of
+several bags merged into one timeline by log time, each when the pausable bag clock
+(:mod:`stable_ds_ros.bags.playback`) reaches its log time; the clock runs at ``--rate`` from the
+start of the play window. Waiting naps on the clock's condition (so ``~/pause`` and ``~/resume``
+cut it short) and spins the last fraction of a millisecond on ``time.monotonic``, so that late
+wake-ups of the OS timer do not pile up as timing error.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
 
 from ..bags import BagError, BagReader, message_class, to_time
+from ..bags.playback import (PausableClock, PlayWindow, QosOverride, check_override_topics,
+                             load_qos_overrides, merge_timelines, merge_topic_types,
+                             timeline_start)
 from ..robot.realtime import set_realtime_priority
 from ._cli import run_node, split_ros_args
 
@@ -25,11 +36,16 @@ PROG = "stable-ds-bag-play"
 
 #: Sleep until this long before a deadline, then spin; covers the OS timer's lateness.
 _SPIN_MARGIN = 0.0005
+#: Longest nap while paused without /clock: how soon a shutdown is noticed.
+_PAUSED_NAP = 0.1
+_POLICIES = {"history": HistoryPolicy, "reliability": ReliabilityPolicy,
+             "durability": DurabilityPolicy, "liveliness": LivelinessPolicy}
+_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
 
 
 @dataclass
 class PlayOptions:
-    """How to replay: speed factor, repetition, topic selection and renaming, /clock, delay."""
+    """How to replay: speed, repetition, topics and renaming, /clock, delay, window, pause, QoS."""
 
     rate: float = 1.0
     loop: bool = False
@@ -39,6 +55,10 @@ class PlayOptions:
     delay: float = 0.0
     wait_for_subscribers: int = 0
     wait_timeout: float = 10.0
+    window: PlayWindow = field(default_factory=PlayWindow)
+    start_paused: bool = False
+    qos_overrides: Mapping[str, QosOverride] = field(default_factory=dict)
+    qos_source: str = "QoS overrides"
 
     def __post_init__(self):
         if not self.rate > 0:
@@ -62,59 +82,97 @@ def parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
     return remap
 
 
-def _qos(reader: BagReader, topic: str) -> QoSProfile:
-    """Reliable volatile depth 100, made transient-local if the recording offered that."""
-    profile = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+def _offered_transient_local(reader: BagReader, topic: str) -> bool:
     info = reader.information or {}
     for entry in info.get("topics_with_message_count") or []:
         meta = entry.get("topic_metadata", {})
         offered = meta.get("offered_qos_profiles")
         if meta.get("name") == topic and isinstance(offered, list) and offered:
             if str(offered[0].get("durability", "")).lower() == "transient_local":
-                profile.durability = DurabilityPolicy.TRANSIENT_LOCAL
+                return True
+    return False
+
+
+def publisher_qos(readers: Sequence[BagReader], topic: str,
+                  override: QosOverride | None = None) -> QoSProfile:
+    """Reliable volatile depth 100 (transient-local if a recording offered that), overridden."""
+    profile = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+    if any(_offered_transient_local(reader, topic) for reader in readers):
+        profile.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    for key, value in (override.given() if override is not None else {}).items():
+        if key in _POLICIES:
+            value = _POLICIES[key][value.upper()]
+        elif key in _DURATIONS:
+            value = Duration(nanoseconds=value)
+        setattr(profile, key, value)
     return profile
 
 
-def _wait_until(deadline: float) -> None:
-    remaining = deadline - time.monotonic()
-    if remaining > _SPIN_MARGIN:
-        time.sleep(remaining - _SPIN_MARGIN)
-    while time.monotonic() < deadline:
-        pass
-
-
 class BagPlayer(Node):
-    """Publishers for every replayed topic (and ``/clock``), and the timed replay loop.
+    """Publishers for every replayed topic (and ``/clock``), the pause services, the replay loop.
 
     Parameters
     ----------
-    reader : BagReader
+    readers : BagReader or sequence of BagReader
+        The input bags, merged into one timeline.
     options : PlayOptions
     """
 
-    def __init__(self, reader: BagReader, options: PlayOptions,
-                 node_name: str = "stable_ds_bag_play"):
+    def __init__(self, readers, options: PlayOptions, node_name: str = "stable_ds_bag_play"):
         super().__init__(node_name)
-        self.reader = reader
+        self.readers = [readers] if isinstance(readers, BagReader) else list(readers)
         self.options = options
-        topics = list(options.topics) if options.topics else sorted(reader.topics)
-        for topic in topics:
-            reader.check_topic(topic)
-        for old in options.remap:
-            reader.check_topic(old)
+        types = merge_topic_types([(str(r.path), r.topics) for r in self.readers])
+        topics = list(options.topics) if options.topics else sorted(types)
+        for topic in [*topics, *options.remap]:
+            if topic not in types:
+                listing = ", ".join(f"{t} ({ty})" for t, ty in sorted(types.items())) or "none"
+                raise BagError(f"{', '.join(str(r.path) for r in self.readers)}: no topic "
+                               f"{topic}; the bag{'s' if len(self.readers) > 1 else ''} "
+                               f"ha{'ve' if len(self.readers) > 1 else 's'}: {listing}")
+        check_override_topics(options.qos_overrides, topics, options.qos_source)
         self._topics = topics
         self._outputs = {}
         for topic in topics:
-            cls = message_class(reader.topics[topic])
             self._outputs[topic] = self.create_publisher(
-                cls, options.remap.get(topic, topic), _qos(reader, topic))
+                message_class(types[topic]), options.remap.get(topic, topic),
+                publisher_qos(self.readers, topic, options.qos_overrides.get(topic)))
         self._clock_pub = None
         if options.clock_hz > 0:
             self._clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.published = 0
         self._last_clock = 0
+        self.origin_ns = timeline_start(
+            next((t for _, _, t in r.raw_messages()), None) for r in self.readers)
+        begin, _ = options.window.bounds(self.origin_ns or 0)
+        self.clock = PausableClock(begin, options.rate, paused=options.start_paused)
+        self._next_tick = time.monotonic()
+        self.create_service(Trigger, "~/pause", self._on_pause)
+        self.create_service(Trigger, "~/resume", self._on_resume)
+        self.create_service(Trigger, "~/toggle_paused", self._on_toggle)
 
+    # -- services ------------------------------------------------------------------------------
+    def _answer(self, response, changed: bool, what: str):
+        state = "paused" if self.clock.paused else "playing"
+        response.success = True
+        response.message = (f"{state if changed else 'already ' + state} at bag time "
+                            f"{self.clock.now() * 1e-9:.3f} s")
+        if changed:
+            self.get_logger().info(f"{what}: {response.message}")
+        return response
+
+    def _on_pause(self, _request, response):
+        return self._answer(response, self.clock.pause(), "~/pause")
+
+    def _on_resume(self, _request, response):
+        return self._answer(response, self.clock.resume(), "~/resume")
+
+    def _on_toggle(self, _request, response):
+        self.clock.toggle()
+        return self._answer(response, True, "~/toggle_paused")
+
+    # -- replay --------------------------------------------------------------------------------
     def wait_for_subscribers(self) -> None:
         """Block until every publisher has ``options.wait_for_subscribers`` subscriptions."""
         wanted = self.options.wait_for_subscribers
@@ -135,27 +193,47 @@ class BagPlayer(Node):
         self._last_clock = max(self._last_clock, int(bag_ns))
         self._clock_pub.publish(Clock(clock=to_time(self._last_clock)))
 
-    def play_once(self, start: float) -> float:
-        """Replay the bag once from wall time ``start`` (monotonic); return when it ended."""
-        rate = self.options.rate
+    def _wait_for(self, bag_ns: int) -> None:
+        """Return once the bag clock reaches ``bag_ns``, ticking /clock meanwhile (also paused)."""
         period = 1.0 / self.options.clock_hz if self._clock_pub is not None else None
-        first = None
-        next_clock = start
-        wall = start
-        for topic, data, log_ns in self.reader.raw_messages(self._topics):
-            if first is None:
-                first = log_ns
-            wall = start + (log_ns - first) * 1e-9 / rate
-            while period is not None and next_clock < wall:
-                _wait_until(next_clock)
-                self._publish_clock(first + round((next_clock - start) * rate * 1e9))
-                next_clock += period
-            _wait_until(wall)
+        while True:
+            due = self.clock.wall_time_of(bag_ns)  # None while paused
+            now = time.monotonic()
+            if period is not None and self._next_tick <= now:
+                self._publish_clock(self.clock.now())
+                self._next_tick += period
+                if self._next_tick <= now:  # fell behind: no burst of stale ticks
+                    self._next_tick = now + period
+                continue
+            if due is not None and now >= due:
+                return
+            wake = min(t for t in (due, self._next_tick if period else None,
+                                   now + _PAUSED_NAP) if t is not None)
+            if wake - now > _SPIN_MARGIN:
+                if not rclpy.ok():
+                    raise ExternalShutdownException()
+                self.clock.wait_for_change(wake - now - _SPIN_MARGIN)
+
+    def _timeline(self):
+        streams = []
+        for reader in self.readers:
+            mine = [t for t in self._topics if t in reader.topics]
+            if mine:
+                streams.append(reader.raw_messages(mine))
+        return self.options.window.select(merge_timelines(streams), self.origin_ns or 0)
+
+    def play_once(self, start: float) -> float:
+        """Replay the window once, bag clock at its beginning at ``start`` (monotonic)."""
+        begin, _ = self.options.window.bounds(self.origin_ns or 0)
+        self.clock.restart(begin, start)
+        self._next_tick = max(self._next_tick, start)
+        for topic, data, log_ns in self._timeline():
+            self._wait_for(log_ns)
             if self._clock_pub is not None:
                 self._publish_clock(log_ns)
             self._outputs[topic].publish(data)
             self.published += 1
-        return wall
+        return time.monotonic()
 
     def play(self) -> int:
         """Wait for subscribers and the delay, replay (repeatedly with ``loop``); messages sent."""
@@ -168,11 +246,26 @@ class BagPlayer(Node):
             start = end + 1.0 / max(self.options.clock_hz, 100.0)
 
 
+def serve_and_play(node: BagPlayer) -> int:
+    """Answer the pause services from a background executor while the calling thread plays."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, name="bag_play_services", daemon=True)
+    spinner.start()
+    try:
+        return node.play()
+    finally:
+        executor.shutdown()
+        spinner.join(timeout=5.0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
-        description="Replay a rosbag2 bag (folder, .mcap or .db3) with its recorded timing.")
-    parser.add_argument("bag", help="bag folder or file")
+        description="Replay rosbag2 bags (folders, .mcap or .db3) with their recorded timing; "
+                    "several bags play as one timeline ordered by log time.",
+        epilog="Services (std_srvs/Trigger): ~/pause, ~/resume, ~/toggle_paused.")
+    parser.add_argument("bags", nargs="+", metavar="BAG", help="bag folder or file")
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1.0)")
     parser.add_argument("--loop", action="store_true", help="replay until interrupted")
     parser.add_argument("--topics", nargs="+", default=None, help="replay only these topics")
@@ -181,6 +274,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--clock", nargs="?", type=float, const=100.0, default=0.0,
                         metavar="HZ", help="publish /clock with the bag time (default 100 Hz)")
     parser.add_argument("--delay", type=float, default=0.0, help="seconds to wait before playing")
+    parser.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                        help="start S seconds (bag time) after the first message of the bags")
+    parser.add_argument("--playback-duration", type=float, default=-1.0, metavar="S",
+                        help="play S seconds of bag time from the start (default -1: all)")
+    parser.add_argument("--start-paused", action="store_true",
+                        help="start paused; ~/resume or ~/toggle_paused starts the replay")
+    parser.add_argument("--qos-profile-overrides-path", default=None, metavar="FILE",
+                        help="YAML of ros2 bag play: {topic: {history, depth, reliability, "
+                             "durability, ...}} for the publishers")
     parser.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                         help="start once every topic has N subscribers")
     parser.add_argument("--priority", type=int, default=0, metavar="P",
@@ -196,11 +298,16 @@ def main(argv: list[str] | None = None) -> int:
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(own)
     try:
-        options = PlayOptions(rate=args.rate, loop=args.loop, topics=args.topics,
-                              remap=parse_remaps(args.remap), clock_hz=args.clock,
-                              delay=args.delay, wait_for_subscribers=args.wait_for_subscribers,
-                              wait_timeout=args.wait_timeout)
-        reader = BagReader(args.bag)
+        overrides_path = args.qos_profile_overrides_path
+        duration = None if args.playback_duration < 0 else args.playback_duration
+        options = PlayOptions(
+            rate=args.rate, loop=args.loop, topics=args.topics, remap=parse_remaps(args.remap),
+            clock_hz=args.clock, delay=args.delay, wait_for_subscribers=args.wait_for_subscribers,
+            wait_timeout=args.wait_timeout, window=PlayWindow(args.start_offset, duration),
+            start_paused=args.start_paused,
+            qos_overrides=load_qos_overrides(overrides_path) if overrides_path else {},
+            qos_source=overrides_path or "QoS overrides")
+        readers = [BagReader(path) for path in args.bags]
     except (BagError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
@@ -210,11 +317,14 @@ def main(argv: list[str] | None = None) -> int:
         if refused:
             node.get_logger().warning(f"--priority {args.priority} refused ({refused}); "
                                       "replaying with normal scheduling")
-        sent = node.play()
-        node.get_logger().info(f"replayed {sent} messages from {reader.path}")
+        if options.start_paused:
+            node.get_logger().info("paused; call ~/resume or ~/toggle_paused to play")
+        sent = serve_and_play(node)
+        node.get_logger().info(f"replayed {sent} messages from "
+                               f"{', '.join(str(r.path) for r in readers)}")
         return 0
 
-    return run_node(lambda: BagPlayer(reader, options), ["bag_play", *ros_args], prog=PROG,
+    return run_node(lambda: BagPlayer(readers, options), ["bag_play", *ros_args], prog=PROG,
                     work=play, errors=(BagError, ValueError, TimeoutError))
 
 
