@@ -17,6 +17,7 @@ from stable_ds_ros.bags import BagReader, BagWriter
 from stable_ds_ros.nodes.bag_play import parse_remaps
 
 N = 60
+JointState = type(joint_state([], [], 0))
 
 
 @pytest.fixture
@@ -63,7 +64,7 @@ def test_replays_every_message_in_order_with_remap_and_clock(small_bag, ros):
     node, executor = ros
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     received, clocks = [], []
-    node.create_subscription(type(joint_state([], [], 0)), "/replayed", lambda raw: received.append(raw),
+    node.create_subscription(JointState, "/replayed", lambda raw: received.append(raw),
                              qos, raw=True)
     node.create_subscription(Clock, "/clock", lambda m: clocks.append(
         m.clock.sec * 1_000_000_000 + m.clock.nanosec), qos)
@@ -102,12 +103,12 @@ def test_remap_syntax_is_checked():
 def test_loop_replays_the_bag_again(small_bag, ros):
     node, executor = ros
     received = []
-    node.create_subscription(type(joint_state([], [], 0)), "/joint_states",
-                             lambda raw: received.append(raw),
-                             QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    player = subprocess.Popen([sys.executable, "-m", "stable_ds_ros.nodes.bag_play", str(small_bag),
-                               "--topics", "/joint_states", "--rate", "20", "--loop",
-                               "--wait-for-subscribers", "1"],
+    node.create_subscription(JointState, "/joint_states", lambda raw: received.append(raw),
+                             QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE),
+                             raw=True)
+    player = subprocess.Popen([sys.executable, "-m", "stable_ds_ros.nodes.bag_play",
+                               str(small_bag), "--topics", "/joint_states", "--rate", "20",
+                               "--loop", "--wait-for-subscribers", "1"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for _ in range(600):
@@ -124,9 +125,6 @@ def test_loop_replays_the_bag_again(small_bag, ros):
 
 # -- ros2 bag play parity: window, several bags, pause, QoS overrides ---------------------------
 RELIABLE = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
-JointState = type(joint_state([], [], 0))
-
-
 def _recorded(path, topic="/joint_states"):
     return [data for _, data, _ in BagReader(path).raw_messages([topic])]
 

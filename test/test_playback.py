@@ -1,4 +1,4 @@
-"""The replay logic without ROS: merged timelines, play windows, the pausable clock, QoS overrides."""
+"""Replay logic without ROS: merged timelines, play windows, the pausable clock, QoS overrides."""
 import threading
 
 import numpy as np
