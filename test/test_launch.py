@@ -17,9 +17,6 @@ EXPECTED_ARGUMENTS = {
     "arm.launch.py": {"namespace", "model_path", "use_sim_time", "autostart"},
     "teach.launch.py": {"mode", "namespace", "model_path", "use_sim_time", "autostart"},
 }
-#: Executables a launch file may name before the branch that adds them is merged, with the
-#: console script they will have. The test fails once they are in setup.py (drop them here).
-AWAITED = {"record": "stable-ds-record"}
 
 
 def setup_table() -> dict:
@@ -74,7 +71,7 @@ def test_launch_file_names_only_what_exists(file_name):
         assert isinstance(package, ast.Name) and package.id == "PACKAGE" or (
             isinstance(package, ast.Constant) and package.value == "stable_ds_ros")
         executable = _keyword(call, "executable").value
-        assert executable in table or executable in AWAITED, f"{executable} not in setup.py"
+        assert executable in table, f"{executable} not in setup.py"
         params = _keyword(call, "parameters")
         files = [c for c in ast.walk(params) if isinstance(c, ast.Constant)
                  and isinstance(c.value, str) and c.value.endswith(".yaml")]
@@ -85,13 +82,6 @@ def test_launch_file_names_only_what_exists(file_name):
         for mapping in (n for n in ast.walk(params) if isinstance(n, ast.Dict)):
             keys = {k.value for k in mapping.keys}
             assert keys <= allowed, f"{executable}: parameters {keys - allowed} unknown"
-
-
-def test_awaited_executables_are_not_yet_in_setup():
-    table = setup_table()
-    for exe, script in AWAITED.items():
-        assert exe not in table, f"{exe} is in setup.py now: remove it from AWAITED"
-        assert script.startswith("stable-ds-")
 
 
 @pytest.mark.parametrize("file_name, module", [("controller.yaml", "controller_params"),
