@@ -70,9 +70,14 @@ def test_non_monotonic_and_duplicate_stamps_are_repaired_and_reported(tmp_path):
     write_joint_bag(tmp_path / "bag", [move], names=("jx", "jy", "jz"), stamp_of=stamps)
     demos, report = _extract(tmp_path / "bag", align=False)
     stream = report.streams[0]
-    assert stream.out_of_order == 2 and stream.duplicates_dropped == 1
+    # the samples keep the bag's order; their times come from the fitted time base
+    assert stream.out_of_order == 2 and stream.repeated == 1 and stream.duplicates_dropped == 0
+    assert stream.time_base.fitted
     assert np.all(np.diff(demos[0].times) > 0)
-    assert "2 out of order, 1 duplicate stamps" in report.summary()
+    assert "2 out of order, 1 repeated stamps, 0 recorded twice" in report.summary()
+    # no velocity spike where the stamps were wrong: the speed follows the minimum-jerk profile
+    speed = np.linalg.norm(demos[0].velocities, axis=1)
+    assert speed.max() == pytest.approx(1.875 * np.linalg.norm(A - B) / 1.99, rel=0.02)
 
 
 def test_log_time_replaces_a_zero_header_stamp(tmp_path):

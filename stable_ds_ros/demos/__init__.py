@@ -18,20 +18,55 @@ from ..learning.demonstration import Demonstration
 from .filtering import resample, smooth_and_differentiate, uniform_rate
 from ..bags import BagReader
 from .samples import JOINT_STATE, StreamReport, check_bag_paths, read_stream, source_types
-from .segments import split_at_markers, split_at_rests, trim_rests
+from .segments import split_at_markers, trim_rests
+from .session import classify, find_target, movements
 
 _LOG = logging.getLogger(__name__)
 _SPLITS = ("auto", "markers", "rests", "none")
 
 
 @dataclass
+class DemoInfo:
+    """One demonstration returned: its bag, start [s from the bag's first sample], duration [s],
+    samples, arc length [task-space units] and the pauses joined inside it."""
+
+    bag: str
+    start: float
+    duration: float
+    samples: int
+    arc_length: float
+    pauses: int = 0
+
+
+@dataclass
+class Drop:
+    """One movement not returned: its bag, time window [s from the bag's first sample], why."""
+
+    bag: str
+    start: float
+    stop: float
+    reason: str
+
+
+@dataclass
+class Trace:
+    """Hand speed of one bag on its uniform grid, for the segmentation figure."""
+
+    bag: str
+    times: np.ndarray
+    speed: np.ndarray
+    positions: np.ndarray
+
+
+@dataclass
 class ExtractionReport:
-    """What :func:`extract_demonstrations` read, repaired and produced.
+    """What :func:`extract_demonstrations` read, repaired, decided and produced.
 
     Attributes
     ----------
     streams : list of StreamReport
-        Per bag: message count, NaN samples dropped, out-of-order and duplicate stamps, markers.
+        Per bag: message count, NaN samples dropped, out-of-order and repeated stamps, messages
+        recorded twice, markers, and the time base built.
     samples : list of int
         Samples of each demonstration returned.
     too_short : int
@@ -40,6 +75,16 @@ class ExtractionReport:
         Largest distance between two end points before alignment (task-space units).
     target : ndarray, shape (d,)
         The common end point.
+    demonstrations : list of DemoInfo
+        One per demonstration returned, in order.
+    dropped : list of Drop
+        One per movement not returned (return motions, aborted attempts, too short ones).
+    joined_pauses : int
+        Pauses (stops short of the target) joined into the demonstrations.
+    notes : list of str
+        How the target was found and how each bag's time base was made.
+    traces : list of Trace
+        Per bag without markers, the hand speed used to cut it.
     """
 
     streams: list[StreamReport] = field(default_factory=list)
@@ -47,15 +92,22 @@ class ExtractionReport:
     too_short: int = 0
     end_spread: float = 0.0
     target: np.ndarray | None = None
+    demonstrations: list[DemoInfo] = field(default_factory=list)
+    dropped: list[Drop] = field(default_factory=list)
+    joined_pauses: int = 0
+    notes: list[str] = field(default_factory=list)
+    traces: list[Trace] = field(default_factory=list, repr=False)
 
     def summary(self) -> str:
         """One line per bag and one for the result."""
         lines = [f"{s.bag} {s.topic}: {s.n_messages} messages, {s.nan_dropped} NaN dropped, "
-                 f"{s.out_of_order} out of order, {s.duplicates_dropped} duplicate stamps, "
-                 f"{s.log_time_fallbacks} without header stamp" for s in self.streams]
+                 f"{s.out_of_order} out of order, {s.repeated} repeated stamps, "
+                 f"{s.duplicates_dropped} recorded twice, {s.log_time_fallbacks} without "
+                 "header stamp" for s in self.streams]
         lines.append(f"{len(self.samples)} demonstrations of {self.samples} samples, "
-                     f"{self.too_short} too short, end spread {self.end_spread:.4g} before "
-                     "alignment")
+                     f"{len(self.dropped)} movements dropped ({self.too_short} too short), "
+                     f"{self.joined_pauses} pauses joined, end spread {self.end_spread:.4g} "
+                     "before alignment")
         return "\n".join(lines)
 
 
@@ -85,39 +137,74 @@ def extract_demonstrations_with_report(
         bags, source: str = "joint_states", topic: str = "/joint_states", *,
         joints: Sequence[str] | None = None, kinematics=None, split: str = "auto",
         marker_topic: str = "/demonstration", rest_speed: float = 0.01,
-        rest_duration: float = 0.3, rate: float | None = None, smoothing: float = 0.11,
-        min_samples: int = 20, align: bool = True, target: Sequence[float] | None = None,
+        rest_duration: float = 0.3, max_pause: float = 1.5, target_radius: float | None = None,
+        rate: float | None = None, smoothing: float = 0.11, min_samples: int = 20,
+        align: bool = True, target: Sequence[float] | None = None,
 ) -> tuple[list[Demonstration], ExtractionReport]:
     """:func:`extract_demonstrations`, also returning the :class:`ExtractionReport`."""
     if split not in _SPLITS:
         raise ValueError(f"split must be one of {_SPLITS}, got {split!r}")
     for name, value in (("rest_speed", rest_speed), ("rest_duration", rest_duration),
-                        ("smoothing", smoothing)):
+                        ("max_pause", max_pause), ("smoothing", smoothing)):
         if not np.isfinite(value) or value < 0:
             raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+    if target_radius is not None and not (np.isfinite(target_radius) and target_radius > 0):
+        raise ValueError(f"target_radius must be a positive number, got {target_radius!r}")
     if not isinstance(min_samples, int) or min_samples < 2:
         raise ValueError(f"min_samples must be an int >= 2, got {min_samples!r}")
     report = ExtractionReport()
-    pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    streams, windows, cut = [], [], []
     for bag in check_bag_paths(bags):
         use_markers = split in ("auto", "markers")
         stream, kinematics = _read(bag, topic, source, joints, kinematics,
                                    marker_topic if use_markers else None)
         report.streams.append(stream.report)
+        report.notes.append(f"{stream.report.bag}: {stream.report.time_base.describe()}")
         where = f"{stream.report.bag}: {topic}"
         if split == "markers" and not stream.report.markers:
             raise ValueError(f"{where}: split='markers' but the bag has no messages on "
                              f"{marker_topic}")
         hz = uniform_rate(stream.times) if rate is None else float(rate)
-        for window in _windows(stream, split, hz, smoothing, rest_speed, rest_duration, where):
-            piece = _movement(stream, window, hz, smoothing, rest_speed, min_samples)
-            if piece is None:
-                report.too_short += 1
-            else:
-                pieces.append(piece)
+        streams.append((stream, hz))
+        i = len(streams) - 1
+        times = stream.times
+        if stream.report.markers and split != "rests":
+            # Markers carry log times; map them onto the samples' clock.
+            log_times = np.maximum.accumulate(stream.log_times)
+            windows += [(i, float(np.interp(a, log_times, times)),
+                         float(np.interp(b, log_times, times)), 0)
+                        for a, b in split_at_markers(stream.report.markers, log_times, where)]
+        elif split == "none":
+            windows.append((i, float(times[0]), float(times[-1]), 0))
+        else:
+            grid, raw = resample(times, stream.positions, hz)
+            x, v = smooth_and_differentiate(raw, hz, smoothing)
+            speed = np.linalg.norm(v, axis=1)
+            report.traces.append(Trace(stream.report.bag, grid, speed, x))
+            cut.append(movements(i, grid, x, speed, hz, rest_speed))
+    names = [s.bag for s in report.streams]
+    if cut:
+        windows += _cut_sessions(cut, names, report, rest_speed, rest_duration, max_pause,
+                                 min_samples, target_radius, target)
+    pieces = []
+    for i, t0, t1, pauses in sorted(windows):
+        stream, hz = streams[i]
+        piece = _movement(stream, (t0, t1), hz, smoothing, rest_speed, min_samples)
+        if piece is None:
+            report.too_short += 1
+            report.dropped.append(Drop(names[i], t0, t1, f"fewer than min_samples={min_samples} "
+                                                         "samples once its rests are trimmed"))
+            continue
+        start, times, x, v = piece
+        pieces.append((times, x, v))
+        report.joined_pauses += pauses
+        arc = float(np.sum(np.linalg.norm(np.diff(x, axis=0), axis=1)))
+        report.demonstrations.append(DemoInfo(names[i], start, float(times[-1]), len(times),
+                                              arc, pauses))
+    report.dropped.sort(key=lambda d: (names.index(d.bag), d.start))
     if not pieces:
         raise ValueError(f"no demonstration of at least {min_samples} samples found in "
-                         f"{[s.bag for s in report.streams]} (rest_speed={rest_speed})")
+                         f"{names} (rest_speed={rest_speed})")
     ends = np.array([p[1][-1] for p in pieces])
     report.end_spread = _end_spread(ends)
     goal = ends.mean(axis=0) if target is None else np.asarray(target, dtype=float)
@@ -133,25 +220,28 @@ def extract_demonstrations_with_report(
     return demos, report
 
 
-def _windows(stream, split, hz, smoothing, rest_speed, rest_duration, where
-             ) -> list[tuple[float, float]]:
-    """Stamp-time windows ``(t_start, t_stop)`` of the demonstrations in one stream."""
-    times = stream.times
-    if stream.report.markers and split != "rests":
-        # Markers carry log times; map them onto the samples' stamp clock.
-        log_times = np.maximum.accumulate(stream.log_times)
-        return [(float(np.interp(a, log_times, times)), float(np.interp(b, log_times, times)))
-                for a, b in split_at_markers(stream.report.markers, log_times, where)]
-    if split == "none":
-        return [(float(times[0]), float(times[-1]))]
-    grid, raw = resample(times, stream.positions, hz)
-    _, v = smooth_and_differentiate(raw, hz, smoothing)
-    ranges = split_at_rests(np.linalg.norm(v, axis=1), hz, rest_speed, rest_duration)
-    return [(float(grid[a]), float(grid[b - 1])) for a, b in ranges]
+def _cut_sessions(cut, names, report, rest_speed, rest_duration, max_pause, min_samples,
+                  radius, target) -> list[tuple[int, float, float, int]]:
+    """Windows ``(bag, t0, t1, pauses)`` of the demonstrations in bags cut by the target rule;
+    the target's note and the drops go into ``report``."""
+    every = [p for pieces in cut for p in pieces]
+    if not every:
+        raise ValueError(f"no demonstration of at least {min_samples} samples found in "
+                         f"{names}: the hand only rests (speed below rest_speed={rest_speed} "
+                         "throughout)")
+    found = find_target(every, names, rest_speed, rest_duration, min_samples, radius, target)
+    report.notes.append(found.note)
+    windows = []
+    for pieces in cut:
+        groups, drops = classify(pieces, found, max_pause)
+        windows += [(g[0].bag, g[0].t0, g[-1].t1, len(g) - 1) for g in groups]
+        report.dropped += [Drop(names[r[0].bag], r[0].t0, r[-1].t1, why) for r, why in drops]
+    return windows
 
 
 def _movement(stream, window, hz, smoothing, rest_speed, min_samples):
-    """``(times, x, v)`` of the movement inside ``window``, rests trimmed; None if too short.
+    """``(start, times, x, v)`` of the movement inside ``window``, rests trimmed; None if too
+    short. ``start`` is its first time on the stream's clock, ``times`` count from 0.
 
     Resampling and smoothing run on the window alone, so neighbouring demonstrations and the
     moves between them never leak into its ends.
@@ -165,7 +255,7 @@ def _movement(stream, window, hz, smoothing, rest_speed, min_samples):
     if trimmed is None or trimmed[1] - trimmed[0] < min_samples:
         return None
     a, b = trimmed
-    return grid[a:b] - grid[a], x[a:b], v[a:b]
+    return float(grid[a]), grid[a:b] - grid[a], x[a:b], v[a:b]
 
 
 def _read(bag, topic, source, joints, kinematics, marker_topic):

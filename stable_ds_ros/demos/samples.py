@@ -7,6 +7,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..bags import BagReader, to_ns
+from .timebase import TimeBase, time_base
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -26,7 +27,12 @@ def source_types(source: str) -> tuple[str, ...]:
 
 @dataclass
 class StreamReport:
-    """What reading one bag found and repaired (all counts are samples)."""
+    """What reading one bag found and repaired (all counts are samples).
+
+    ``out_of_order`` and ``repeated`` count header stamps smaller than / equal to the one
+    before; ``duplicates_dropped`` counts messages identical to the one before (same stamp and
+    positions), recorded twice; ``time_base`` says how the sample times were made.
+    """
 
     bag: str
     topic: str
@@ -36,7 +42,9 @@ class StreamReport:
     out_of_order: int = 0
     duplicates_dropped: int = 0
     log_time_fallbacks: int = 0
+    repeated: int = 0
     markers: list = field(default_factory=list)
+    time_base: TimeBase | None = None
 
 
 @dataclass
@@ -46,7 +54,9 @@ class Stream:
     Attributes
     ----------
     times : ndarray, shape (N,)
-        Header stamps [s] (log time where the stamp is zero), strictly increasing.
+        Sample times [s] from the first sample, strictly increasing: the header stamps (log
+        time where a stamp is zero) when clean, else their robust fit
+        (:func:`stable_ds_ros.demos.timebase.time_base`). Samples keep the bag's order.
     log_times : ndarray, shape (N,)
         Log times [s] of the same samples, to place marker messages.
     positions : ndarray, shape (N, d)
@@ -88,8 +98,10 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
                 marker_topic: str | None = None) -> Stream:
     """Read the demonstration samples of ``topic`` (and markers of ``marker_topic``) from ``bag``.
 
-    Samples are ordered by stamp; repeated stamps keep the first sample, samples with NaN or inf
-    are dropped; each repair is counted in the report. Positions stay in joint space for
+    Samples keep the order of the bag (the order they were published in); messages recorded
+    twice are dropped, then the times come from :func:`~stable_ds_ros.demos.timebase.time_base`
+    (header stamps that jitter, repeat or run backwards are refitted), then samples with NaN or
+    inf are dropped; each repair is counted in the report. Positions stay in joint space for
     ``JointState`` (in the order of ``joints``).
 
     Raises
@@ -125,32 +137,30 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
             report.markers.append((log_time * 1e-9, str(message.data)))
             continue
         report.n_messages += 1
-        row = extract(message)
-        if not np.all(np.isfinite(row)):
-            report.nan_dropped += 1
-            continue
+        row = np.asarray(extract(message), dtype=float)
         stamp = to_ns(message.header.stamp)
         if stamp == 0:
             stamp = log_time
             report.log_time_fallbacks += 1
+        if rows and stamp == stamps[-1] and np.array_equal(row, rows[-1], equal_nan=True):
+            report.duplicates_dropped += 1
+            continue
         stamps.append(stamp)
         logs.append(log_time)
         rows.append(row)
-    if not rows:
+    rows = np.asarray(rows, dtype=float)
+    finite = np.all(np.isfinite(rows), axis=1) if rows.size else np.zeros(0, dtype=bool)
+    report.nan_dropped = int(np.count_nonzero(~finite))
+    if np.count_nonzero(finite) < 2:
         raise ValueError(f"{reader.path}: no usable samples on {topic} ({report.n_messages} "
                          f"messages, {report.nan_dropped} with NaN)")
     stamps_ns = np.asarray(stamps, dtype=np.int64)
-    report.out_of_order = int(np.count_nonzero(np.diff(stamps_ns) < 0))
-    order = np.argsort(stamps_ns, kind="stable")
-    stamps_ns = stamps_ns[order]
-    keep = np.r_[True, np.diff(stamps_ns) > 0]
-    report.duplicates_dropped = int(np.count_nonzero(~keep))
-    order = order[keep]
-    t0 = stamps_ns[keep][0]
-    times = (stamps_ns[keep] - t0) * 1e-9
-    log_times = np.asarray(logs, dtype=np.int64)[order] * 1e-9
-    return Stream(times=times, log_times=log_times, positions=np.asarray(rows)[order],
-                  report=report)
+    times, report.time_base = time_base((stamps_ns - stamps_ns[0]) * 1e-9)
+    report.out_of_order = report.time_base.backwards
+    report.repeated = report.time_base.repeated
+    times = times[finite] - times[finite][0]
+    log_times = np.asarray(logs, dtype=np.int64)[finite] * 1e-9
+    return Stream(times=times, log_times=log_times, positions=rows[finite], report=report)
 
 
 def check_bag_paths(bags) -> list:
