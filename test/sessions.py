@@ -43,7 +43,7 @@ class SessionConfig:
     tremor: float = 3e-4                  # amplitude of the hand's sway at rest
     encoder_noise: float = 1e-4
     stamp_jitter: float = 0.02            # publish-time stamp noise (std)
-    burst_period: float = 0.06            # the publisher stalls and releases in bursts
+    burst_period: float = 0.06            # the publisher stalls and releases in bursts (0: no)
     backwards: int = 6                    # stamps set a few samples back
     repeated: int = 6                     # stamps equal to the one before
     recorded_twice: int = 3               # messages written twice
@@ -59,6 +59,7 @@ class BagTruth:
 
     demos: list = field(default_factory=list)      # (t_start, t_stop)
     demo_arcs: list = field(default_factory=list)
+    demo_peaks: list = field(default_factory=list)  # peak hand speed [m/s] (forward kinematics)
     returns: list = field(default_factory=list)    # (t_start, t_stop)
     pauses: int = 0
 
@@ -158,7 +159,8 @@ def _joints(positions, rate, kinematics):
 def _stamps(rng, cfg, n):
     """Publish-time header stamps and receive (log) times [s from the first sample] of n samples."""
     true = np.arange(n) / cfg.rate
-    release = np.ceil(true / cfg.burst_period) * cfg.burst_period  # bursts
+    release = (np.ceil(true / cfg.burst_period - 1e-9) * cfg.burst_period  # bursts
+               if cfg.burst_period > 0 else true)
     publish = release + np.abs(rng.normal(0.0, cfg.stamp_jitter, n))
     stamps = publish.copy()
     picks = rng.choice(np.arange(50, n - 50), cfg.backwards + cfg.repeated, replace=False)
@@ -213,8 +215,11 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
             if kind in ("demo", "return") and a >= k0 and e <= k1:
                 window = (true[a - k0], true[e - 1 - k0])
                 if kind == "demo":
+                    hand = np.array([kinematics.forward(qk) for qk in q[a:e]])
+                    speed = np.linalg.norm(np.gradient(hand, 1.0 / cfg.rate, axis=0), axis=1)
                     truth.demos.append(window)
                     truth.demo_arcs.append(arc)
+                    truth.demo_peaks.append(float(speed.max()))
                     truth.pauses += 1
                 else:
                     truth.returns.append(window)

@@ -1,10 +1,14 @@
 """Demonstrations from bags: joint states (through the arm kinematics) or task-space poses.
 
-Pipeline, per bag: read the topic (stamps from headers, log time where a stamp is zero; samples
-sorted, repeated stamps and NaN samples dropped and counted), map joint positions to the hand
-position, resample to a uniform rate, Savitzky-Golay smoothing and differentiation, cut into
-demonstrations at ``std_msgs/String`` markers or at rests, trim the rest at both ends. Over all
-demonstrations: align the end points to one common target.
+Pipeline, per bag: read the topic in the bag's order (messages recorded twice and NaN samples
+dropped and counted; a time base from the header stamps, or log time where a stamp is zero,
+refitted where the stamps jitter, repeat or run backwards), map joint positions to the hand
+position, resample to a uniform rate, Savitzky-Golay smoothing and differentiation. Then cut
+into demonstrations at ``std_msgs/String`` markers, or else by the session rule of
+:mod:`.session` over all bags: a demonstration is a movement that ends at rest at the common
+target (found from the data); pauses short of it are joined, other movements (return motions,
+aborted attempts) dropped and reported. Trim the rest at both ends of each demonstration and
+align the end points to one common target.
 """
 from __future__ import annotations
 
@@ -137,7 +141,7 @@ def extract_demonstrations_with_report(
         bags, source: str = "joint_states", topic: str = "/joint_states", *,
         joints: Sequence[str] | None = None, kinematics=None, split: str = "auto",
         marker_topic: str = "/demonstration", rest_speed: float = 0.01,
-        rest_duration: float = 0.3, max_pause: float = 1.5, target_radius: float | None = None,
+        rest_duration: float = 0.3, max_pause: float = 2.5, target_radius: float | None = None,
         rate: float | None = None, smoothing: float = 0.11, min_samples: int = 20,
         align: bool = True, target: Sequence[float] | None = None,
 ) -> tuple[list[Demonstration], ExtractionReport]:
@@ -168,6 +172,10 @@ def extract_demonstrations_with_report(
         streams.append((stream, hz))
         i = len(streams) - 1
         times = stream.times
+        grid, raw = resample(times, stream.positions, hz)
+        x, v = smooth_and_differentiate(raw, hz, smoothing)
+        speed = np.linalg.norm(v, axis=1)
+        report.traces.append(Trace(stream.report.bag, grid, speed, x))
         if stream.report.markers and split != "rests":
             # Markers carry log times; map them onto the samples' clock.
             log_times = np.maximum.accumulate(stream.log_times)
@@ -177,10 +185,6 @@ def extract_demonstrations_with_report(
         elif split == "none":
             windows.append((i, float(times[0]), float(times[-1]), 0))
         else:
-            grid, raw = resample(times, stream.positions, hz)
-            x, v = smooth_and_differentiate(raw, hz, smoothing)
-            speed = np.linalg.norm(v, axis=1)
-            report.traces.append(Trace(stream.report.bag, grid, speed, x))
             cut.append(movements(i, grid, x, speed, hz, rest_speed))
     names = [s.bag for s in report.streams]
     if cut:
@@ -296,13 +300,22 @@ def extract_demonstrations(bags, source: str = "joint_states", topic: str = "/jo
         Has ``joints`` and ``forward(q) -> (3,)``; default
         :class:`stable_ds_ros.robot.kinematics.ArmKinematics` (iCub right arm).
     split : {"auto", "markers", "rests", "none"}
-        Cut at ``std_msgs/String`` messages on ``marker_topic`` ("start" ... "stop"), at rests,
-        or not at all; "auto" uses markers when the bag has them, rests otherwise.
+        Cut at ``std_msgs/String`` messages on ``marker_topic`` ("start" ... "stop"; a window
+        never closed is an error), by the session rule (see above; "rests"), or not at all;
+        "auto" uses markers in a bag that has them, the session rule otherwise.
     marker_topic : str
     rest_speed : float
         Speed [units/s] below which the hand rests (default 0.01, i.e. 1 cm/s in metres).
     rest_duration : float
-        Seconds of rest that separate two movements.
+        Seconds of rest after a movement for its end point to count toward finding the target
+        (full weight from 1 s on; the end of a bag counts fully).
+    max_pause : float
+        A stop short of the target shorter than this [s] is a pause inside a demonstration
+        (the stop counts the slowing down and speeding up around the hesitation too),
+        joined when the hand did not start at the target and did not move away from it.
+    target_radius : float, optional
+        End points within this distance of the target end there; default 0.15 times the
+        longest start-to-end distance of the movements that end at rest.
     rate : float, optional
         Resampling rate [Hz]; default the recording's median rate.
     smoothing : float
@@ -313,6 +326,7 @@ def extract_demonstrations(bags, source: str = "joint_states", topic: str = "/jo
         Ramp each demonstration's end onto the common target (the mean end point, or
         ``target``) with a smooth offset that leaves its start in place.
     target : array_like, shape (d,), optional
+        The target, for the session rule and the alignment, instead of finding it.
 
     Returns
     -------
@@ -324,17 +338,26 @@ def extract_demonstrations(bags, source: str = "joint_states", topic: str = "/jo
     BagError
         Missing or damaged bag, absent topic, topic of another type.
     ValueError
-        Joint missing from the messages, no demonstration found, bad options.
+        Joint missing from the messages, no demonstration found (only rests, no movement
+        ending at a common target: the end points found are named), a marker window never
+        closed, bad options.
     """
     demos, report = extract_demonstrations_with_report(bags, source, topic, **options)
     _LOG.info("%s", report.summary())
     for stream in report.streams:
-        repaired = stream.nan_dropped + stream.out_of_order + stream.duplicates_dropped
+        repaired = (stream.nan_dropped + stream.out_of_order + stream.duplicates_dropped
+                    + stream.repeated)
         if repaired:
-            _LOG.warning("%s %s: dropped %d NaN samples and %d duplicate stamps; %d stamps "
-                         "were out of order", stream.bag, stream.topic, stream.nan_dropped,
-                         stream.duplicates_dropped, stream.out_of_order)
+            _LOG.warning("%s %s: dropped %d NaN samples and %d messages recorded twice; %d "
+                         "stamps ran backwards, %d repeated (%s)", stream.bag, stream.topic,
+                         stream.nan_dropped, stream.duplicates_dropped, stream.out_of_order,
+                         stream.repeated, stream.time_base.describe())
+    for drop in report.dropped:
+        _LOG.info("dropped %s %.2f-%.2f s: %s", drop.bag, drop.start, drop.stop, drop.reason)
     return demos
 
 
-__all__ = ["ExtractionReport", "extract_demonstrations", "extract_demonstrations_with_report"]
+from .figure import plot_segmentation, report_lines  # noqa: E402
+
+__all__ = ["DemoInfo", "Drop", "ExtractionReport", "Trace", "extract_demonstrations",
+           "extract_demonstrations_with_report", "plot_segmentation", "report_lines"]

@@ -36,7 +36,8 @@ def split_at_markers(markers: list[tuple[float, str]], log_times: np.ndarray, wh
 
     A marker whose text starts with ``start``/``begin`` opens a demonstration and one starting
     with ``stop``/``end`` closes it (case-insensitive); any other text closes the open one and
-    opens the next. A window still open at the end of the bag closes there.
+    opens the next. A window still open at the end of the bag is an error: whether the
+    demonstration ended there is not known, and nothing is dropped silently.
     """
     windows, opened = [], None
     for time, text in sorted(markers):
@@ -50,7 +51,9 @@ def split_at_markers(markers: list[tuple[float, str]], log_times: np.ndarray, wh
                 windows.append((opened, time))
             opened = time
     if opened is not None:
-        windows.append((opened, float(log_times[-1])))
+        raise ValueError(f"{where}: the marker opening a demonstration at log time {opened:.3f} s "
+                         f"is never closed by 'stop' (the bag ends at {float(log_times[-1]):.3f} "
+                         "s); add the 'stop' marker or use split='rests'")
     if not windows:
         raise ValueError(f"{where}: marker messages {[m[1] for m in markers]} delimit no "
                          "demonstration (expected 'start' ... 'stop')")
