@@ -51,6 +51,9 @@ class SessionConfig:
     extra_topic: bool = True
     shuffle: bool = True
     end_with_return: bool = False         # the last bag ends after a return motion
+    path_scale: float = 1.0               # the tower path shrunk about its end point
+    cut_at: str = "start"                 # split bags in the rest at a "start" or the "target"
+    aborted: tuple[int, ...] = ()         # before these demos: an attempt given up partway
 
 
 @dataclass
@@ -61,6 +64,7 @@ class BagTruth:
     demo_arcs: list = field(default_factory=list)
     demo_peaks: list = field(default_factory=list)  # peak hand speed [m/s] (forward kinematics)
     returns: list = field(default_factory=list)    # (t_start, t_stop)
+    aborted: list = field(default_factory=list)    # an attempt and the move to the next start
     pauses: int = 0
 
 
@@ -73,8 +77,12 @@ def _arc(points):
     return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
 
 
+def _tower(cfg):
+    return TOWER_PATH[-1] + cfg.path_scale * (TOWER_PATH - TOWER_PATH[-1])
+
+
 def _demo_points(rng, cfg, start):
-    points = TOWER_PATH.copy()
+    points = _tower(cfg)
     points[0] = start
     points[1:-1] += rng.normal(0.0, 0.006, (len(points) - 2, 3))
     points[-1] += rng.normal(0.0, cfg.end_noise, 3)
@@ -90,7 +98,7 @@ def _demo(rng, cfg, path):
     pause = rng.uniform(*cfg.pause)
     t1 = total * s_via
     t2 = total - t1
-    creep = cfg.pause_creep / np.linalg.norm(TOWER_PATH[-1] - TOWER_PATH[0]) / 2
+    creep = cfg.pause_creep / np.linalg.norm(TOWER_PATH[-1] - TOWER_PATH[0]) / 2 / cfg.path_scale
     n1, n_p, n2 = (int(round(t * cfg.rate)) for t in (t1, pause, t2))
     s = np.r_[(s_via - creep) * _min_jerk(np.arange(n1) / n1),
               s_via - creep + 2 * creep * np.arange(n_p) / max(n_p, 1),
@@ -101,7 +109,8 @@ def _demo(rng, cfg, path):
 def session_path(seed: int, cfg: SessionConfig = SessionConfig()):
     """Hand positions (M, 3) at ``cfg.rate`` and the event list of the whole session.
 
-    Events are ``(kind, k0, k1, arc)`` sample ranges: kind "demo", "return" or "rest".
+    Events are ``(kind, k0, k1, arc)`` sample ranges: kind "demo", "return", "aborted" or
+    "rest".
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / cfg.rate
@@ -123,18 +132,30 @@ def session_path(seed: int, cfg: SessionConfig = SessionConfig()):
 
     def new_start():
         offset = rng.normal(0.0, 1.0, 3) * [1.0, 1.0, 0.5]
-        return TOWER_PATH[0] + cfg.start_spread * offset / max(np.linalg.norm(offset), 1e-9)
+        return _tower(cfg)[0] + cfg.start_spread * offset / max(np.linalg.norm(offset), 1e-9)
+
+    def move(a, b, kind):
+        n = int(round(rng.uniform(*cfg.return_time) * cfg.rate))
+        points = a + (b - a) * _min_jerk(np.arange(n + 1) / n)[:, None]
+        add(kind, points, _arc(points))
 
     start = new_start()
     for i in range(cfg.n_demos):
         rest(start)
+        if i in cfg.aborted:  # starts, gives up partway, takes the arm to another start
+            attempt = _demo_points(rng, cfg, start)(rng.uniform(0.15, 0.3))
+            move(start, attempt, "aborted")
+            rest(attempt)
+            start = new_start()
+            move(attempt, start, "aborted")
+            rest(start)
         path = _demo_points(rng, cfg, start)
         points, _, _ = _demo(rng, cfg, path)
         add("demo", points, _arc(points))
         rest(points[-1])
         if i + 1 < cfg.n_demos or cfg.end_with_return:
             start = new_start()
-            over = TOWER_PATH[2] + [0.03, 0.0, 0.06] + rng.normal(0, 0.01, 3)
+            over = _tower(cfg)[2] + [0.03, 0.0, 0.06] + rng.normal(0, 0.01, 3)
             back = CubicSpline([0.0, 0.5, 1.0], [points[-1], over, start], bc_type="clamped")
             n = int(round(rng.uniform(*cfg.return_time) * cfg.rate))
             ret = back(_min_jerk(np.arange(n + 1) / n))
@@ -195,10 +216,14 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
     demo_events = [e for e in events if e[0] == "demo"]
     cuts, done = [0], 0
     for n in split[:-1]:  # cut in the middle of the rest before the next bag's first demo
-        done += n
-        k0 = demo_events[done][1]
-        rest_before = [e for e in events if e[0] == "rest" and e[2] == k0][0]
-        cuts.append((rest_before[1] + rest_before[2]) // 2)
+        done += n        # (or of the rest at the target after this bag's last one)
+        if cfg.cut_at == "target":
+            k0 = demo_events[done - 1][2]
+            rest_at = [e for e in events if e[0] == "rest" and e[1] == k0][0]
+        else:
+            k0 = demo_events[done][1]
+            rest_at = [e for e in events if e[0] == "rest" and e[2] == k0][0]
+        cuts.append((rest_at[1] + rest_at[2]) // 2)
     cuts.append(len(positions))
     full = dict(kinematics.model_positions)
     chain = list(kinematics.joints)
@@ -223,6 +248,8 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
                     truth.pauses += 1
                 else:
                     truth.returns.append(window)
+            elif kind == "aborted" and a >= k0 and e <= k1:
+                truth.aborted.append((true[a - k0], true[e - 1 - k0]))
         nan_at = int(rng.integers(n // 4, 3 * n // 4)) if cfg.nan_sample else -1
         twice = set(rng.choice(np.arange(10, n - 10), cfg.recorded_twice, replace=False).tolist())
         path = Path(out) / f"session_{seed}_{b}"

@@ -22,6 +22,9 @@ VARIANTS = {
     "long pauses, short rests": (3, replace(BASE, pause=(0.8, 1.0), rest=(0.8, 1.2))),
     "long rests everywhere": (4, replace(BASE, rest=(2.5, 4.0), pause=(0.2, 0.5))),
     "one bag per demo": (5, replace(BASE, split=(1, 1, 1), stamp_jitter=0.035)),
+    "short path (0.2 m)": (8, replace(BASE, path_scale=0.6, start_spread=0.03)),
+    "2+1 cut at the target, an aborted attempt": (
+        7, replace(BASE, split=(2, 1), cut_at="target", aborted=(1,), path_scale=0.7)),
     "clean stamps": (6, replace(BASE, stamp_jitter=0.0, burst_period=0.0, backwards=0,
                                 repeated=0, recorded_twice=0, nan_sample=False,
                                 extra_topic=False, shuffle=False)),
@@ -61,14 +64,17 @@ def test_exactly_the_generated_demonstrations(session):
     assert report.end_spread < 0.01
 
 
-def test_every_return_motion_is_reported_once(session):
+def test_every_return_motion_and_aborted_attempt_is_reported_once(session):
     _, _, bags, truth, _, report = session
-    returns = [(str(bag), w) for bag, t in zip(bags, truth) for w in t.returns]
-    assert len(report.dropped) == len(returns), report_lines(report)
-    for drop, (bag, window) in zip(report.dropped, returns):
-        assert drop.bag == bag and "a return motion" in drop.reason
+    moves = sorted([(str(bag), w, "a return motion") for bag, t in zip(bags, truth)
+                    for w in t.returns]
+                   + [(str(bag), w, "an aborted attempt") for bag, t in zip(bags, truth)
+                      for w in t.aborted], key=lambda m: (bags.index(type(bags[0])(m[0])), m[1]))
+    assert len(report.dropped) == len(moves), report_lines(report)
+    for drop, (bag, window, what) in zip(report.dropped, moves):
+        assert drop.bag == bag and what in drop.reason
         assert _overlap((drop.start, drop.stop), window) >= 0.5 * (window[1] - window[0])
-        assert float(drop.reason.split()[1]) > 0.1  # "ends 0.2 m from the target"
+        assert float(drop.reason.split()[1]) > 0.05  # "ends 0.2 m from the target"
     assert report.too_short == 0
 
 

@@ -166,7 +166,7 @@ def classify(pieces: list[Piece], target: Target, max_pause: float
     (unless it also starts there: no demonstration); walking back, pieces are joined while they
     stop short of the target for less than ``max_pause`` s without moving away from it and did
     not start at it. The rest is dropped, consecutive pieces separated by less than
-    ``max_pause`` s as one movement.
+    ``min(max_pause, FULL_REST)`` s as one movement.
     """
     groups, drops, used = [], [], set()
     for j, piece in enumerate(pieces):
@@ -185,7 +185,7 @@ def classify(pieces: list[Piece], target: Target, max_pause: float
         groups.append(group)
     run: list[Piece] = []
     for j, piece in enumerate(pieces):
-        if run and (j in used or run[-1].rest_after >= max_pause):
+        if run and (j in used or run[-1].rest_after >= min(max_pause, FULL_REST)):
             drops.append((run, _reason(run, target)))
             run = []
         if j not in used:
