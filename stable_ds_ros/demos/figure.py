@@ -23,7 +23,7 @@ def report_lines(report) -> list[str]:
              f"{s.out_of_order} stamps backwards, {s.repeated} repeated, "
              f"{s.duplicates_dropped} messages recorded twice, {s.log_time_fallbacks} without "
              f"header stamp, {len(s.markers)} markers" for s in report.streams]
-    lines += [f"time base / target: {note}" for note in report.notes]
+    lines += list(report.notes)
     for k, d in enumerate(report.demonstrations, 1):
         lines.append(f"demonstration {k}: {d.bag} from {d.start:.2f} s, {d.duration:.2f} s, "
                      f"{d.samples} samples, arc length {d.arc_length:.3f}, "

@@ -54,8 +54,8 @@ class TimeBase:
         facts = (f"{1.0 / self.period:.1f} Hz, stamp jitter {self.jitter * 1e3:.1f} ms, "
                  f"{self.backwards} backwards, {self.repeated} repeated")
         if not self.fitted:
-            return f"header stamps used as they are ({facts})"
-        return (f"times from a robust piecewise-linear fit of stamp vs sample index (knots every "
+            return f"time base: header stamps used as they are ({facts})"
+        return (f"time base: a robust piecewise-linear fit of stamp vs sample index (knots every "
                 f"{KNOT_SPACING:g} s, {self.gaps} gaps; {facts}; largest correction "
                 f"{self.max_correction * 1e3:.1f} ms)")
 
