@@ -162,7 +162,8 @@ def test_one_demonstration_per_bag_over_several_bags(tmp_path):
     paths = []
     for i, start in enumerate(starts):
         paths.append(tmp_path / f"bag{i}")
-        write_joint_bag(paths[-1], [smooth_move(start, B + 0.002 * i, 120)], names=("jx", "jy", "jz"))
+        write_joint_bag(paths[-1], [smooth_move(start, B + 0.002 * i, 120)],
+                        names=("jx", "jy", "jz"))
     demos, report = _extract(paths)
     assert len(demos) == 3 and [s.bag for s in report.streams] == [str(p) for p in paths]
     for demo, start in zip(demos, starts):

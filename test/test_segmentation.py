@@ -25,6 +25,10 @@ VARIANTS = {
     "short path (0.2 m)": (8, replace(BASE, path_scale=0.6, start_spread=0.03)),
     "2+1 cut at the target, an aborted attempt": (
         7, replace(BASE, split=(2, 1), cut_at="target", aborted=(1,), path_scale=0.7)),
+    "tight starts, ends with a return, aborted attempt": (
+        45, replace(BASE, n_demos=4, split=(3, 1), start_spread=0.012, end_with_return=True,
+                    aborted=(1,), rest=(0.6, 2.7), pause=(0.6, 1.0), stamp_jitter=0.04,
+                    burst_period=0.08, path_scale=0.8)),
     "clean stamps": (6, replace(BASE, stamp_jitter=0.0, burst_period=0.0, backwards=0,
                                 repeated=0, recorded_twice=0, nan_sample=False,
                                 extra_topic=False, shuffle=False)),
@@ -144,6 +148,16 @@ def test_no_common_target_names_the_end_points(tmp_path):
                                          r".*\(0\.100, -0\.200, 0\.050\)"):
         extract_demonstrations_with_report([tmp_path / "wander", tmp_path / "wander2"],
                                            kinematics=ToyKinematics())
+
+
+def test_one_demonstration_with_a_long_pause_in_one_bag(tmp_path):
+    M = 0.5 * (A + B) + [0.0, 0.0, 0.05]
+    path = np.vstack([smooth_move(A, M, 150), np.repeat(M[None], 120, 0), smooth_move(M, B, 150)])
+    write_joint_bag(tmp_path / "bag", [path], names=("jx", "jy", "jz"), rest=150)
+    demos, report = extract_demonstrations_with_report(tmp_path / "bag",
+                                                       kinematics=ToyKinematics(), align=False)
+    assert len(demos) == 1 and report.joined_pauses == 1 and report.dropped == []
+    np.testing.assert_allclose(demos[0].positions[[0, -1]], [A, B], atol=1e-3)
 
 
 def test_only_rests(tmp_path):

@@ -233,7 +233,8 @@ def _cut_sessions(cut, names, report, rest_speed, rest_duration, max_pause, min_
         raise ValueError(f"no demonstration of at least {min_samples} samples found in "
                          f"{names}: the hand only rests (speed below rest_speed={rest_speed} "
                          "throughout)")
-    found = find_target(every, names, rest_speed, rest_duration, min_samples, radius, target)
+    found = find_target(every, names, rest_speed, rest_duration, min_samples, radius, target,
+                        max_pause)
     report.notes.append(found.note)
     windows = []
     for pieces in cut:

@@ -114,7 +114,7 @@ def plot_segmentation(report, path, model=None, demos=None) -> Path:
                         fontsize=7, color="tab:red")
         ax.set_title(Path(bag).name, fontsize=9)
         ax.set_xlabel("time [s from the first sample]")
-        ax.set_ylabel("hand speed")
+        ax.set_ylabel("hand speed [units/s]")
         if kept or report.dropped:
             ax.legend(loc="upper right", fontsize=7)
     if field:

@@ -21,8 +21,8 @@ MIN_STOP = 0.05
 FIDGET = 0.01
 #: Rest [s] after which an end point counts fully toward finding the target.
 FULL_REST = 1.0
-#: Clusters scoring at least this fraction of the best are tied; the tighter one wins.
-TIE = 0.8
+#: Clusters scoring at least this fraction of the best are tied (see :func:`find_target`).
+TIE = 0.6
 
 
 @dataclass
@@ -91,14 +91,18 @@ def _where(piece: Piece, bags: list[str]) -> str:
 
 
 def find_target(pieces: list[Piece], bags: list[str], rest_speed: float, rest_duration: float,
-                min_samples: int, radius: float | None = None, target=None) -> Target:
+                min_samples: int, radius: float | None = None, target=None,
+                max_pause: float = 2.5) -> Target:
     """The common target of ``pieces`` (all bags), or raise ValueError naming the end points.
 
     Candidates are the end points of movements followed by at least ``rest_duration`` s of rest
     (or by the end of the bag), weighted by the rest's length (full weight from
     :data:`FULL_REST`). Around each candidate, the end points within ``radius`` form a cluster
-    (its centre the median, twice re-centred); the cluster of largest total weight wins, and among
-    clusters within :data:`TIE` of it the one with more members, then the tighter one.
+    (its centre the median, twice re-centred). Clusters within :data:`TIE` of the largest total
+    weight are tied: the one whose segmentation (:func:`classify`) leaves the fewest dropped
+    movements per demonstration wins (starts that cluster as tightly as the target are told
+    apart this way: taken as the target, every demonstration would be dropped and its pauses cut
+    it in pieces), then the one with more members, then the tighter one.
     ``radius`` defaults to 0.15 times the longest start-to-end distance of the candidates.
     """
     weights = np.array([_weight(p, rest_duration, min_samples) for p in pieces])
@@ -127,10 +131,20 @@ def find_target(pieces: list[Piece], bags: list[str], rest_speed: float, rest_du
             spread = float(np.median(np.linalg.norm(ends[members] - centre, axis=1)))
             clusters[key] = (float(w[members].sum()), len(key), spread, centre)
     best = max(c[0] for c in clusters.values())
-    tied = sorted((c for c in clusters.values() if c[0] >= TIE * best),
-                  key=lambda c: (-c[1], c[2]))
-    score, count, spread, centre = tied[0]
-    if count == 1 and len(chosen) > 1:
+    tied = [c for c in clusters.values() if c[0] >= TIE * best]
+    by_bag = [[p for p in pieces if p.bag == b] for b in sorted({p.bag for p in pieces})]
+
+    def unexplained(c) -> int:
+        """Dropped movements minus demonstrations if the target were the centre of ``c``."""
+        if len(tied) == 1:
+            return 0
+        trial = Target(c[3], radius, "")
+        cut = [classify(bag_pieces, trial, max_pause) for bag_pieces in by_bag]
+        return sum(len(drops) - len(groups) for groups, drops in cut)
+
+    keys = sorted(((unexplained(c), -c[1], c[2]), i) for i, c in enumerate(tied))
+    score, count, spread, centre = tied[keys[0][1]]
+    if count == 1 and len(keys) > 1 and keys[1][0][0] == keys[0][0][0]:
         found = "; ".join(_where(p, bags) for p in chosen)
         raise ValueError(f"no movement ends at a common target: the {len(chosen)} movements "
                          f"that end at rest end at {found} (none within {radius:.3g} of "
