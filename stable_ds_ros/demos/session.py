@@ -22,7 +22,7 @@ FIDGET = 0.01
 #: Rest [s] after which an end point counts fully toward finding the target.
 FULL_REST = 1.0
 #: Clusters scoring at least this fraction of the best are tied (see :func:`find_target`).
-TIE = 0.6
+TIE = 0.5
 
 
 @dataclass
@@ -102,7 +102,8 @@ def find_target(pieces: list[Piece], bags: list[str], rest_speed: float, rest_du
     weight are tied: the one whose segmentation (:func:`classify`) leaves the fewest dropped
     movements per demonstration wins (starts that cluster as tightly as the target are told
     apart this way: taken as the target, every demonstration would be dropped and its pauses cut
-    it in pieces), then the one with more members, then the tighter one.
+    it in pieces), then the tighter one (the target is common to all demonstrations, the starts
+    differ), then the one with more members.
     ``radius`` defaults to 0.15 times the longest start-to-end distance of the candidates.
     """
     weights = np.array([_weight(p, rest_duration, min_samples) for p in pieces])
@@ -135,14 +136,15 @@ def find_target(pieces: list[Piece], bags: list[str], rest_speed: float, rest_du
     by_bag = [[p for p in pieces if p.bag == b] for b in sorted({p.bag for p in pieces})]
 
     def unexplained(c) -> int:
-        """Dropped movements minus demonstrations if the target were the centre of ``c``."""
+        """Movements dropped minus demonstrations if the target were the centre of ``c``."""
         if len(tied) == 1:
             return 0
         trial = Target(c[3], radius, "")
         cut = [classify(bag_pieces, trial, max_pause) for bag_pieces in by_bag]
-        return sum(len(drops) - len(groups) for groups, drops in cut)
+        return sum(sum(len(run) for run, _ in drops) - len(groups) for groups, drops in cut)
 
-    keys = sorted(((unexplained(c), -c[1], c[2]), i) for i, c in enumerate(tied))
+    keys = sorted(((unexplained(c), c[2] if c[1] > 1 else np.inf, -c[1]), i)
+                  for i, c in enumerate(tied))
     score, count, spread, centre = tied[keys[0][1]]
     if count == 1 and len(keys) > 1 and keys[1][0][0] == keys[0][0][0]:
         found = "; ".join(_where(p, bags) for p in chosen)
