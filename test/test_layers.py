@@ -1,0 +1,65 @@
+"""The layers of docs/architecture.md: imports only run downward.
+
+Read with ast, so the test sees every import of every module, also those inside functions.
+"""
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "stable_ds_ros"
+
+#: What each layer may import of this package (besides itself and the package's __init__).
+ALLOWED = {
+    "learning": set(),
+    "robot": set(),
+    "bags": set(),
+    "demos": {"bags", "learning", "robot"},
+    "learn_params": {"demos", "learning"},
+    "learn_job": {"bags", "demos", "learn_params", "learning"},
+}
+#: Outside packages a layer must not import.
+FORBIDDEN = {"learning": {"rclpy"}, "robot": {"rclpy"}, "demos": {"rclpy"}}
+
+
+def _imports(path: Path) -> set[str]:
+    """Absolute names of the modules ``path`` imports."""
+    module = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    package = module if path.name == "__init__.py" else module[:-1]
+    package = package[:-1] if package[-1] == "__init__" else package
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(package[: len(package) - (node.level - 1)])
+                names.add(".".join(base + ([node.module] if node.module else [])))
+            elif node.module:
+                names.add(node.module)
+    return names
+
+
+def _layer(name: str) -> str | None:
+    parts = name.split(".")
+    return parts[1] if parts[0] == "stable_ds_ros" and len(parts) > 1 else None
+
+
+@pytest.mark.parametrize("layer", sorted(ALLOWED))
+def test_a_layer_imports_only_the_layers_below_it(layer):
+    root = PACKAGE / layer
+    files = sorted(root.rglob("*.py")) if root.is_dir() else [PACKAGE / f"{layer}.py"]
+    assert files
+    for path in files:
+        for name in _imports(path):
+            target = _layer(name)
+            assert target in (None, layer) or target in ALLOWED[layer], \
+                f"{path.relative_to(PACKAGE)} imports {name} ({layer} may import {ALLOWED[layer]})"
+            top = name.split(".")[0]
+            assert top not in FORBIDDEN.get(layer, set()), \
+                f"{path.relative_to(PACKAGE)} imports {name}"
+
+
+def test_the_check_sees_relative_imports():
+    # robot/control.py imports ArmKinematics relatively: the parser must resolve it.
+    assert "stable_ds_ros.robot.kinematics" in _imports(PACKAGE / "robot" / "control.py")
