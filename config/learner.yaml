@@ -1,12 +1,15 @@
-# Parameters of the learner (stable_ds_learner); the one-shot CLI has the same defaults:
+# Parameters of the learner (stable_ds_learner, in any namespace); the one-shot CLI has the same
+# defaults:
 #   stable-ds-learn --bag bags/icub_kinesthetic --out model.npz [--params-file config/learner.yaml]
 #   ros2 run stable_ds_ros learner --ros-args --params-file config/learner.yaml
-stable_ds_learner:
+# Topic names are relative: the node resolves them in its namespace (in /r1: /r1/joint_states);
+# the one-shot CLI looks them up under / in a bag (/joint_states, /demonstration).
+/**/stable_ds_learner:
   ros__parameters:
     bags: [""]                    # learn from these at start ("": none); one-shot: --bag
-    topic: /joint_states          # demonstration topic
+    topic: joint_states           # demonstration topic
     source: joint_states          # joint_states (hand through ArmKinematics) | pose | point
-    marker_topic: /demonstration  # std_msgs/String "start" / "stop" around each demonstration
+    marker_topic: demonstration   # std_msgs/String "start" / "stop" around each demonstration
     split: auto                   # auto | markers | rests | none
     candidate: elm                # quadratic (L_q) | matrix (L_P) | elm (L_ELM)
     seed: 0
@@ -20,7 +23,7 @@ stable_ds_learner:
     repair_rounds: 3              # refits with the counterexamples while refuted
     model_topic: ~/model          # std_msgs/String, transient local: path of each new model
     status_topic: ~/status        # std_msgs/String JSON
-    controller_node: /stable_ds_controller   # gets model_path set after learning; "" disables
+    controller_node: stable_ds_controller    # gets model_path set after learning; "" disables
     record_dir: ""                # bags of the live recordings; "": a temporary folder
     max_record_seconds: 600.0
     # LearnerConfig (names from the paper); eps_RR = 1e-5 as in the paper's iCub experiment

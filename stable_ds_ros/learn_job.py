@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .demos import extract_demonstrations_with_report
-from .learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, check_choices
+from .demos import extract_demonstrations_with_report, report_lines
+from .learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, bag_topic, check_choices
 from .learning import Demonstration, LearnerConfig, StableDS, learn
 from .learning.lyapunov import CANDIDATES
 from .learning.lyapunov_fit import Progress
@@ -39,7 +39,8 @@ class LearnOptions:
     source : {"joint_states", "pose", "point", "auto"}
         What ``topic`` carries (see :func:`stable_ds_ros.demos.extract_demonstrations`).
     topic, marker_topic : str
-        Demonstration topic and the ``std_msgs/String`` start/stop marker topic.
+        Demonstration topic and the ``std_msgs/String`` start/stop marker topic; in a bag,
+        a relative name is looked up under ``/`` (:func:`~stable_ds_ros.learn_params.bag_topic`).
     split : {"auto", "markers", "rests", "none"}
         How a bag is cut into demonstrations.
     min_samples : int
@@ -106,7 +107,7 @@ class LearnOptions:
         return replace(self, config=replace(self.config, **changes))
 
     @classmethod
-    def from_parameters(cls, values: dict) -> "LearnOptions":
+    def from_parameters(cls, values: dict) -> LearnOptions:
         """Options from ``{name: value}`` of the learner parameter table
         (:data:`stable_ds_ros.learn_params.LEARNER_PARAMS`; the live-node-only entries are
         ignored). Raises ValueError/TypeError naming a bad value.
@@ -153,37 +154,68 @@ class LearnResult:
 
 
 class LearnError(ValueError):
-    """The job cannot produce a model (bad input, failed fit or refused certificate)."""
+    """The job cannot produce a model (bad input, failed fit or refused certificate).
+
+    Attributes
+    ----------
+    report : ExtractionReport or None
+        What the extraction found, when it got that far (e.g. demonstrations that end too far
+        apart), so a caller can show it beside the one-line reason.
+    """
+
+    def __init__(self, message: str, report=None) -> None:
+        super().__init__(message)
+        self.report = report
 
 
-def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions
-                        ) -> tuple[list[Demonstration], dict]:
+def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions,
+                        with_report: bool = False):
     """Demonstrations of ``bags`` checked against ``options``.
+
+    Parameters
+    ----------
+    bags : path or sequence of paths
+    options : LearnOptions
+        ``topic`` and ``marker_topic`` relative names are looked up under ``/``.
+    with_report : bool
+        Also return the :class:`~stable_ds_ros.demos.ExtractionReport`.
 
     Returns
     -------
     demos : list of Demonstration
     figures : dict
-        ``n_demos``, ``samples``, ``end_spread`` (before alignment), ``seconds_extract``.
+        ``n_demos``, ``samples``, ``end_spread`` (before alignment), ``seconds_extract`` and
+        ``extraction``: the report as text lines (:func:`~stable_ds_ros.demos.report_lines`;
+        lines only, so they can be saved with the model).
+    report : ExtractionReport
+        Only with ``with_report``.
 
     Raises
     ------
     LearnError
         One line naming the problem: a missing or damaged bag, a wrong topic or type, no
-        demonstration, too few of them, or end points further apart than ``max_end_spread``.
+        demonstration, too few of them, or end points further apart than ``max_end_spread``
+        (then its ``report`` holds what was extracted).
     """
     t0 = time.perf_counter()
     try:
+        topic = bag_topic(options.topic, "topic")
+        marker_topic = bag_topic(options.marker_topic, "marker_topic")
         demos, report = extract_demonstrations_with_report(
-            bags, options.source, options.topic, split=options.split,
-            marker_topic=options.marker_topic, min_samples=options.min_samples)
+            bags, options.source, topic, split=options.split,
+            marker_topic=marker_topic, min_samples=options.min_samples)
     except (ValueError, TypeError) as exc:  # BagError is a ValueError
         raise LearnError(_one_line(exc)) from exc
     figures = {"n_demos": len(demos), "samples": list(report.samples),
                "end_spread": float(report.end_spread),
-               "seconds_extract": time.perf_counter() - t0}
-    check_count_and_end_spread(demos, figures["end_spread"], options, report.too_short)
-    return demos, figures
+               "seconds_extract": time.perf_counter() - t0,
+               "extraction": report_lines(report)}
+    try:
+        check_count_and_end_spread(demos, figures["end_spread"], options, report.too_short)
+    except LearnError as exc:
+        exc.report = report
+        raise
+    return (demos, figures, report) if with_report else (demos, figures)
 
 
 def check_count_and_end_spread(demos: Sequence[Demonstration], end_spread: float,

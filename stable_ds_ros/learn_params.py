@@ -5,6 +5,11 @@ learner node declares its ROS parameters from :data:`LEARNER_PARAMS`, the one-sh
 (``stable-ds-learn --bag``) builds its flags from it, :class:`stable_ds_ros.learn_job.LearnOptions`
 takes its defaults from it and ``config/learner.yaml`` is checked against it by a test.
 
+Topic names are relative (``joint_states``, ``demonstration``) or private (``~/model``): the
+live node resolves them in its namespace, so it runs in ``/r1`` as it does in ``/``. The
+one-shot reader resolves a relative name against ``/`` (:func:`bag_topic`), where a bag recorded
+without a namespace has it (``/joint_states``, ``/demonstration``): one table, both uses.
+
 Ranges of :class:`~stable_ds_ros.learning.LearnerConfig` fields are the ones its
 ``__post_init__`` accepts (closed here; where LearnerConfig excludes an end point, e.g.
 ``ridge > 0`` or ``satisfaction < 1``, LearnerConfig refuses it with a message naming the field).
@@ -15,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .demos.samples import MARKER_TOPIC, SOURCE_TYPES
+from .demos.samples import SOURCE_TYPES
 from .demos.segments import SPLITS
 from .learning import LearnerConfig
 from .learning.lyapunov import CANDIDATES
@@ -69,12 +74,14 @@ def _config(name: str, description: str, low, high) -> Param:
 LEARNER_PARAMS: tuple[Param, ...] = (
     Param("bags", [""], "bag folders/files to learn from at start ([''] or []: none; one-shot: "
           "--bag)", read_only=True, one_shot=False),
-    Param("topic", "/joint_states", "demonstration topic (sensor_msgs/JointState, "
-          "geometry_msgs/PoseStamped or PointStamped, see source)", read_only=True),
+    Param("topic", "joint_states", "demonstration topic (sensor_msgs/JointState, "
+          "geometry_msgs/PoseStamped or PointStamped, see source); relative: in the node's "
+          "namespace, in a bag: under /", read_only=True),
     Param("source", "joint_states", "what topic carries: joint_states (hand position through "
           "the arm kinematics), pose or point", choices=SOURCES, read_only=True),
-    Param("marker_topic", MARKER_TOPIC, "std_msgs/String start/stop markers around each "
-          "demonstration", read_only=True),
+    Param("marker_topic", "demonstration", "std_msgs/String start/stop markers around each "
+          "demonstration; relative: in the node's namespace, in a bag: under /",
+          read_only=True),
     Param("split", "auto", "how a bag is cut into demonstrations: auto, markers, rests or none",
           choices=SPLITS),
     Param("candidate", "elm", "Lyapunov candidate: quadratic (L_q), matrix (L_P) or elm (L_ELM)",
@@ -98,8 +105,9 @@ LEARNER_PARAMS: tuple[Param, ...] = (
           "model path", read_only=True, one_shot=False),
     Param("status_topic", "~/status", "std_msgs/String with a JSON status", read_only=True,
           one_shot=False),
-    Param("controller_node", "/stable_ds_controller", "controller whose model_path is set after "
-          "learning; empty: only announce", one_shot=False),
+    Param("controller_node", "stable_ds_controller", "controller whose model_path is set after "
+          "learning (relative: in the learner's namespace); empty: only announce",
+          one_shot=False),
     Param("record_dir", "", "folder for the recorded bags of the live mode; empty: a temporary "
           "folder", read_only=True, one_shot=False),
     Param("max_record_seconds", 600.0, "longest demonstration recorded [s]; longer ones are cut",
@@ -140,6 +148,22 @@ def check_choices(values: dict) -> None:
                              f"{values[param.name]!r}")
 
 
+def bag_topic(name: str, option: str = "topic") -> str:
+    """The name under which topic ``name`` is stored in a bag recorded in the root namespace.
+
+    The live node resolves a relative name (``joint_states``) in its namespace; a bag holds
+    fully qualified names, and the one-shot reader resolves a relative one against ``/``
+    (``joint_states`` -> ``/joint_states``), so the table's relative defaults read the bags
+    recorded without a namespace. A bag recorded in ``/r1`` is read with ``--topic
+    /r1/joint_states``. A private name (``~/...``) has no meaning in a bag: ValueError.
+    """
+    text = str(name).strip()
+    if not text or text.startswith("~") or "//" in text or text.endswith("/"):
+        raise ValueError(f"{option} must be a topic name such as joint_states or /r1/joint_states"
+                         f" (not empty, private or ending in /), got {name!r}")
+    return text if text.startswith("/") else "/" + text
+
+
 def check_out(out) -> Path:
     """The model file ``out`` (user folder expanded); raise ValueError unless it ends in .npz."""
     path = Path(str(out)).expanduser()
@@ -149,4 +173,4 @@ def check_out(out) -> Path:
 
 
 __all__ = ["CONFIG_FIELDS", "DEFAULTS", "ICUB_CONFIG", "LEARNER_PARAMS", "PARAMS", "Param",
-           "SOURCES", "check_choices", "check_out"]
+           "SOURCES", "bag_topic", "check_choices", "check_out"]

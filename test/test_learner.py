@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from sessions import SessionConfig, write_session
 from stable_ds_ros.cli.learn import build_parser, main, read_params_file
 from stable_ds_ros.learn_job import LearnError, LearnOptions, load_demonstrations
 from stable_ds_ros.learn_params import (
@@ -16,6 +17,7 @@ from stable_ds_ros.learn_params import (
     DEFAULTS,
     ICUB_CONFIG,
     LEARNER_PARAMS,
+    bag_topic,
 )
 from stable_ds_ros.learning import LearnerConfig, StableDS
 from stable_ds_ros.learning.metrics import rollout
@@ -109,7 +111,9 @@ def test_failed_learning_leaves_the_old_model_untouched(capsys, tmp_path):
 
 def test_config_yaml_holds_the_defaults():
     values = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
-    params = values["stable_ds_learner"]["ros__parameters"]
+    (key,) = values
+    assert key == "/**/stable_ds_learner"  # applies in any namespace
+    params = values[key]["ros__parameters"]
     assert set(params) == set(DEFAULTS)
     for name, value in DEFAULTS.items():
         assert params[name] == value, name
@@ -123,6 +127,11 @@ def test_params_file_sets_options_and_refuses_unknown_names(tmp_path, capsys):
     code, _, err = run_main(["--bag", str(BAG), "--params-file", str(good), "--quiet",
                              "--out", str(tmp_path / "m.npz")], capsys)
     assert code == 1 and "at least 5000 samples" in err
+    assert read_params_file(ROOT / "config" / "learner.yaml") == DEFAULTS
+    wildcard = tmp_path / "wildcard.yaml"
+    wildcard.write_text("/**:\n  ros__parameters:\n    seed: 4\n    min_samples: 60\n"
+                        "/**/stable_ds_learner:\n  ros__parameters:\n    min_samples: 70\n")
+    assert read_params_file(wildcard) == {"seed": 4, "min_samples": 70}
     bad = tmp_path / "bad.yaml"
     bad.write_text("stable_ds_learner:\n  ros__parameters:\n    n_hiden: 10\n")
     with pytest.raises(LearnError, match=r"unknown parameters \['n_hiden'\]"):
@@ -191,3 +200,108 @@ def test_cli_flags_come_from_the_table():
         assert (flag in flags) == param.one_shot, param.name
     ns = parser.parse_args(["--bag", "b", "--n-candidates", "7", "--no-certify"])
     assert ns.n_candidates == 7 and ns.certify is False and set(CONFIG_FIELDS) <= set(vars(ns))
+
+
+def test_bag_topics_resolve_relative_names_under_the_root():
+    assert DEFAULTS["topic"] == "joint_states" and DEFAULTS["marker_topic"] == "demonstration"
+    assert bag_topic("joint_states") == "/joint_states"
+    assert bag_topic("/r1/joint_states") == "/r1/joint_states"
+    for bad in ("", "~/joint_states", "/r1/", "a//b"):
+        with pytest.raises(ValueError, match="topic must be a topic name"):
+            bag_topic(bad)
+    # The relative defaults and the absolute names read the same demonstrations.
+    relative, _ = load_demonstrations(BAG, LearnOptions())
+    absolute, _ = load_demonstrations(BAG, LearnOptions(topic="/joint_states",
+                                                        marker_topic="/demonstration"))
+    assert [d.n_samples for d in relative] == [d.n_samples for d in absolute] == [586, 630, 554]
+    with pytest.raises(LearnError, match="topic must be a topic name"):
+        load_demonstrations(BAG, LearnOptions(topic="~/joint_states"))
+
+
+def test_bags_as_one_flag_or_repeated():
+    parser = build_parser()
+    assert parser.parse_args(["--bag", "a", "b", "--bag", "c"]).bag == ["a", "b", "c"]
+    assert parser.parse_args(["--bag", "a", "--bag", "b"]).bag == ["a", "b"]
+
+
+def test_load_demonstrations_passes_the_report_on():
+    demos, figures, report = load_demonstrations(BAG, LearnOptions(), with_report=True)
+    assert len(report.demonstrations) == len(demos) == 3
+    lines = figures["extraction"]
+    assert all(isinstance(line, str) for line in lines)
+    assert sum(line.startswith("demonstration ") for line in lines) == 3
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """A continuous session of 2 + 1 demonstrations in two bags, with return motions."""
+    return write_session(tmp_path_factory.mktemp("session"), 1, SessionConfig(split=(2, 1)))
+
+
+def test_session_report_names_demonstrations_and_drops_and_plot_is_written(session, tmp_path):
+    bags, truth = session
+    out, plot = tmp_path / "model.npz", tmp_path / "seg.png"
+    exe = Path(sys.executable).with_name("stable-ds-learn")
+    proc = subprocess.run([str(exe), "--bag", *map(str, bags), *FAST, "--no-certify",
+                           "--plot", str(plot), "--out", str(out)],
+                          capture_output=True, text=True, timeout=100,
+                          env=dict(os.environ, MPLBACKEND="Agg"))
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    demos = [line for line in lines if line.startswith("demonstration ")]
+    expected = [(str(bag), window) for bag, t in zip(bags, truth) for window in t.demos]
+    assert len(demos) == len(expected) == 3, proc.stdout
+    for line, (bag, window) in zip(demos, expected):
+        assert bag in line and "samples" in line and "arc length" in line, line
+        start = float(line.split(" from ")[1].split(" s,")[0])
+        assert window[0] - 0.5 < start < window[1], (line, window)
+    dropped = [line for line in lines if line.startswith("dropped: ")]
+    returns = [(str(bag), window) for bag, t in zip(bags, truth) for window in t.returns]
+    assert returns and len(dropped) == len(returns), proc.stdout
+    for line, (bag, _window) in zip(dropped, returns):
+        assert bag in line and "return motion" in line, line
+    assert any("pauses joined" in line for line in lines)
+    assert any("target" in line for line in lines)  # how the target was found
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 10_000
+    assert f"figure written to {plot}" in proc.stdout
+    saved = StableDS.load_meta(out)["figures"]["extraction"]  # lines, saved with the model
+    assert saved == [line for line in lines if line in saved] and len(saved) >= 5
+
+
+def test_session_without_common_target_is_one_line_and_writes_nothing(tmp_path, capsys):
+    from bagtools import smooth_move, write_pose_bag
+
+    A, B, C = np.array([0.3, 0.2, 0.1]), np.zeros(3), np.array([0.1, -0.2, 0.05])
+    for name, (a, b) in (("w1", (A, B)), ("w2", (B, C))):  # each ends at rest elsewhere
+        write_pose_bag(tmp_path / name, np.vstack([np.repeat(a[None], 150, 0),
+                                                   smooth_move(a, b, 150),
+                                                   np.repeat(b[None], 150, 0)]))
+    code, _, err = run_main(["--bag", str(tmp_path / "w1"), str(tmp_path / "w2"), "--quiet",
+                             "--source", "pose", "--topic", "pose",
+                             "--plot", str(tmp_path / "seg.png"),
+                             "--out", str(tmp_path / "m.npz")], capsys)
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("stable-ds-learn: error:"), err
+    assert "no movement ends at a common target" in lines[0]
+    assert "(0.000, 0.000, 0.000)" in lines[0] and "(0.100, -0.200, 0.050)" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["w1", "w2"]
+
+
+def test_demonstrations_far_apart_print_the_report_then_one_error_line(session, capsys,
+                                                                       tmp_path):
+    bags, _ = session
+    code, out, err = run_main(["--bag", *map(str, bags), "--max-end-spread", "1e-5",
+                               "--out", str(tmp_path / "m.npz")], capsys)
+    assert code == 1
+    assert sum(line.startswith("demonstration ") for line in out.splitlines()) == 3, out
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "more than max_end_spread=1e-05" in lines[0], err
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_bad_plot_file_is_refused_before_anything_is_written(capsys, tmp_path):
+    code, _, err = run_main(["--bag", str(BAG), "--quiet", "--plot", str(tmp_path / "seg.xyz"),
+                             "--out", str(tmp_path / "m.npz")], capsys)
+    assert code == 1 and "--plot must end with one of" in err
+    assert sorted(tmp_path.iterdir()) == []

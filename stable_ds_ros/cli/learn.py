@@ -1,8 +1,12 @@
 """``stable-ds-learn`` / ``ros2 run stable_ds_ros learner``: one-shot learning, or the node.
 
-* **One-shot** (``--bag`` given): ``stable-ds-learn --bag BAG [--bag ...] --out model.npz``
-  extracts the demonstrations, fits the Lyapunov candidate and the stabilised DS, prints progress
-  and the figures, writes the model atomically and exits (0; 1 with one line on bad input).
+* **One-shot** (``--bag`` given): ``stable-ds-learn --bag BAG [BAG ...] --out model.npz
+  [--plot seg.png]`` extracts the demonstrations and prints the extraction report (one line per
+  bag, time-base and target note, demonstration and dropped movement), fits the Lyapunov
+  candidate and the stabilised DS, prints progress and the figures, writes the model atomically
+  (and with ``--plot`` the segmentation figure with the learned field) and exits (0; 1 with one
+  line on stderr on bad input, nothing written). Bag topics: relative names (the table's
+  defaults ``joint_states``, ``demonstration``) are looked up under ``/``.
 * **Live node** (no ``--bag``): runs :class:`stable_ds_ros.nodes.learner.LearnerNode`; its
   options come from ``--ros-args -p NAME:=VALUE`` / ``--params-file``.
 
@@ -19,6 +23,7 @@ from pathlib import Path
 
 import yaml
 
+from ..demos import plot_segmentation, report_lines
 from ..learn_job import (
     LearnError,
     LearnOptions,
@@ -27,7 +32,7 @@ from ..learn_job import (
     load_demonstrations,
     save_model,
 )
-from ..learn_params import DEFAULTS, LEARNER_PARAMS, check_out
+from ..learn_params import DEFAULTS, LEARNER_PARAMS, bag_topic, check_out
 from ..nodes import learner as learner_node
 from ..nodes._cli import split_ros_args
 
@@ -35,14 +40,18 @@ PROG = "stable-ds-learn"
 
 
 def read_params_file(path: str | Path) -> dict:
-    """``stable_ds_learner: ros__parameters:`` (or ``/**:``) of a ROS 2 parameter YAML file."""
+    """The learner's ``ros__parameters`` of a ROS 2 parameter YAML file.
+
+    Sections keyed ``/**``, ``/**/stable_ds_learner`` (as ``config/learner.yaml``),
+    ``stable_ds_learner`` or ``/stable_ds_learner`` apply, in that order (later ones win).
+    """
     try:
         data = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise LearnError(f"--params-file {str(path)!r}: {exc}") from exc
     values = {}
     name = learner_node.NODE_NAME
-    for key in ("/**", name, "/" + name):
+    for key in ("/**", "/**/" + name, name, "/" + name):
         section = (data or {}).get(key) if isinstance(data, dict) else None
         if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
             values.update(section["ros__parameters"])
@@ -50,6 +59,23 @@ def read_params_file(path: str | Path) -> dict:
     if unknown:
         raise LearnError(f"--params-file {str(path)!r}: unknown parameters {unknown}")
     return values
+
+
+def check_plot(path: str | Path) -> Path:
+    """The figure file of ``--plot``; LearnError unless matplotlib writes its suffix."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    out = Path(str(path)).expanduser()
+    kinds = FigureCanvasAgg(Figure()).get_supported_filetypes()
+    if out.suffix.lstrip(".").lower() not in kinds:
+        raise LearnError(f"--plot must end with one of {sorted('.' + k for k in kinds)}, got "
+                         f"{str(path)!r}")
+    if not out.parent.is_dir():
+        raise LearnError(f"--plot {str(path)!r}: no folder {str(out.parent)!r}")
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,10 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "learns on ~/learn, announces the model; options then come from "
                     "--ros-args -p NAME:=VALUE / --params-file).",
         epilog="Defaults: config/learner.yaml. Exit status 1 with one line on bad input.")
-    parser.add_argument("--bag", action="append", default=[], metavar="BAG",
-                        help="bag folder or file (repeat for several)")
+    parser.add_argument("--bag", nargs="+", action="extend", default=[], metavar="BAG",
+                        help="bag folders or files (--bag A B or --bag A --bag B)")
     parser.add_argument("--params-file", default=None,
-                        help="ROS 2 parameter YAML (stable_ds_learner: ros__parameters:)")
+                        help="ROS 2 parameter YAML (/**/stable_ds_learner: ros__parameters:)")
+    parser.add_argument("--plot", default=None, metavar="FILE",
+                        help="also write the segmentation figure (hand speed, demonstrations, "
+                             "drops) and the learned field with the demonstrations (.png, ...)")
     for param in LEARNER_PARAMS:
         if not param.one_shot:
             continue
@@ -101,22 +130,34 @@ class ProgressPrinter:
 
 
 def run_one_shot(ns: argparse.Namespace) -> int:
-    """Learn from ``ns.bag`` and write ``ns.out``; return the exit status."""
+    """Learn from ``ns.bag`` and write ``ns.out`` (and ``ns.plot``); return the exit status."""
     values = dict(DEFAULTS)
     if ns.params_file:
         values.update(read_params_file(ns.params_file))
     values.update({k: v for k, v in vars(ns).items() if k in values and v is not None})
     options = LearnOptions.from_parameters(values)
     out = check_out(values["out"])
+    plot = None if ns.plot is None else check_plot(ns.plot)
     say = (lambda line: None) if ns.quiet else (lambda line: print(line, flush=True))
-    say(f"reading {ns.bag} ({options.topic}, {options.source})")
-    demos, figures = load_demonstrations(ns.bag, options)
+    say(f"reading {[str(b) for b in ns.bag]} ({bag_topic(options.topic)}, {options.source})")
+    try:
+        demos, figures, report = load_demonstrations(ns.bag, options, with_report=True)
+    except LearnError as exc:
+        if exc.report is not None:  # what was found, before the one-line reason on stderr
+            for line in report_lines(exc.report):
+                say(line)
+        raise
+    for line in figures["extraction"]:
+        say(line)
     say(f"{len(demos)} demonstrations of {figures['samples']} samples; learning "
         f"{options.candidate} (R={options.config.n_hidden}, N_C={options.config.n_candidates})")
     result = learn_model(demos, options, progress=ProgressPrinter(say), figures=figures)
     path = save_model(result, out)
     print(format_figures(result.figures), flush=True)
     print(f"model written to {path}", flush=True)
+    if plot is not None:
+        plot_segmentation(report, plot, model=result.model, demos=result.demos)
+        print(f"figure written to {plot}", flush=True)
     return 0
 
 
