@@ -1,5 +1,6 @@
 """Learner node in-process: described parameters, refused changes, recording by services and
-markers; config/learner.yaml against the declared defaults."""
+markers, /diagnostics, relative names in a namespace; config/learner.yaml against the declared
+defaults."""
 import json
 from functools import partial
 from pathlib import Path
@@ -7,6 +8,7 @@ from pathlib import Path
 import pytest
 import rclpy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -126,7 +128,7 @@ def test_recording_by_services_and_markers(ros):
 def test_config_yaml_keys_are_declared_with_the_yaml_values_as_defaults():
     """Every key of config/learner.yaml is a parameter LearnerNode() declares, with that default."""
     params = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
-    params = params[NODE_NAME]["ros__parameters"]
+    params = params[f"/**/{NODE_NAME}"]["ros__parameters"]
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
@@ -141,3 +143,66 @@ def test_config_yaml_keys_are_declared_with_the_yaml_values_as_defaults():
     assert sorted(set(params) - set(declared)) == []
     for name, value in params.items():
         assert declared[name] == value and type(declared[name]) is type(value), name
+
+
+def _statuses(probe, name):
+    got = []
+    probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got.extend(
+        {"level": s.level[0] if isinstance(s.level, bytes) else int(s.level),
+         "message": s.message, **{kv.key: kv.value for kv in s.values}}
+        for s in m.status if s.name == name), 10)
+    return got
+
+
+def test_diagnostics_follow_the_state(ros):
+    learner, probe, spin_until, call = ros
+    got = _statuses(probe, f"/{NODE_NAME}")
+    assert spin_until(lambda: got)
+    first = got[-1]
+    assert first["level"] == 0 and first["state"] == "IDLE" and first["learn_count"] == "0"
+    assert first["model_path"] == "" and first["last_error"] == ""
+    assert first["topic"] == "/learner_test/joint_states"
+    assert {"samples_received", "markers_received", "models_written", "learn_failures",
+            "demonstrations"} <= set(first)
+    assert call("start_recording").success
+    assert spin_until(lambda: got[-1]["state"] == "RECORDING")
+    # A learning job that fails (a bag that does not exist) turns the level to ERROR.
+    assert call("stop_recording").success is False
+    learner._start_learning(lambda: ["/nonexistent/bag"], "learning from a missing bag",
+                            recorded=False)
+    assert spin_until(lambda: got[-1]["state"] == "ERROR", timeout=30.0), got[-1]
+    last = got[-1]
+    assert last["level"] == 2 and "no such bag" in last["last_error"]
+    assert last["learn_count"] == "1" and last["learn_failures"] == "1"
+
+
+def test_relative_names_resolve_in_the_namespace(tmp_path):
+    """In /r1 the defaults are /r1/joint_states, /r1/demonstration, /r1/stable_ds_learner/model
+    and the controller /r1/stable_ds_controller; the status is named /r1/stable_ds_learner."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    learner = LearnerNode(context=context, namespace="/r1", parameter_overrides=[
+        Parameter("record_dir", value=str(tmp_path / "rec"))])
+    probe = rclpy.create_node("learner_ns_probe", context=context)
+    try:
+        executor.add_node(learner)
+        executor.add_node(probe)
+        spin_until = partial(spin_executor_until, executor)
+        assert learner._sample_sub.topic_name == "/r1/joint_states"
+        assert learner._marker_sub.topic_name == "/r1/demonstration"
+        assert learner.pub_model.topic_name == "/r1/stable_ds_learner/model"
+        got = _statuses(probe, "/r1/stable_ds_learner")
+        assert spin_until(lambda: got)
+        assert got[-1]["topic"] == "/r1/joint_states"
+        learner._tell_controller("/tmp/none.npz")  # no controller there: only announced
+        assert learner._controller._client.service_name == "/r1/stable_ds_controller/set_parameters"
+        markers = probe.create_publisher(String, "/r1/demonstration", 10)
+        assert spin_until(lambda: markers.get_subscription_count())
+        markers.publish(String(data="start"))
+        assert spin_until(lambda: learner.state == "RECORDING")
+    finally:
+        executor.shutdown()
+        learner.destroy_node()
+        probe.destroy_node()
+        rclpy.shutdown(context=context)

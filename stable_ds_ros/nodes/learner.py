@@ -4,7 +4,12 @@ Records demonstrations from ``topic`` between ``start``/``stop`` markers on ``ma
 the ``~/start_recording`` / ``~/stop_recording`` services (``std_srvs/Trigger``), learns on
 ``~/learn``, writes the model, announces its path on the transient-local ``~/model`` topic and
 sets ``model_path`` on ``controller_node`` so a running controller hot-reloads it. ``~/status``
-carries a JSON status. Parameters: :data:`stable_ds_ros.learn_params.LEARNER_PARAMS` (defaults
+carries a JSON status; ``/diagnostics`` a ``DiagnosticStatus`` named after the node's fully
+qualified name (level ERROR after a failed job, else OK; values ``state``, ``model_path``,
+``learn_count``, ``last_error`` and counters) every 0.5 s. Every default name is relative or
+private (``joint_states``, ``demonstration``, ``~/model``, ``stable_ds_controller``), so the
+node works in any namespace (``config/learner.yaml`` is keyed ``/**/stable_ds_learner``).
+Parameters: :data:`stable_ds_ros.learn_params.LEARNER_PARAMS` (defaults
 in ``config/learner.yaml``); the one-shot mode is :mod:`stable_ds_ros.cli.learn`.
 
 The learning itself is :mod:`stable_ds_ros.learn_job` (no ROS); the node only records,
@@ -13,7 +18,6 @@ schedules the job on a worker thread and publishes.
 from __future__ import annotations
 
 import json
-import math
 import tempfile
 import threading
 import traceback
@@ -41,6 +45,7 @@ from ..learn_params import LEARNER_PARAMS, SOURCES, check_out
 from ..learning.modelfile import _jsonable
 from ._cli import run_node
 from ._params import RemoteParameter, declare_all, spec_from_table
+from .diagnostics import ERROR, OK, Diagnostics, Report
 
 NODE_NAME = "stable_ds_learner"
 
@@ -66,6 +71,9 @@ class LearnerNode(Node):
         self.model_path = ""
         self.figures: dict = {}
         self.learn_count = 0
+        self.last_error = ""
+        self.counters = {"samples_received": 0, "markers_received": 0, "bad_markers": 0,
+                         "demonstrations_dropped": 0, "models_written": 0, "learn_failures": 0}
         self._published_message = ""
         self._record_root = Path(v["record_dir"]).expanduser() if v["record_dir"] else \
             Path(tempfile.mkdtemp(prefix="stable_ds_learner_"))
@@ -75,21 +83,23 @@ class LearnerNode(Node):
         self.pub_model = self.create_publisher(String, v["model_topic"], latched)
         self.pub_status = self.create_publisher(String, v["status_topic"], latched)
         (self._msg_type_name,) = SOURCE_TYPES[v["source"]]
-        self.create_subscription(message_class(self._msg_type_name), v["topic"],
-                                 self._on_sample, 100)
-        self.create_subscription(String, v["marker_topic"], self._on_marker, 10)
+        self._sample_sub = self.create_subscription(message_class(self._msg_type_name),
+                                                    v["topic"], self._on_sample, 100)
+        self._marker_sub = self.create_subscription(String, v["marker_topic"], self._on_marker, 10)
         self.create_service(Trigger, "~/start_recording", self._srv_start)
         self.create_service(Trigger, "~/stop_recording", self._srv_stop)
         self.create_service(Trigger, "~/learn", self._srv_learn)
         self.create_service(Trigger, "~/clear", self._srv_clear)
         self._controller = RemoteParameter(self, "model_path")
         self.create_timer(0.1, self._on_timer)
+        self.diagnostics = Diagnostics(self, self._diagnose)
         self._publish_status()
         bags = [b for b in v["bags"] if b]
         if bags:
             self._start_learning(lambda: bags, f"learning from {bags}", recorded=False)
         self.get_logger().info(
-            f"recording {v['topic']} ({v['source']}) between markers on {v['marker_topic']}; "
+            f"recording {self._sample_sub.topic_name} ({v['source']}) between markers on "
+            f"{self._marker_sub.topic_name}; "
             f"models to {v['out']}, announced on {self.pub_model.topic_name}")
 
     # -------------------------------------------------------------- parameters
@@ -136,8 +146,9 @@ class LearnerNode(Node):
                 self.message = (f"recorded demonstration {len(self._windows)} "
                                 f"({n} samples, {why})")
             else:
+                self.counters["demonstrations_dropped"] += 1
                 self.message = (f"demonstration dropped: {n} samples on "
-                                f"{self._values['topic']} while recording ({why})")
+                                f"{self._sample_sub.topic_name} while recording ({why})")
         if ok:  # one call site per severity: rclpy refuses to mix them
             self.get_logger().info(self.message)
         else:
@@ -147,6 +158,7 @@ class LearnerNode(Node):
 
     def _on_sample(self, msg) -> None:
         with self._lock:
+            self.counters["samples_received"] += 1
             window = self._current
             if window is None:
                 return
@@ -158,21 +170,23 @@ class LearnerNode(Node):
             self._end("max_record_seconds reached")
 
     def _on_marker(self, msg) -> None:
+        self.counters["markers_received"] += 1
         word = msg.data.strip().lower()
         if word == "start":
             ok, text = self._begin("start marker")
         elif word == "stop":
             ok, text = self._end("stop marker")
         else:
+            self.counters["bad_markers"] += 1
             ok, text = False, f"unknown marker {msg.data!r} (expected 'start' or 'stop')"
         if not ok:
-            self.get_logger().warning(f"marker on {self._values['marker_topic']}: {text}")
+            self.get_logger().warning(f"marker on {self._marker_sub.topic_name}: {text}")
 
     def _write_bag(self, windows: list[dict]) -> Path:
         """The recorded demonstrations as a bag with start/stop markers (what is learned)."""
         stamp = datetime.now(timezone.utc).strftime("%Y%m%d_%H%M%S_%f")
         path = self._record_root / f"recording_{stamp}"
-        topic = _absolute(self._values["topic"])
+        topic = self._sample_sub.topic_name  # fully qualified, as a recorder would store it
         with BagWriter(path) as bag:
             bag.add_topic(topic, self._msg_type_name)
             bag.add_topic(MARKER_TOPIC, MARKER)
@@ -217,7 +231,7 @@ class LearnerNode(Node):
             bags = bags_fn()
             if recorded:  # our own bag: markers around every window
                 options = replace(options, split="markers", marker_topic=MARKER_TOPIC,
-                                  topic=_absolute(options.topic))
+                                  topic=self._sample_sub.topic_name)
             demos, figures = load_demonstrations(bags, options)
             result = learn_model(demos, options, figures=figures,
                                  progress=self._on_progress)
@@ -239,7 +253,8 @@ class LearnerNode(Node):
         kind, payload = finished
         if kind == "error":
             self.state = "ERROR"
-            self.message = payload
+            self.message = self.last_error = payload
+            self.counters["learn_failures"] += 1
             self.get_logger().error(f"learning failed: {payload}")
             self._publish_status()
             return
@@ -247,6 +262,7 @@ class LearnerNode(Node):
         self.figures = result.figures
         self.model_path = str(result.path.resolve())
         self.state = "DONE"
+        self.counters["models_written"] += 1
         self.message = f"model written to {self.model_path}"
         for line in format_figures(result.figures).splitlines():
             self.get_logger().info(line)
@@ -265,7 +281,7 @@ class LearnerNode(Node):
             self.get_logger().info(f"{node} now runs {self.model_path}")
             return
         self.state = "ERROR"
-        self.message = f"{node} {refusal}"
+        self.message = self.last_error = f"{node} {refusal}"
         self.get_logger().error(self.message)
         self._publish_status()
 
@@ -283,7 +299,7 @@ class LearnerNode(Node):
             windows = list(self._windows)
         if not windows:
             response.success = False
-            response.message = (f"no demonstrations recorded on {self._values['topic']}; "
+            response.message = (f"no demonstrations recorded on {self._sample_sub.topic_name}; "
                                 "record some first (markers or ~/start_recording)")
             return response
         response.success, response.message = self._start_learning(
@@ -314,12 +330,17 @@ class LearnerNode(Node):
             self._published_message = self.message
         self.pub_status.publish(String(data=json.dumps(body)))
 
-
-def _absolute(topic: str) -> str:
-    return topic if topic.startswith("/") else "/" + topic
-
-
-
+    def _diagnose(self) -> Report:
+        """The diagnostic status: ERROR after a failed job (until the next one), else OK."""
+        with self._lock:
+            values = {"state": self.state, "model_path": self.model_path,
+                      "learn_count": self.learn_count, "last_error": self.last_error,
+                      "demonstrations": len(self._windows),
+                      "recording_samples": len(self._current["samples"]) if self._current else 0,
+                      "topic": self._sample_sub.topic_name,
+                      "marker_topic": self._marker_sub.topic_name, **self.counters}
+            message = self.message
+        return Report(ERROR if self.state == "ERROR" else OK, message, values)
 
 
 def main(args: list[str] | None = None) -> int:
