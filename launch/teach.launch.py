@@ -9,7 +9,11 @@
 ``~/learn`` and announces the model on ``stable_ds_learner/model``; the controller, in the same
 namespace, loads it from there (transient local, so also when it starts later). ``controller_node``
 is set empty: the hand-off goes over the topic, which follows the namespace. ``mode:=record``
-starts the bag recorder (``record``) instead. The controller waits for ``~/enable``.
+starts the bag recorder (``record``) instead: it records ``joint_states`` and ``demonstration``
+of the namespace into ``bag`` (``ros2 launch ... mode:=record bag:=session1``; markers by
+``stable_ds_recorder/mark_start`` / ``mark_stop``), to be learned from afterwards with
+``stable-ds-learn --bag session1`` (with ``--topic /r1/joint_states --marker-topic
+/r1/demonstration`` when recorded in ``namespace:=r1``). The controller waits for ``~/enable``.
 """
 import os
 
@@ -47,14 +51,19 @@ def generate_launch_description():
         DeclareLaunchArgument("use_sim_time", default_value="false", description="follow /clock"),
         DeclareLaunchArgument("autostart", default_value="false",
                               description="command at once instead of waiting for ~/enable"),
+        DeclareLaunchArgument("bag", default_value="teaching_session",
+                              description="mode:=record: bag folder to create (new or empty)"),
         DeclareLaunchArgument("sim", default_value="false",
                               description="also start the simulated arm"),
         Node(package=PACKAGE, executable="learner", name="stable_ds_learner",
              namespace=namespace, output="screen", condition=is_mode("learn"),
              parameters=[os.path.join(config, "learner.yaml"),
                          {"out": out, "controller_node": "", "use_sim_time": use_sim_time}]),
-        Node(package=PACKAGE, executable="record", namespace=namespace, output="screen",
-             condition=is_mode("record"), parameters=[{"use_sim_time": use_sim_time}]),
+        Node(package=PACKAGE, executable="record", name="stable_ds_recorder",
+             namespace=namespace, output="screen", condition=is_mode("record"),
+             arguments=["--topics", "joint_states", "demonstration", "--marker-topic",
+                        "demonstration", "--out", LaunchConfiguration("bag")],
+             parameters=[{"use_sim_time": use_sim_time}]),
         Node(package=PACKAGE, executable="sim_arm", name="stable_ds_sim_arm",
              namespace=namespace, output="screen",
              condition=IfCondition(LaunchConfiguration("sim")),

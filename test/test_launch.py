@@ -99,3 +99,27 @@ def test_shipped_yaml_applies_in_any_namespace_and_mirrors_the_table(file_name, 
     values = data[key]["ros__parameters"]
     for name, (default, _descriptor) in spec.items():
         assert values[name] == default, name
+
+
+def test_learner_yaml_applies_in_any_namespace_and_mirrors_the_table():
+    from stable_ds_ros.learn_params import DEFAULTS
+
+    data = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
+    (key, body), = data.items()
+    assert key == "/**/stable_ds_learner"
+    assert body["ros__parameters"] == DEFAULTS
+    relative = ("topic", "marker_topic", "controller_node")
+    assert not any(DEFAULTS[name].startswith("/") for name in relative)
+    assert DEFAULTS["model_topic"].startswith("~/")
+
+
+def test_recorder_arguments_of_the_teach_launch_are_its_options():
+    from stable_ds_ros.nodes.record import build_parser
+
+    tree = ast.parse((LAUNCH / "teach.launch.py").read_text())
+    (record,) = [c for c in _calls(tree, "Node") if _keyword(c, "executable").value == "record"]
+    words = [e.value if isinstance(e, ast.Constant) else "VALUE"
+             for e in _keyword(record, "arguments").elts]
+    options = build_parser().parse_args(words)
+    assert options.topics == ["joint_states", "demonstration"]  # relative: in the namespace
+    assert options.marker_topic == "demonstration" and options.out == "VALUE"

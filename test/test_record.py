@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
@@ -365,3 +366,56 @@ def test_relative_names_follow_the_namespace(ros, tmp_path):
         recorder.kill()
     assert code == 0, log
     assert [topic for topic, _, _ in read_back(bag)] == ["/arm/joint_states"]
+
+
+def test_diagnostics_name_the_node_and_count_each_topic(ros, tmp_path):
+    node, executor = ros
+    bag = tmp_path / "diag"
+    got = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got.extend(
+        (s.level[0], s.message, {kv.key: kv.value for kv in s.values})
+        for s in m.status if s.name == "/arm/stable_ds_recorder"), 10)
+    recorder = Recorder(tmp_path, "--topics", "joint_states", "demonstration", "--out", bag,
+                        "--quiet", "--ros-args", "-r", "__ns:=/arm")
+    try:
+        assert spin_until(executor, lambda: got, DISCOVERY), "no /diagnostics from the recorder"
+        level, _, values = got[-1]
+        assert level == 1 and values["state"] == "WAITING", got[-1]
+        assert values["bag"] == str(bag) and values["messages"] == "0"
+        states = node.create_publisher(JointState, "/arm/joint_states", KEEP_ALL)
+        matched(node, executor, states)
+        for k in range(7):
+            states.publish(joint_state(NAMES, np.full(32, 0.01 * k), T0_NS + k))
+        acked(states)
+        assert spin_until(executor, lambda: got[-1][2].get("/arm/joint_states messages") == "7",
+                          DISCOVERY), got[-1]
+        level, message, values = got[-1]
+        assert level == 0 and values["state"] == "RECORDING", got[-1]
+        assert values["/arm/demonstration messages"] == "0"
+        assert float(values["/arm/joint_states rate"]) >= 0 and values["refused"] == ""
+        assert float(values["elapsed_s"]) > 0 and "7 messages" in message
+        code, log = recorder.stop(signal.SIGINT)
+    finally:
+        recorder.kill()
+    assert code == 0, log
+    assert sum(topic == "/arm/joint_states" for topic, _, _ in read_back(bag)) == 7
+
+
+def test_status_rates_count_since_the_previous_call(tmp_path):
+    from stable_ds_ros.bags.recording import RecordingSession
+
+    session = RecordingSession(RecordOptions(out=tmp_path / "bag", topics=("/a",)))
+    try:
+        session.add_topic("/a", "std_msgs/msg/String")
+        t0 = session.started
+        assert session.status(t0 + 1.0)["/a rate"] == "0.0"
+        for k in range(10):
+            session.write("/a", b"\x00\x01\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00",
+                          10 + k)
+        status = session.status(t0 + 3.0)
+        assert status["/a messages"] == "10" and status["/a rate"] == "5.0"
+        session.progress_line(t0 + 3.5)  # its own intervals do not move the status's
+        assert session.status(t0 + 4.0)["/a rate"] == "0.0"
+        assert status["bag"] == str(tmp_path / "bag") and status["topics"] == "1"
+    finally:
+        session.close()

@@ -37,7 +37,8 @@ class RecordOptions:
     max_duration : float
         Stop after this many seconds; 0 records until SIGINT/SIGTERM.
     marker_topic : str
-        Where ``~/mark_start`` / ``~/mark_stop`` publish ``"start"`` / ``"stop"``.
+        Where ``~/mark_start`` / ``~/mark_stop`` publish ``"start"`` / ``"stop"`` (default
+        ``demonstration``: relative, ``/demonstration`` in the root namespace).
     poll_interval : float
         Seconds between two looks at the ROS graph for new publishers.
     """
@@ -47,7 +48,7 @@ class RecordOptions:
     all_topics: bool = False
     compression: str = "none"
     max_duration: float = 0.0
-    marker_topic: str = "/demonstration"
+    marker_topic: str = "demonstration"
     poll_interval: float = 0.1
 
     def __post_init__(self):
@@ -185,6 +186,7 @@ class RecordingSession:
     counts: dict = field(default_factory=dict)
     started: float = field(default_factory=time.monotonic)
     _last_line: float = field(default=0.0, init=False)
+    _last_status: tuple = field(default=(0.0, {}), init=False)
 
     def __post_init__(self):
         if self.writer is None:
@@ -193,6 +195,7 @@ class RecordingSession:
                 out.rmdir()  # empty (checked by RecordOptions); BagWriter creates it anew
             self.writer = BagWriter(out, compression=self.options.compression)
         self._last_line = self.started
+        self._last_status = (self.started, {})
 
     def add_topic(self, topic: str, type_name: str, offers: Iterable = ()) -> None:
         """Declare ``topic`` in the bag with its publishers' offered QoS (before any message)."""
@@ -240,12 +243,22 @@ class RecordingSession:
         return (f"recording {self.elapsed(now):.1f} s  {topics}  | {self.total} msgs, "
                 f"{size / 1e6:.2f} MB")
 
-    def status(self) -> dict:
-        """Key-value figures of the session (for a /diagnostics status or a summary line)."""
-        out = {"bag": str(self.options.out), "elapsed_s": f"{self.elapsed():.1f}",
-               "messages": str(self.total)}
+    def status(self, now: float | None = None) -> dict:
+        """Key-value figures of the session (for a /diagnostics status or a summary line).
+
+        ``bag``, ``elapsed_s``, ``messages``, ``topics`` and, per topic, ``<topic> messages``
+        and ``<topic> rate`` (messages per second since the previous call; independent of
+        :meth:`progress_line`'s intervals).
+        """
+        now = time.monotonic() if now is None else now
+        since, before = self._last_status
+        interval = max(now - since, 1e-9)
+        out = {"bag": str(self.options.out), "elapsed_s": f"{self.elapsed(now):.1f}",
+               "messages": str(self.total), "topics": str(len(self.counts))}
         for topic, count in sorted(self.counts.items()):
             out[f"{topic} messages"] = str(count.messages)
+            out[f"{topic} rate"] = f"{(count.messages - before.get(topic, 0)) / interval:.1f}"
+        self._last_status = (now, {t: c.messages for t, c in self.counts.items()})
         return out
 
     def close(self) -> None:

@@ -12,6 +12,11 @@ back rather than a message dropped when the recorder falls behind.
 marker topic; the recorder subscribes to that topic before the services exist, so its own
 markers are in the bag like anyone's. SIGINT or SIGTERM ends the recording: every message the
 middleware received before the signal is taken and written, then the bag is closed.
+
+``/diagnostics``: a status named after the node's fully qualified name every 0.5 s (steady
+clock), ``state`` WAITING (WARN: no recorded topic has a publisher yet), RECORDING (OK) or
+STOPPING, ERROR when a topic is refused (several types), with the bag path, elapsed time and
+messages and rate per topic (:meth:`~stable_ds_ros.bags.recording.RecordingSession.status`).
 """
 from __future__ import annotations
 
@@ -31,6 +36,7 @@ from ..bags import BagError, message_class
 from ..bags.recording import (COMPRESSIONS, MARKER_TYPE, RecordingSession, RecordOptions,
                               adapt_to_offers, default_bag_name, is_hidden)
 from ._cli import run_node, split_ros_args
+from .diagnostics import ERROR, OK, WARN, Diagnostics, Report
 
 NODE_NAME = "stable_ds_recorder"
 PROG = "stable-ds-record"
@@ -96,8 +102,7 @@ class RecorderNode(Node):
         self._progress = progress
         self._progress_timer = (self.create_timer(1.0, self._print_progress)
                                 if progress is not None else None)
-        # diagnostics (issue 14): a /diagnostics status from ``self.session.status()`` (messages
-        # per topic, elapsed time) is published here once nodes/diagnostics.py exists.
+        self.diagnostics = Diagnostics(self, self._diagnose)
         self.discover()
 
     # -- which topics ----------------------------------------------------------------------
@@ -200,6 +205,23 @@ class RecorderNode(Node):
             "" if recorded else " (not recorded: the topic is not among the recorded ones)")
         return response
 
+    def _diagnose(self) -> Report:
+        """WAITING (WARN) before a recorded topic has a publisher, RECORDING (OK), STOPPING
+        once drained; ERROR while a topic is refused."""
+        values = self.session.status()
+        own = {self.marker_topic: 1}  # our marker publisher does not make a recording
+        heard = any(self._publisher_counts.get(t, 0) > own.get(t, 0) for t in self._recorded) \
+            or any(c.messages for c in self.session.counts.values())
+        state = "STOPPING" if self._stopping_ns is not None else (
+            "RECORDING" if heard else "WAITING")
+        values = {"state": state, **values, "refused": ", ".join(sorted(self._refused))}
+        if self._refused:
+            return Report(ERROR, f"not recording {sorted(self._refused)}", values)
+        if state == "WAITING":
+            return Report(WARN, "waiting for publishers of the recorded topics", values)
+        return Report(OK, f"{state.lower()} {values['messages']} messages to {values['bag']}",
+                      values)
+
     def _print_progress(self) -> None:
         self._progress(self.session.progress_line())
 
@@ -228,9 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="MCAP chunk compression (default none)")
     parser.add_argument("--max-duration", type=float, default=0.0, metavar="S",
                         help="stop after S seconds (default 0: until stopped)")
-    parser.add_argument("--marker-topic", default="/demonstration",
+    parser.add_argument("--marker-topic", default="demonstration",
                         help="where ~/mark_start and ~/mark_stop publish (default "
-                             "/demonstration)")
+                             "demonstration: relative, /demonstration in the root namespace)")
     parser.add_argument("--poll-interval", type=float, default=0.1, metavar="S",
                         help="seconds between looks for new topics (default 0.1)")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
