@@ -264,7 +264,8 @@ class LearnerNode(Node):
         self.state = "DONE"
         self.counters["models_written"] += 1
         self.message = f"model written to {self.model_path}"
-        for line in format_figures(result.figures).splitlines():
+        for line in [*result.figures.get("extraction", []),
+                     *format_figures(result.figures).splitlines()]:
             self.get_logger().info(line)
         self.pub_model.publish(String(data=self.model_path))
         self._publish_status()
