@@ -24,6 +24,8 @@ import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 
+from .active_set import DualActiveSet, Infeasible, NotConverged
+
 
 def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
     """CSC matrix that stores every entry of ``block``, zeros included, so that later value
@@ -35,6 +37,7 @@ def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
 
 
 PLACEHOLDER_BOUND = 1e20
+SOLVERS = ("dual", "osqp")
 
 
 class ConstraintError(RuntimeError):
@@ -57,10 +60,17 @@ class SampledConstraintQP:
         OSQP absolute and relative ADMM tolerance before polishing.
     name : str
         What the QP is for, used in error messages.
+    solver : str
+        ``"dual"`` (default: the incremental dual active-set method of :mod:`.active_set`) or
+        ``"osqp"`` (OSQP with warm start and polishing).
     """
 
     def __init__(self, gram: np.ndarray, linear: np.ndarray, ridge: float,
-                 equalities: np.ndarray, eps: float = 1e-7, name: str = "QP"):
+                 equalities: np.ndarray, eps: float = 1e-7, name: str = "QP",
+                 solver: str = "dual"):
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        self.solver = solver
         n = gram.shape[0]
         kkt = gram + ridge * np.eye(n)
         self._chol = np.linalg.cholesky(kkt)  # lower C with C C^T = kkt
@@ -77,6 +87,7 @@ class SampledConstraintQP:
         self.name = name
         self.n_exact = 0  # solves decided by the exact least-distance program
         self._y = self._y0.copy()
+        self._dual = DualActiveSet(self._y0) if solver == "dual" else None
 
     @property
     def n_variables(self) -> int:
@@ -101,12 +112,18 @@ class SampledConstraintQP:
     def add(self, rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """Add sampled rows ``lower <= rows @ w <= upper`` (shape (k, n), (k,), (k,))."""
         rows = self._transform(np.atleast_2d(rows)) @ self._null
+        k = rows.shape[0]
         norms = np.linalg.norm(rows, axis=1)
         if np.any(norms == 0):
             raise ConstraintError(f"{self.name}: a sampled constraint row is zero")
         self._rows = np.vstack([self._rows, rows / norms[:, None]])
         self._lower = np.r_[self._lower, np.asarray(lower, dtype=float) / norms]
         self._upper = np.r_[self._upper, np.asarray(upper, dtype=float) / norms]
+        if self._dual is not None:
+            low, up = np.isfinite(self._lower[-k:]), np.isfinite(self._upper[-k:])
+            new = self._rows[-k:]
+            self._dual.add(np.vstack([new[low], -new[up]]),
+                           np.r_[self._lower[-k:][low], -self._upper[-k:][up]])
 
     def _matrices(self):
         n = self.n_variables
@@ -148,6 +165,8 @@ class SampledConstraintQP:
             # Only the equalities, eliminated exactly: the ridge solution on their null space.
             self._y = self._y0.copy()
             return self._weights(self._y)
+        if self._dual is not None:
+            return self._solve_dual(iteration)
         if self.n_constraints > self._capacity or self._solver is None:
             self._setup(max(32, 2 * self._capacity, self.n_constraints))
         else:
@@ -165,17 +184,32 @@ class SampledConstraintQP:
         # Polishing failed, or OSQP claims infeasibility or stalled: on these nearly degenerate
         # rows its verdict is not final. The exact least-distance solve either gives the
         # optimum or proves the rows infeasible.
+        y = self._exact(iteration, f"OSQP status {status!r}")
+        self._solver.warm_start(x=y)
+        return self._weights(y)
+
+    def _solve_dual(self, iteration: int | None) -> np.ndarray:
+        try:
+            self._y = self._dual.solve()
+            return self._weights(self._y)
+        except (Infeasible, NotConverged) as error:
+            # Its verdict on nearly dependent rows is not final: the exact solve decides, and
+            # the next solve starts the dual method afresh from y0.
+            self._dual.reset()
+            return self._weights(self._exact(iteration, f"dual active set: {error}"))
+
+    def _exact(self, iteration: int | None, why: str) -> np.ndarray:
+        """The exact least-distance solve, or ConstraintError naming the iteration."""
         self.n_exact += 1
         y = least_distance(self._y0, self._rows, self._lower, self._upper)
         if y is None:
             where = (f"at iteration {iteration} " if iteration is not None else "")
             raise ConstraintError(
                 f"{self.name}: constraints infeasible {where}with {self.n_constraints} sampled "
-                f"constraint(s) and {self._n_eq} equalities (OSQP status {status!r}, "
+                f"constraint(s) and {self._n_eq} equalities ({why}, "
                 f"confirmed by the exact least-distance solve)")
         self._y = y
-        self._solver.warm_start(x=y)
-        return self._weights(y)
+        return y
 
 
 def least_distance(y0: np.ndarray, rows: np.ndarray, lower: np.ndarray,
