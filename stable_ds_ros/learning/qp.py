@@ -37,7 +37,15 @@ def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
 
 
 PLACEHOLDER_BOUND = 1e20
-SOLVERS = ("dual", "osqp")
+SOLVERS = ("daqp", "dual", "osqp")
+DAQP_INF = 1e30  # DAQP's infinity: bounds at or beyond it are absent
+EXACT_TOL = 1e-7  # accepted violation of a unit-norm row (as in least_distance)
+
+
+def _has_daqp() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("daqp") is not None
 
 
 class ConstraintError(RuntimeError):
@@ -67,9 +75,11 @@ class SampledConstraintQP:
 
     def __init__(self, gram: np.ndarray, linear: np.ndarray, ridge: float,
                  equalities: np.ndarray, eps: float = 1e-7, name: str = "QP",
-                 solver: str = "dual"):
-        if solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+                 solver: str = "auto"):
+        if solver not in SOLVERS + ("auto",):
+            raise ValueError(f"solver must be 'auto' or one of {SOLVERS}, got {solver!r}")
+        if solver == "auto":
+            solver = "daqp" if _has_daqp() else "dual"
         self.solver = solver
         n = gram.shape[0]
         kkt = gram + ridge * np.eye(n)
@@ -88,6 +98,7 @@ class SampledConstraintQP:
         self.n_exact = 0  # solves decided by the exact least-distance program
         self._y = self._y0.copy()
         self._dual = DualActiveSet(self._y0) if solver == "dual" else None
+        self._identity, self._active = None, np.zeros(0, dtype=np.int32)
 
     @property
     def n_variables(self) -> int:
@@ -165,8 +176,13 @@ class SampledConstraintQP:
             # Only the equalities, eliminated exactly: the ridge solution on their null space.
             self._y = self._y0.copy()
             return self._weights(self._y)
-        if self._dual is not None:
+        if self.solver == "daqp":
+            return self._solve_daqp(iteration)
+        if self.solver == "dual":
             return self._solve_dual(iteration)
+        return self._solve_osqp(iteration)
+
+    def _solve_osqp(self, iteration: int | None) -> np.ndarray:
         if self.n_constraints > self._capacity or self._solver is None:
             self._setup(max(32, 2 * self._capacity, self.n_constraints))
         else:
@@ -187,6 +203,32 @@ class SampledConstraintQP:
         y = self._exact(iteration, f"OSQP status {status!r}")
         self._solver.warm_start(x=y)
         return self._weights(y)
+
+    def _solve_daqp(self, iteration: int | None) -> np.ndarray:
+        import daqp
+
+        k, n = self._rows.shape
+        lower = np.where(np.isfinite(self._lower), self._lower, -DAQP_INF)
+        upper = np.where(np.isfinite(self._upper), self._upper, DAQP_INF)
+        if self._identity is None or self._identity.shape[0] != n:
+            self._identity = np.eye(n)
+        # warm start: the rows active at the previous optimum (new rows start inactive)
+        sense = np.zeros(k, dtype=np.int32)
+        sense[:self._active.shape[0]] = self._active
+        for attempt in (sense, np.zeros(k, dtype=np.int32)):
+            x, _, flag, info = daqp.solve(self._identity, -self._y0, self._rows, upper, lower,
+                                          attempt)
+            if flag == 1:
+                y = np.asarray(x, dtype=float)
+                a = self._rows @ y
+                if max(np.max(self._lower - a), np.max(a - self._upper)) <= EXACT_TOL:
+                    self._active = (np.asarray(info["lam"]) != 0).astype(np.int32)
+                    self._y = y
+                    return self._weights(y)
+            if not attempt.any():
+                break
+        self._active = np.zeros(0, dtype=np.int32)
+        return self._weights(self._exact(iteration, f"DAQP exit flag {flag}"))
 
     def _solve_dual(self, iteration: int | None) -> np.ndarray:
         try:
