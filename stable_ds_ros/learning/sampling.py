@@ -100,7 +100,12 @@ def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
     while the real violator waits: the loop would never meet p (Khamesh seed 5 re-added one
     point for 2000 iterations while one other point of the draw stayed violated).
     """
-    v = family.value(cache.features, w)
+    return _rechecked(family, cache, w, family.value(cache.features, w))
+
+
+def _rechecked(family, cache: Scored, w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` with the points violated or within their margin judged again in float64 (see
+    :func:`_checked`)."""
     near = np.flatnonzero(v + cache.margin >= 0)
     if 0 < near.size <= EXACT_RECHECK:
         v = np.array(v, dtype=float)
@@ -108,25 +113,81 @@ def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
     return v
 
 
+CHUNKS = 16
+
+
+def _allowed(total: int, satisfaction: float) -> int:
+    """Largest violator count ``c`` with ``1 - c / total > satisfaction`` (``nu / N_C > p``)."""
+    c = int(np.floor(total * (1.0 - satisfaction)))
+    while c >= 0 and 1.0 - c / max(total, 1) <= satisfaction:
+        c -= 1
+    return c
+
+
+def _subset(cand: Candidates, index) -> Candidates:
+    return Candidates(cand.points[index], cand.radius[index])
+
+
+def _concat(parts: list[Candidates]) -> Candidates:
+    return Candidates(np.vstack([c.points for c in parts]), np.concatenate([c.radius for c in parts]))
+
+
+def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chunks: int):
+    """The stopping test on a fresh draw, scored in ``chunks`` slices as they are prepared.
+
+    Returns ``(fractions, None)`` when every family meets ``satisfaction`` on the whole draw;
+    otherwise, as soon as one family has more violators than ``satisfaction`` allows (the
+    rest of the draw cannot change the verdict), ``(fractions so far, work)``: the candidates
+    of the scanned slices that violate or are within their margin, followed by the whole last
+    slice, to iterate on.
+    """
+    total = cand.points.shape[0]
+    allowed = _allowed(total, satisfaction)
+    counts = [0] * len(families)
+    near_parts: list[Candidates] = []
+    for index in np.array_split(np.arange(total), max(1, min(chunks, total))):
+        part = _subset(cand, index)
+        near = np.zeros(index.shape[0], dtype=bool)
+        for i, family in enumerate(families):
+            if i and counts[i - 1] > allowed:
+                break
+            cache = family.prepare(part)
+            v = _checked(family, cache, w)
+            counts[i] += int(np.count_nonzero(v >= 0))
+            near |= v + cache.margin >= 0
+        if max(counts) > allowed:
+            fractions = [1.0 - c / total for c in counts]
+            return fractions, _concat(near_parts + [part])
+        if near.any():
+            near_parts.append(_subset(part, near))
+    return [1.0 - c / total for c in counts], None
+
+
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                   draw: Callable[[], Candidates], satisfaction: float, max_iterations: int,
                   points_per_iteration: int,
                   progress: Callable[[int, int, float], None] | None = None,
-                  max_seconds: float = float("inf")) -> LoopResult:
+                  max_seconds: float = float("inf"), chunks: int = CHUNKS) -> LoopResult:
     """Alg. 1 / Alg. 2: add the most violating candidates until a fresh draw satisfies ``p``.
 
-    Each iteration evaluates the families on the current N_C candidates in their order; where
-    fewer than ``satisfaction`` of them satisfy one, its most violating candidates are added
-    as constraints and the QP is solved again. A family is only evaluated once every family
-    before it meets ``satisfaction`` on the current draw (Alg. 2 passes (d) first: where L
-    grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish with the
-    (d) points, and scoring (b) meanwhile would cost an N_C product per iteration); ``progress``
-    gets the least satisfaction of the families scored in that iteration. The stopping test
-    of the paper (``nu / N_C > p``) needs every family and is only accepted on a freshly
-    drawn set. A set that has become satisfied by the added constraints is
-    replaced by a new draw; until then it is scored again with its cached features, a matrix
-    product instead of N_C new hidden-layer evaluations. Only a fresh draw can end the loop,
-    so the stopping rule is the paper's.
+    The stopping test of the paper, ``nu / N_C > p`` for every family on a freshly drawn set
+    of N_C candidates at the current read-out, is the only way the loop ends. The draw is
+    prepared and scored in ``chunks`` slices (:func:`_confirm`): the first slice with more
+    violators than ``p`` allows decides that the draw fails, and the rest of it is never
+    evaluated. The loop then works on a small set: the violating or marginal candidates of the
+    scanned slices and the last slice. Each iteration evaluates the families on that set in
+    their order; where fewer than ``satisfaction`` of them satisfy one, its most violating
+    candidates are added as constraints and the QP is solved again. A family is only
+    evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
+    where L grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish
+    with the (d) points). Once the set is satisfied, a fresh draw is tested again.
+    ``progress`` gets the least satisfaction of the families scored in that iteration.
+
+    Decision: the paper scores the full N_C every iteration. Most iterations correct a
+    read-out that violates the constraints on a large part of S, where a slice of N_C / 16
+    candidates shows the worst points as well as N_C does for a sixteenth of the hidden-layer
+    evaluations and products; N_C matters where violations are rare, and there the full
+    draw is scored.
 
     Raises
     ------
@@ -138,30 +199,32 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
 
     deadline = time.monotonic() + max_seconds
     w = qp.solve(iteration=0)
-    caches, fresh, draws, totals = None, False, 0, []
+    caches, draws = None, 0
     fractions: list[float] = []
     for k in range(1, max_iterations + 1):
         if caches is None:
-            cand = draw()
-            caches = [family.prepare(cand) for family in families]
-            totals = [cache.points.shape[0] for cache in caches]
-            fresh, draws = True, draws + 1
-        values, fractions = [], []
-        for family, cache, total in zip(families, caches, totals):
-            if fractions and fractions[-1] <= satisfaction:
-                break  # later families wait until this one is met on the draw
+            fractions, work = _confirm(families, draw(), w, satisfaction, chunks)
+            draws += 1
+            if work is None:
+                if progress is not None:
+                    progress(k, qp.n_constraints, min(fractions))
+                return LoopResult(w, k, draws, fractions)
+            caches = [family.prepare(work) for family in families]
+        values, met = [], []
+        for family, cache in zip(families, caches):
+            if met and not met[-1]:
+                break  # later families wait until this one is met on the set
             values.append(_checked(family, cache, w))
-            fractions.append(1.0 - float(np.count_nonzero(values[-1] >= 0)) / max(total, 1))
+            total = max(cache.points.shape[0], 1)
+            met.append(1.0 - float(np.count_nonzero(values[-1] >= 0)) / total > satisfaction)
+            fractions = [1.0 - float(np.count_nonzero(v >= 0)) / total for v in values]
         if progress is not None:
             progress(k, qp.n_constraints, min(fractions))
-        if len(fractions) == len(families) and min(fractions) > satisfaction:
-            if fresh:
-                return LoopResult(w, k, draws, fractions)
-            caches = None
+        if len(met) == len(families) and all(met):
+            caches = None  # the set is satisfied: the next iteration tests a fresh draw
             continue
-        fresh = False
-        for family, cache, v, fraction in zip(families, caches, values, fractions):
-            if fraction > satisfaction:
+        for family, cache, v, ok in zip(families, caches, values, met):
+            if ok:
                 continue
             idx = most_violating(v + cache.margin, points_per_iteration)
             if idx.size:
