@@ -37,14 +37,18 @@ LABEL = {"none": "ELM (unconstrained)", "quadratic": "L_q", "matrix": "L_P", "el
 def evaluate(shape: str, method: str, seed: int, config: LearnerConfig, repeat: int,
              subsample: int = 1) -> dict:
     demos = load_lasa(shape, subsample=subsample)
-    times = []
+    times, cpu = [], []
     for _ in range(repeat):  # the same seed: the same model each time, only the clock varies
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model = fit_elm(demos, config, seed) if method == "none" else learn(
             demos, candidate=method, config=config, seed=seed)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     seconds = statistics.median(times)
+    # CPU time of this process: on a loaded shared machine closer to the quiet wall time
+    # than the wall time itself (run with OMP_NUM_THREADS=1 so that both mean one core)
     row = {"shape": shape, "method": method, "seconds": seconds,
+           "cpu_seconds": statistics.median(cpu),
            "E_velo": e_velo(model.velocity, demos), "E_traj": e_traj(model.velocity, demos)}
     rng = np.random.default_rng(1000 + seed)
     if model.candidate is not None:
@@ -81,12 +85,14 @@ def comparison(rows: list[dict], old: list[dict]) -> str:
     new = [r for r in rows if r["method"] == "elm" and r["shape"] in old]
     if not new:
         return ""
-    lines = ["| shape | time old [s] | time new [s] | iterations old / new | M old | M new | "
+    lines = ["| shape | time old [s] | time new [s] | CPU old [s] | CPU new [s] | "
+             "iterations old / new | M old | M new | "
              "E_traj old | E_traj new | L-dot<0 old / new | reach old / new |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in new:
         o = old[r["shape"]]
         lines.append(f"| {r['shape']} | {o['seconds']:.3f} | {r['seconds']:.3f} | "
+                     f"{o['cpu_seconds']:.3f} | {r['cpu_seconds']:.3f} | "
                      f"{o.get('iterations', '-')} / {r.get('iterations', '-')} | "
                      f"{o['M']:.5f} | {r['M']:.5f} | {o['E_traj']:.4f} | {r['E_traj']:.4f} | "
                      f"{o['ldot_negative']:.5f} / {r['ldot_negative']:.5f} | "
@@ -96,7 +102,9 @@ def comparison(rows: list[dict], old: list[dict]) -> str:
         return f([g[key] for g in group])
     olds = [old[r["shape"]] for r in new]
     lines.append(f"| **median / mean** | {agg(statistics.median, 'seconds', olds):.3f} | "
-                 f"{agg(statistics.median, 'seconds', new):.3f} | | "
+                 f"{agg(statistics.median, 'seconds', new):.3f} | "
+                 f"{agg(statistics.median, 'cpu_seconds', olds):.3f} | "
+                 f"{agg(statistics.median, 'cpu_seconds', new):.3f} | | "
                  f"{agg(statistics.mean, 'M', olds):.5f} | {agg(statistics.mean, 'M', new):.5f} | "
                  f"{agg(statistics.mean, 'E_traj', olds):.4f} | "
                  f"{agg(statistics.mean, 'E_traj', new):.4f} | "
@@ -129,9 +137,11 @@ def main() -> None:
     for shape in shapes:
         for method in args.methods:
             rows.append(evaluate(shape, method, args.seed, config, args.repeat, args.subsample))
+            rows[-1]["load"] = os.getloadavg()[0]
             r = rows[-1]
-            print(f"{shape:9s} {LABEL[method]:20s} {r['seconds']:6.2f} s  E_traj {r['E_traj']:.4f}",
-                  flush=True)
+            print(f"{shape:9s} {LABEL[method]:20s} {r['seconds']:6.3f} s (CPU "
+                  f"{r['cpu_seconds']:.3f} s)  E_traj {r['E_traj']:.4f}  load "
+                  f"{os.getloadavg()[0]:.1f}", flush=True)
     lines = ["| shape | method | time [s] | M | E_velo | E_traj | L-dot<0 on 1e5 fresh | "
              "constraints | starts reaching x* |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -142,17 +152,20 @@ def main() -> None:
     elm_times = [r["seconds"] for r in rows if r["method"] == "elm"]
     elm_rows = [r for r in rows if r["method"] == "elm"]
     summary = (f"L_ELM fit time (both stages), median over {len(elm_times)} shapes: "
-               f"{statistics.median(elm_times):.3f} s; mean E_traj "
+               f"{statistics.median(elm_times):.3f} s (CPU "
+               f"{statistics.median(r['cpu_seconds'] for r in elm_rows):.3f} s); mean E_traj "
                f"{statistics.mean(r['E_traj'] for r in elm_rows):.4f}, mean M "
                f"{statistics.mean(r['M'] for r in elm_rows):.5f}, least L-dot<0 share "
                f"{min(r['ldot_negative'] for r in elm_rows):.5f}, least reach "
                f"{min(r['reached'] for r in elm_rows):.2f}" if elm_times else "")
     load = os.getloadavg()[0]
+    loads = (f"load average {min(r['load'] for r in rows):.1f}-"
+             f"{max(r['load'] for r in rows):.1f} during the fits, ")
     header = (f"# Fit time and quality, seed {args.seed}\n\n"
               f"`MPLBACKEND=Agg .venv/bin/python benchmarks/fit_time.py --seed {args.seed} "
               f"--repeat {args.repeat} --subsample {args.subsample} --methods "
               f"{' '.join(args.methods)}` (time: median of the {args.repeat} fits) on "
-              f"{platform.machine()}, {os.cpu_count()} cores, load average {load:.1f} at the end, "
+              f"{platform.machine()}, {os.cpu_count()} cores, {loads}{load:.1f} at the end, "
               f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Defaults of LearnerConfig "
               f"(R = 100, eps_RR = 1e-8, N_C = 1e5, p = {config.satisfaction}), all 7 "
               f"demonstrations of each shape, every {args.subsample}-th sample.\n\n")

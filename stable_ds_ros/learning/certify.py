@@ -546,7 +546,8 @@ def refit_with_points(model, demos, points: np.ndarray, seed: int = 0):
     linear = (H.T @ (V / speed)).T.reshape(-1) / n
     h_star = layer.hidden(target[None, :])[0]
     qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
-                             eps=config.osqp_eps, name="stable read-out (Alg. 1, repair)")
+                             eps=config.osqp_eps, name="stable read-out (Alg. 1, repair)",
+                             solver=config.qp_solver)
     from .stable_ds import DecreaseConstraint
 
     family = DecreaseConstraint(layer, candidate, config.constraint_margin)

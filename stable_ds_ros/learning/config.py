@@ -62,6 +62,10 @@ class LearnerConfig:
         Absolute and relative ADMM tolerance of OSQP before polishing. The returned solution is
         the polished one (the exact KKT point of the active set OSQP found) or, where polishing
         fails, the exact least-distance solve (:func:`.qp.least_distance`).
+    qp_solver : str
+        Backend of the sampled-constraint QPs (:mod:`.qp`): ``"auto"`` (DAQP when installed,
+        else ``"dual"``), ``"daqp"``, ``"dual"`` (our incremental dual active set) or
+        ``"osqp"``. All return the exact least-distance optimum (``benchmarks/qp_solvers.py``).
     max_seconds : float
         Wall-clock budget of each sampling loop; exceeding it raises ConstraintError naming the
         iteration and the number of constraints (a node must never hang in a fit).
@@ -86,6 +90,7 @@ class LearnerConfig:
     alpha: float = 0.1
     osqp_eps: float = 1e-4
     max_seconds: float = 300.0
+    qp_solver: str = "auto"
 
     def __post_init__(self):
         ints = {"n_hidden": (1, 100_000), "n_candidates": (1, 10_000_000),
@@ -117,6 +122,9 @@ class LearnerConfig:
                 raise ValueError(f"LearnerConfig.{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.satisfaction < 1:
             raise ValueError(f"LearnerConfig.satisfaction must be in (0, 1), got {self.satisfaction}")
+        if self.qp_solver not in ("auto", "daqp", "dual", "osqp"):
+            raise ValueError("LearnerConfig.qp_solver must be 'auto', 'daqp', 'dual' or 'osqp', "
+                             f"got {self.qp_solver!r}")
         if not 0 < self.alpha <= 1:
             raise ValueError(f"LearnerConfig.alpha must be in (0, 1], got {self.alpha}")
 

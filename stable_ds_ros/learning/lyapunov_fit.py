@@ -107,7 +107,8 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
     h_star, dh_star = layer.hidden_gradient(target[None, :])
     equalities = np.vstack([h_star, dh_star[0] / scale[:, None]])  # (a) and (c)
     qp = SampledConstraintQP(gram, linear, config.lyapunov_ridge, equalities,
-                             eps=config.osqp_eps, name="L_ELM (Alg. 2)")
+                             eps=config.osqp_eps, name="L_ELM (Alg. 2)",
+                             solver=config.qp_solver)
     features = _CandidateFeatures(layer, target)
     box = enlarge(region, config.sampling_margin)
     result = sampling_loop(

@@ -186,7 +186,8 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
     linear = (H.T @ (V / speed)).T.reshape(-1) / n  # output-major: w[i*R:(i+1)*R] = W^out[i]
     h_star = layer.hidden(target[None, :])[0]
     qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
-                             eps=config.osqp_eps, name="stable read-out (Alg. 1)")
+                             eps=config.osqp_eps, name="stable read-out (Alg. 1)",
+                             solver=config.qp_solver)
     box = sampling_box(candidate, region, config.sampling_margin)
     result = sampling_loop(
         qp, [DecreaseConstraint(layer, candidate, config.constraint_margin)],
