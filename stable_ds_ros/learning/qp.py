@@ -99,6 +99,7 @@ class SampledConstraintQP:
         self._y = self._y0.copy()
         self._dual = DualActiveSet(self._y0) if solver == "dual" else None
         self._identity, self._active = None, np.zeros(0, dtype=np.int32)
+        self._rowmap = None
 
     @property
     def n_variables(self) -> int:
@@ -122,7 +123,10 @@ class SampledConstraintQP:
 
     def add(self, rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """Add sampled rows ``lower <= rows @ w <= upper`` (shape (k, n), (k,), (k,))."""
-        rows = self._transform(np.atleast_2d(rows)) @ self._null
+        if self._rowmap is None:
+            # a^T w = (C^{-1} a)^T N y: one product per row with C^{-T} N, computed once
+            self._rowmap = solve_triangular(self._chol, self._null, trans="T", lower=True)
+        rows = np.atleast_2d(rows) @ self._rowmap
         k = rows.shape[0]
         norms = np.linalg.norm(rows, axis=1)
         if np.any(norms == 0):

@@ -26,14 +26,57 @@ class Candidates:
     radius: np.ndarray
 
 
+class Draw:
+    """``n`` uniform points of the sampling box S outside the ball of ``exclude_radius`` around
+    x* (unit-box distance in Omega, ``region``), generated slice by slice when first needed.
+
+    :meth:`slices` yields them as ``Candidates`` in ``k`` consecutive slices; ``points`` and
+    ``radius`` give the whole draw (the same points: the generator's stream is consumed in
+    the same order). A draw that the sampling loop abandons after its first slices never
+    generates the rest.
+    """
+
+    def __init__(self, box, region, target, n: int, exclude_radius: float,
+                 rng: np.random.Generator):
+        self.box, self.region, self.target = box, region, target
+        self.n, self.exclude_radius, self.rng = int(n), float(exclude_radius), rng
+        self._whole: Candidates | None = None
+
+    def _generate(self, m: int) -> Candidates:
+        U = sample_region(self.box, m, self.rng)
+        r = unit_distance(U, self.target, self.region)
+        keep = r > self.exclude_radius
+        return Candidates(U[keep], r[keep])
+
+    def slices(self, k: int):
+        """The draw in ``k`` slices of (before the exclusion) equal size."""
+        if self._whole is not None:
+            for index in np.array_split(np.arange(self._whole.points.shape[0]), k):
+                yield Candidates(self._whole.points[index], self._whole.radius[index])
+            return
+        for size in (len(part) for part in np.array_split(np.arange(self.n), k)):
+            yield self._generate(size)
+
+    def _all(self) -> Candidates:
+        if self._whole is None:
+            self._whole = self._generate(self.n)
+        return self._whole
+
+    @property
+    def points(self) -> np.ndarray:
+        return self._all().points
+
+    @property
+    def radius(self) -> np.ndarray:
+        return self._all().radius
+
+
 def draw_candidates(box: np.ndarray, region: np.ndarray, target: np.ndarray, n: int,
-                    exclude_radius: float, rng: np.random.Generator) -> Candidates:
+                    exclude_radius: float, rng: np.random.Generator) -> Draw:
     """Draw ``n`` uniform points of the sampling box S and drop those within ``exclude_radius``
-    of x*, the distance measured in the unit-box coordinates of Omega (``region``)."""
-    U = sample_region(box, n, rng)
-    r = unit_distance(U, target, region)
-    keep = r > exclude_radius
-    return Candidates(U[keep], r[keep])
+    of x*, the distance measured in the unit-box coordinates of Omega (``region``); the
+    points are generated when first used (:class:`Draw`)."""
+    return Draw(box, region, target, n, exclude_radius, rng)
 
 
 def most_violating(score: np.ndarray, count: int) -> np.ndarray:
@@ -141,13 +184,21 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
     of the scanned slices that violate or are within their margin, followed by the whole last
     slice, to iterate on.
     """
-    total = cand.points.shape[0]
-    allowed = _allowed(total, satisfaction)
+    if isinstance(cand, Draw):
+        nominal, parts = cand.n, cand.slices(max(1, min(chunks, cand.n)))
+    else:
+        nominal = cand.points.shape[0]
+        parts = (_subset(cand, index) for index in
+                 np.array_split(np.arange(nominal), max(1, min(chunks, nominal))))
+    # the draw's size after the exclusion around x* is known at its end; it can only be
+    # smaller than the nominal one, so more violators than the nominal size allows fail it
+    allowed = _allowed(nominal, satisfaction)
     counts = [0] * len(families)
+    total = 0
     near_parts: list[Candidates] = []
-    for index in np.array_split(np.arange(total), max(1, min(chunks, total))):
-        part = _subset(cand, index)
-        near = np.zeros(index.shape[0], dtype=bool)
+    for part in parts:
+        total += part.points.shape[0]
+        near = np.zeros(part.points.shape[0], dtype=bool)
         for i, family in enumerate(families):
             if i and counts[i - 1] > allowed:
                 break
@@ -156,11 +207,14 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
             counts[i] += int(np.count_nonzero(v >= 0))
             near |= v + cache.margin >= 0
         if max(counts) > allowed:
-            fractions = [1.0 - c / total for c in counts]
+            fractions = [1.0 - c / max(nominal, 1) for c in counts]
             return fractions, _concat(near_parts + [part])
         if near.any():
             near_parts.append(_subset(part, near))
-    return [1.0 - c / total for c in counts], None
+    fractions = [1.0 - c / max(total, 1) for c in counts]
+    if min(fractions) > satisfaction:
+        return fractions, None
+    return fractions, _concat(near_parts + [part])
 
 
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
