@@ -1,7 +1,7 @@
 """Fit time and quality of the learning library on the 26 LASA shapes (issues 9 and 16).
 
 For each shape (default: the 26 single-pattern shapes, ``--shapes all``; all 7 demonstrations,
-every ``--subsample``-th sample as in Table I, R = 100, eps_RR = 1e-8, N_C = 1e5) and each
+every ``--subsample``-th sample (default all; Table I: 10), R = 100, eps_RR = 1e-8, N_C = 1e5) and each
 method (unconstrained ELM, L_q, L_P, L_ELM): fit time of both stages, M, E_velo, E_traj, the
 share of L-dot < 0 on 1e5 fresh points of the sampling region, and the share of 100 random
 starts in Omega that end within 1 % of the data range from x*. Prints a markdown table and
@@ -10,7 +10,7 @@ puts the L_ELM figures of an earlier run (e.g. of the previous commit, run with
 ``PYTHONPATH=<its checkout>``) next to the new ones.
 
     MPLBACKEND=Agg .venv/bin/python benchmarks/fit_time.py [--seed 0] [--repeat 3] [--shapes ...]
-        [--methods elm] [--subsample 10] [--compare OLD.json] [--json OUT.json]
+        [--methods elm] [--subsample 1] [--compare OLD.json] [--json OUT.json]
 """
 from __future__ import annotations
 
@@ -121,7 +121,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--shapes", nargs="+", default=["all"],
                         help="shape names, or 'all' for the 26 single-pattern shapes")
-    parser.add_argument("--subsample", type=int, default=10,
+    parser.add_argument("--subsample", type=int, default=1,
                         help="keep every n-th of the 1000 samples of each demonstration "
                              "(Table I: 10)")
     parser.add_argument("--compare", help="fit_time.json of an earlier run to put side by side")

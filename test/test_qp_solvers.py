@@ -128,7 +128,7 @@ def test_allowed_violators_follow_nu_over_n_greater_than_p():
 def test_the_loop_stops_only_on_a_whole_fresh_draw_and_abandons_failing_ones_early():
     # Candidates carry their draw number in column 1. The family demands w0 > u for u in [0, 1)
     # (margin 0.01). The loop must end on a draw none of whose points was added, every point of
-    # which was scored with the final read-out; a draw that fails is not scored to the end.
+    # which was scored with the final read-out; a hopeless draw is not scored to the end.
     rng = np.random.default_rng(0)
     scored, added, count = [], [], [0]
 
@@ -163,7 +163,42 @@ def test_the_loop_stops_only_on_a_whole_fresh_draw_and_abandons_failing_ones_ear
     final = np.concatenate([u[ids == last] for ids, u, w in scored if w == final_w])
     assert np.unique(final).size == 4000  # the whole last draw, with the final read-out
     assert result.fractions[0] > 0.999
-    # the first draw (the unconstrained w0 = -1 violates everything) was abandoned after its
-    # first slice of 4000 / 16 points: no other point of it was ever scored
+    # the first draw (the unconstrained w0 = -1 violates everything) was abandoned as soon as
+    # its violators outnumbered a slice of 4000 / 16 points: after two slices
     first = np.concatenate([u[ids == 1] for ids, u, _ in scored])
-    assert np.unique(first).size == 250
+    assert np.unique(first).size == 500
+
+
+def test_a_draw_with_few_violators_is_scored_to_the_end_and_all_of_them_are_worked_on():
+    # w0 = 0.998 unconstrained: about 0.2 % of u in [0, 1) violate w0 > u. The first draw fails
+    # but is scanned to its end, and every violator of it is in the set the loop works on.
+    rng = np.random.default_rng(1)
+    scored = []
+
+    class Threshold:
+        def prepare(self, cand):
+            return Scored(cand.points, np.full(len(cand.points), 1e-4), cand.points[:, 0])
+
+        def value(self, features, w):
+            scored.append((features.copy(), float(w[0])))
+            return features - w[0]
+
+        def rows(self, points, margin):
+            return np.ones((len(points), 1)), points[:, 0] + margin, np.full(len(points), np.inf)
+
+        def exact(self, points, w):
+            return points[:, 0] - w[0]
+
+    u = rng.uniform(0, 1, 4000)
+    draws = iter([Candidates(u[:, None], np.ones(4000))]
+                 + [Candidates(rng.uniform(0, 0.99, (4000, 1)), np.ones(4000))] * 5)
+    qp = SampledConstraintQP(np.eye(1), np.full(1, 0.998), 1e-9, np.zeros((0, 1)))
+    sampling_loop(qp, [Threshold()], lambda: next(draws), satisfaction=0.9999,
+                  max_iterations=50, points_per_iteration=1)
+    start = scored[0][1]  # the unconstrained read-out, 0.998 up to the ridge
+    first = np.concatenate([f for f, w in scored if w == start])
+    violators = u[u >= start - 1e-4]
+    assert violators.size >= 2
+    assert np.unique(first).size == 4000  # the whole first draw, at the unconstrained w0
+    worked = scored[16][0]  # the first scoring after the 16 slices: the work set
+    assert set(violators) <= set(worked)

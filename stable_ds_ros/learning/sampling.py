@@ -194,7 +194,7 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
     # smaller than the nominal one, so more violators than the nominal size allows fail it
     allowed = _allowed(nominal, satisfaction)
     counts = [0] * len(families)
-    total = 0
+    total = n_near = 0
     near_parts: list[Candidates] = []
     for part in parts:
         total += part.points.shape[0]
@@ -206,7 +206,8 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
             v = _checked(family, cache, w)
             counts[i] += int(np.count_nonzero(v >= 0))
             near |= v + cache.margin >= 0
-        if max(counts) > allowed:
+        n_near += int(np.count_nonzero(near))
+        if max(counts) > allowed and n_near > part.points.shape[0]:
             fractions = [1.0 - c / max(nominal, 1) for c in counts]
             return fractions, _concat(near_parts + [part])
         if near.any():
