@@ -1,8 +1,8 @@
 """Fit time and quality of the learning library on the 26 LASA shapes (issues 9 and 16).
 
 For each shape (default: the 26 single-pattern shapes, ``--shapes all``; all 7 demonstrations,
-every ``--subsample``-th sample (default all; Table I: 10), R = 100, eps_RR = 1e-8, N_C = 1e5) and each
-method (unconstrained ELM, L_q, L_P, L_ELM): fit time of both stages, M, E_velo, E_traj, the
+every ``--subsample``-th sample (default all; Table I: 10), R = 100, eps_RR = 1e-8,
+N_C = 1e5) and each method (unconstrained ELM, L_q, L_P, L_ELM): fit time of both stages, M, E_velo, E_traj, the
 share of L-dot < 0 on 1e5 fresh points of the sampling region, and the share of 100 random
 starts in Omega that end within 1 % of the data range from x*. Prints a markdown table and
 writes it to benchmarks/results/fit_time.md, the rows to fit_time.json. ``--compare OLD.json``
@@ -126,6 +126,7 @@ def main() -> None:
                              "(Table I: 10)")
     parser.add_argument("--compare", help="fit_time.json of an earlier run to put side by side")
     parser.add_argument("--json", default=str(Path(__file__).parent / "results" / "fit_time.json"))
+    parser.add_argument("--from-json", help="report the rows of an earlier run instead of fitting")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--repeat", type=int, default=3,
                         help="fits per shape and method; the time is their median")
@@ -133,8 +134,8 @@ def main() -> None:
     args = parser.parse_args()
     config = LearnerConfig()
     shapes = all_shapes() if args.shapes == ["all"] else args.shapes
-    rows = []
-    for shape in shapes:
+    rows = json.loads(Path(args.from_json).read_text()) if args.from_json else []
+    for shape in shapes if not args.from_json else []:
         for method in args.methods:
             rows.append(evaluate(shape, method, args.seed, config, args.repeat, args.subsample))
             rows[-1]["load"] = os.getloadavg()[0]
@@ -172,8 +173,9 @@ def main() -> None:
     text = header + "\n".join(lines) + "\n\n" + summary + "\n"
     if args.compare:
         text += "\n" + comparison(rows, json.loads(Path(args.compare).read_text()))
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(rows, indent=1))
+    if not args.from_json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(rows, indent=1))
     print("\n" + text)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text)
