@@ -101,7 +101,7 @@ def run_daqp(seq):
         up = np.where(np.isfinite(seq["upper"][:size]), seq["upper"][:size], 1e30)
         s = np.zeros(size, dtype=np.int32)
         s[:sense.shape[0]] = sense
-        x, _, flag, info = daqp.solve(H, f, A, up, lo, s)
+        x, _, flag, info = daqp.solve(H, f, A, up, lo, s, primal_tol=qpmod.DAQP_PRIMAL_TOL)
         times.append(time.perf_counter() - t0)
         lam = np.asarray(info["lam"]) if isinstance(info, dict) and "lam" in info else None
         sense = (np.abs(lam) > 0).astype(np.int32) if lam is not None else s
@@ -196,10 +196,11 @@ def main() -> None:
         refs.append(ref)
     n_qp = sum(len(s["sizes"]) for s in sequences)
     lines = [f"| solver | median per solve [ms] | total [ms] | max violation | "
-             f"max objective gap (rel.) | max distance to reference | failed |",
-             "|---|---|---|---|---|---|---|"]
+             f"max objective gap (rel.) | max distance to reference | "
+             f"farther than 1e-8 | failed |",
+             "|---|---|---|---|---|---|---|---|"]
     for name in args.solvers:
-        times, viol, gap, dist, failed = [], 0.0, 0.0, 0.0, 0
+        times, viol, gap, dist, failed, off = [], 0.0, 0.0, 0.0, 0, 0
         for i, seq in enumerate(sequences):
             t, pts = results[name][i]
             times += t
@@ -212,8 +213,10 @@ def main() -> None:
                     f_ref = objective(seq, refs[i][j])
                     gap = max(gap, (objective(seq, y) - f_ref) / max(1.0, f_ref))
                     dist = max(dist, float(np.linalg.norm(y - refs[i][j])))
+                    off += int(np.linalg.norm(y - refs[i][j]) > 1e-8)
         lines.append(f"| {name} | {1e3 * statistics.median(times):.3f} | "
-                     f"{1e3 * sum(times):.1f} | {viol:.1e} | {gap:.1e} | {dist:.1e} | {failed} |")
+                     f"{1e3 * sum(times):.1f} | {viol:.1e} | {gap:.1e} | {dist:.1e} | {off} | "
+                     f"{failed} |")
     sizes = ", ".join(f"{s['shape']} {s['name'].split(' ')[0]} {len(s['sizes'])} QPs "
                       f"(n = {s['y0'].shape[0]}, up to {s['sizes'][-1]} rows)" for s in sequences)
     text = (f"# QP solvers on the QP sequences of real fits\n\n"

@@ -167,17 +167,18 @@ class DualActiveSet:
 
     def _polish(self) -> np.ndarray:
         """Exact KKT point of the final active set, checked; sets and returns ``y``."""
-        if self.active:
-            GA = self._G[self.active]
-            self._refactor()
-            lam = cho_solve((self._L, True), self._h[self.active] - GA @ self.y0)
-            y = self.y0 + GA.T @ lam
-            if np.min(lam) < -1e-9 * max(1.0, float(np.max(np.abs(lam)))):
-                raise NotConverged("dual active set: a multiplier of the active set is negative")
-            self.lam = np.maximum(lam, 0.0)
-        else:
-            y = self.y0.copy()
-        if self.m and float(np.max(self.bounds - self.rows @ y)) > self.tol:
-            raise NotConverged("dual active set: polished point violates a row")
-        self.y = y
-        return y
+        for fresh in (False, True):
+            if self.active:
+                GA = self._G[self.active]
+                if fresh:  # the updated factor drifted: factorise the active rows anew
+                    self._refactor()
+                lam = cho_solve((self._L, True), self._h[self.active] - GA @ self.y0)
+                y = self.y0 + GA.T @ lam
+                negative = np.min(lam) < -1e-9 * max(1.0, float(np.max(np.abs(lam))))
+            else:
+                lam, y, negative = self.lam, self.y0.copy(), False
+            if not negative and not (self.m and
+                                     float(np.max(self.bounds - self.rows @ y)) > self.tol):
+                self.lam, self.y = np.maximum(lam, 0.0), y
+                return y
+        raise NotConverged("dual active set: the polished point fails the KKT check")

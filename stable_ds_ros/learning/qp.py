@@ -39,6 +39,8 @@ def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
 PLACEHOLDER_BOUND = 1e20
 SOLVERS = ("daqp", "dual", "osqp")
 DAQP_INF = 1e30  # DAQP's infinity: bounds at or beyond it are absent
+# DAQP's default primal tolerance (1e-6) leaves violations of 1e-6 on these rows: tighter
+DAQP_PRIMAL_TOL = 1e-9
 EXACT_TOL = 1e-7  # accepted violation of a unit-norm row (as in least_distance)
 
 
@@ -221,7 +223,7 @@ class SampledConstraintQP:
         sense[:self._active.shape[0]] = self._active
         for attempt in (sense, np.zeros(k, dtype=np.int32)):
             x, _, flag, info = daqp.solve(self._identity, -self._y0, self._rows, upper, lower,
-                                          attempt)
+                                          attempt, primal_tol=DAQP_PRIMAL_TOL)
             if flag == 1:
                 y = np.asarray(x, dtype=float)
                 a = self._rows @ y

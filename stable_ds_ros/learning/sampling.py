@@ -172,7 +172,8 @@ def _subset(cand: Candidates, index) -> Candidates:
 
 
 def _concat(parts: list[Candidates]) -> Candidates:
-    return Candidates(np.vstack([c.points for c in parts]), np.concatenate([c.radius for c in parts]))
+    return Candidates(np.vstack([c.points for c in parts]),
+                      np.concatenate([c.radius for c in parts]))
 
 
 def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chunks: int):
