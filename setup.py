@@ -55,6 +55,7 @@ setup(
         "numpy>=1.24",
         "scipy>=1.10",
         "osqp>=1.0",
+        "daqp>=0.11",  # default QP backend (learning/qp.py); OSQP stays supported
         "pyyaml>=6",
         "mcap>=1.1",
         "zstandard>=0.21",

@@ -1,20 +1,33 @@
-"""The one place that talks to OSQP: ridge regression under equalities and a growing set of
-sampled linear inequalities (the quadratic programs of Eq. 7 and Eq. 13-14).
+"""The one place that talks to QP solvers: ridge regression under equalities and a growing set
+of sampled linear inequalities (the quadratic programs of Eq. 7 and Eq. 13-14).
 
 The objective ``||F w - y||^2 + ridge ||w||^2`` is rewritten with the Cholesky factor
-``C C^T = F^T F + ridge I`` and ``z = C^T w`` as ``||z - z0||^2`` (``z0 = C^{-1} F^T y``), so OSQP
-sees an identity Hessian however ill-conditioned the hidden layer is. The equalities
+``C C^T = F^T F + ridge I`` and ``z = C^T w`` as ``||z - z0||^2`` (``z0 = C^{-1} F^T y``), so the
+solver sees an identity Hessian however ill-conditioned the hidden layer is. The equalities
 ``E w = 0`` (whitened: ``E C^{-T} z = 0``) are eliminated exactly, ``z = N y`` with ``N`` an
 orthonormal basis of their null space: whitening stretches them to norms of order 1e4 next to
-unit-norm sampled rows, and OSQP took thousands of ADMM iterations on that spread. OSQP then
-solves ``min ||y - N^T z0||^2`` under the sampled rows ``C^{-1} a`` projected on ``N`` and scaled
-to unit norm. Rows live in a preallocated dense block whose unused rows are zero, with finite
-bounds that never bind; adding samples updates values and bounds of the existing workspace
-(``update`` + warm start) and only doubles the block when it is full.
+unit-norm sampled rows, and OSQP took thousands of ADMM iterations on that spread. What is
+left is a least-distance program, ``min ||y - N^T z0||^2`` under the sampled rows
+``a^T C^{-T} N`` scaled to unit norm, which grows by one row (or a few) per iteration.
 
-OSQP is the solver; where it reports infeasibility or does not converge (the sampled rows
-become nearly parallel as they crowd into one region), the exact least-distance solve of
-:func:`least_distance` decides: it returns the optimum or proves the rows infeasible, so a
+Backends (``solver``; :class:`.config.LearnerConfig` ``qp_solver``):
+
+* ``"daqp"`` (the default where the package is installed, a setup.py dependency): DAQP's dual
+  active-set method, from scratch on the dense rows, warm-started with the rows active at
+  the previous optimum. On the QP sequences of real fits (``benchmarks/qp_solvers.py``,
+  ``benchmarks/results/qp_solvers.md``) it is the fastest, about 0.05 ms per solve against
+  about 2 ms for OSQP, 1 ms for quadprog and 0.3 ms for our own method, and exact (1e-15 from
+  the reference solution) once its primal tolerance is tightened to 1e-9.
+* ``"dual"``: our incremental dual active-set method (:mod:`.active_set`), kept from solve to
+  solve; pure numpy, the fallback of ``"auto"`` without DAQP, equally exact.
+* ``"osqp"``: the OSQP workspace of earlier releases (preallocated dense block whose unused
+  rows are zero with finite bounds that never bind, ``update`` + warm start, ADMM to ``eps``
+  and polishing). Kept for users who depend on OSQP; slower, and where polishing fails the
+  exact solve decides, which happened on a third of some fits' QPs.
+
+Whichever backend is used, a result that fails its check (infeasibility claimed, no
+convergence, a violated row) is decided by the exact least-distance solve of
+:func:`least_distance`: it returns the optimum or proves the rows infeasible, so a
 ConstraintError is never a solver artefact.
 """
 from __future__ import annotations
