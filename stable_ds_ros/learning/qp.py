@@ -131,17 +131,22 @@ class SampledConstraintQP:
         return self._weights(self._y0)
 
     def _weights(self, y: np.ndarray) -> np.ndarray:
-        return solve_triangular(self._chol.T, self._null @ y, lower=False)
+        # w = C^{-T} N y: the same matrix that maps rows (see add)
+        return self._map() @ y
+
+    def _map(self) -> np.ndarray:
+        """``C^{-T} N`` (n, n_free), computed once: ``a^T w = (a^T C^{-T} N) y`` for a row ``a``
+        and ``w = C^{-T} N y``."""
+        if self._rowmap is None:
+            self._rowmap = solve_triangular(self._chol, self._null, trans="T", lower=True)
+        return self._rowmap
 
     def _transform(self, rows: np.ndarray) -> np.ndarray:
         return solve_triangular(self._chol, rows.T, lower=True).T
 
     def add(self, rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """Add sampled rows ``lower <= rows @ w <= upper`` (shape (k, n), (k,), (k,))."""
-        if self._rowmap is None:
-            # a^T w = (C^{-1} a)^T N y: one product per row with C^{-T} N, computed once
-            self._rowmap = solve_triangular(self._chol, self._null, trans="T", lower=True)
-        rows = np.atleast_2d(rows) @ self._rowmap
+        rows = np.atleast_2d(rows) @ self._map()
         k = rows.shape[0]
         norms = np.linalg.norm(rows, axis=1)
         if np.any(norms == 0):
