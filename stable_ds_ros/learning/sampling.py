@@ -179,11 +179,13 @@ def _concat(parts: list[Candidates]) -> Candidates:
 def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chunks: int):
     """The stopping test on a fresh draw, scored in ``chunks`` slices as they are prepared.
 
-    Returns ``(fractions, None)`` when every family meets ``satisfaction`` on the whole draw;
-    otherwise, as soon as one family has more violators than ``satisfaction`` allows (the
-    rest of the draw cannot change the verdict), ``(fractions so far, work)``: the candidates
-    of the scanned slices that violate or are within their margin, followed by the whole last
-    slice, to iterate on.
+    Returns ``(fractions, None)`` when every family meets ``satisfaction`` on the whole draw.
+    Otherwise ``(fractions, work)``: the candidates of the scanned slices that violate or are
+    within their margin, followed by the whole last scanned slice, to iterate on. A failed
+    draw is scanned to its end, so that all of its violators are worked on (as when the whole
+    draw was re-scored every iteration); only when it has failed and its marginal candidates
+    already outnumber a slice (early in a loop, where the read-out violates much of S) is the
+    rest never generated.
     """
     if isinstance(cand, Draw):
         nominal, parts = cand.n, cand.slices(max(1, min(chunks, cand.n)))
@@ -228,10 +230,9 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
 
     The stopping test of the paper, ``nu / N_C > p`` for every family on a freshly drawn set
     of N_C candidates at the current read-out, is the only way the loop ends. The draw is
-    prepared and scored in ``chunks`` slices (:func:`_confirm`): the first slice with more
-    violators than ``p`` allows decides that the draw fails, and the rest of it is never
-    evaluated. The loop then works on a small set: the violating or marginal candidates of the
-    scanned slices and the last slice. Each iteration evaluates the families on that set in
+    generated, prepared and scored in ``chunks`` slices (:func:`_confirm`). When it fails, the
+    loop works on a small set: its violating or marginal candidates and its last scanned
+    slice. Each iteration evaluates the families on that set in
     their order; where fewer than ``satisfaction`` of them satisfy one, its most violating
     candidates are added as constraints and the QP is solved again. A family is only
     evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
@@ -239,11 +240,13 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     with the (d) points). Once the set is satisfied, a fresh draw is tested again.
     ``progress`` gets the least satisfaction of the families scored in that iteration.
 
-    Decision: the paper scores the full N_C every iteration. Most iterations correct a
-    read-out that violates the constraints on a large part of S, where a slice of N_C / 16
-    candidates shows the worst points as well as N_C does for a sixteenth of the hidden-layer
-    evaluations and products; N_C matters where violations are rare, and there the full
-    draw is scored.
+    Decision: the paper scores all N_C candidates after every added constraint. Here each
+    iteration scores the small set, a few thousand candidates instead of 1e5, and the whole
+    draws only decide when to stop and where the violators are. Measured on the 26 LASA
+    shapes (``benchmarks/fit_time.py``): a quarter of the CPU time, the same E_traj, M and
+    share of fresh points with L-dot < 0. Abandoning every failed draw at its first failing
+    slice was faster still but worked on fewer violators, and the models violated on 4x more
+    fresh points.
 
     Raises
     ------
