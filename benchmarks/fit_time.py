@@ -6,8 +6,8 @@ N_C = 1e5) and each method (unconstrained ELM, L_q, L_P, L_ELM): fit time of bot
 E_velo, E_traj, the share of L-dot < 0 on 1e5 fresh points of the sampling region, and the
 share of 100 random starts in Omega that end within 1 % of the data range from x*. Prints a
 markdown table and writes it to benchmarks/results/fit_time.md, the rows to fit_time.json.
-``--compare OLD.json`` puts the L_ELM figures of an earlier run (e.g. of the previous commit, run with
-``PYTHONPATH=<its checkout>``) next to the new ones.
+``--compare OLD.json`` puts the L_ELM figures of an earlier run (e.g. of the previous commit,
+run with ``PYTHONPATH=<its checkout>``) next to the new ones.
 
     MPLBACKEND=Agg .venv/bin/python benchmarks/fit_time.py [--seed 0] [--repeat 3] [--shapes ...]
         [--methods elm] [--subsample 1] [--compare OLD.json] [--json OUT.json]
