@@ -1,20 +1,33 @@
-"""The one place that talks to OSQP: ridge regression under equalities and a growing set of
-sampled linear inequalities (the quadratic programs of Eq. 7 and Eq. 13-14).
+"""The one place that talks to QP solvers: ridge regression under equalities and a growing set
+of sampled linear inequalities (the quadratic programs of Eq. 7 and Eq. 13-14).
 
 The objective ``||F w - y||^2 + ridge ||w||^2`` is rewritten with the Cholesky factor
-``C C^T = F^T F + ridge I`` and ``z = C^T w`` as ``||z - z0||^2`` (``z0 = C^{-1} F^T y``), so OSQP
-sees an identity Hessian however ill-conditioned the hidden layer is. The equalities
+``C C^T = F^T F + ridge I`` and ``z = C^T w`` as ``||z - z0||^2`` (``z0 = C^{-1} F^T y``), so the
+solver sees an identity Hessian however ill-conditioned the hidden layer is. The equalities
 ``E w = 0`` (whitened: ``E C^{-T} z = 0``) are eliminated exactly, ``z = N y`` with ``N`` an
 orthonormal basis of their null space: whitening stretches them to norms of order 1e4 next to
-unit-norm sampled rows, and OSQP took thousands of ADMM iterations on that spread. OSQP then
-solves ``min ||y - N^T z0||^2`` under the sampled rows ``C^{-1} a`` projected on ``N`` and scaled
-to unit norm. Rows live in a preallocated dense block whose unused rows are zero, with finite
-bounds that never bind; adding samples updates values and bounds of the existing workspace
-(``update`` + warm start) and only doubles the block when it is full.
+unit-norm sampled rows, and OSQP took thousands of ADMM iterations on that spread. What is
+left is a least-distance program, ``min ||y - N^T z0||^2`` under the sampled rows
+``a^T C^{-T} N`` scaled to unit norm, which grows by one row (or a few) per iteration.
 
-OSQP is the solver; where it reports infeasibility or does not converge (the sampled rows
-become nearly parallel as they crowd into one region), the exact least-distance solve of
-:func:`least_distance` decides: it returns the optimum or proves the rows infeasible, so a
+Backends (``solver``; :class:`.config.LearnerConfig` ``qp_solver``):
+
+* ``"daqp"`` (the default where the package is installed, a setup.py dependency): DAQP's dual
+  active-set method, from scratch on the dense rows, warm-started with the rows active at
+  the previous optimum. On the QP sequences of real fits (``benchmarks/qp_solvers.py``,
+  ``benchmarks/results/qp_solvers.md``) it is the fastest, about 0.05 ms per solve against
+  about 2 ms for OSQP, 1 ms for quadprog and 0.3 ms for our own method, and exact (1e-15 from
+  the reference solution) once its primal tolerance is tightened to 1e-9.
+* ``"dual"``: our incremental dual active-set method (:mod:`.active_set`), kept from solve to
+  solve; pure numpy, the fallback of ``"auto"`` without DAQP, equally exact.
+* ``"osqp"``: the OSQP workspace of earlier releases (preallocated dense block whose unused
+  rows are zero with finite bounds that never bind, ``update`` + warm start, ADMM to ``eps``
+  and polishing). Kept for users who depend on OSQP; slower, and where polishing fails the
+  exact solve decides, which happened on a third of some fits' QPs.
+
+Whichever backend is used, a result that fails its check (infeasibility claimed, no
+convergence, a violated row) is decided by the exact least-distance solve of
+:func:`least_distance`: it returns the optimum or proves the rows infeasible, so a
 ConstraintError is never a solver artefact.
 """
 from __future__ import annotations
@@ -24,6 +37,8 @@ import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 from scipy.optimize import nnls
+
+from .active_set import DualActiveSet, Infeasible, NotConverged
 
 
 def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
@@ -36,6 +51,17 @@ def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
 
 
 PLACEHOLDER_BOUND = 1e20
+SOLVERS = ("daqp", "dual", "osqp")
+DAQP_INF = 1e30  # DAQP's infinity: bounds at or beyond it are absent
+# DAQP's default primal tolerance (1e-6) leaves violations of 1e-6 on these rows: tighter
+DAQP_PRIMAL_TOL = 1e-9
+EXACT_TOL = 1e-7  # accepted violation of a unit-norm row (as in least_distance)
+
+
+def _has_daqp() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("daqp") is not None
 
 
 class ConstraintError(RuntimeError):
@@ -58,10 +84,19 @@ class SampledConstraintQP:
         OSQP absolute and relative ADMM tolerance before polishing.
     name : str
         What the QP is for, used in error messages.
+    solver : str
+        ``"dual"`` (default: the incremental dual active-set method of :mod:`.active_set`) or
+        ``"osqp"`` (OSQP with warm start and polishing).
     """
 
     def __init__(self, gram: np.ndarray, linear: np.ndarray, ridge: float,
-                 equalities: np.ndarray, eps: float = 1e-7, name: str = "QP"):
+                 equalities: np.ndarray, eps: float = 1e-7, name: str = "QP",
+                 solver: str = "auto"):
+        if solver not in SOLVERS + ("auto",):
+            raise ValueError(f"solver must be 'auto' or one of {SOLVERS}, got {solver!r}")
+        if solver == "auto":
+            solver = "daqp" if _has_daqp() else "dual"
+        self.solver = solver
         n = gram.shape[0]
         kkt = gram + ridge * np.eye(n)
         self._chol = np.linalg.cholesky(kkt)  # lower C with C C^T = kkt
@@ -78,6 +113,9 @@ class SampledConstraintQP:
         self.name = name
         self.n_exact = 0  # solves decided by the exact least-distance program
         self._y = self._y0.copy()
+        self._dual = DualActiveSet(self._y0) if solver == "dual" else None
+        self._identity, self._active = None, np.zeros(0, dtype=np.int32)
+        self._rowmap = None
 
     @property
     def n_variables(self) -> int:
@@ -94,20 +132,34 @@ class SampledConstraintQP:
         return self._weights(self._y0)
 
     def _weights(self, y: np.ndarray) -> np.ndarray:
-        return solve_triangular(self._chol.T, self._null @ y, lower=False)
+        # w = C^{-T} N y: the same matrix that maps rows (see add)
+        return self._map() @ y
+
+    def _map(self) -> np.ndarray:
+        """``C^{-T} N`` (n, n_free), computed once: ``a^T w = (a^T C^{-T} N) y`` for a row ``a``
+        and ``w = C^{-T} N y``."""
+        if self._rowmap is None:
+            self._rowmap = solve_triangular(self._chol, self._null, trans="T", lower=True)
+        return self._rowmap
 
     def _transform(self, rows: np.ndarray) -> np.ndarray:
         return solve_triangular(self._chol, rows.T, lower=True).T
 
     def add(self, rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """Add sampled rows ``lower <= rows @ w <= upper`` (shape (k, n), (k,), (k,))."""
-        rows = self._transform(np.atleast_2d(rows)) @ self._null
+        rows = np.atleast_2d(rows) @ self._map()
+        k = rows.shape[0]
         norms = np.linalg.norm(rows, axis=1)
         if np.any(norms == 0):
             raise ConstraintError(f"{self.name}: a sampled constraint row is zero")
         self._rows = np.vstack([self._rows, rows / norms[:, None]])
         self._lower = np.r_[self._lower, np.asarray(lower, dtype=float) / norms]
         self._upper = np.r_[self._upper, np.asarray(upper, dtype=float) / norms]
+        if self._dual is not None:
+            low, up = np.isfinite(self._lower[-k:]), np.isfinite(self._upper[-k:])
+            new = self._rows[-k:]
+            self._dual.add(np.vstack([new[low], -new[up]]),
+                           np.r_[self._lower[-k:][low], -self._upper[-k:][up]])
 
     def _matrices(self):
         n = self.n_variables
@@ -149,6 +201,13 @@ class SampledConstraintQP:
             # Only the equalities, eliminated exactly: the ridge solution on their null space.
             self._y = self._y0.copy()
             return self._weights(self._y)
+        if self.solver == "daqp":
+            return self._solve_daqp(iteration)
+        if self.solver == "dual":
+            return self._solve_dual(iteration)
+        return self._solve_osqp(iteration)
+
+    def _solve_osqp(self, iteration: int | None) -> np.ndarray:
         if self.n_constraints > self._capacity or self._solver is None:
             self._setup(max(32, 2 * self._capacity, self.n_constraints))
         else:
@@ -166,17 +225,58 @@ class SampledConstraintQP:
         # Polishing failed, or OSQP claims infeasibility or stalled: on these nearly degenerate
         # rows its verdict is not final. The exact least-distance solve either gives the
         # optimum or proves the rows infeasible.
+        y = self._exact(iteration, f"OSQP status {status!r}")
+        self._solver.warm_start(x=y)
+        return self._weights(y)
+
+    def _solve_daqp(self, iteration: int | None) -> np.ndarray:
+        import daqp
+
+        k, n = self._rows.shape
+        lower = np.where(np.isfinite(self._lower), self._lower, -DAQP_INF)
+        upper = np.where(np.isfinite(self._upper), self._upper, DAQP_INF)
+        if self._identity is None or self._identity.shape[0] != n:
+            self._identity = np.eye(n)
+        # warm start: the rows active at the previous optimum (new rows start inactive)
+        sense = np.zeros(k, dtype=np.int32)
+        sense[:self._active.shape[0]] = self._active
+        for attempt in (sense, np.zeros(k, dtype=np.int32)):
+            x, _, flag, info = daqp.solve(self._identity, -self._y0, self._rows, upper, lower,
+                                          attempt, primal_tol=DAQP_PRIMAL_TOL)
+            if flag == 1:
+                y = np.asarray(x, dtype=float)
+                a = self._rows @ y
+                if max(np.max(self._lower - a), np.max(a - self._upper)) <= EXACT_TOL:
+                    self._active = (np.asarray(info["lam"]) != 0).astype(np.int32)
+                    self._y = y
+                    return self._weights(y)
+            if not attempt.any():
+                break
+        self._active = np.zeros(0, dtype=np.int32)
+        return self._weights(self._exact(iteration, f"DAQP exit flag {flag}"))
+
+    def _solve_dual(self, iteration: int | None) -> np.ndarray:
+        try:
+            self._y = self._dual.solve()
+            return self._weights(self._y)
+        except (Infeasible, NotConverged) as error:
+            # Its verdict on nearly dependent rows is not final: the exact solve decides, and
+            # the next solve starts the dual method afresh from y0.
+            self._dual.reset()
+            return self._weights(self._exact(iteration, f"dual active set: {error}"))
+
+    def _exact(self, iteration: int | None, why: str) -> np.ndarray:
+        """The exact least-distance solve, or ConstraintError naming the iteration."""
         self.n_exact += 1
         y = least_distance(self._y0, self._rows, self._lower, self._upper)
         if y is None:
             where = (f"at iteration {iteration} " if iteration is not None else "")
             raise ConstraintError(
                 f"{self.name}: constraints infeasible {where}with {self.n_constraints} sampled "
-                f"constraint(s) and {self._n_eq} equalities (OSQP status {status!r}, "
+                f"constraint(s) and {self._n_eq} equalities ({why}, "
                 f"confirmed by the exact least-distance solve)")
         self._y = y
-        self._solver.warm_start(x=y)
-        return self._weights(y)
+        return y
 
 
 def least_distance(y0: np.ndarray, rows: np.ndarray, lower: np.ndarray,

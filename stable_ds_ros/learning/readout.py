@@ -107,7 +107,7 @@ def stable_readout(layer: InputLayer, X: np.ndarray, V: np.ndarray, speed: float
     linear = (H.T @ (V / speed)).T.reshape(-1) / n  # output-major
     h_star = layer.hidden(target[None, :])[0]
     qp = SampledConstraintQP(gram, linear, config.ridge, np.kron(np.eye(d), h_star),
-                             eps=config.osqp_eps, name=name)
+                             eps=config.osqp_eps, name=name, solver=config.qp_solver)
     family = DecreaseConstraint(layer, candidate, config.constraint_margin)
     if points is not None and points.shape[0]:
         qp.add(*family.rows(points, config.constraint_margin

@@ -27,14 +27,57 @@ class Candidates:
     radius: np.ndarray
 
 
+class Draw:
+    """``n`` uniform points of the sampling box S outside the ball of ``exclude_radius`` around
+    x* (unit-box distance in Omega, ``region``), generated slice by slice when first needed.
+
+    :meth:`slices` yields them as ``Candidates`` in ``k`` consecutive slices; ``points`` and
+    ``radius`` give the whole draw (the same points: the generator's stream is consumed in
+    the same order). A draw that the sampling loop abandons after its first slices never
+    generates the rest.
+    """
+
+    def __init__(self, box, region, target, n: int, exclude_radius: float,
+                 rng: np.random.Generator):
+        self.box, self.region, self.target = box, region, target
+        self.n, self.exclude_radius, self.rng = int(n), float(exclude_radius), rng
+        self._whole: Candidates | None = None
+
+    def _generate(self, m: int) -> Candidates:
+        U = sample_region(self.box, m, self.rng)
+        r = unit_distance(U, self.target, self.region)
+        keep = r > self.exclude_radius
+        return Candidates(U[keep], r[keep])
+
+    def slices(self, k: int):
+        """The draw in ``k`` slices of (before the exclusion) equal size."""
+        if self._whole is not None:
+            for index in np.array_split(np.arange(self._whole.points.shape[0]), k):
+                yield Candidates(self._whole.points[index], self._whole.radius[index])
+            return
+        for size in (len(part) for part in np.array_split(np.arange(self.n), k)):
+            yield self._generate(size)
+
+    def _all(self) -> Candidates:
+        if self._whole is None:
+            self._whole = self._generate(self.n)
+        return self._whole
+
+    @property
+    def points(self) -> np.ndarray:
+        return self._all().points
+
+    @property
+    def radius(self) -> np.ndarray:
+        return self._all().radius
+
+
 def draw_candidates(box: np.ndarray, region: np.ndarray, target: np.ndarray, n: int,
-                    exclude_radius: float, rng: np.random.Generator) -> Candidates:
+                    exclude_radius: float, rng: np.random.Generator) -> Draw:
     """Draw ``n`` uniform points of the sampling box S and drop those within ``exclude_radius``
-    of x*, the distance measured in the unit-box coordinates of Omega (``region``)."""
-    U = sample_region(box, n, rng)
-    r = unit_distance(U, target, region)
-    keep = r > exclude_radius
-    return Candidates(U[keep], r[keep])
+    of x*, the distance measured in the unit-box coordinates of Omega (``region``); the
+    points are generated when first used (:class:`Draw`)."""
+    return Draw(box, region, target, n, exclude_radius, rng)
 
 
 def most_violating(score: np.ndarray, count: int) -> np.ndarray:
@@ -100,7 +143,12 @@ def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
     score as violated, or as the point nearest to violation, and be added again and again
     while the real violator waits: the loop would never meet p.
     """
-    v = family.value(cache.features, w)
+    return _rechecked(family, cache, w, family.value(cache.features, w))
+
+
+def _rechecked(family, cache: Scored, w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` with the points violated or within their margin judged again in float64 (see
+    :func:`_checked`)."""
     near = np.flatnonzero(v + cache.margin >= 0)
     if 0 < near.size <= EXACT_RECHECK:
         v = np.array(v, dtype=float)
@@ -108,25 +156,97 @@ def _checked(family, cache: Scored, w: np.ndarray) -> np.ndarray:
     return v
 
 
+CHUNKS = 16
+
+
+def _allowed(total: int, satisfaction: float) -> int:
+    """Largest violator count ``c`` with ``1 - c / total > satisfaction`` (``nu / N_C > p``)."""
+    c = int(np.floor(total * (1.0 - satisfaction)))
+    while c >= 0 and 1.0 - c / max(total, 1) <= satisfaction:
+        c -= 1
+    return c
+
+
+def _subset(cand: Candidates, index) -> Candidates:
+    return Candidates(cand.points[index], cand.radius[index])
+
+
+def _concat(parts: list[Candidates]) -> Candidates:
+    return Candidates(np.vstack([c.points for c in parts]),
+                      np.concatenate([c.radius for c in parts]))
+
+
+def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chunks: int):
+    """The stopping test on a fresh draw, scored in ``chunks`` slices as they are prepared.
+
+    Returns ``(fractions, None)`` when every family meets ``satisfaction`` on the whole draw.
+    Otherwise ``(fractions, work)``: the candidates of the scanned slices that violate or are
+    within their margin, followed by the whole last scanned slice, to iterate on. A failed
+    draw is scanned to its end, so that all of its violators are worked on (as when the whole
+    draw was re-scored every iteration); only when it has failed and its marginal candidates
+    already outnumber a slice (early in a loop, where the read-out violates much of S) is the
+    rest never generated.
+    """
+    if isinstance(cand, Draw):
+        nominal, parts = cand.n, cand.slices(max(1, min(chunks, cand.n)))
+    else:
+        nominal = cand.points.shape[0]
+        parts = (_subset(cand, index) for index in
+                 np.array_split(np.arange(nominal), max(1, min(chunks, nominal))))
+    # the draw's size after the exclusion around x* is known at its end; it can only be
+    # smaller than the nominal one, so more violators than the nominal size allows fail it
+    allowed = _allowed(nominal, satisfaction)
+    counts = [0] * len(families)
+    total = n_near = 0
+    near_parts: list[Candidates] = []
+    for part in parts:
+        total += part.points.shape[0]
+        near = np.zeros(part.points.shape[0], dtype=bool)
+        for i, family in enumerate(families):
+            if i and counts[i - 1] > allowed:
+                break
+            cache = family.prepare(part)
+            v = _checked(family, cache, w)
+            counts[i] += int(np.count_nonzero(v >= 0))
+            near |= v + cache.margin >= 0
+        n_near += int(np.count_nonzero(near))
+        if max(counts) > allowed and n_near > part.points.shape[0]:
+            fractions = [1.0 - c / max(nominal, 1) for c in counts]
+            return fractions, _concat(near_parts + [part])
+        if near.any():
+            near_parts.append(_subset(part, near))
+    fractions = [1.0 - c / max(total, 1) for c in counts]
+    if min(fractions) > satisfaction:
+        return fractions, None
+    return fractions, _concat(near_parts + [part])
+
+
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                   draw: Callable[[], Candidates], satisfaction: float, max_iterations: int,
                   points_per_iteration: int,
                   progress: Callable[[int, int, float], None] | None = None,
-                  max_seconds: float = float("inf")) -> LoopResult:
+                  max_seconds: float = float("inf"), chunks: int = CHUNKS) -> LoopResult:
     """Alg. 1 / Alg. 2: add the most violating candidates until a fresh draw satisfies ``p``.
 
-    Each iteration evaluates the families on the current N_C candidates in their order; where
-    fewer than ``satisfaction`` of them satisfy one, its most violating candidates are added
-    as constraints and the QP is solved again. A family is only evaluated once every family
-    before it meets ``satisfaction`` on the current draw (Alg. 2 passes (d) first: where L
-    grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish with the
-    (d) points, and scoring (b) meanwhile would cost an N_C product per iteration); ``progress``
-    gets the least satisfaction of the families scored in that iteration. The stopping test
-    of the paper (``nu / N_C > p``) needs every family and is only accepted on a freshly
-    drawn set. A set that has become satisfied by the added constraints is
-    replaced by a new draw; until then it is scored again with its cached features, a matrix
-    product instead of N_C new hidden-layer evaluations. Only a fresh draw can end the loop,
-    so the stopping rule is the paper's.
+    The stopping test of the paper, ``nu / N_C > p`` for every family on a freshly drawn set
+    of N_C candidates at the current read-out, is the only way the loop ends. The draw is
+    generated, prepared and scored in ``chunks`` slices (:func:`_confirm`). When it fails, the
+    loop works on a small set: its violating or marginal candidates and its last scanned
+    slice. Each iteration evaluates the families on that set in
+    their order; where fewer than ``satisfaction`` of them satisfy one, its most violating
+    candidates are added as constraints and the QP is solved again. A family is only
+    evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
+    where L grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish
+    with the (d) points). Once the set is satisfied, a fresh draw is tested again.
+    ``progress`` gets the least satisfaction of the families scored in that iteration.
+
+    Decision: the paper scores all N_C candidates after every added constraint. Here each
+    iteration scores the small set, a few thousand candidates instead of 1e5, and the whole
+    draws only decide when to stop and where the violators are. Measured on the 26 LASA
+    shapes (``benchmarks/fit_time.py``): a quarter of the CPU time, the same E_traj, M and
+    share of fresh points with L-dot < 0. Abandoning every failed draw at its first failing
+    slice was faster still but worked on fewer violators, and the models violated on 4x more
+    fresh points.
 
     Raises
     ------
@@ -136,30 +256,32 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     """
     deadline = time.monotonic() + max_seconds
     w = qp.solve(iteration=0)
-    caches, fresh, draws, totals = None, False, 0, []
+    caches, draws = None, 0
     fractions: list[float] = []
     for k in range(1, max_iterations + 1):
         if caches is None:
-            cand = draw()
-            caches = [family.prepare(cand) for family in families]
-            totals = [cache.points.shape[0] for cache in caches]
-            fresh, draws = True, draws + 1
-        values, fractions = [], []
-        for family, cache, total in zip(families, caches, totals):
-            if fractions and fractions[-1] <= satisfaction:
-                break  # later families wait until this one is met on the draw
+            fractions, work = _confirm(families, draw(), w, satisfaction, chunks)
+            draws += 1
+            if work is None:
+                if progress is not None:
+                    progress(k, qp.n_constraints, min(fractions))
+                return LoopResult(w, k, draws, fractions)
+            caches = [family.prepare(work) for family in families]
+        values, met = [], []
+        for family, cache in zip(families, caches):
+            if met and not met[-1]:
+                break  # later families wait until this one is met on the set
             values.append(_checked(family, cache, w))
-            fractions.append(1.0 - float(np.count_nonzero(values[-1] >= 0)) / max(total, 1))
+            total = max(cache.points.shape[0], 1)
+            met.append(1.0 - float(np.count_nonzero(values[-1] >= 0)) / total > satisfaction)
+            fractions = [1.0 - float(np.count_nonzero(v >= 0)) / total for v in values]
         if progress is not None:
             progress(k, qp.n_constraints, min(fractions))
-        if len(fractions) == len(families) and min(fractions) > satisfaction:
-            if fresh:
-                return LoopResult(w, k, draws, fractions)
-            caches = None
+        if len(met) == len(families) and all(met):
+            caches = None  # the set is satisfied: the next iteration tests a fresh draw
             continue
-        fresh = False
-        for family, cache, v, fraction in zip(families, caches, values, fractions):
-            if fraction > satisfaction:
+        for family, cache, v, ok in zip(families, caches, values, met):
+            if ok:
                 continue
             idx = most_violating(v + cache.margin, points_per_iteration)
             if idx.size:
