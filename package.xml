@@ -38,6 +38,7 @@
   <exec_depend>example-robot-data</exec_depend>
   <!-- pip: osqp (no rosdep key): pip install "osqp>=1.0" -->
   <!-- pip: mcap (no rosdep key; mcap_vendor is the C++ library): pip install "mcap>=1.1" -->
+  <!-- pip: daqp (no rosdep key; the default QP solver, OSQP serves without it): pip install "daqp>=0.11" -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- pip: rosbags (no rosdep key): pip install "rosbags>=0.9" -->

@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 from stable_ds_ros.learning import LearnerConfig, fit_elm, learn
-
 from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
 from stable_ds_ros.learning.lyapunov import CANDIDATES

@@ -119,7 +119,7 @@ def fit_gmm(Z: np.ndarray, n_components: int, seed: int = 0, max_iter: int = 200
     previous = -np.inf
     log_lik = -np.inf
     n_iter = 0
-    for n_iter in range(1, max_iter + 1):
+    for n_iter in range(1, max_iter + 1):  # noqa: B007 -- the count is returned after the loop
         # M step
         nk = resp.sum(axis=0) + 10.0 * np.finfo(float).eps           # (K,)
         priors = nk / nk.sum()
