@@ -3,13 +3,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from .config import LearnerConfig
 from .demonstration import Demonstration
-from .elm import InputLayer, as_points, random_input_layer, ridge_readout
+from .elm import InputLayer, Normalizer, as_points, random_input_layer, ridge_readout
 from .lyapunov import CANDIDATES
 from .lyapunov_fit import Progress, fit_candidate, prepare_data
 from .metrics import violation
@@ -64,6 +65,39 @@ class StableDS:
         """The same field (arrays shared) with another report."""
         return StableDS(self.layer, self.readout, self.speed_scale, self.target, self.region,
                         self.candidate, self.config, report)
+
+    def translated(self, goal) -> StableDS:
+        """The field moved so that its attractor is ``goal``: a new model, this one untouched.
+
+        .. math:: v_g(x) = v(x - g + x^*), \\quad L_g(x) = L(x - g + x^*),
+                  \\quad \\Omega_g = \\Omega + (g - x^*)
+
+        The shift enters the input layers' normalisation (:class:`.elm.Normalizer` offsets),
+        the target and the region, so the result is an ordinary StableDS: it saves, loads and
+        certifies like a fitted one. Translation changes nothing in the stability argument
+        (``L_g-dot(x) = L-dot(x - g + x*)``), so the report and its certificate carry over,
+        their points (Omega, counterexamples, repair points) moved with the field.
+
+        Parameters
+        ----------
+        goal : array_like, shape (d,)
+            The new attractor ``g``, finite.
+
+        Returns
+        -------
+        StableDS
+        """
+        goal = np.asarray(goal, dtype=float)
+        if goal.shape != (self.n_dims,):
+            raise ValueError(f"goal must have shape ({self.n_dims},), got {goal.shape}")
+        if not np.all(np.isfinite(goal)):
+            raise ValueError(f"goal must be finite, got {goal.tolist()}")
+        shift = goal - self.target
+        candidate = None if self.candidate is None else _translated_candidate(self.candidate,
+                                                                              shift)
+        return StableDS(_shifted_layer(self.layer, shift), self.readout, self.speed_scale,
+                        goal.copy(), self.region + shift, candidate, self.config,
+                        _translated_report(self.report, shift))
 
     def velocity(self, X) -> np.ndarray:
         """``v(x)`` of Eq. 3 for ``X`` of shape (n, d) (or one point (d,)); returns (n, d)."""
@@ -148,6 +182,36 @@ class StableDS:
             return dict(meta["job"])
         figures = meta.get("info", {}).get("figures")
         return {} if figures is None else {"figures": figures}
+
+
+def _shifted_layer(layer: InputLayer, shift: np.ndarray) -> InputLayer:
+    """``layer`` evaluated at ``x - shift``: its normaliser's offset moved by ``shift``."""
+    norm = layer.normalizer
+    return replace(layer, normalizer=Normalizer(norm.offset + shift, norm.scale))
+
+
+def _translated_candidate(candidate, shift: np.ndarray):
+    """``L(x - shift)`` for any candidate of ``lyapunov.CANDIDATES`` (frozen dataclasses with
+    ``target``, ``region`` and, for L_ELM, an input ``layer``)."""
+    changes = {"target": candidate.target + shift, "region": candidate.region + shift}
+    if getattr(candidate, "layer", None) is not None:
+        changes["layer"] = _shifted_layer(candidate.layer, shift)
+    return replace(candidate, **changes)
+
+
+def _translated_report(report: FitReport, shift: np.ndarray) -> FitReport:
+    """The report with every point it holds moved by ``shift`` (figures unchanged)."""
+    changes = {}
+    cert = report.certificate
+    if cert is not None:
+        changes["certificate"] = replace(
+            cert, region=np.asarray(cert.region, dtype=float) + shift,
+            counterexamples=np.asarray(cert.counterexamples, dtype=float) + shift,
+            nonpositive=np.asarray(cert.nonpositive, dtype=float) + shift,
+            local=dict(cert.local))
+    if report.repair_points.size:
+        changes["repair_points"] = report.repair_points + shift
+    return report.with_changes(**changes) if changes else report
 
 
 def _speed(V: np.ndarray) -> float:

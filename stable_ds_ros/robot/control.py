@@ -9,62 +9,38 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from enum import IntEnum
 from typing import Protocol
 
 import numpy as np
 
+from .control_config import ControllerConfig
+from .goal import (
+    OUTSIDE,
+    RESTORE_DISTANCE,
+    Guarantee,
+    approach_velocity,
+    check_goal_shift,
+    reach_error,
+)
 from .kinematics import ArmKinematics
 from .prediction import PathPredictor
-
-WAITING_FOR_STATE = "WAITING_FOR_STATE"
-MOVING = "MOVING"
-CONVERGED = "CONVERGED"
-JOINT_LIMIT = "JOINT_LIMIT"
-SINGULARITY = "SINGULARITY"
-HALT_STALE_STATE = "HALT_STALE_STATE"
-INVALID_STATE = "INVALID_STATE"
-MODEL_ERROR = "MODEL_ERROR"
-DISABLED = "DISABLED"
-STATES = (WAITING_FOR_STATE, MOVING, CONVERGED, JOINT_LIMIT, SINGULARITY, HALT_STALE_STATE,
-          INVALID_STATE, MODEL_ERROR, DISABLED)
-"""Every status the step reports."""
-
-# Diagnostic levels, the values of diagnostic_msgs/DiagnosticStatus (kept here without ROS).
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
-
-
-class State(IntEnum):
-    """Every state of the controller node, with the stable ``code`` of its status.
-
-    The values never change; a new state gets the next free number. ``~/status`` carries the
-    code as ``code``, ``/diagnostics`` the name as ``state`` (docs/robot.md lists them).
-    """
-
-    CONVERGED = 0
-    MOVING = 1
-    DISABLED = 2
-    NO_MODEL = 3
-    WAITING_FOR_STATE = 4
-    JOINT_LIMIT = 5
-    SINGULARITY = 6
-    INVALID_STATE = 7
-    HALT_STALE_STATE = 8
-    MODEL_ERROR = 9
-    INTERNAL_ERROR = 10
-
-    @property
-    def level(self) -> int:
-        """Diagnostic level: OK, WARN, ERROR or STALE (a halt on stale input)."""
-        return _LEVELS[self]
-
-
-_LEVELS = {
-    State.CONVERGED: OK, State.MOVING: OK, State.DISABLED: OK,
-    State.NO_MODEL: WARN, State.WAITING_FOR_STATE: WARN, State.JOINT_LIMIT: WARN,
-    State.SINGULARITY: WARN, State.INVALID_STATE: WARN,
-    State.HALT_STALE_STATE: STALE, State.MODEL_ERROR: ERROR, State.INTERNAL_ERROR: ERROR,
-}
+from .states import (  # noqa: F401 -- re-exported: the step's statuses live with it for users
+    CONVERGED,
+    DISABLED,
+    ERROR,
+    HALT_STALE_STATE,
+    INVALID_STATE,
+    JOINT_LIMIT,
+    MODEL_ERROR,
+    MOVING,
+    OK,
+    SINGULARITY,
+    STALE,
+    STATES,
+    WAITING_FOR_STATE,
+    WARN,
+    State,
+)
 
 
 def ramp_gain(elapsed: float, duration: float) -> float:
@@ -83,54 +59,6 @@ class VelocityModel(Protocol):
     def velocity(self, X: np.ndarray) -> np.ndarray: ...
 
     def lyapunov(self, X: np.ndarray) -> np.ndarray: ...
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """Knobs of the control step.
-
-    Parameters
-    ----------
-    rate : float
-        Loop rate [Hz]; the IK step is ``1 / rate``.
-    max_speed : float
-        Hand speed clamp [m/s] applied to the DS velocity.
-    goal_tolerance : float
-        Distance to the target [m] under which the status is CONVERGED.
-    state_timeout : float
-        A joint state older than this [s] halts the arm.
-    max_tracking_error : float
-        If the measured joints drift further than this [rad] from the integrated reference (a
-        push, a slow arm), the reference restarts from the measurement.
-    hold_orientation : bool
-        Hold the hand orientation seen at the first fresh state.
-    enable_ramp : float
-        After :meth:`ArmController.enable` the DS velocity is scaled from 0 to 1 over this many
-        seconds, and after a model swap the old field blends into the new one over it [s];
-        0: at once.
-    """
-
-    rate: float = 100.0
-    max_speed: float = 0.15
-    goal_tolerance: float = 0.005
-    state_timeout: float = 0.1
-    max_tracking_error: float = 0.05
-    hold_orientation: bool = False
-    enable_ramp: float = 0.2
-
-    def __post_init__(self) -> None:
-        for name in ("rate", "max_speed", "goal_tolerance", "state_timeout", "max_tracking_error"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise TypeError(f"ControllerConfig.{name} must be a number, got {value!r}")
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"ControllerConfig.{name} must be finite and > 0, got {value}")
-        ramp = self.enable_ramp
-        if isinstance(ramp, bool) or not isinstance(ramp, (int, float)) or not (
-                math.isfinite(ramp) and ramp >= 0):
-            raise ValueError(f"ControllerConfig.enable_ramp must be finite and >= 0, got {ramp!r}")
-        if not isinstance(self.hold_orientation, bool):
-            raise TypeError(f"ControllerConfig.hold_orientation must be a bool, got {self.hold_orientation!r}")
 
 
 @dataclass
@@ -156,6 +84,8 @@ class ControlOutput:
     manipulability : float
     message : str
         Why the status is what it is, for the log and the status topic.
+    region : str
+        Where the hand is, one of :data:`.goal.REGIONS` ("" before a state).
     """
 
     status: str
@@ -167,6 +97,7 @@ class ControlOutput:
     distance: float = math.nan
     manipulability: float = math.nan
     message: str = ""
+    region: str = ""
 
 
 def check_model(model: object, n_dims: int = 3) -> VelocityModel:
@@ -186,7 +117,8 @@ def check_model(model: object, n_dims: int = 3) -> VelocityModel:
         raise ValueError(f"model target must have shape ({n_dims},), got {target.shape}")
     v = np.asarray(model.velocity(target[None, :]), dtype=float)
     if v.shape != (1, n_dims) or not np.isfinite(v).all():
-        raise ValueError(f"model velocity at the target must be finite with shape (1, {n_dims}), got {v}")
+        raise ValueError(f"model velocity at the target must be finite with shape (1, {n_dims}), "
+                         f"got {v}")
     return model
 
 
@@ -208,8 +140,12 @@ class ArmController:
     the commands, so a position-controlled arm with some lag still moves at the commanded speed;
     the DS is always evaluated at the *measured* hand position, which closes the loop.
     Enabling restarts the reference at the measurement and ramps the velocity in, so the first
-    target equals the measured joints; a model swap while enabled blends the two fields over
+    target equals the measured joints; a model swap, a goal move (:meth:`set_goal`) or a
+    crossing of Omega's boundary while enabled blends the last command into the new law over
     ``config.enable_ramp``, so the velocity does not jump either.
+
+    Outside Omega (:class:`.goal.Guarantee`) the field is an extrapolation: the hand goes
+    straight to the goal at ``config.outside_speed`` until it enters Omega.
     """
 
     def __init__(self, kinematics: ArmKinematics, model: VelocityModel,
@@ -220,7 +156,9 @@ class ArmController:
         self.config = ControllerConfig() if config is None else config
         self.enabled = bool(enabled)
         self._ramp_start: float | None = None  # first commanding step after enable()
-        self._blend = None  # (previous model, swap time) while the fields blend
+        self._blend = None  # (last command, switch time) while it blends into the new law
+        self._v_law = np.zeros(3)  # the law's last velocity, before the enable ramp
+        self._outside: bool | None = None  # whether the last step was outside Omega
         self.model = None
         self.set_model(model)
         self.n = kinematics.n
@@ -230,15 +168,57 @@ class ArmController:
 
     # ------------------------------------------------------------------ setup
     def set_model(self, model: VelocityModel, now: float | None = None) -> None:
-        """Swap the model (checked first; on error the old one stays).
+        """Swap the model (checked first; on error the old one stays); the goal becomes the new
+        model's own target x*.
 
-        With ``now`` [s] while enabled, the old field blends into the new one from ``now`` on.
+        With ``now`` [s] while enabled, the last command blends into the new field from ``now``.
         """
-        checked = check_model(model)
+        self._activate(check_model(model), now)
+        self.learned = self.model
+
+    def set_goal(self, goal, now: float | None = None) -> np.ndarray:
+        """Move the attractor to ``goal`` (3,) [m, base frame]: the learned model translated by
+        ``goal - x*`` (``model.translated``) drives the arm from now on; return the goal.
+
+        Refused (ValueError, the current goal kept): NaN/inf, farther than
+        ``config.max_goal_shift`` from the learned x*, out of the arm's reach (position IK from
+        the measured joints, or the rest posture before a state, misses it by more than
+        ``config.goal_tolerance``; :func:`.goal.reach_error`), or a model without
+        ``translated``. The learned x* itself (within :data:`.goal.RESTORE_DISTANCE`) restores
+        the learned model. With ``now`` while enabled the command blends as in
+        :meth:`set_model`.
+        """
+        learned = self.learned
+        target = np.asarray(learned.target, dtype=float)
+        goal = check_goal_shift(goal, target, self.config.max_goal_shift)
+        if np.linalg.norm(goal - target) <= RESTORE_DISTANCE:
+            self._activate(learned, now)
+            return target.copy()
+        translate = getattr(learned, "translated", None)
+        if not callable(translate):
+            raise ValueError(f"the model ({type(learned).__name__}) cannot be moved: it has no "
+                             "translated(goal)")
+        start = self.q_meas if self.q_meas is not None else self.kinematics.rest
+        tol = self.config.goal_tolerance
+        error = reach_error(self.kinematics, start, goal, tol)
+        if error > tol:
+            origin = "measured joints" if self.q_meas is not None else "rest posture"
+            raise ValueError(f"goal {goal.tolist()} is outside the arm's reach: position IK "
+                             f"from the {origin} gets within {error:.4g} m of it "
+                             f"(goal_tolerance {tol:g} m)")
+        self._activate(check_model(translate(goal)), now)
+        return goal.copy()
+
+    def _activate(self, model: VelocityModel, now: float | None) -> None:
         if self.model is not None and self.enabled and now is not None:
-            self._blend = (self.model, float(now))
-        self.model = checked
+            self._start_blend(now)
+        self.model = model
         self.target = np.asarray(model.target, dtype=float).copy()
+        self.guarantee = Guarantee.of(model)
+
+    def _start_blend(self, now: float) -> None:
+        if np.isfinite(self._v_law).all():
+            self._blend = (self._v_law.copy(), float(now))
 
     def enable(self) -> None:
         """Arm from the next measured state: the reference restarts there and the command ramps
@@ -246,13 +226,13 @@ class ArmController:
         self.enabled = True
         self.q_ref = None
         self._ramp_start = None
-        self._blend = None
+        self._blend, self._v_law, self._outside = None, np.zeros(3), None
 
     def disable(self) -> np.ndarray | None:
         """Stop commanding; return the measured joints (where to hold the arm), None if unknown."""
         self.enabled = False
         self.q_ref = None
-        self._blend = None
+        self._blend, self._v_law, self._outside = None, np.zeros(3), None
         return None if self.q_meas is None else self.q_meas.copy()
 
     def reset(self) -> None:
@@ -329,7 +309,8 @@ class ArmController:
             x = kin.forward(self.q_meas)
             return ControlOutput(DISABLED, False, x, self._zero_v, None, self._zero_qdot,
                                  float(np.linalg.norm(x - self.target)),
-                                 message="disabled: no commands until ~/enable")
+                                 message="disabled: no commands until ~/enable",
+                                 region=self.guarantee.classify(self.model, x))
         if age > self.config.state_timeout:
             # MoveIt Servo's command timeout, inverted: no fresh state, no motion. Hold the last
             # target (where the arm was heading) with zero velocity.
@@ -337,7 +318,8 @@ class ArmController:
             self.q_ref = hold
             return ControlOutput(HALT_STALE_STATE, True, None, self._zero_v, hold.copy(),
                                  self._zero_qdot,
-                                 message=f"joint state is {age:.3f} s old (timeout {self.config.state_timeout} s)")
+                                 message=f"joint state is {age:.3f} s old (timeout "
+                                         f"{self.config.state_timeout} s)")
         q = self.q_meas
         if self.q_ref is None or np.max(np.abs(self.q_ref - q)) > self.config.max_tracking_error:
             self.q_ref = q.copy()
@@ -346,13 +328,16 @@ class ArmController:
             self.orientation = R
         delta = x - self.target
         distance = math.sqrt(float(delta @ delta))
-        status, message = MOVING, ""
-        v, message = self._field(self.model, x)
+        status = MOVING
+        v, message, region = self._law(x)
+        outside = region == OUTSIDE
+        if self._outside is not None and outside != self._outside:
+            self._start_blend(now)  # the law switches at Omega's boundary: no jump either
+        self._outside = outside
         if self._blend is not None and np.isfinite(v).all():
-            old, since = self._blend
+            v_old, since = self._blend
             s = ramp_gain(now - since, self.config.enable_ramp)
-            v_old, _ = self._field(old, x)
-            if s >= 1.0 or not np.isfinite(v_old).all():
+            if s >= 1.0:
                 self._blend = None
             else:
                 v = s * v + (1.0 - s) * v_old
@@ -360,9 +345,8 @@ class ArmController:
             v, status = self._zero_v, MODEL_ERROR
             message = message or f"model velocity is not finite at {x.tolist()}"
         else:
-            speed = math.sqrt(float(v @ v))
-            if speed > self.config.max_speed:
-                v = v * (self.config.max_speed / speed)
+            v = self._clamp(v)
+        self._v_law = v
         if self._ramp_start is None:
             self._ramp_start = now
         gain = ramp_gain(now - self._ramp_start, self.config.enable_ramp)
@@ -380,16 +364,31 @@ class ArmController:
             elif res.at_joint_limit:
                 status, message = JOINT_LIMIT, "a joint is held at its position limit"
             elif res.near_singularity:
-                status, message = SINGULARITY, f"manipulability {res.manipulability:.2e} below threshold"
-        return ControlOutput(status, True, x, v, res.q_next, res.qdot, distance, res.manipulability, message)
+                status = SINGULARITY
+                message = f"manipulability {res.manipulability:.2e} below threshold"
+        return ControlOutput(status, True, x, v, res.q_next, res.qdot, distance,
+                             res.manipulability, message, region)
 
-    @staticmethod
-    def _field(model, x: np.ndarray) -> tuple[np.ndarray, str]:
-        """``model.velocity`` at ``x`` (3,); nan and the reason if the model fails there."""
+    def _law(self, x: np.ndarray) -> tuple[np.ndarray, str, str]:
+        """The velocity at ``x`` (3,) before clamping, why, and the region of ``x``.
+
+        In Omega the model's field (nan and the reason if the model fails there); outside it
+        the straight line to the goal at ``config.outside_speed``.
+        """
+        region = self.guarantee.classify(self.model, x)
+        if region == OUTSIDE:
+            return (approach_velocity(x, self.target, self.config.outside_speed),
+                    f"outside Omega: straight to the goal at {self.config.outside_speed:g} m/s",
+                    region)
         try:
-            return np.asarray(model.velocity(x[None, :]), dtype=float).reshape(3), ""
+            return np.asarray(self.model.velocity(x[None, :]), dtype=float).reshape(3), "", region
         except Exception as exc:  # noqa: BLE001 -- a failing model must stop the arm, not the loop
-            return np.full(3, math.nan), f"model velocity failed: {type(exc).__name__}: {exc}"
+            return (np.full(3, math.nan), f"model velocity failed: {type(exc).__name__}: {exc}",
+                    region)
+
+    def _clamp(self, v: np.ndarray) -> np.ndarray:
+        speed = math.sqrt(float(v @ v))
+        return v * (self.config.max_speed / speed) if speed > self.config.max_speed else v
 
     # ------------------------------------------------------------------ extras
     def lyapunov(self, x: np.ndarray) -> float:
@@ -400,20 +399,15 @@ class ArmController:
             return math.nan
 
     def euler_step(self, x: np.ndarray, dt: float) -> np.ndarray | None:
-        """One Euler step of the speed-clamped DS from ``x`` (3,); None if the model fails there."""
-        try:
-            v = np.asarray(self.model.velocity(x[None, :]), dtype=float).reshape(3)
-        except Exception:  # noqa: BLE001 -- the path just ends where the model fails
-            return None
+        """One Euler step of the speed-clamped law (the field in Omega, the straight approach
+        outside) from ``x`` (3,); None if the model fails there."""
+        v, _, _ = self._law(x)
         if not np.isfinite(v).all():
             return None
-        speed = math.sqrt(float(v @ v))
-        if speed > self.config.max_speed:
-            v = v * (self.config.max_speed / speed)
-        return x + dt * v
+        return x + dt * self._clamp(v)
 
     def predict_path(self, x0: np.ndarray, horizon: float, dt: float) -> np.ndarray:
-        """Euler rollout of the clamped DS from ``x0`` (3,); returns (k+1, 3), k = horizon/dt.
+        """Euler rollout of the clamped law from ``x0`` (3,); returns (k+1, 3), k = horizon/dt.
 
         Stops early once within the goal tolerance.
         """

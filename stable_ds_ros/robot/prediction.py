@@ -1,7 +1,12 @@
 """Predicted hand path of the controller's field, a few Euler steps per control period."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .control import ArmController
 
 
 class PathPredictor:
@@ -47,7 +52,8 @@ class PathPredictor:
                 return self._finish(self._k + 1)
             self._k += 1
             self._buffer[self._k] = x
-            if self._k == self.steps or np.linalg.norm(x - ctrl.target) <= ctrl.config.goal_tolerance:
+            near = np.linalg.norm(x - ctrl.target) <= ctrl.config.goal_tolerance
+            if self._k == self.steps or near:
                 return self._finish(self._k + 1)
         return False
 
