@@ -2,8 +2,8 @@
 #   ros2 run stable_ds_ros controller --ros-args --params-file config/controller.yaml [-r __ns:=/r1]
 # Topics (relative: they follow the namespace; rename with remapping, e.g.
 # -r joint_states:=/robot/joint_states): joint_states in, stable_ds_learner/model in,
-# ~/joint_command, ~/velocity_command, ~/status, ~/markers, forward_command_topic out;
-# ~/enable (std_srvs/SetBool); /diagnostics.
+# ~/goal (geometry_msgs/PointStamped) in; ~/joint_command, ~/velocity_command, ~/status,
+# ~/markers, forward_command_topic out; ~/enable (std_srvs/SetBool); /diagnostics.
 /**/stable_ds_controller:
   ros__parameters:
     model_path: ""                # StableDS .npz (metres, base frame); set at run time to reload
@@ -20,6 +20,8 @@
     base_frame: root_link
     joint_velocity_limit: 1.0     # [rad/s]; the URDF's are placeholders
     max_speed: 0.15               # hand speed clamp [m/s]
+    max_goal_shift: 0.1           # ~/goal farther than this from the learned x* is refused [m]
+    outside_speed: 0.03           # straight-line approach speed outside Omega [m/s]
     goal_tolerance: 0.005         # CONVERGED within [m]
     state_timeout: 0.1            # older joint states halt the arm [s] (node and steady clock)
     max_tracking_error: 0.05      # re-anchor the joint reference beyond this drift [rad]

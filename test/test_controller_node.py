@@ -145,12 +145,19 @@ def test_all_outputs_are_published(ros, model_files):
     assert list(traj.joint_names) == joints and len(traj.points) == 1
     assert traj.points[0].time_from_start.nanosec == 50_000_000
     markers = rec.msgs["/stable_ds_controller/markers"][-1].markers
-    assert [m.id for m in markers] == [0, 1, 2]
+    # goal, hand, path, learned x*, Omega
+    assert [m.id for m in markers] == [0, 1, 2, 3, 4]
     assert markers[0].pose.position.x == pytest.approx(TARGET[0])
     assert len(markers[2].points) >= 1 and markers[2].header.frame_id == "root_link"
+    region = ctrl.controller.model.region
+    assert markers[4].scale.x == pytest.approx(region[1, 0] - region[0, 0])
+    assert markers[4].pose.position.y == pytest.approx(region[:, 1].mean())
     status = json.loads(rec.msgs["/stable_ds_controller/status"][-1].data)
-    assert {"state", "position", "distance", "lyapunov", "manipulability"} <= set(status)
+    assert {"state", "position", "distance", "lyapunov", "manipulability", "goal",
+            "learned_target", "region", "goal_refused"} <= set(status)
     assert status["state"] in ("MOVING", "CONVERGED") and status["lyapunov"] is not None
+    assert status["goal"] == pytest.approx(list(ctrl.controller.learned.target), abs=1e-12)
+    assert status["region"] in ("INSIDE_CERTIFIED", "INSIDE_OMEGA")
 
 
 def test_no_command_without_state_or_model(ros, model_files):

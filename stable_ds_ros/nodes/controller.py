@@ -3,7 +3,8 @@
 Thin ROS shell around :class:`stable_ds_ros.robot.control.ArmController` (node
 ``stable_ds_controller``): parameters, topics, a loop timer at ``rate``, ``~/enable``
 (``std_srvs/SetBool``), model hand-off through the ``model_path`` parameter and the learner's
-transient-local ``stable_ds_learner/model`` topic, ``/diagnostics``. Every topic name is relative
+transient-local ``stable_ds_learner/model`` topic, the goal on ``~/goal``
+(``geometry_msgs/PointStamped``), ``/diagnostics``. Every topic name is relative
 or private, so ``-r __ns:=/r1`` moves the whole pair; rename with ROS remapping.
 """
 from __future__ import annotations
@@ -14,22 +15,17 @@ import math
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 from std_srvs.srv import SetBool
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
-from ._params import declare_all
-from .controller_params import build_markers, load_model, parameter_spec
-from .diagnostics import WARN, Diagnostics, Report
 from ..robot.control import (
     DISABLED,
     HALT_STALE_STATE,
@@ -41,13 +37,19 @@ from ..robot.control import (
 from ..robot.kinematics import ArmKinematics
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
+from ._params import declare_all
+from .controller_commands import CommandPublishers
+from .controller_params import build_markers, format_point, load_model, parameter_spec
+from .diagnostics import WARN, Diagnostics, Report
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
 
 # Parameters that map one-to-one onto ControllerConfig fields and may change at run time.
 _CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error",
-                  "enable_ramp")
+                  "enable_ramp", "max_goal_shift", "outside_speed")
+# ... of which these may be 0.
+_NONNEGATIVE = ("enable_ramp", "max_goal_shift")
 # Reliable, transient local, depth 1: what the learner's ~/model publisher offers.
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -92,7 +94,9 @@ class ControllerNode(Node):
         self.model_certificate = None
         self.model_refused = ""  # why the latest model offered was refused ("" after a load)
         self.counters = {"commands": 0, "models_loaded": 0, "models_refused": 0,
-                         "enables": 0, "watchdog_ticks": 0}
+                         "enables": 0, "watchdog_ticks": 0, "goals_accepted": 0,
+                         "goals_refused": 0}
+        self.goal_refused = ""  # why the latest goal was refused ("" after an accepted one)
         self._pending_model = None
         if p["model_path"]:
             try:
@@ -104,12 +108,9 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self.pub_twist = self.create_publisher(TwistStamped, "~/velocity_command", 10)
-        self.pub_joint = self.create_publisher(JointState, "~/joint_command", 10)
-        self.pub_forward = (self.create_publisher(Float64MultiArray, p["forward_command_topic"],
-                                                  10) if p["forward_command_topic"] else None)
-        self.pub_traj = (self.create_publisher(JointTrajectory, p["trajectory_topic"], 10)
-                         if p["trajectory_topic"] else None)
+        self.commands = CommandPublishers(self, list(self.kinematics.joints),
+                                          self.kinematics.base_frame,
+                                          p["forward_command_topic"], p["trajectory_topic"])
         self.pub_status = self.create_publisher(String, "~/status", 10)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 1)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, 10)
@@ -117,8 +118,10 @@ class ControllerNode(Node):
             self.sub_model = self.create_subscription(String, p["model_topic"],
                                                       self._on_model_announced, LATCHED)
         self.create_service(SetBool, "~/enable", self._srv_enable)
+        self.create_subscription(PointStamped, "~/goal", self._on_goal, 10)
 
         self._last_status = ""
+        self._last_region = None
         self._last_status_time = -math.inf
         self._last_out = None
         self._last_message = ""
@@ -162,7 +165,11 @@ class ControllerNode(Node):
             self.controller = ArmController(self.kinematics, model, self.config,
                                             enabled=self._enabled)
         else:
+            moved = self.controller.model is not self.controller.learned
             self.controller.set_model(model, now=self._now())
+            if moved:  # decision (docs/robot.md): a new model starts at its own x*
+                self.get_logger().info(f"goal reset to the new model's x* "
+                                       f"{format_point(self.controller.target)}")
         self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
                                        self._p["prediction_dt"])
         self.model_path = path
@@ -190,7 +197,7 @@ class ControllerNode(Node):
                     self._refused(str(exc))
                     return SetParametersResult(successful=False, reason=str(exc))
             elif param.name in _CONFIG_PARAMS or param.name == "joint_velocity_limit":
-                low = 0.0 if param.name == "enable_ramp" else math.nextafter(0.0, 1.0)
+                low = 0.0 if param.name in _NONNEGATIVE else math.nextafter(0.0, 1.0)
                 if not (isinstance(param.value, float) and math.isfinite(param.value)
                         and param.value >= low):
                     return SetParametersResult(
@@ -228,6 +235,33 @@ class ControllerNode(Node):
             self.get_logger().error(f"announced model kept out: {result.reason}; still running "
                                     f"{self.model_path or '(no model)'}")
 
+    # ------------------------------------------------------------------ goal
+    def _on_goal(self, msg: PointStamped) -> None:
+        """``~/goal``: move the attractor there (base frame or empty frame), or refuse and log
+        why, keeping the current goal (:meth:`ArmController.set_goal`)."""
+        frame = msg.header.frame_id
+        point = [msg.point.x, msg.point.y, msg.point.z]
+        try:
+            if frame not in ("", self.kinematics.base_frame):
+                raise ValueError(f"unknown frame {frame!r}: goals are in "
+                                 f"{self.kinematics.base_frame!r} (or an empty frame_id)")
+            if self.controller is None:
+                raise ValueError("no model loaded: set model_path or announce one")
+            goal = self.controller.set_goal(point, now=self._now())
+        except ValueError as exc:
+            self.goal_refused = str(exc)
+            self.counters["goals_refused"] += 1
+            kept = "none" if self.controller is None else format_point(self.controller.target)
+            self.get_logger().warning(f"goal {point} refused: {exc}; keeping the goal {kept}")
+            return
+        self.goal_refused = ""
+        self.counters["goals_accepted"] += 1
+        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
+                                       self._p["prediction_dt"])
+        shift = float(np.linalg.norm(goal - self.controller.learned.target))
+        self.get_logger().info(f"goal {format_point(goal)} accepted ({shift:.4f} m from the "
+                               f"learned x*)")
+
     # ------------------------------------------------------------------ enable
     def _srv_enable(self, request, response):
         """``~/enable`` (SetBool): true arms from the measured state, false stops there.
@@ -254,18 +288,14 @@ class ControllerNode(Node):
                 self._enabled = False
                 hold = self.controller.disable() if self.controller is not None else None
                 if hold is not None:
-                    self._publish_hold(hold)
+                    self.commands.hold(hold)
+                    self.counters["commands"] += 1
                 response.success = True
                 response.message = ("disabled: holding the measured joints" if hold is not None
                                     else "disabled")
         self.get_logger().info(f"~/enable {request.data}: {response.message}")
         self._tick(self._now(), time.monotonic())  # the new state is published at once
         return response
-
-    def _publish_hold(self, q: np.ndarray) -> None:
-        """One last command on every command topic: stay at ``q``, zero velocity."""
-        zero = np.zeros(3)
-        self._publish_commands(_Hold(zero, q, np.zeros_like(q)))
 
     # ------------------------------------------------------------------ loop
     def _now(self) -> float:
@@ -305,7 +335,8 @@ class ControllerNode(Node):
             return
         self._last_out = out
         if out.command:
-            self._publish_commands(out)
+            self.commands.publish(out.velocity, out.q_target, out.qdot)
+            self.counters["commands"] += 1
         if out.status == HALT_STALE_STATE and self._last_status != HALT_STALE_STATE:
             self.get_logger().warning(out.message)
         self._status(now, out)
@@ -343,44 +374,22 @@ class ControllerNode(Node):
             "state_timeout": self.config.state_timeout,
             "distance": None if out is None or math.isnan(out.distance) else out.distance,
             "invalid_states": 0 if ctrl is None else ctrl.invalid_states,
+            "goal": None if ctrl is None else format_point(ctrl.target),
+            "learned_target": None if ctrl is None else format_point(ctrl.learned.target),
+            "region": (out.region or None) if out is not None else None,
+            "goal_refused": self.goal_refused, "max_goal_shift": self.config.max_goal_shift,
             **self.counters,
         }
         return Report(level, message, values)
 
-    def _publish_commands(self, out) -> None:
-        stamp = self.get_clock().now().to_msg()
-        twist = TwistStamped()
-        twist.header.stamp = stamp
-        twist.header.frame_id = self.kinematics.base_frame
-        twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = (float(c) for c in out.velocity)
-        self.pub_twist.publish(twist)
-        self.counters["commands"] += 1
-        positions = out.q_target.tolist()
-        velocities = out.qdot.tolist()
-        js = JointState()
-        js.header.stamp = stamp
-        js.name = self._joint_names
-        js.position = positions
-        js.velocity = velocities
-        self.pub_joint.publish(js)
-        if self.pub_forward is not None:
-            self.pub_forward.publish(Float64MultiArray(data=positions))
-        if self.pub_traj is not None:
-            traj = JointTrajectory()
-            traj.header.stamp = stamp
-            traj.joint_names = self._joint_names
-            seconds = self.get_parameter("trajectory_time_from_start").value
-            point = JointTrajectoryPoint(positions=positions, velocities=velocities,
-                                         time_from_start=Duration(sec=int(seconds),
-                                                                  nanosec=int((seconds % 1.0) * 1e9)))
-            traj.points = [point]
-            self.pub_traj.publish(traj)
-
     def _status(self, now: float, out) -> None:
         state = out["state"] if isinstance(out, dict) else out.status
-        if state == self._last_status and now - self._last_status_time < self._status_period:
+        region = None if isinstance(out, dict) else out.region
+        if (state, region) == (self._last_status, self._last_region) \
+                and now - self._last_status_time < self._status_period:
             return
         self._last_status, self._last_status_time = state, now
+        self._last_region = region
         self._last_message = out["message"] if isinstance(out, dict) else out.message
         if isinstance(out, dict):
             body = dict(out)
@@ -393,6 +402,7 @@ class ControllerNode(Node):
                 "lyapunov": None,
                 "manipulability": None if math.isnan(out.manipulability) else out.manipulability,
                 "speed": float(np.linalg.norm(out.velocity)),
+                "region": out.region or None,
             }
             if out.position is not None:
                 value = self.controller.lyapunov(out.position)
@@ -403,25 +413,23 @@ class ControllerNode(Node):
         body["model_path"] = self.model_path
         body["model_refused"] = self.model_refused
         body["certificate"] = self.model_certificate
-        body["invalid_states"] = 0 if self.controller is None else self.controller.invalid_states
+        ctrl = self.controller
+        body["invalid_states"] = 0 if ctrl is None else ctrl.invalid_states
+        body.update(goal=None, learned_target=None, goal_refused=self.goal_refused)
+        if ctrl is not None:
+            body.update(goal=ctrl.target.tolist(), learned_target=ctrl.learned.target.tolist())
         self.pub_status.publish(String(data=json.dumps(body)))
-
 
     def _publish_markers(self) -> None:
         if self.controller is None or self._last_out is None or self._last_out.position is None:
             return
         x = self._last_out.position
         path = self.predictor.path if self.predictor.path is not None else x[None, :]
-        self.pub_markers.publish(build_markers(self.get_clock().now().to_msg(),
-                                               self.kinematics.base_frame,
-                                               self.controller.target, x, path))
-
-
-class _Hold:
-    """A command that holds joints ``q_target`` with zero velocity (what disabling sends)."""
-
-    def __init__(self, velocity, q_target, qdot):
-        self.velocity, self.q_target, self.qdot = velocity, q_target, qdot
+        ctrl = self.controller
+        self.pub_markers.publish(build_markers(
+            self.get_clock().now().to_msg(), self.kinematics.base_frame, ctrl.target, x, path,
+            learned=ctrl.learned.target, region=ctrl.guarantee.region,
+            where=self._last_out.region))
 
 
 def main(args=None) -> int:

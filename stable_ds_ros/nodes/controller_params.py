@@ -7,6 +7,7 @@ from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..robot.control import check_model
+from ..robot.goal import INSIDE_CERTIFIED, INSIDE_OMEGA, OUTSIDE
 from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE
 from ._params import describe
 
@@ -53,6 +54,13 @@ def parameter_spec() -> dict:
         "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]",
                                                float_range=(0.01, 10.0))),
         "max_speed": (0.15, describe("hand speed clamp [m/s]", float_range=(0.001, 2.0))),
+        "max_goal_shift": (0.1, describe(
+            "farthest goal on ~/goal from the learned target x* [m]; farther goals are refused "
+            "(0: the goal cannot move)", float_range=(0.0, 1.0))),
+        "outside_speed": (0.03, describe(
+            "hand speed [m/s] of the straight-line approach to the goal while the hand is "
+            "outside Omega, where the learned field is an extrapolation",
+            float_range=(0.001, 1.0))),
         "goal_tolerance": (0.005, describe("distance to target counted as CONVERGED [m]",
                                            float_range=(1e-4, 0.5))),
         "state_timeout": (0.1, describe(
@@ -85,9 +93,22 @@ def parameter_spec() -> dict:
     }
 
 
+def format_point(x) -> str:
+    """A position as ``[x, y, z]`` with 6 significant digits (logs, diagnostics)."""
+    return "[" + ", ".join(f"{float(c):.6g}" for c in x) + "]"
+
+
+#: Colour of the hand sphere by region: certified green-blue, Omega blue, outside red.
+REGION_COLOURS = {INSIDE_CERTIFIED: (0.1, 0.7, 0.9), INSIDE_OMEGA: (0.2, 0.4, 1.0),
+                  OUTSIDE: (0.9, 0.1, 0.1)}
+
+
 def build_markers(stamp, frame: str, target: np.ndarray, hand: np.ndarray,
-                  path: np.ndarray) -> MarkerArray:
-    """Target sphere (id 0), hand sphere (1) and predicted path (2, line strip) in ``frame``."""
+                  path: np.ndarray, learned: np.ndarray | None = None,
+                  region: np.ndarray | None = None, where: str = "") -> MarkerArray:
+    """Markers in ``frame``: the active goal (id 0, sphere), the hand (1, coloured by ``where``,
+    a :data:`~stable_ds_ros.robot.goal.REGIONS` name), the predicted path (2, line strip), the
+    learned target x* (3, small grey sphere) and Omega (4, translucent box ``region``)."""
 
     def marker(mid: int, kind: int, scale: float, rgb: tuple[float, float, float]) -> Marker:
         m = Marker()
@@ -105,8 +126,20 @@ def build_markers(stamp, frame: str, target: np.ndarray, hand: np.ndarray,
 
     goal = marker(0, Marker.SPHERE, 0.02, (0.1, 0.8, 0.1))
     goal.pose.position = Point(x=float(target[0]), y=float(target[1]), z=float(target[2]))
-    tip = marker(1, Marker.SPHERE, 0.015, (0.2, 0.4, 1.0))
+    tip = marker(1, Marker.SPHERE, 0.015, REGION_COLOURS.get(where, (0.2, 0.4, 1.0)))
     tip.pose.position = Point(x=float(hand[0]), y=float(hand[1]), z=float(hand[2]))
     line = marker(2, Marker.LINE_STRIP, 0.004, (1.0, 0.5, 0.0))
     line.points = [Point(x=a, y=b, z=c) for a, b, c in np.asarray(path).tolist()]
-    return MarkerArray(markers=[goal, tip, line])
+    markers = [goal, tip, line]
+    if learned is not None:
+        home = marker(3, Marker.SPHERE, 0.01, (0.6, 0.6, 0.6))
+        home.pose.position = Point(x=float(learned[0]), y=float(learned[1]), z=float(learned[2]))
+        markers.append(home)
+    if region is not None:
+        box = marker(4, Marker.CUBE, 1.0, (0.3, 0.6, 1.0))
+        box.color.a = 0.15
+        centre, size = region.mean(axis=0), region[1] - region[0]
+        box.pose.position = Point(x=float(centre[0]), y=float(centre[1]), z=float(centre[2]))
+        box.scale.x, box.scale.y, box.scale.z = (float(c) for c in size)
+        markers.append(box)
+    return MarkerArray(markers=markers)

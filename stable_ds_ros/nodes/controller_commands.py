@@ -1,0 +1,68 @@
+"""The controller's command topics: hand velocity, joint targets, and the optional ros2_control
+forward-position and joint-trajectory commands, all published together."""
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import TwistStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+
+class CommandPublishers:
+    """Every command publisher of the controller node, created on ``node``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Owns the publishers; its ``trajectory_time_from_start`` parameter is read per command.
+    joints : list of str
+        Joint names in command order.
+    frame : str
+        Frame of the velocity command (the base frame).
+    forward_topic, trajectory_topic : str
+        Topics of the ros2_control commands; empty: not published.
+    """
+
+    def __init__(self, node, joints: list[str], frame: str, forward_topic: str,
+                 trajectory_topic: str) -> None:
+        self.node, self.joints, self.frame = node, list(joints), frame
+        self.twist = node.create_publisher(TwistStamped, "~/velocity_command", 10)
+        self.joint = node.create_publisher(JointState, "~/joint_command", 10)
+        self.forward = (node.create_publisher(Float64MultiArray, forward_topic, 10)
+                        if forward_topic else None)
+        self.trajectory = (node.create_publisher(JointTrajectory, trajectory_topic, 10)
+                           if trajectory_topic else None)
+
+    def publish(self, velocity: np.ndarray, q_target: np.ndarray, qdot: np.ndarray) -> None:
+        """One command on every topic: hand ``velocity`` (3,), joint targets and speeds (n,)."""
+        stamp = self.node.get_clock().now().to_msg()
+        twist = TwistStamped()
+        twist.header.stamp = stamp
+        twist.header.frame_id = self.frame
+        linear = twist.twist.linear
+        linear.x, linear.y, linear.z = (float(c) for c in velocity)
+        self.twist.publish(twist)
+        positions, velocities = q_target.tolist(), qdot.tolist()
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = self.joints
+        js.position = positions
+        js.velocity = velocities
+        self.joint.publish(js)
+        if self.forward is not None:
+            self.forward.publish(Float64MultiArray(data=positions))
+        if self.trajectory is not None:
+            traj = JointTrajectory()
+            traj.header.stamp = stamp
+            traj.joint_names = self.joints
+            seconds = self.node.get_parameter("trajectory_time_from_start").value
+            start = Duration(sec=int(seconds), nanosec=int((seconds % 1.0) * 1e9))
+            traj.points = [JointTrajectoryPoint(positions=positions, velocities=velocities,
+                                                time_from_start=start)]
+            self.trajectory.publish(traj)
+
+    def hold(self, q: np.ndarray) -> None:
+        """One last command on every topic: stay at ``q``, zero velocity."""
+        self.publish(np.zeros(3), q, np.zeros_like(q))
