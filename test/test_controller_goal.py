@@ -196,3 +196,16 @@ def test_goal_config_validation():
         ControllerConfig(outside_speed=0.0)
     with pytest.raises(TypeError, match="outside_speed must be a number"):
         ControllerConfig(outside_speed="slow")
+
+
+def test_a_goal_set_while_halted_blends_in_from_rest(model, kin):
+    ctrl = ArmController(kin, model, ControllerConfig(enable_ramp=0.2, state_timeout=0.1))
+    sim = _sim(kin)
+    _run(ctrl, sim, 0.5)
+    ctrl.set_goal(model.target + np.array([0.0, 0.03, 0.0]), now=0.5)
+    _run(ctrl, sim, 0.1, t0=0.5)  # moving toward the new goal
+    assert ctrl.step(1.0).status == "HALT_STALE_STATE"  # no state since 0.59 s
+    ctrl.set_goal(model.target + np.array([0.0, -0.03, 0.0]), now=1.0)
+    outs = _run(ctrl, sim, 0.4, t0=1.0)
+    speeds = np.array([np.linalg.norm(o.velocity) for o in outs])
+    assert speeds.max() > 0.02 and speeds[0] < 0.1 * speeds.max()

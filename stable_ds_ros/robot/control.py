@@ -316,6 +316,7 @@ class ArmController:
             # target (where the arm was heading) with zero velocity.
             hold = self.q_ref if self.q_ref is not None else self.q_meas
             self.q_ref = hold
+            self._v_law = np.zeros(3)  # a switch while halted blends in from rest
             return ControlOutput(HALT_STALE_STATE, True, None, self._zero_v, hold.copy(),
                                  self._zero_qdot,
                                  message=f"joint state is {age:.3f} s old (timeout "
