@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 import pytest
+from test_closed_loop import TARGET, TARGET_POSTURE
+from test_controller_step import LinearDS, _run
 
 from stable_ds_ros.learning import Demonstration, LearnerConfig, learn
 from stable_ds_ros.learning.certify import certify
@@ -15,8 +17,6 @@ from stable_ds_ros.robot.goal import (
     Guarantee,
     reach_error,
 )
-from test_closed_loop import TARGET, TARGET_POSTURE
-from test_controller_step import LinearDS, _run
 
 
 def straight_demos(target, gain=1.5):
