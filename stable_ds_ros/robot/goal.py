@@ -25,6 +25,9 @@ REGIONS = (INSIDE_CERTIFIED, INSIDE_OMEGA, OUTSIDE)
 
 #: A goal closer than this [m] to the learned target restores the learned model itself.
 RESTORE_DISTANCE = 1e-9
+#: :func:`reach_error` stops once ``STALL_STEPS`` steps in a row got no closer than
+#: ``STALL_PROGRESS`` [m]: the chain is stuck on a limit or at the edge of its workspace.
+STALL_STEPS, STALL_PROGRESS = 25, 1e-4
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,8 @@ def reach_error(kinematics: ArmKinematics, q0: np.ndarray, goal: np.ndarray,
     smallest distance seen. A goal is in reach if the result is ``<= tolerance``. With the
     default 400 steps of 50 ms every joint can travel 20 s at its speed limit, farther than
     any joint range; a goal still missed is out of the arm's reach (or behind a joint limit
-    seen from ``q0``).
+    seen from ``q0``). The iteration also stops when it stalls (:data:`STALL_STEPS`), so a
+    goal out of reach costs a few ms, not a whole budget, in the node's callback.
 
     Parameters
     ----------
@@ -131,12 +135,13 @@ def reach_error(kinematics: ArmKinematics, q0: np.ndarray, goal: np.ndarray,
         [m], > 0.
     """
     q = kinematics.clip(np.asarray(q0, dtype=float))
-    best = math.inf
+    best, since = math.inf, 0
     for _ in range(int(iterations)):
         error = goal - kinematics.forward(q)
         distance = math.sqrt(float(error @ error))
+        since = 0 if distance < best - STALL_PROGRESS else since + 1
         best = min(best, distance)
-        if best <= tolerance:
+        if best <= tolerance or since >= STALL_STEPS:
             break
         q = kinematics.ik_velocity(q, error / dt, dt).q_next
     return best
