@@ -171,4 +171,4 @@ def test_a_goal_without_a_model_is_refused(ros):
     assert spin_until(lambda: ctrl.counters["goals_refused"] == 1, 5.0)
     assert "no model loaded" in ctrl.goal_refused
     assert spin_until(lambda: watch.status.get("state") == "NO_MODEL", 5.0)
-    assert watch.status["goal"] is None
+    assert watch.status["goal"] is None and watch.status["region"] is None

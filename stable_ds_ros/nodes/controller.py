@@ -415,6 +415,7 @@ class ControllerNode(Node):
         body["certificate"] = self.model_certificate
         ctrl = self.controller
         body["invalid_states"] = 0 if ctrl is None else ctrl.invalid_states
+        body.setdefault("region", None)
         body.update(goal=None, learned_target=None, goal_refused=self.goal_refused)
         if ctrl is not None:
             body.update(goal=ctrl.target.tolist(), learned_target=ctrl.learned.target.tolist())
