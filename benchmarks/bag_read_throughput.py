@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 from rclpy.serialization import serialize_message
+from results_log import machine_line, publish
 from sensor_msgs.msg import JointState
 
-from results_log import machine_line, publish
 from stable_ds_ros.bags import BagReader, BagWriter
 from stable_ds_ros.bags.cdr import canonical_cdr
 

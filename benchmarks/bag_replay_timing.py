@@ -22,9 +22,9 @@ import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from results_log import machine_line, publish
 from sensor_msgs.msg import JointState
 
-from results_log import machine_line, publish
 from stable_ds_ros.bags import BagReader
 from stable_ds_ros.robot.realtime import set_realtime_priority
 

@@ -14,8 +14,8 @@ import statistics
 import time
 
 import numpy as np
-
 from results_log import machine_line, publish
+
 from stable_ds_ros.learning import ConstraintError, LearnerConfig, fit_lyapunov
 from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import REPORT_SHAPES, lasa_shapes, load_lasa

@@ -195,9 +195,9 @@ def main() -> None:
             ref.append(min(cands, key=lambda y: objective(seq, y)) if cands else None)
         refs.append(ref)
     n_qp = sum(len(s["sizes"]) for s in sequences)
-    lines = [f"| solver | median per solve [ms] | total [ms] | max violation | "
-             f"max objective gap (rel.) | max distance to reference | "
-             f"farther than 1e-8 | failed |",
+    lines = ["| solver | median per solve [ms] | total [ms] | max violation | "
+             "max objective gap (rel.) | max distance to reference | "
+             "farther than 1e-8 | failed |",
              "|---|---|---|---|---|---|---|---|"]
     for name in args.solvers:
         times, viol, gap, dist, failed, off = [], 0.0, 0.0, 0.0, 0, 0

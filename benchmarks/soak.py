@@ -78,10 +78,13 @@ def main(argv=None) -> int:
 
     from sensor_msgs.msg import JointState
 
-    from stable_ds_ros.cli.demo_system import CHAIN, ArmSystem, isolated_environment, \
-        posture_from_bag
-    from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, \
-        save_model
+    from stable_ds_ros.cli.demo_system import (
+        CHAIN,
+        ArmSystem,
+        isolated_environment,
+        posture_from_bag,
+    )
+    from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
     work = Path(tempfile.mkdtemp(prefix="soak_"))
     options = LearnOptions(candidate="elm", seed=args.seed)

@@ -3,13 +3,13 @@ import sqlite3
 
 import numpy as np
 import pytest
+from bagtools import T0_NS, joint_state
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import get_types_from_msg
 from std_msgs.msg import String
 
-from bagtools import T0_NS, joint_state
 from stable_ds_ros.bags import BagError, BagReader, BagWriter
 from stable_ds_ros.bags.mcapfile import MAGIC
 

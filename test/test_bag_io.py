@@ -8,6 +8,7 @@ import textwrap
 import numpy as np
 import pytest
 import yaml
+from bagtools import T0_NS, joint_state
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.rosbag2 import StoragePlugin
@@ -16,7 +17,6 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from bagtools import T0_NS, joint_state
 from stable_ds_ros.bags import BagError, BagReader, BagWriter
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

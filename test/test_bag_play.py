@@ -5,14 +5,14 @@ import sys
 
 import pytest
 import rclpy
+from bagtools import T0_NS, joint_state
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+from rostools import spin_until
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from bagtools import T0_NS, joint_state
-from rostools import spin_until
 from stable_ds_ros.bags import BagReader, BagWriter
 from stable_ds_ros.nodes.bag_play import parse_remaps
 

@@ -1,23 +1,23 @@
 """Controller node in-process: parameters, model hot-reload, every output topic, no early commands."""
-from functools import partial
 import json
+from functools import partial
 
 import numpy as np
 import pytest
 import rclpy
+from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rostools import spin_until as spin_executor_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from geometry_msgs.msg import TwistStamped
+from test_closed_loop import TARGET, TARGET_POSTURE, reaching_demos
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from stable_ds_ros.learning import LearnerConfig, learn
 from stable_ds_ros.nodes.controller import ControllerNode
 from stable_ds_ros.nodes.sim_arm import SimArmNode
-from test_closed_loop import TARGET, TARGET_POSTURE, reaching_demos
-from rostools import spin_until as spin_executor_until
 
 pytestmark = pytest.mark.timeout(60)
 

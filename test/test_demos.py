@@ -1,8 +1,8 @@
 """Demonstrations from bags: joint selection, repairs that are reported, splitting, velocities."""
 import numpy as np
 import pytest
-
 from bagtools import T0_NS, ToyKinematics, joint_state, smooth_move, write_joint_bag, write_pose_bag
+
 from stable_ds_ros.bags import BagError, BagWriter
 from stable_ds_ros.demos import extract_demonstrations, extract_demonstrations_with_report
 from stable_ds_ros.learning import Demonstration

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from sessions import SessionConfig, write_session
+
 from stable_ds_ros.cli.learn import build_parser, main, read_params_file
 from stable_ds_ros.learn_job import LearnError, LearnOptions, load_demonstrations
 from stable_ds_ros.learn_params import (

@@ -5,10 +5,17 @@ import numpy as np
 import pytest
 import yaml
 
-from stable_ds_ros.bags.playback import (PausableClock, PlayWindow, QosOverride,
-                                         check_override_topics, load_qos_overrides,
-                                         merge_timelines, merge_topic_types,
-                                         parse_qos_overrides, timeline_start)
+from stable_ds_ros.bags.playback import (
+    PausableClock,
+    PlayWindow,
+    QosOverride,
+    check_override_topics,
+    load_qos_overrides,
+    merge_timelines,
+    merge_topic_types,
+    parse_qos_overrides,
+    timeline_start,
+)
 
 
 def _stream(name, times):

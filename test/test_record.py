@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from bagtools import T0_NS, joint_state
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from rclpy.duration import Duration
@@ -16,12 +17,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
+from rostools import spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from bagtools import T0_NS, joint_state
-from rostools import spin_until
 from stable_ds_ros.bags import BagReader
 from stable_ds_ros.bags.recording import RecordOptions, adapt_to_offers, offered_qos_entry
 from stable_ds_ros.learning import StableDS

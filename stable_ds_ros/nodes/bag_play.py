@@ -20,15 +20,27 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from ..bags import BagError, BagReader, message_class, to_time
-from ..bags.playback import (PausableClock, PlayWindow, QosOverride, check_override_topics,
-                             load_qos_overrides, merge_timelines, merge_topic_types,
-                             timeline_start)
+from ..bags.playback import (
+    PausableClock,
+    PlayWindow,
+    QosOverride,
+    check_override_topics,
+    load_qos_overrides,
+    merge_timelines,
+    merge_topic_types,
+    timeline_start,
+)
 from ..robot.realtime import set_realtime_priority
 from ._cli import run_node, split_ros_args
 

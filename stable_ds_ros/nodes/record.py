@@ -33,8 +33,15 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bags import BagError, message_class
-from ..bags.recording import (COMPRESSIONS, MARKER_TYPE, RecordingSession, RecordOptions,
-                              adapt_to_offers, default_bag_name, is_hidden)
+from ..bags.recording import (
+    COMPRESSIONS,
+    MARKER_TYPE,
+    RecordingSession,
+    RecordOptions,
+    adapt_to_offers,
+    default_bag_name,
+    is_hidden,
+)
 from ._cli import run_node, split_ros_args
 from .diagnostics import ERROR, OK, WARN, Diagnostics, Report
 
