@@ -1,19 +1,13 @@
 """Learner node ``stable_ds_learner``: records demonstrations, learns, announces the model.
 
-Records demonstrations from ``topic`` between ``start``/``stop`` markers on ``marker_topic`` or
-the ``~/start_recording`` / ``~/stop_recording`` services (``std_srvs/Trigger``), learns on
+Records ``topic`` between ``start``/``stop`` markers on ``marker_topic`` or the
+``~/start_recording`` / ``~/stop_recording`` services (``std_srvs/Trigger``), learns on
 ``~/learn``, writes the model, announces its path on the transient-local ``~/model`` topic and
-sets ``model_path`` on ``controller_node`` so a running controller hot-reloads it. ``~/status``
-carries a JSON status; ``/diagnostics`` a ``DiagnosticStatus`` named after the node's fully
-qualified name (level ERROR after a failed job, else OK; values ``state``, ``model_path``,
-``learn_count``, ``last_error`` and counters) every 0.5 s. Every default name is relative or
-private (``joint_states``, ``demonstration``, ``~/model``, ``stable_ds_controller``), so the
-node works in any namespace (``config/learner.yaml`` is keyed ``/**/stable_ds_learner``).
-Parameters: :data:`stable_ds_ros.learn_params.LEARNER_PARAMS` (defaults
-in ``config/learner.yaml``); the one-shot mode is :mod:`stable_ds_ros.cli.learn`.
-
-The learning itself is :mod:`stable_ds_ros.learn_job` (no ROS); the node only records,
-schedules the job on a worker thread and publishes.
+sets ``model_path`` on ``controller_node``. ``~/status`` carries a JSON status, ``/diagnostics``
+a status named after the node (ERROR after a failed job, else OK). Every default name is
+relative or private, so the node works in any namespace. Parameters:
+:data:`stable_ds_ros.learn_params.LEARNER_PARAMS` (``config/learner.yaml``); the one-shot mode
+is :mod:`stable_ds_ros.cli.learn`, the learning itself :mod:`stable_ds_ros.learn_job`.
 """
 from __future__ import annotations
 
@@ -320,13 +314,15 @@ class LearnerNode(Node):
         return response
 
     # -------------------------------------------------------------- status
+    def _snapshot(self) -> dict:
+        """What the status and the diagnostics both show (call with the lock held)."""
+        return {"state": self.state, "model_path": self.model_path,
+                "learn_count": self.learn_count, "demonstrations": len(self._windows),
+                "recording_samples": len(self._current["samples"]) if self._current else 0}
+
     def _publish_status(self) -> None:
         with self._lock:
-            body = {"state": self.state, "message": self.message,
-                    "demonstrations": len(self._windows),
-                    "recording_samples": (len(self._current["samples"])
-                                          if self._current else 0),
-                    "model_path": self.model_path, "learn_count": self.learn_count,
+            body = {**self._snapshot(), "message": self.message,
                     "figures": _jsonable(self.figures, finite=True)}
             self._published_message = self.message
         self.pub_status.publish(String(data=json.dumps(body)))
@@ -334,15 +330,11 @@ class LearnerNode(Node):
     def _diagnose(self) -> Report:
         """The diagnostic status: ERROR after a failed job (until the next one), else OK."""
         with self._lock:
-            values = {"state": self.state, "model_path": self.model_path,
-                      "learn_count": self.learn_count, "last_error": self.last_error,
-                      "demonstrations": len(self._windows),
-                      "recording_samples": len(self._current["samples"]) if self._current else 0,
+            values = {**self._snapshot(), "last_error": self.last_error,
                       "topic": self._sample_sub.topic_name,
                       "marker_topic": self._marker_sub.topic_name, **self.counters}
             message = self.message
         return Report(ERROR if self.state == "ERROR" else OK, message, values)
-
 
 def main(args: list[str] | None = None) -> int:
     """Spin a :class:`LearnerNode` (two threads: services answer while a model is learned).
