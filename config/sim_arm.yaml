@@ -1,12 +1,21 @@
 # Parameters of the simulated arm (stable_ds_sim_arm), in any namespace; load with
 #   ros2 run stable_ds_ros sim_arm --ros-args --params-file config/sim_arm.yaml [-r __ns:=/r1]
-# Topics (relative; remap to rename): joint_states out, stable_ds_controller/joint_command in,
-# ~/push, ~/joint_offset in; /diagnostics.
+# Topics (relative; remap to rename): joint_states out (position, velocity, effort),
+# stable_ds_controller/joint_command in, ~/push_force (WrenchStamped), ~/push, ~/joint_offset in;
+# /diagnostics. The dynamic model and its defaults: docs/dynamics.md.
 /**/stable_ds_sim_arm:
   ros__parameters:
     rate: 100.0                   # simulation and joint_states [Hz]
-    time_constant: 0.05           # first-order lag [s]
-    max_velocity: 3.0             # motor speed cap [rad/s]
+    dynamics: true                # rigid-body arm (joint PD loop, 1 kHz); false: first-order lag
+    # PD gains per joint of `joints` (a single number, e.g. -p joint_stiffness:=0.0, applies to
+    # all); these are the right arm's JOINT_DEFAULTS, which any other chain gets when unchanged.
+    joint_stiffness: [100.0, 100.0, 60.0, 60.0, 5.0, 5.0, 5.0]   # K [N m/rad]
+    joint_damping: [5.0, 5.0, 2.5, 2.5, 0.2, 0.2, 0.2]          # D [N m s/rad]
+    gravity_compensation: true    # motor adds the model's gravity torque g(q)
+    wait_for_subscriber: true     # hold the initial state until joint_states has a subscriber
+    push_duration: 0.2            # a ~/push_force wrench acts this long [s]
+    time_constant: 0.05           # first-order lag [s] (lag model; dynamics: joints off the chain)
+    max_velocity: 3.0             # motor speed cap of the lag model [rad/s]
     initial_joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
                      r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]
     initial_positions: [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]

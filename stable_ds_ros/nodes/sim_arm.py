@@ -1,22 +1,29 @@
-"""Simulated arm node (stable_ds_sim_arm): follows joint targets with a lag, publishes joint_states.
+"""Simulated arm node (stable_ds_sim_arm): a rigid-body iCub arm (or a lag model), joint_states out.
 
-Thin ROS shell around :class:`stable_ds_ros.robot.sim.SimulatedArm`. Topics are relative, so the
-arm and its controller share a namespace: ``joint_states`` out, ``stable_ds_controller/
-joint_command`` in (remap to rename). Perturbations arrive on ``~/push``
-(``geometry_msgs/Vector3Stamped``, a hand displacement in the base frame, metres) and
-``~/joint_offset`` (``sensor_msgs/JointState``, position offsets in radians). Diagnostics on
-``/diagnostics``.
+Thin ROS shell around :class:`stable_ds_ros.robot.dynamics.DynamicArm` (``dynamics`` true, the
+default: Pinocchio forward dynamics under a joint PD loop with gravity compensation, 1 kHz
+sub-steps) or :class:`stable_ds_ros.robot.sim.SimulatedArm` (``dynamics`` false: a first-order
+lag on joint targets). Topics are relative, so the arm and its controller share a namespace:
+``joint_states`` out (position, velocity, and effort with dynamics), ``stable_ds_controller/
+joint_command`` in (positions and, if given, velocities; remap to rename). Perturbations:
+``~/push_force`` (``geometry_msgs/WrenchStamped``: force [N] and torque [N m] at the hand, base
+frame, acting for ``push_duration``), ``~/push`` (``geometry_msgs/Vector3Stamped``, a hand
+displacement [m]) and ``~/joint_offset`` (``sensor_msgs/JointState``, offsets [rad]).
+Diagnostics on ``/diagnostics``.
 """
 from __future__ import annotations
 
 import math
 import time
 
-from geometry_msgs.msg import Vector3Stamped
+import numpy as np
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from ..robot.dynamics import JOINT_DEFAULTS, MAX_FORCE, MAX_TORQUE, DynamicArm
 from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE, ArmKinematics
 from ..robot.sim import SimulatedArm
 from ._cli import answer_help, run_node
@@ -25,70 +32,185 @@ from .diagnostics import OK, STALE, Diagnostics, Report
 
 NODE_NAME = "stable_ds_sim_arm"
 
+#: ``joint_stiffness`` / ``joint_damping``: index into :data:`JOINT_DEFAULTS`.
+GAINS = {"joint_stiffness": 1, "joint_damping": 2}
+_GAIN_UNITS = {"joint_stiffness": "K [N m/rad]", "joint_damping": "D [N m s/rad]"}
+_NUMBER_TYPES = (Parameter.Type.DOUBLE, Parameter.Type.INTEGER)
+_ARRAY_TYPES = (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY)
+
+
+def default_gains(name: str, joints=DEFAULT_ARM_JOINTS) -> list[float]:
+    """The per-joint default of gain ``name`` for ``joints`` (:data:`JOINT_DEFAULTS`)."""
+    return [float(JOINT_DEFAULTS[j][GAINS[name]]) for j in joints]
+
+
+def _gain_descriptor(name: str):
+    desc = describe(
+        f"PD gain {_GAIN_UNITS[name]} of the joint loop (dynamics only): one number for every "
+        f"joint (-p {name}:=0.0, or a 1-element array), or one per joint of `joints`; the "
+        f"default is the per-joint table JOINT_DEFAULTS (docs/dynamics.md), for any chain",
+        float_range=(0.0, 1.0e4))
+    desc.dynamic_typing = True  # a double, an integer or an array of either (validated here)
+    return desc
+
 
 def _parameter_spec() -> dict:
     return {
         "rate": (100.0, describe("simulation and /joint_states rate [Hz]", read_only=True,
                                  float_range=(1.0, 2000.0))),
-        "time_constant": (0.05, describe("first-order lag of every joint [s]", float_range=(0.001, 10.0))),
-        "max_velocity": (3.0, describe("joint speed cap of the simulated motors [rad/s]",
-                                       float_range=(0.01, 100.0))),
+        "dynamics": (True, describe("true: rigid-body arm (Pinocchio ABA, joint PD loop, 1 kHz "
+                                    "sub-steps); false: first-order lag on the joint targets",
+                                    read_only=True)),
+        "joint_stiffness": (default_gains("joint_stiffness"), _gain_descriptor("joint_stiffness")),
+        "joint_damping": (default_gains("joint_damping"), _gain_descriptor("joint_damping")),
+        "gravity_compensation": (True, describe("dynamics: add the model's gravity torque g(q) "
+                                                "to the motor torque")),
+        "wait_for_subscriber": (True, describe(
+            "publish the initial state without simulating until joint_states has a subscriber "
+            "(so whoever listens first sees the arm from its initial state)", read_only=True)),
+        "push_duration": (0.2, describe("how long a ~/push_force wrench acts [s]",
+                                        float_range=(0.001, 10.0))),
+        "time_constant": (0.05, describe("lag model: first-order lag of every joint [s]; "
+                                         "dynamics: of the joints outside the chain",
+                                         float_range=(0.001, 10.0))),
+        "max_velocity": (3.0, describe("lag model: joint speed cap of the simulated motors "
+                                       "[rad/s]", float_range=(0.01, 100.0))),
         "initial_joints": (list(DEFAULT_ARM_JOINTS), describe("joints given an initial position",
                                                               read_only=True)),
-        "initial_positions": (list(HOME_POSTURE), describe("initial positions of initial_joints [rad]",
-                                                    read_only=True)),
-        "joints": (list(DEFAULT_ARM_JOINTS), describe("chain moved by ~/push", read_only=True)),
-        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", read_only=True)),
-        "ee_frame": ("r_hand", describe("frame displaced by ~/push", read_only=True)),
-        "base_frame": ("root_link", describe("frame of ~/push displacements", read_only=True)),
+        "initial_positions": (list(HOME_POSTURE), describe(
+            "initial positions of initial_joints [rad]", read_only=True)),
+        "joints": (list(DEFAULT_ARM_JOINTS), describe(
+            "the chain: simulated by the dynamics, moved by ~/push", read_only=True)),
+        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data",
+                                   read_only=True)),
+        "ee_frame": ("r_hand", describe("hand frame: displaced by ~/push, where ~/push_force "
+                                        "acts", read_only=True)),
+        "base_frame": ("root_link", describe("frame of ~/push and ~/push_force", read_only=True)),
     }
 
 
+def gain_values(name: str, value, joints) -> np.ndarray:
+    """A ``joint_stiffness`` / ``joint_damping`` parameter value as one gain per joint (n,).
+
+    A number or a 1-element array applies to every joint, an n-element array per joint; the
+    declared default (the right arm's table) means :data:`JOINT_DEFAULTS` of ``joints``.
+
+    Raises
+    ------
+    TypeError
+        Not a number or an array of numbers.
+    ValueError
+        Another length, a negative or non-finite value.
+    """
+    n = len(joints)
+    if isinstance(value, bool) or isinstance(value, str):
+        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}")
+    values = np.atleast_1d(np.asarray(value, dtype=float))
+    if values.ndim != 1 or values.size not in (1, n):
+        raise ValueError(f"{name} must be one number or {n} (one per joint of {list(joints)}), "
+                         f"got {values.size}")
+    if not (np.isfinite(values).all() and (values >= 0).all()):
+        raise ValueError(f"{name} must be finite and >= 0, got {values.tolist()}")
+    if values.size == 1:
+        return np.full(n, float(values[0]))
+    return values
+
+
+def _resolve_gain(name: str, param: Parameter, joints) -> np.ndarray:
+    if param.type_ not in _NUMBER_TYPES + _ARRAY_TYPES:
+        raise TypeError(f"{name} must be a double, an integer or an array of them, got "
+                        f"{param.type_.name} {param.value!r}")
+    value = list(param.value) if param.type_ in _ARRAY_TYPES else param.value
+    if (param.type_ in _ARRAY_TYPES and list(joints) != list(DEFAULT_ARM_JOINTS)
+            and [float(v) for v in value] == default_gains(name)):
+        return np.array(default_gains(name, joints))  # the declared default, for this chain
+    return gain_values(name, value, joints)
+
+
 class SimArmNode(Node):
-    """Publishes the state of a :class:`SimulatedArm` and feeds it commands and perturbations."""
+    """Publishes the state of a :class:`DynamicArm` (or :class:`SimulatedArm`) and feeds it
+    commands and perturbations."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         p = declare_all(self, _parameter_spec())
         joints, positions = list(p["initial_joints"]), list(p["initial_positions"])
         if len(joints) != len(positions):
-            raise ValueError(f"initial_joints ({len(joints)}) and initial_positions ({len(positions)}) "
-                             f"must have equal length")
+            raise ValueError(f"initial_joints ({len(joints)}) and initial_positions "
+                             f"({len(positions)}) must have equal length")
         # Pushes are solved to convergence in one go: no speed limit, no posture pull.
         kinematics = ArmKinematics(urdf_path=p["urdf_path"] or None, joints=list(p["joints"]),
                                    ee_frame=p["ee_frame"], base_frame=p["base_frame"],
                                    velocity_limit=100.0, null_space_gain=0.0)
-        self.arm = SimulatedArm(kinematics, time_constant=p["time_constant"],
-                                initial=dict(zip(joints, positions)), max_velocity=p["max_velocity"])
+        self.chain = list(kinematics.joints)
+        initial = dict(zip(joints, positions))
+        self.dynamics = bool(p["dynamics"])
+        if self.dynamics:
+            gains = {name: _resolve_gain(name, self.get_parameter(name), self.chain)
+                     for name in GAINS}
+            self.arm = DynamicArm(kinematics, initial=initial, **gains,
+                                  gravity_compensation=bool(p["gravity_compensation"]),
+                                  time_constant=p["time_constant"],
+                                  max_velocity=p["max_velocity"])
+        else:
+            self.arm = SimulatedArm(kinematics, time_constant=p["time_constant"],
+                                    initial=initial, max_velocity=p["max_velocity"])
+        self.push_duration = float(p["push_duration"])
         self.dt = 1.0 / p["rate"]
+        self.waiting = bool(p["wait_for_subscriber"])
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_state = self.create_publisher(JointState, "joint_states", 10)
         self.sub_command = self.create_subscription(
             JointState, "stable_ds_controller/joint_command", self._on_command, 10)
         self.create_subscription(Vector3Stamped, "~/push", self._on_push, 10)
+        self.create_subscription(WrenchStamped, "~/push_force", self._on_push_force, 10)
         self.create_subscription(JointState, "~/joint_offset", self._on_offset, 10)
         self._names = list(self.arm.names)
-        self.counters = {"steps": 0, "commands": 0, "commands_refused": 0, "pushes": 0}
+        self.counters = {"steps": 0, "commands": 0, "commands_refused": 0, "pushes": 0,
+                         "force_pushes": 0, "force_pushes_refused": 0}
+        self._wrench = (np.zeros(3), np.zeros(3))
         self._last_command_wall = -math.inf
         self._last_step_wall = time.monotonic()
         self._rate_window = (time.monotonic(), 0)
         self.create_timer(self.dt, self._on_timer)
         self.diagnostics = Diagnostics(self, self._diagnose)
-        self.get_logger().info(f"simulating {len(self._names)} joints at {p['rate']} Hz, "
-                               f"tau {p['time_constant']} s; commands from "
-                               f"{self.sub_command.topic_name}")
+        model = (f"rigid-body dynamics, K {self.arm.joint_stiffness.tolist()}, gravity "
+                 f"compensation {self.arm.gravity_compensation}" if self.dynamics
+                 else f"first-order lag, tau {p['time_constant']} s")
+        self.get_logger().info(f"simulating {len(self.chain)} joints at {p['rate']} Hz, {model}; "
+                               f"commands from {self.sub_command.topic_name}")
 
+    # ------------------------------------------------------------------ parameters
     def _on_set(self, params) -> SetParametersResult:
+        """Check every changed parameter first, then apply them all (or none)."""
+        gains, changes = {}, []
         for param in params:
+            try:
+                if param.name in GAINS:
+                    gains[param.name] = _resolve_gain(param.name, param, self.chain)
+            except (TypeError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            changes.append(param)
+        if gains and self.dynamics:
+            self.arm.configure(**gains)
+        for param in changes:
             if param.name == "time_constant":
                 self.arm.time_constant = float(param.value)
             elif param.name == "max_velocity":
                 self.arm.max_velocity = float(param.value)
+            elif param.name == "push_duration":
+                self.push_duration = float(param.value)
+            elif param.name == "gravity_compensation" and self.dynamics:
+                self.arm.gravity_compensation = bool(param.value)
         return SetParametersResult(successful=True)
 
+    # ------------------------------------------------------------------ inputs
     def _on_command(self, msg: JointState) -> None:
         try:
-            taken = self.arm.command(msg.name, msg.position)
+            if self.dynamics and len(msg.velocity) == len(msg.name):
+                taken = self.arm.command(msg.name, msg.position, msg.velocity)
+            else:
+                taken = self.arm.command(msg.name, msg.position)
         except ValueError as exc:
             self.counters["commands_refused"] += 1
             self.get_logger().error(f"joint command ignored: {exc}", throttle_duration_sec=1.0)
@@ -99,11 +221,17 @@ class SimArmNode(Node):
             self.get_logger().warning("joint command had non-finite positions; those were dropped",
                                       throttle_duration_sec=1.0)
 
+    def _frame_refusal(self, frame_id: str) -> str | None:
+        base = self.arm.kinematics.base_frame
+        if frame_id and frame_id != base:
+            return f"frame_id {frame_id!r}, expected {base!r} or empty"
+        return None
+
     def _on_push(self, msg: Vector3Stamped) -> None:
         want = [msg.vector.x, msg.vector.y, msg.vector.z]
-        if msg.header.frame_id and msg.header.frame_id != self.arm.kinematics.base_frame:
-            self.get_logger().error(f"push ignored: frame_id {msg.header.frame_id!r}, expected "
-                                    f"{self.arm.kinematics.base_frame!r} or empty")
+        refusal = self._frame_refusal(msg.header.frame_id)
+        if refusal:
+            self.get_logger().error(f"push ignored: {refusal}")
             return
         try:
             moved = self.arm.push(want)
@@ -111,7 +239,30 @@ class SimArmNode(Node):
             self.get_logger().error(f"push ignored: {exc}")
             return
         self.counters["pushes"] += 1
-        self.get_logger().info(f"pushed hand by {[round(float(m), 4) for m in moved]} m (asked {want})")
+        self.get_logger().info(f"pushed hand by {[round(float(m), 4) for m in moved]} m "
+                               f"(asked {want})")
+
+    def _on_push_force(self, msg: WrenchStamped) -> None:
+        w = msg.wrench
+        force = [w.force.x, w.force.y, w.force.z]
+        torque = [w.torque.x, w.torque.y, w.torque.z]
+        refusal = self._frame_refusal(msg.header.frame_id)
+        if refusal is None and not self.dynamics:
+            refusal = "dynamics is false (the lag model takes no forces; use ~/push)"
+        if refusal is None:
+            try:
+                self.arm.apply_wrench(force, torque, self.push_duration)
+            except ValueError as exc:
+                refusal = str(exc)
+        if refusal:
+            self.counters["force_pushes_refused"] += 1
+            self.get_logger().error(f"push_force refused: {refusal} (force {force} N, torque "
+                                    f"{torque} N m; limits {MAX_FORCE:g} N, {MAX_TORQUE:g} N m)")
+            return
+        self.counters["force_pushes"] += 1
+        self._wrench = (np.array(force), np.array(torque))
+        self.get_logger().info(f"push_force {force} N, torque {torque} N m for "
+                               f"{self.push_duration:g} s")
 
     def _on_offset(self, msg: JointState) -> None:
         try:
@@ -119,6 +270,7 @@ class SimArmNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"joint offset ignored: {exc}")
 
+    # ------------------------------------------------------------------ outputs
     def _diagnose(self) -> Report:
         """SIMULATING (OK), or STALLED (STALE) when no step came for 5 periods of wall time
         (e.g. a stopped /clock under use_sim_time)."""
@@ -128,30 +280,49 @@ class SimArmNode(Node):
         self._rate_window = (wall, self.counters["steps"])
         silent = wall - self._last_step_wall
         stalled = silent > 5 * self.dt
-        values = {"state": "STALLED" if stalled else "SIMULATING", "rate": 1.0 / self.dt,
+        state = "STALLED" if stalled else "WAITING" if self.waiting else "SIMULATING"
+        values = {"state": state, "rate": 1.0 / self.dt,
                   "step_rate": rate, "command_age": wall - self._last_command_wall,
+                  "mode": "dynamics" if self.dynamics else "lag",
                   "time_constant": self.arm.time_constant, **self.counters}
+        if self.dynamics:
+            active = self.arm.wrench_active
+            force, torque = self._wrench if active else (np.zeros(3), np.zeros(3))
+            values.update({
+                "gravity_compensation": self.arm.gravity_compensation,
+                "joint_stiffness": str(self.arm.joint_stiffness.tolist()),
+                "joint_damping": str(self.arm.joint_damping.tolist()),
+                "push_duration": self.push_duration, "wrench_active": active,
+                "wrench_force": str(force.tolist()), "wrench_torque": str(torque.tolist())})
         if stalled:
             return Report(STALE, f"no simulation step for {silent:.3g} s", values)
-        return Report(OK, f"{len(self._names)} joints at {rate:.3g} Hz", values)
+        if self.waiting:
+            return Report(OK, "waiting for a joint_states subscriber to start", values)
+        return Report(OK, f"{len(self.chain)} joints at {rate:.3g} Hz ({values['mode']})", values)
 
     def _on_timer(self) -> None:
         self._last_step_wall = time.monotonic()
-        self.counters["steps"] += 1
-        self.arm.step(self.dt)
+        if self.waiting and self.pub_state.get_subscription_count() > 0:
+            self.waiting = False
+        if not self.waiting:
+            self.counters["steps"] += 1
+            self.arm.step(self.dt)
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.name = self._names
         msg.position = self.arm.positions.tolist()
         msg.velocity = self.arm.velocities.tolist()
+        if self.dynamics:
+            msg.effort = self.arm.efforts.tolist()
         self.pub_state.publish(msg)
 
 
 def main(args=None) -> int:
     """Run the simulated arm until shutdown; the exit status."""
     if answer_help(args, "sim_arm", NODE_NAME,
-                   "Simulated iCub arm: follows joint position commands with a first-order lag,\n"
-                   "publishes joint_states, takes ~/push and ~/joint_offset perturbations.",
+                   "Simulated iCub arm: rigid-body dynamics under a joint PD loop (or, with\n"
+                   "dynamics:=false, a first-order lag), publishes joint_states, takes\n"
+                   "~/push_force, ~/push and ~/joint_offset perturbations.",
                    "config/sim_arm.yaml"):
         return 0
     return run_node(SimArmNode, args, prog=NODE_NAME)
