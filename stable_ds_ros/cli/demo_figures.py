@@ -4,6 +4,9 @@
   L_q, L_P and L_ELM in 3D.
 * :func:`plot_recoveries`: the perturbation experiment (Fig. 7, second) run on the simulated arm:
   the hand paths after each push, and the distance to the target over time.
+* :func:`plot_pushes`: hand paths under pushes by force (3D, with the demonstrations, and near
+  x* with the field's own rollouts), and the distance to x* over time.
+* :func:`plot_goal_moves`: hand paths to moved goals.
 """
 from __future__ import annotations
 
@@ -136,4 +139,82 @@ def plot_rollouts(model, starts: np.ndarray, demos, path: str | Path, dt: float 
     return path, np.where(np.isfinite(final), final, np.inf)
 
 
-__all__ = ["plot_recoveries", "plot_reproductions", "plot_rollouts"]
+def _save(fig, path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return path
+
+
+def plot_pushes(pushes: Sequence, demos, target, tolerance: float, path: str | Path) -> Path:
+    """Hand paths under pushes by force: with the demonstrations (3D), near x* with the learned
+    field's rollouts from the end of each push (dotted), and the distance to x* over time."""
+    plt = _pyplot()
+    fig = plt.figure(figsize=(15.0, 4.8))
+    target = np.asarray(target)
+    shown = [p for p in pushes if p is not None and p.path is not None and len(p.path)]
+    n_ok = sum(p.recovered for p in pushes if p is not None)
+    for k, zoom in enumerate((False, True)):
+        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
+        if not zoom:
+            _demos(ax, demos)
+        for push in shown:
+            color = "tab:blue" if push.recovered else "tab:red"
+            p = push.path
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=color, lw=0.7, alpha=0.8)
+            if zoom and push.ideal is not None:
+                q = push.ideal
+                ax.plot(q[:, 0], q[:, 1], q[:, 2], color="tab:green", lw=0.6, ls=":")
+        ax.scatter(*target, color="k", marker="*", s=90)
+        if zoom and shown:
+            reach = max(float(np.abs(p.path - target).max()) for p in shown)
+            for axis, c in zip("xyz", target):
+                getattr(ax, f"set_{axis}lim")(c - reach, c + reach)
+        ax.set_title(f"{n_ok} of {len(pushes)} pushes (10-60 N) recovered" if not zoom else
+                     "near $x^*$: hand (blue), field rollouts from the push's end (green)",
+                     fontsize=9)
+        _label(ax)
+    ax = fig.add_subplot(1, 3, 3)
+    for push in shown:
+        d = np.linalg.norm(push.path - target, axis=1)
+        ax.plot(push.times, 1000 * d, color="tab:blue" if push.recovered else "tab:red",
+                lw=0.7, alpha=0.7)
+    ax.axhline(1000 * tolerance, color="k", ls=":", lw=1,
+               label=f"tolerance {tolerance * 1000:g} mm")
+    ax.set_xlabel("time after the push's onset [s]")
+    ax.set_ylabel("hand distance to $x^*$ [mm]")
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_goal_moves(moves: Sequence, demos, target, path: str | Path) -> Path:
+    """The hand's path through the goal moves (3D, with the demonstrations and x*)."""
+    plt = _pyplot()
+    fig = plt.figure(figsize=(10.5, 4.8))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    _demos(ax, demos)
+    ax.scatter(*np.asarray(target), color="k", marker="*", s=90, label="learned $x^*$")
+    ax2 = fig.add_subplot(1, 2, 2)
+    colors = plt.get_cmap("tab10")
+    for move in moves:
+        color = colors(move.index % 10)
+        ax.scatter(*move.goal, color=color, marker="x" if move.accepted else "o", s=50)
+        if move.path is not None and len(move.path):
+            p = move.path
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=color, lw=1.2,
+                    label=f"goal {move.index + 1}" + ("" if move.accepted else " (refused)"))
+            ax2.semilogy(move.times, np.maximum(np.linalg.norm(p - move.goal, axis=1), 1e-5),
+                         color=color, lw=1.0)
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title("moving the goal: hand paths", fontsize=10)
+    _label(ax)
+    ax2.set_xlabel("time after the goal was sent [s]")
+    ax2.set_ylabel("hand distance to the goal [m]")
+    ax2.grid(True, which="both", alpha=0.3)
+    return _save(fig, path)
+
+
+__all__ = ["plot_goal_moves", "plot_pushes", "plot_recoveries", "plot_reproductions",
+           "plot_rollouts"]

@@ -20,18 +20,13 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import PointStamped, Vector3Stamped, WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..bags import BagReader
-from ..demos.samples import MARKER_TOPIC
-from ..robot.kinematics import DEFAULT_ARM_JOINTS, TORSO_JOINTS, ArmKinematics
-
-#: The torso helps the arm: without it the iCub's right hand sits on a joint limit
-#: (r_shoulder_roll = 0) at the demonstrations' end and some starts cannot be recovered.
-CHAIN = (*TORSO_JOINTS, *DEFAULT_ARM_JOINTS)
+from ..robot.kinematics import ArmKinematics
+from .demo_setup import CHAIN, isolated_environment, lane_params, posture_from_bag
 
 
 def _die_with_parent() -> None:
@@ -42,65 +37,6 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
-
-
-def isolated_environment(domain_id: int | None = None) -> dict:
-    """``os.environ`` with a private ROS_DOMAIN_ID and discovery limited to this machine."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100 if domain_id is None else int(domain_id))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def posture_from_bag(bag, joints: Sequence[str] = CHAIN, topic: str = "/joint_states",
-                     marker_topic: str = MARKER_TOPIC) -> np.ndarray:
-    """Joint positions (n,) of ``joints`` at the first ``stop`` marker: where the tutor ended.
-
-    Raises
-    ------
-    ValueError
-        No ``stop`` marker after a joint state in the bag.
-    """
-    reader = BagReader(bag)
-    last = None
-    for name, msg, _ in reader.messages([topic, marker_topic]):
-        if name == topic:
-            last = msg
-        elif msg.data.strip().lower() == "stop" and last is not None:
-            index = {n: i for i, n in enumerate(last.name)}
-            missing = [j for j in joints if j not in index]
-            if missing:
-                raise ValueError(f"{bag}: {topic} lacks joints {missing}")
-            return np.array([last.position[index[j]] for j in joints], dtype=float)
-    raise ValueError(f"{bag}: no 'stop' marker on {marker_topic} after a message on {topic}")
-
-
-def _floats(values) -> str:
-    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
-
-
-def _names(values) -> str:
-    return "[" + ", ".join(values) + "]"
-
-
-def lane_params(namespace: str, model_path: str | Path | None, joints: Sequence[str],
-                posture: Sequence[float], controller: dict | None = None) -> str:
-    """Parameter YAML of one lane's controller and simulated arm (topics relative to the lane)."""
-    lines = [f"{namespace}/stable_ds_controller:", "  ros__parameters:",
-             f"    model_path: '{model_path or ''}'",
-             f"    joints: {_names(joints)}",
-             f"    rest_positions: {_floats(posture)}",
-             "    forward_command_topic: ''"]
-    for key, value in (controller or {}).items():
-        lines.append(f"    {key}: {value!r}" if not isinstance(value, str) else
-                     f"    {key}: '{value}'")
-    lines += [f"{namespace}/stable_ds_sim_arm:", "  ros__parameters:",
-              f"    joints: {_names(joints)}",
-              f"    initial_joints: {_names(joints)}",
-              f"    initial_positions: {_floats(posture)}"]
-    return "\n".join(lines) + "\n"
 
 
 def stop_processes(processes: Sequence[subprocess.Popen], timeout: float = 5.0) -> None:
@@ -134,6 +70,7 @@ class Lane:
     hand_time: float = -math.inf
     status: dict = field(default_factory=dict)
     path: list = field(default_factory=list)
+    stamped: list = field(default_factory=list)
     recording: bool = False
 
     def topic(self, name: str) -> str:
@@ -182,12 +119,13 @@ class ArmSystem:
         :func:`isolated_environment`.
     joints : sequence of str
         The controlled chain (default torso + right arm).
-    controller : dict, optional
-        Extra controller parameters.
+    controller, sim_arm : dict, optional
+        Extra parameters of the controllers and the simulated arms.
     """
 
     def __init__(self, model_path, posture, workdir, env: dict, n_lanes: int = 1,
-                 joints: Sequence[str] = CHAIN, controller: dict | None = None):
+                 joints: Sequence[str] = CHAIN, controller: dict | None = None,
+                 sim_arm: dict | None = None):
         if n_lanes < 1:
             raise ValueError(f"n_lanes must be >= 1, got {n_lanes}")
         self.workdir = Path(workdir)
@@ -203,7 +141,7 @@ class ArmSystem:
             for lane in self.lanes:
                 params = self.workdir / f"{lane.namespace[1:]}_params.yaml"
                 params.write_text(lane_params(lane.namespace, model_path, joints, posture,
-                                              controller))
+                                              controller, sim_arm))
                 for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"),
                                      ("controller", "stable_ds_ros.nodes.controller")):
                     lane.processes[name] = self.spawn(
@@ -224,7 +162,7 @@ class ArmSystem:
             self.node = rclpy.create_node("stable_ds_demo_probe", context=self.context)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
-            self._push_pubs = {}
+            self._push_pubs, self._force_pubs, self._goal_pubs = {}, {}, {}
             for lane in self.lanes:
                 self.node.create_subscription(JointState, lane.topic("joint_states"),
                                               lambda m, ln=lane: self._on_state(ln, m), 50)
@@ -232,6 +170,10 @@ class ArmSystem:
                                               lambda m, ln=lane: self._on_status(ln, m), 20)
                 self._push_pubs[lane.namespace] = self.node.create_publisher(
                     Vector3Stamped, lane.topic("stable_ds_sim_arm/push"), 10)
+                self._force_pubs[lane.namespace] = self.node.create_publisher(
+                    WrenchStamped, lane.topic("stable_ds_sim_arm/push_force"), 10)
+                self._goal_pubs[lane.namespace] = self.node.create_publisher(
+                    PointStamped, lane.topic("stable_ds_controller/goal"), 10)
         except BaseException:
             self.close()
             raise
@@ -284,6 +226,9 @@ class ArmSystem:
         lane.hand_time = time.monotonic()
         if lane.recording:
             lane.path.append((lane.hand_time, lane.hand))
+            # The arm's own stamp: when it computed the state (not when the probe got it).
+            lane.stamped.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+                                 lane.hand))
 
     def _on_status(self, lane: Lane, msg) -> None:
         try:
@@ -313,6 +258,22 @@ class ArmSystem:
         msg.header.frame_id = "root_link"
         msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in displacement)
         self._push_pubs[lane.namespace].publish(msg)
+
+    def push_force(self, lane: Lane, force, torque=(0.0, 0.0, 0.0)) -> None:
+        """Publish a wrench (force [N], torque [N m], base frame) on the lane's
+        ``stable_ds_sim_arm/push_force``; the arm applies it for its ``push_duration``."""
+        msg = WrenchStamped()
+        msg.header.frame_id = self.kinematics.base_frame
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(c) for c in force)
+        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(c) for c in torque)
+        self._force_pubs[lane.namespace].publish(msg)
+
+    def send_goal(self, lane: Lane, goal) -> None:
+        """Publish ``goal`` (3,) [m, base frame] on the lane's ``stable_ds_controller/goal``."""
+        msg = PointStamped()
+        msg.header.frame_id = self.kinematics.base_frame
+        msg.point.x, msg.point.y, msg.point.z = (float(c) for c in goal)
+        self._goal_pubs[lane.namespace].publish(msg)
 
     def enable(self, timeout: float = 20.0) -> None:
         """Call every lane's ``stable_ds_controller/enable`` (SetBool true); raise unless accepted.

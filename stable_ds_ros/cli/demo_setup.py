@@ -1,0 +1,81 @@
+"""What the demo's lanes are started with: the chain, the isolated DDS environment, the start
+posture from the teaching bag, and the parameter file of a controller + simulated arm pair."""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..bags import BagReader
+from ..demos.samples import MARKER_TOPIC
+from ..robot.kinematics import DEFAULT_ARM_JOINTS, TORSO_JOINTS
+
+#: The torso helps the arm: without it the iCub's right hand sits on a joint limit
+#: (r_shoulder_roll = 0) at the demonstrations' end and some starts cannot be recovered.
+CHAIN = (*TORSO_JOINTS, *DEFAULT_ARM_JOINTS)
+
+
+def isolated_environment(domain_id: int | None = None) -> dict:
+    """``os.environ`` with a private ROS_DOMAIN_ID and discovery limited to this machine."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100 if domain_id is None else int(domain_id))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def posture_from_bag(bag, joints: Sequence[str] = CHAIN, topic: str = "/joint_states",
+                     marker_topic: str = MARKER_TOPIC) -> np.ndarray:
+    """Joint positions (n,) of ``joints`` at the first ``stop`` marker: where the tutor ended.
+
+    Raises
+    ------
+    ValueError
+        No ``stop`` marker after a joint state in the bag.
+    """
+    reader = BagReader(bag)
+    last = None
+    for name, msg, _ in reader.messages([topic, marker_topic]):
+        if name == topic:
+            last = msg
+        elif msg.data.strip().lower() == "stop" and last is not None:
+            index = {n: i for i, n in enumerate(last.name)}
+            missing = [j for j in joints if j not in index]
+            if missing:
+                raise ValueError(f"{bag}: {topic} lacks joints {missing}")
+            return np.array([last.position[index[j]] for j in joints], dtype=float)
+    raise ValueError(f"{bag}: no 'stop' marker on {marker_topic} after a message on {topic}")
+
+
+def _floats(values) -> str:
+    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+
+def _names(values) -> str:
+    return "[" + ", ".join(values) + "]"
+
+
+def _value(key: str, value) -> str:
+    return f"    {key}: '{value}'" if isinstance(value, str) else f"    {key}: {value!r}"
+
+
+def lane_params(namespace: str, model_path: str | Path | None, joints: Sequence[str],
+                posture: Sequence[float], controller: dict | None = None,
+                sim_arm: dict | None = None) -> str:
+    """Parameter YAML of one lane's controller and simulated arm (topics relative to the lane);
+    ``controller`` and ``sim_arm``: extra parameters of each."""
+    lines = [f"{namespace}/stable_ds_controller:", "  ros__parameters:",
+             f"    model_path: '{model_path or ''}'",
+             f"    joints: {_names(joints)}",
+             f"    rest_positions: {_floats(posture)}",
+             "    forward_command_topic: ''"]
+    lines += [_value(key, value) for key, value in (controller or {}).items()]
+    lines += [f"{namespace}/stable_ds_sim_arm:", "  ros__parameters:",
+              f"    joints: {_names(joints)}",
+              f"    initial_joints: {_names(joints)}",
+              f"    initial_positions: {_floats(posture)}"]
+    lines += [_value(key, value) for key, value in (sim_arm or {}).items()]
+    return "\n".join(lines) + "\n"
