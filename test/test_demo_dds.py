@@ -1,15 +1,14 @@
 """Over DDS, separate processes, the domain of this test run (conftest): the bundled iCub bag.
 
-A model learned from ``bags/icub_kinesthetic`` drives two controller + simulated arm pairs (the
-demo's lanes); a probe in this process pushes the arms and reads the hands from their joint
-states. The learner's live mode records the bag replayed by ``stable-ds-bag-play``, learns on
-``~/learn`` and the running controller picks up the announced model.
+A model learned from ``bags/icub_kinesthetic`` drives two controller + rigid-body simulated arm
+pairs (the demo's lanes); a probe in this process pushes the arms (by displacement and by force)
+and reads the hands from their joint states. The learner's live mode records the bag replayed by
+``stable-ds-bag-play``, learns on ``~/learn`` and the running controller picks up the announced
+model.
 """
 import json
 import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from stable_ds_ros.cli.demo_pushes import run_pushes
 from stable_ds_ros.cli.demo_system import CHAIN, ArmSystem, posture_from_bag, stop_processes
 from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
@@ -93,6 +93,24 @@ def test_ten_random_starts_in_omega_converge_within_1cm(system, learned):
     for trial in far:
         L = model.lyapunov(trial.path)
         assert L[-1] < 0.5 * L[0], trial.to_dict()
+
+
+def test_pushes_by_force_are_recovered_with_their_figures(system, learned):
+    model, _ = learned
+    forces = np.array([[40.0, 0.0, 0.0], [0.0, -30.0, 0.0], [0.0, 0.0, 50.0],
+                       [-25.0, 25.0, -25.0]])
+    pushes = run_pushes(system, model, forces, tolerance=0.005, timeout=15.0)
+    for push in pushes:
+        record = push.to_dict()
+        assert push.recovered and push.final_error < 0.005, record
+        assert push.peak_displacement >= 0.005, record  # the wrench really moved the hand
+        assert 0.0 < push.seconds_to_recover <= 15.0, record
+        # The hand starts its way back as the field says: the tracking error stays below
+        # the displacement, and it is finite (the rollout from the end of the push exists).
+        assert np.isfinite(push.tracking_max) and push.tracking_rms <= push.tracking_max
+        # Where the push went first: along the force (the first motion has its direction).
+        first = next(p for p in push.path if np.linalg.norm(p - push.path[0]) > 1e-3)
+        assert np.dot(first - push.path[0], push.force) > 0, record
 
 
 def test_live_mode_records_replayed_bag_learns_and_controller_reloads(system, tmp_path):

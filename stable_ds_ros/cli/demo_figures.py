@@ -165,7 +165,8 @@ def plot_pushes(pushes: Sequence, demos, target, tolerance: float, path: str | P
             ax.plot(p[:, 0], p[:, 1], p[:, 2], color=color, lw=0.7, alpha=0.8)
             if zoom and push.ideal is not None:
                 q = push.ideal
-                ax.plot(q[:, 0], q[:, 1], q[:, 2], color="tab:green", lw=0.6, ls=":")
+                ax.plot(q[:, 0], q[:, 1], q[:, 2], color="tab:green", lw=0.9, ls="--",
+                        alpha=0.9, zorder=3)
         ax.scatter(*target, color="k", marker="*", s=90)
         if zoom and shown:
             reach = max(float(np.abs(p.path - target).max()) for p in shown)
