@@ -100,3 +100,49 @@ def test_measure_push_peak_recovery_and_final_error():
 def test_goal_phase_is_skipped_with_the_reason_when_the_status_has_no_goal():
     assert "no 'goal'" in goal_support(SimpleNamespace(status={"state": "CONVERGED"}))
     assert goal_support(SimpleNamespace(status={"state": "CONVERGED", "goal": [0, 0, 0]})) is None
+
+
+class FakeGoalSystem:
+    """A lane whose controller takes goals within ``max_shift`` of x* (reporting the active one
+    in its status, as issue 18's controller does) and whose hand moves 1 mm per spin to it."""
+
+    def __init__(self, target, max_shift=0.1):
+        self.target = np.asarray(target, dtype=float)
+        self.max_shift = max_shift
+        self.lane = SimpleNamespace(status={"state": "CONVERGED", "goal": list(self.target)},
+                                    hand=self.target.copy(), path=[], stamped=[],
+                                    recording=False, namespace="/lane0")
+        self.lanes = [self.lane]
+
+    def send_goal(self, lane, goal):
+        if np.linalg.norm(np.asarray(goal) - self.target) <= self.max_shift:
+            lane.status["goal"] = [float(c) for c in goal]
+
+    def spin_until(self, condition, timeout):
+        import time
+        for _ in range(1000):
+            if condition():
+                return True
+            goal = np.asarray(self.lane.status["goal"])
+            step = goal - self.lane.hand
+            if np.linalg.norm(step) > 1e-3:
+                step *= 1e-3 / np.linalg.norm(step)
+            self.lane.hand = self.lane.hand + step
+            self.lane.path.append((time.monotonic(), self.lane.hand.copy()))
+        return bool(condition())
+
+
+def test_goal_moves_accepted_refused_reached_and_recorded():
+    from stable_ds_ros.cli.demo_pushes import run_goal_moves
+
+    system = FakeGoalSystem([0.0, 0.1, 0.2])
+    goals = system.target + np.array([[0.03, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -0.05, 0.02]])
+    moves = run_goal_moves(system, system.lane, goals, tolerance=0.005)
+    assert [m.accepted for m in moves] == [True, False, True]
+    assert moves[0].reached and moves[2].reached and not moves[1].reached
+    assert moves[0].final_error < 0.005 and moves[2].final_error < 0.005
+    assert math.isnan(moves[1].seconds_to_reach) and moves[0].seconds_to_reach >= 0
+    # The path goes from the previous goal to the next one; a refused goal moves nothing.
+    np.testing.assert_allclose(moves[0].path[-1], goals[0], atol=0.005)
+    assert moves[1].path is None or np.linalg.norm(moves[1].path - goals[0], axis=1).max() < 0.005
+    assert moves[2].to_dict()["accepted"] and moves[1].to_dict()["goal"] == list(goals[1])
