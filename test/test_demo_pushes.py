@@ -91,6 +91,12 @@ def test_measure_push_peak_recovery_and_final_error():
     assert push.seconds_to_recover == pytest.approx(expected, abs=0.02)
     assert push.final_error == pytest.approx(np.linalg.norm(path[-1]))
     assert push.tracking_max < 1e-3  # the path is the field's own after the push
+    # Samples older than the publication (a probe behind its queue) do not change the figures.
+    late = measure_push(Push(0, "/l", np.array([30.0, 0, 0])), model, t - 0.05, path, 0.2,
+                        0.005, None)
+    assert late.seconds_to_recover == pytest.approx(push.seconds_to_recover)
+    assert late.peak_displacement == pytest.approx(push.peak_displacement)
+    assert late.times[0] >= -0.06
     # A push that never takes the hand out of the tolerance recovers at once.
     small = measure_push(Push(1, "/l", np.array([5.0, 0, 0])), model, t, path * 0.1, 0.2, 0.005,
                          None)

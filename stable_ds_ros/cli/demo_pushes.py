@@ -110,13 +110,17 @@ class Push:
 
 def measure_push(push: Push, model, times, path, push_duration: float, tolerance: float,
                  max_speed: float | None) -> Push:
-    """Fill ``push``'s figures from the hand samples after it (``times`` from the publication).
+    """Fill ``push``'s figures from the hand samples (``times`` [s] from the publication).
 
-    The onset is the last sample before the hand first moves 0.5 mm from where it was; the time
-    to recover is from the onset to the last sample outside ``tolerance`` of x* (0 if it never
-    left); the tracking error runs from the onset + ``push_duration`` on.
+    The reference is the last sample at or before the publication (the probe may still hold
+    older ones); the onset is the last sample before the hand first moves 0.5 mm from it, and
+    becomes time 0. The time to recover runs from the onset to the first sample after the last
+    one outside ``tolerance`` of x* (0 if it never left); the tracking error from the onset +
+    ``push_duration`` on.
     """
     times, path = np.asarray(times, dtype=float), np.asarray(path, dtype=float)
+    ref = max(int(np.searchsorted(times, 0.0, side="right")) - 1, 0)
+    times, path = times[ref:], path[ref:]
     moved = np.linalg.norm(path - path[0], axis=1)
     first = int(np.argmax(moved > 5e-4)) if (moved > 5e-4).any() else 0
     times = times - times[max(first - 1, 0)]
@@ -182,8 +186,8 @@ def run_pushes(system, model, forces: np.ndarray, *, push_duration: float = 0.2,
                 del waiting[lane.namespace]
                 k = queue.pop(0)
                 push = Push(k, lane.namespace, forces[k], start=lane.hand.copy())
-                lane.path, lane.stamped = [], [(lane.hand_time, lane.hand)]
-                stamp0 = time.time()
+                lane.path, lane.stamped = [], []
+                stamp0 = time.time()  # the arms stamp their states with the system clock
                 system.push_force(lane, forces[k])
                 active[lane.namespace] = {"push": push, "t0": now, "stamp0": stamp0}
                 continue
@@ -194,11 +198,7 @@ def run_pushes(system, model, forces: np.ndarray, *, push_duration: float = 0.2,
                 continue
             lane.recording = False
             stamps, points = zip(*lane.stamped, strict=True)
-            stamps = np.asarray(stamps)
-            # The first entry is the probe's last sample before the push (monotonic clock):
-            # place it at the publication; the others carry the arm's stamps.
-            stamps[0] = job["stamp0"]
-            measure_push(push, model, stamps - job["stamp0"], np.asarray(points),
+            measure_push(push, model, np.asarray(stamps) - job["stamp0"], np.asarray(points),
                          push_duration, tolerance, max_speed)
             push.recovered = bool(done)
             if not done:
