@@ -256,6 +256,7 @@ def run(args) -> dict:
         "seconds_to_recover": _stats(p.seconds_to_recover for p in pushes if p.recovered),
         "tracking_max": _stats(p.tracking_max for p in pushes),
         "tracking_rms": _stats(p.tracking_rms for p in pushes),
+        "max_gap": _stats(p.max_gap for p in pushes),
         "pushes": [p.to_dict() for p in pushes],
         "goal_skipped": found["goal_skipped"],
         "max_goal_shift": args.max_goal_shift,
@@ -329,7 +330,11 @@ def summary_markdown(s: dict) -> str:
               "- tracking error against the field's rollout from the end of the push: max per "
               f"push median {_mm(s['tracking_max'], 'median')}, worst "
               f"{_mm(s['tracking_max'], 'max')}; RMS per push median "
-              f"{_mm(s['tracking_rms'], 'median')}"]
+              f"{_mm(s['tracking_rms'], 'median')}",
+              f"- largest gap between the stamped hand samples of a push (states the probe missed "
+              f"or late arm steps): "
+              f"median {_fmt(s['max_gap']['median'], 1000, 0)} ms, max "
+              f"{_fmt(s['max_gap']['max'], 1000, 0)} ms (the arms publish every 10 ms)"]
     if s["goal_skipped"]:
         lines.append(f"- goal moves: **skipped**: {s['goal_skipped']}")
     else:

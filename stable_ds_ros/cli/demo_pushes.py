@@ -79,6 +79,17 @@ def tracking_error(model, times: np.ndarray, path: np.ndarray, t_end: float,
     return later, np.linalg.norm(hand - ideal, axis=1), ideal
 
 
+def _recent_speed(path: list, now: float, window: float = 0.1) -> float:
+    """Hand speed [m/s] over the last ``window`` s of ``path`` ((monotonic time, hand) pairs);
+    inf with fewer than two samples there. Reads only the tail."""
+    k = len(path)
+    while k > 0 and path[k - 1][0] >= now - window:
+        k -= 1
+    if len(path) - k < 2:
+        return math.inf
+    return float(np.linalg.norm(path[-1][1] - path[k][1])) / window
+
+
 @dataclass
 class Push:
     """One push by force and the recovery after it (times from the push's onset)."""
@@ -93,6 +104,7 @@ class Push:
     tracking_max: float = math.nan
     tracking_rms: float = math.nan
     final_error: float = math.nan
+    max_gap: float = math.nan
     times: np.ndarray | None = None
     path: np.ndarray | None = None
     ideal: np.ndarray | None = None
@@ -105,7 +117,7 @@ class Push:
                 "recovered": self.recovered, "peak_displacement": self.peak_displacement,
                 "seconds_to_recover": self.seconds_to_recover,
                 "tracking_max": self.tracking_max, "tracking_rms": self.tracking_rms,
-                "final_error": self.final_error}
+                "final_error": self.final_error, "max_gap": self.max_gap}
 
 
 def measure_push(push: Push, model, times, path, push_duration: float, tolerance: float,
@@ -116,7 +128,8 @@ def measure_push(push: Push, model, times, path, push_duration: float, tolerance
     older ones); the onset is the last sample before the hand first moves 0.5 mm from it, and
     becomes time 0. The time to recover runs from the onset to the first sample after the last
     one outside ``tolerance`` of x* (0 if it never left); the tracking error from the onset +
-    ``push_duration`` on.
+    ``push_duration`` on. ``max_gap`` is the largest time between two samples (the probe drops
+    states when it falls behind; a peak between two samples is then missed).
     """
     times, path = np.asarray(times, dtype=float), np.asarray(path, dtype=float)
     ref = max(int(np.searchsorted(times, 0.0, side="right")) - 1, 0)
@@ -126,6 +139,8 @@ def measure_push(push: Push, model, times, path, push_duration: float, tolerance
     times = times - times[max(first - 1, 0)]
     push.times, push.path = times, path
     push.peak_displacement = float(moved.max())
+    # States the probe missed (a loaded machine): the largest gap between samples [s].
+    push.max_gap = float(np.diff(times).max()) if len(times) > 1 else math.nan
     distance = np.linalg.norm(path - model.target, axis=1)
     outside = np.nonzero((distance >= tolerance) & (times >= 0))[0]
     if not len(outside):
@@ -165,8 +180,7 @@ def run_pushes(system, model, forces: np.ndarray, *, push_duration: float = 0.2,
         lane.recording = False
 
     def speed(lane, now):
-        recent = [x for t, x in lane.path if t >= now - 0.1]
-        return np.linalg.norm(recent[-1] - recent[0]) / 0.1 if len(recent) > 1 else math.inf
+        return _recent_speed(lane.path, now)
 
     while queue or active:
         now = time.monotonic()
@@ -207,8 +221,7 @@ def run_pushes(system, model, forces: np.ndarray, *, push_duration: float = 0.2,
             del active[lane.namespace]
             if on_push is not None:
                 on_push(push)
-        system.executor.spin_once(timeout_sec=0.005)
-        system.check_processes()
+        system.spin_some()
     return pushes
 
 
@@ -272,10 +285,8 @@ def run_goal_moves(system, lane, goals: np.ndarray, *, tolerance: float = 0.005,
             t_settle = time.monotonic()
 
             def stopped(t_settle=t_settle):
-                recent = [x for t, x in lane.path if t >= time.monotonic() - 0.1]
-                return len(recent) > 1 and \
-                    np.linalg.norm(recent[-1] - recent[0]) / 0.1 < settle_speed and \
-                    time.monotonic() - t_settle > 0.1
+                now = time.monotonic()
+                return _recent_speed(lane.path, now) < settle_speed and now - t_settle > 0.1
             system.spin_until(stopped, settle)
             move.final_error = float(np.linalg.norm(lane.hand - goal))
             # What the controller says of the certified region (INSIDE / OUTSIDE), if it does.

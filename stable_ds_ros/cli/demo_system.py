@@ -137,6 +137,7 @@ class ArmSystem:
         self._all: list[subprocess.Popen] = []
         self._watched: dict[str, subprocess.Popen] = {}
         self.context = None
+        self.received = 0  # messages the probe took (joint states and statuses)
         try:
             for lane in self.lanes:
                 params = self.workdir / f"{lane.namespace[1:]}_params.yaml"
@@ -216,6 +217,7 @@ class ArmSystem:
 
     # ------------------------------------------------------------------ probe
     def _on_state(self, lane: Lane, msg) -> None:
+        self.received += 1
         try:
             q = self.kinematics.select(msg.name, msg.position)
         except ValueError:
@@ -231,6 +233,7 @@ class ArmSystem:
                                  lane.hand))
 
     def _on_status(self, lane: Lane, msg) -> None:
+        self.received += 1
         try:
             lane.status = json.loads(msg.data)
         except ValueError:
@@ -243,14 +246,25 @@ class ArmSystem:
                 raise RuntimeError(f"{name} exited with {proc.returncode}: "
                                    f"{self.log_tail(name)}")
 
+    def spin_some(self, wait: float = 0.005, most: int = 100) -> None:
+        """Run the probe's ready callbacks, up to ``most`` (``spin_once`` runs one; the count of
+        messages taken, :attr:`received`, tells when none was left), so that the probe keeps up
+        with the arms' 100 Hz joint states; then :meth:`check_processes`."""
+        self.executor.spin_once(timeout_sec=wait)
+        for _ in range(most):
+            before = self.received
+            self.executor.spin_once(timeout_sec=0.0)
+            if self.received == before:
+                break
+        self.check_processes()
+
     def spin_until(self, condition, timeout: float) -> bool:
         """Spin the probe until ``condition()`` holds or ``timeout`` [s] passes."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if condition():
                 return True
-            self.executor.spin_once(timeout_sec=0.01)
-            self.check_processes()
+            self.spin_some(wait=0.01)
         return bool(condition())
 
     def push(self, lane: Lane, displacement) -> None:
@@ -386,8 +400,7 @@ class ArmSystem:
                     del active[lane.namespace]
                     if on_trial is not None:
                         on_trial(trial)
-            self.executor.spin_once(timeout_sec=0.005)
-            self.check_processes()
+            self.spin_some()
         return trials
 
 
