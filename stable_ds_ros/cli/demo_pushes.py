@@ -289,9 +289,9 @@ def run_goal_moves(system, lane, goals: np.ndarray, *, tolerance: float = 0.005,
                 return _recent_speed(lane.path, now) < settle_speed and now - t_settle > 0.1
             system.spin_until(stopped, settle)
             move.final_error = float(np.linalg.norm(lane.hand - goal))
-            # What the controller says of the certified region (INSIDE / OUTSIDE), if it does.
-            move.region = next((str(v) for v in lane.status.values()
-                                if v in ("INSIDE", "OUTSIDE")), None)
+            # Where the controller says the hand is (INSIDE_CERTIFIED, INSIDE_OMEGA, OUTSIDE).
+            region = lane.status.get("region")
+            move.region = None if region is None else str(region)
         lane.recording = False
         if lane.path:
             times, points = zip(*lane.path, strict=True)
