@@ -170,6 +170,9 @@ def test_model_error_gives_zero_velocity(kin):
     ctrl.update_state(list(kin.joints), kin.home(), 0.0)
     out = ctrl.step(0.0)
     assert out.status == MODEL_ERROR and not out.velocity.any()
+    # It holds the joints: no null-space motion either.
+    assert not out.qdot.any()
+    np.testing.assert_array_equal(out.q_target, ctrl.step(0.01).q_target)
 
 
 def test_set_model_refuses_bad_models_and_keeps_the_old(kin):
@@ -375,3 +378,47 @@ def test_a_stopped_node_clock_still_ages_the_state_on_the_steady_clock(kin):
     out = ctrl.step(5.0, wall=100.2)  # sim time stands still, the wall clock does not
     assert out.status == HALT_STALE_STATE and not out.velocity.any()
     assert ctrl.state_age == pytest.approx(0.2)
+
+
+def test_a_stopped_node_clock_halts_even_while_fresh_states_arrive(kin):
+    # Joint states on the wall clock keep coming, the node clock (sim time) stands still: the
+    # caller says so and the step halts instead of commanding motion with a frozen clock.
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05),
+                         ControllerConfig(state_timeout=0.1))
+    sim = SimulatedArm(kin)
+    _run(ctrl, sim, 0.3)
+    moving = ctrl.step(0.3)
+    ctrl.update_state(sim.names, sim.positions, 0.3, wall=50.0)
+    out = ctrl.step(0.3, wall=50.01, clock_stopped=0.15)
+    assert out.status == HALT_STALE_STATE and out.command
+    assert not out.velocity.any() and not out.qdot.any()
+    np.testing.assert_array_equal(out.q_target, moving.q_target)
+    assert "clock" in out.message
+
+
+def test_leaving_a_halt_ramps_the_command_in_from_rest(kin):
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05),
+                         ControllerConfig(state_timeout=0.1, enable_ramp=0.2))
+    sim = SimulatedArm(kin)
+    before = _run(ctrl, sim, 0.5)
+    full = np.linalg.norm(before[-1].velocity)
+    assert full > 0.02
+    assert ctrl.step(0.5 + 0.15).status == HALT_STALE_STATE
+    after = _run(ctrl, sim, 0.3, t0=0.7)
+    speeds = np.array([np.linalg.norm(o.velocity) for o in after])
+    assert speeds[0] < 0.05 * full  # no jump back to full speed
+    assert np.all(np.diff(speeds[:15]) >= -1e-9) and speeds[-1] > 0.5 * speeds.max()
+
+
+def test_a_measurement_past_a_joint_limit_never_becomes_a_target(kin):
+    q = kin.home().copy()
+    elbow = list(kin.joints).index("r_elbow")
+    q[elbow] = kin.upper[elbow] + 0.05  # encoder noise at the stop
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.03),
+                         ControllerConfig(state_timeout=0.1))
+    ctrl.update_state(list(kin.joints), q, 0.0)
+    targets = [ctrl.step(0.01 * k).q_target for k in range(3)]
+    targets.append(ctrl.step(0.2).q_target)  # the halt hold
+    targets.append(ctrl.disable())
+    for t in targets:
+        assert kin.within_limits(t, tol=1e-12), t

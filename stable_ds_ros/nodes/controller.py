@@ -38,7 +38,7 @@ from ..robot.kinematics import ArmKinematics
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
 from ._params import declare_all
-from .controller_commands import CommandPublishers
+from .controller_commands import CommandPublishers, step_status
 from .controller_params import build_markers, format_point, load_model, parameter_spec
 from .diagnostics import WARN, Diagnostics, Report
 
@@ -317,17 +317,21 @@ class ControllerNode(Node):
     def _on_watchdog(self) -> None:
         """Steady clock: run the loop when its own timer has stopped (a stopped /clock)."""
         wall = time.monotonic()
-        if wall - self._last_tick_wall > self.config.state_timeout:
+        stopped = wall - self._last_tick_wall
+        if stopped > self.config.state_timeout:
             self.counters["watchdog_ticks"] += 1
-            self._tick(self._now(), wall)
+            self._tick(self._now(), wall, clock_stopped=stopped)
 
-    def _tick(self, now: float, wall: float) -> None:
+    def _tick(self, now: float, wall: float, clock_stopped: float | None = None) -> None:
         if self.controller is None:
             self._status(now, {"state": NO_MODEL, "message": "no model loaded (set model_path "
                                "or announce one)"})
             return
         try:
-            out = self.controller.step(now, wall)
+            out = self.controller.step(now, wall, clock_stopped)
+            if out.command and not all(np.isfinite(a).all() for a in
+                                       (out.velocity, out.q_target, out.qdot)):
+                raise FloatingPointError("non-finite command")  # last guard: never publish it
         except Exception as exc:  # noqa: BLE001 -- log, command nothing, keep the node alive
             self.get_logger().error(f"control step failed: {type(exc).__name__}: {exc}",
                                     throttle_duration_sec=1.0)
@@ -350,9 +354,9 @@ class ControllerNode(Node):
         """The diagnostic status: level from the state, and what a monitor plots."""
         wall = time.monotonic()
         since, ticks = self._rate_window
-        if wall - since > 0:
+        if wall - since >= 0.25:  # updates on state changes come between the timer's
             self.loop_rate = (self._ticks - ticks) / (wall - since)
-        self._rate_window = (wall, self._ticks)
+            self._rate_window = (wall, self._ticks)
         state = State[self._last_status or NO_MODEL]
         level, message = state.level, self._last_message or state.name
         ctrl = self.controller
@@ -388,25 +392,11 @@ class ControllerNode(Node):
         if (state, region) == (self._last_status, self._last_region) \
                 and now - self._last_status_time < self._status_period:
             return
+        changed = state != self._last_status
         self._last_status, self._last_status_time = state, now
         self._last_region = region
         self._last_message = out["message"] if isinstance(out, dict) else out.message
-        if isinstance(out, dict):
-            body = dict(out)
-        else:
-            body = {
-                "state": out.status,
-                "message": out.message,
-                "position": None if out.position is None else out.position.tolist(),
-                "distance": None if math.isnan(out.distance) else out.distance,
-                "lyapunov": None,
-                "manipulability": None if math.isnan(out.manipulability) else out.manipulability,
-                "speed": float(np.linalg.norm(out.velocity)),
-                "region": out.region or None,
-            }
-            if out.position is not None:
-                value = self.controller.lyapunov(out.position)
-                body["lyapunov"] = None if math.isnan(value) else value
+        body = dict(out) if isinstance(out, dict) else step_status(out, self.controller)
         body["code"] = int(State[state])
         body["enabled"] = self.enabled
         body["stamp"] = now
@@ -420,6 +410,8 @@ class ControllerNode(Node):
         if ctrl is not None:
             body.update(goal=ctrl.target.tolist(), learned_target=ctrl.learned.target.tolist())
         self.pub_status.publish(String(data=json.dumps(body)))
+        if changed:
+            self.diagnostics.update()  # a new state reaches /diagnostics at once, too
 
     def _publish_markers(self) -> None:
         if self.controller is None or self._last_out is None or self._last_out.position is None:

@@ -1,6 +1,9 @@
-"""The controller's command topics: hand velocity, joint targets, and the optional ros2_control
-forward-position and joint-trajectory commands, all published together."""
+"""What the controller publishes each step: the command topics (hand velocity, joint targets,
+the optional ros2_control forward-position and joint-trajectory commands, all published
+together) and the ``~/status`` fields of the step."""
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -66,3 +69,21 @@ class CommandPublishers:
     def hold(self, q: np.ndarray) -> None:
         """One last command on every topic: stay at ``q``, zero velocity."""
         self.publish(np.zeros(3), q, np.zeros_like(q))
+
+
+def step_status(out, controller) -> dict:
+    """The ``~/status`` JSON fields of one control step's output (a ControlOutput)."""
+    body = {
+        "state": out.status,
+        "message": out.message,
+        "position": None if out.position is None else out.position.tolist(),
+        "distance": None if math.isnan(out.distance) else out.distance,
+        "lyapunov": None,
+        "manipulability": None if math.isnan(out.manipulability) else out.manipulability,
+        "speed": float(np.linalg.norm(out.velocity)),
+        "region": out.region or None,
+    }
+    if out.position is not None:
+        value = controller.lyapunov(out.position)
+        body["lyapunov"] = None if math.isnan(value) else value
+    return body

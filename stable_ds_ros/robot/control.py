@@ -233,7 +233,8 @@ class ArmController:
         self.enabled = False
         self.q_ref = None
         self._blend, self._v_law, self._outside = None, np.zeros(3), None
-        return None if self.q_meas is None else self.q_meas.copy()
+        # A measurement a hair past a stop (encoder noise) must not become a target.
+        return None if self.q_meas is None else self.kinematics.clip(self.q_meas)
 
     def reset(self) -> None:
         """Forget the state: no command until the next fresh joint state."""
@@ -288,11 +289,15 @@ class ArmController:
         return False
 
     # ------------------------------------------------------------------ step
-    def step(self, now: float, wall: float | None = None) -> ControlOutput:
+    def step(self, now: float, wall: float | None = None,
+             clock_stopped: float | None = None) -> ControlOutput:
         """One control period at time ``now`` [s]; see :class:`ControlOutput`.
 
         The state's age is ``now`` minus its stamp and, given ``wall`` (a steady clock), at
         least ``wall`` minus its steady receipt time. Disabled: status DISABLED, no command.
+        ``clock_stopped`` (seconds the caller's clock has not advanced, on a steady clock)
+        halts like a stale state: with ``now`` frozen, neither the state's age nor a ramp
+        means anything, even while fresh joint states keep arriving on another clock.
         """
         invalid, self._invalid_since_step = self._invalid_since_step, False
         if self.q_meas is None:
@@ -311,19 +316,16 @@ class ArmController:
                                  float(np.linalg.norm(x - self.target)),
                                  message="disabled: no commands until ~/enable",
                                  region=self.guarantee.classify(self.model, x))
+        if clock_stopped is not None:
+            return self._hold(HALT_STALE_STATE, None, f"the node clock has not advanced for "
+                              f"{clock_stopped:.3f} s (timeout {self.config.state_timeout} s)")
         if age > self.config.state_timeout:
-            # MoveIt Servo's command timeout, inverted: no fresh state, no motion. Hold the last
-            # target (where the arm was heading) with zero velocity.
-            hold = self.q_ref if self.q_ref is not None else self.q_meas
-            self.q_ref = hold
-            self._v_law = np.zeros(3)  # a switch while halted blends in from rest
-            return ControlOutput(HALT_STALE_STATE, True, None, self._zero_v, hold.copy(),
-                                 self._zero_qdot,
-                                 message=f"joint state is {age:.3f} s old (timeout "
-                                         f"{self.config.state_timeout} s)")
+            # MoveIt Servo's command timeout, inverted: no fresh state, no motion.
+            return self._hold(HALT_STALE_STATE, None, f"joint state is {age:.3f} s old "
+                              f"(timeout {self.config.state_timeout} s)")
         q = self.q_meas
         if self.q_ref is None or np.max(np.abs(self.q_ref - q)) > self.config.max_tracking_error:
-            self.q_ref = q.copy()
+            self.q_ref = kin.clip(q)
         R, x = kin.pose(q)
         if self.config.hold_orientation and self.orientation is None:
             self.orientation = R
@@ -343,10 +345,10 @@ class ArmController:
             else:
                 v = s * v + (1.0 - s) * v_old
         if not np.isfinite(v).all():
-            v, status = self._zero_v, MODEL_ERROR
-            message = message or f"model velocity is not finite at {x.tolist()}"
-        else:
-            v = self._clamp(v)
+            return self._hold(MODEL_ERROR, x, message
+                              or f"model velocity is not finite at {x.tolist()}", distance,
+                              region)
+        v = self._clamp(v)
         self._v_law = v
         if self._ramp_start is None:
             self._ramp_start = now
@@ -369,6 +371,19 @@ class ArmController:
                 message = f"manipulability {res.manipulability:.2e} below threshold"
         return ControlOutput(status, True, x, v, res.q_next, res.qdot, distance,
                              res.manipulability, message, region)
+
+    def _hold(self, status: str, x, message: str, distance: float = math.nan,
+              region: str = "") -> ControlOutput:
+        """Hold the last target (where the arm was heading; the clipped measurement before the
+        first one) with zero velocity. The next commanding step ramps in from rest and any law
+        switch blends in from rest, so leaving the hold does not jump either."""
+        hold = self.q_ref if self.q_ref is not None else self.kinematics.clip(self.q_meas)
+        self.q_ref = hold
+        self._v_law = np.zeros(3)
+        self._ramp_start = None
+        self._blend = None
+        return ControlOutput(status, True, x, self._zero_v, hold.copy(), self._zero_qdot,
+                             distance, message=message, region=region)
 
     def _law(self, x: np.ndarray) -> tuple[np.ndarray, str, str]:
         """The velocity at ``x`` (3,) before clamping, why, and the region of ``x``.
