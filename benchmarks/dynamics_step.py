@@ -32,7 +32,8 @@ CENTRAL = [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]
 
 def stats_us(ns: list[int]) -> dict:
     us = np.asarray(ns, dtype=float) / 1e3
-    return {"median": np.median(us), "mean": us.mean(), "p90": np.percentile(us, 90), "p99": np.percentile(us, 99),
+    return {"median": np.median(us), "mean": us.mean(),
+            "p90": np.percentile(us, 90), "p99": np.percentile(us, 99),
             "max": us.max(), "n": len(us)}
 
 

@@ -45,7 +45,7 @@ def write_joint_bag(path, segments, rate=100.0, names=("jz", "extra", "jx", "jy"
     """
     order = [("jx", "jy", "jz").index(n) if n in ("jx", "jy", "jz") else None for n in names]
     rows = []
-    for i, seg in enumerate(segments):
+    for seg in segments:
         seg = np.asarray(seg, dtype=float)
         rows += [(seg[0], None)] * rest
         rows.append((seg[0], "start") if markers else (seg[0], None))

@@ -37,7 +37,8 @@ def test_folder_without_bag_files(tmp_path):
 def test_file_of_another_kind(tmp_path):
     path = tmp_path / "data.csv"
     path.write_text("1,2,3")
-    with pytest.raises(BagError, match=r"data.csv: not a bag: expected a folder, a .mcap or a .db3"):
+    expected = r"data.csv: not a bag: expected a folder, a .mcap or a .db3"
+    with pytest.raises(BagError, match=expected):
         BagReader(path)
 
 
@@ -165,7 +166,8 @@ def test_corrupted_sqlite_bag(tmp_path):
     data = bytearray(db.read_bytes())
     data[100:4096] = np.random.default_rng(0).integers(0, 256, 3996, dtype=np.uint8).tobytes()
     db.write_bytes(bytes(data))
-    with pytest.raises(BagError, match=r"bag.db3: .*(not a readable sqlite3 bag|corrupted|no readable)"):
+    expected = r"bag.db3: .*(not a readable sqlite3 bag|corrupted|no readable)"
+    with pytest.raises(BagError, match=expected):
         list(BagReader(db))
 
 

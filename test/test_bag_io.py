@@ -77,7 +77,8 @@ def test_metadata_matches_what_rosbags_reads(tmp_path):
     with RosbagsReader(tmp_path / "bag") as reader:
         assert reader.message_count == info["message_count"] == len(messages)
         assert reader.start_time == info["starting_time"]["nanoseconds_since_epoch"] == min(stamps)
-        assert reader.duration == info["duration"]["nanoseconds"] + 1 == max(stamps) - min(stamps) + 1
+        span = max(stamps) - min(stamps)
+        assert reader.duration == info["duration"]["nanoseconds"] + 1 == span + 1
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts == {"/joint_states": 120, "/demonstration": 2}
     topic = info["topics_with_message_count"][0]["topic_metadata"]

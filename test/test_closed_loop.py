@@ -75,8 +75,10 @@ class Probe(Node):
         self.bad_commands = []
         self.create_subscription(JointState, "/joint_states", self._on_state, 50)
         self.create_subscription(String, "/stable_ds_controller/status", self._on_status, 50)
-        self.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command", self._on_twist, 50)
-        self.create_subscription(JointState, "/stable_ds_controller/joint_command", self._on_command, 50)
+        self.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command",
+                                 self._on_twist, 50)
+        self.create_subscription(JointState, "/stable_ds_controller/joint_command",
+                                 self._on_command, 50)
         self.push_pub = self.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10)
         self.state_pub = self.create_publisher(JointState, "/joint_states", 10)
 
@@ -86,7 +88,8 @@ class Probe(Node):
         q = KIN.select(msg.name, msg.position)
         self.hand = KIN.forward(q)
         self.hand_time = time.monotonic()
-        self.hand_speed = float(np.linalg.norm(KIN.jacobian(q) @ KIN.select(msg.name, msg.velocity)))
+        qd = KIN.select(msg.name, msg.velocity)
+        self.hand_speed = float(np.linalg.norm(KIN.jacobian(q) @ qd))
 
     def _on_status(self, msg):
         self.status = json.loads(msg.data)
@@ -129,7 +132,8 @@ class System:
             self.executor.spin_once(timeout_sec=0.02)
             for name, proc in self.processes.items():
                 if proc.poll() is not None:
-                    raise RuntimeError(f"{name} exited with {proc.returncode}: {proc.stderr.read()[-2000:]}")
+                    raise RuntimeError(f"{name} exited with {proc.returncode}: "
+                                       f"{proc.stderr.read()[-2000:]}")
         return condition()
 
     def settle(self, timeout: float = 6.0) -> bool:
@@ -161,7 +165,8 @@ def system(model_file, tmp_path_factory):
     )
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     processes = {}
-    for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"), ("controller", "stable_ds_ros.nodes.controller")):
+    for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"),
+                         ("controller", "stable_ds_ros.nodes.controller")):
         processes[name] = subprocess.Popen(
             [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -178,7 +183,11 @@ def system(model_file, tmp_path_factory):
         assert sysm.spin_until(enable.service_is_ready, 30.0), "no ~/enable service"
         answer = enable.call_async(SetBool.Request(data=True))
         assert sysm.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
-        assert sysm.spin_until(lambda: probe.status.get("state") in ("CONVERGED", "MOVING"), 30.0), \
+
+        def moving():
+            return probe.status.get("state") in ("CONVERGED", "MOVING")
+
+        assert sysm.spin_until(moving, 30.0), \
             f"controller never reported a moving/converged state: {probe.status}"
         yield sysm
     finally:
@@ -231,7 +240,8 @@ def test_push_mid_motion_is_recovered(system):
     # Back toward where it came from (a reachable direction), 2.5 cm.
     away = (p.hand - TARGET) / np.linalg.norm(p.hand - TARGET)
     p.push(0.025 * away)
-    assert system.spin_until(lambda: p.distance() > before + 0.01, 1.5), "push did not move the hand"
+    assert system.spin_until(lambda: p.distance() > before + 0.01, 1.5), \
+        "push did not move the hand"
     assert system.settle(), f"not recovered: {p.distance():.4f} m from target, status {p.status}"
 
 

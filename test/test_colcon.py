@@ -1,4 +1,5 @@
-"""``colcon build`` of a copy of the package: the layout ``ros2 run`` relies on, executables answer --help."""
+"""``colcon build`` of a copy of the package: the layout ``ros2 run`` relies on, executables
+answer --help."""
 import os
 import shutil
 import subprocess
@@ -19,7 +20,8 @@ SOURCES = ("package.xml", "setup.py", "setup.cfg", "resource", "stable_ds_ros", 
 @pytest.fixture(scope="module")
 def install(tmp_path_factory):
     colcon = Path(sys.executable).with_name("colcon")
-    assert colcon.exists(), f"colcon not in the venv ({colcon}); pip install colcon-common-extensions"
+    assert colcon.exists(), \
+        f"colcon not in the venv ({colcon}); pip install colcon-common-extensions"
     work = tmp_path_factory.mktemp("colcon")
     src = work / "src" / "stable_ds_ros"
     src.mkdir(parents=True)
@@ -40,7 +42,8 @@ def install(tmp_path_factory):
 
 def test_layout(install):
     prefix = install / "stable_ds_ros"
-    assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "stable_ds_ros").is_file()
+    index = prefix / "share" / "ament_index" / "resource_index"
+    assert (index / "packages" / "stable_ds_ros").is_file()
     share = prefix / "share" / "stable_ds_ros"
     assert (share / "package.xml").read_text() == (ROOT / "package.xml").read_text()
     for name in ("controller.yaml", "sim_arm.yaml", "learner.yaml"):
@@ -94,7 +97,8 @@ def test_installed_package_is_the_one_imported(install):
 @pytest.mark.parametrize("exe", EXECUTABLES)
 def test_executable_answers_help(install, exe):
     env, _ = _installed_env(install)
-    proc = subprocess.run([str(install / "stable_ds_ros" / "lib" / "stable_ds_ros" / exe), "--help"],
+    program = install / "stable_ds_ros" / "lib" / "stable_ds_ros" / exe
+    proc = subprocess.run([str(program), "--help"],
                           env=env, cwd=install, capture_output=True, text=True, timeout=10)
     assert proc.returncode == 0, proc.stdout[-1500:] + proc.stderr[-1500:]
     assert "usage" in proc.stdout.lower(), proc.stdout[:500]

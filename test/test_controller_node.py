@@ -1,4 +1,5 @@
-"""Controller node in-process: parameters, model hot-reload, every output topic, no early commands."""
+"""Controller node in-process: parameters, model hot-reload, every output topic, no early
+commands."""
 import json
 from functools import partial
 
@@ -168,7 +169,8 @@ def test_no_command_without_state_or_model(ros, model_files):
     ctrl = add(_controller(context, ""))
     states = lambda: [json.loads(m.data)["state"] for m in rec.msgs["/stable_ds_controller/status"]]  # noqa: E731
     assert spin_until(lambda: "NO_MODEL" in states())
-    assert ctrl.set_parameters([Parameter("model_path", value=str(model_files["a"][0]))])[0].successful
+    result = ctrl.set_parameters([Parameter("model_path", value=str(model_files["a"][0]))])[0]
+    assert result.successful
     assert spin_until(lambda: "WAITING_FOR_STATE" in states())
     assert not rec.msgs["/stable_ds_controller/joint_command"]
     add(_sim(context))

@@ -110,7 +110,8 @@ def test_push_mid_motion_is_recovered(central_kin, push_kin):
 
 
 def test_stale_state_halts_with_zero_velocity(kin):
-    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05), ControllerConfig(state_timeout=0.1))
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05),
+                         ControllerConfig(state_timeout=0.1))
     sim = SimulatedArm(kin)
     _run(ctrl, sim, 0.2)
     moving = ctrl.step(0.2)
@@ -250,7 +251,8 @@ def test_hold_orientation_keeps_the_first_hand_rotation(central_kin, push_kin):
     kin = central_kin
     target = kin.forward(kin.rest) + np.array([0.02, -0.02, 0.02])
     start = dict(CENTRAL, r_wrist_prosup=0.3, r_wrist_pitch=-0.3)
-    sim_free, sim_hold = SimulatedArm(push_kin, initial=start), SimulatedArm(push_kin, initial=start)
+    sim_free = SimulatedArm(push_kin, initial=start)
+    sim_hold = SimulatedArm(push_kin, initial=start)
     R0, _ = kin.pose(sim_free.chain_positions)
     free = ArmController(kin, LinearDS(target))
     hold = ArmController(kin, LinearDS(target), ControllerConfig(hold_orientation=True))

@@ -95,7 +95,8 @@ def test_straight_line_is_tracked_over_many_steps(arm):
     dt, steps = 0.005, 100
     for _ in range(steps):
         q = arm.ik_step(q, v, dt)
-    assert np.linalg.norm(arm.forward(q) - p0 - v * dt * steps) <= 0.02 * np.linalg.norm(v * dt * steps)
+    travel = v * dt * steps
+    assert np.linalg.norm(arm.forward(q) - p0 - travel) <= 0.02 * np.linalg.norm(travel)
 
 
 def test_damping_grows_near_singularities(arm):

@@ -102,7 +102,11 @@ def test_analytic_gradient_matches_finite_differences():
         theta = 0.5 * rng.normal(size=packing.size)
         Xn, Vn = rng.normal(size=(40, d)), rng.normal(size=(40, d))
         value, grad = mse_objective(theta, packing, Xn, Vn)
-        numeric = approx_fprime(theta, lambda t: mse_objective(t, packing, Xn, Vn)[0], 1e-7)
+
+        def error(t, packing=packing, Xn=Xn, Vn=Vn):
+            return mse_objective(t, packing, Xn, Vn)[0]
+
+        numeric = approx_fprime(theta, error, 1e-7)
         np.testing.assert_allclose(grad, numeric, atol=1e-5 * max(1.0, np.abs(grad).max()))
 
 

@@ -121,7 +121,7 @@ class RecorderNode(Node):
 
     def discover(self) -> None:
         """Subscribe to wanted topics that gained a first publisher since the last look."""
-        for topic, types in self.get_topic_names_and_types():
+        for topic, _types in self.get_topic_names_and_types():
             if not self.records(topic) or topic in self._refused:
                 continue
             count = self.count_publishers(topic)
