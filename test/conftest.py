@@ -1,7 +1,33 @@
-"""Shared test setup: an isolated DDS domain for this run, headless plotting."""
+"""Shared test setup: an isolated DDS domain for this run, headless plotting, shared fixtures."""
 import os
+
+import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # One domain per test run, so parallel runs on this machine never see each other.
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+
+
+@pytest.fixture(scope="module")
+def model_files(tmp_path_factory):
+    """Two learned reaching fields, at TARGET and 1 cm away, and a corrupt file.
+
+    ``{name: (path, x*)}`` with names ``"a"``, ``"b"`` and ``"corrupt"`` (x* None).
+    """
+    # Imported here, not at the top: the environment above is set before the package loads.
+    from reaching import TARGET, reaching_demos
+
+    from stable_ds_ros.learning import LearnerConfig, learn
+
+    folder = tmp_path_factory.mktemp("models")
+    paths = {}
+    for name, shift in (("a", 0.0), ("b", 0.01)):
+        model = learn(reaching_demos(TARGET + shift), candidate="quadratic",
+                      config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
+        paths[name] = (folder / f"{name}.npz", model.target)
+        model.save(paths[name][0])
+    corrupt = folder / "corrupt.npz"
+    corrupt.write_bytes(b"not a zip file")
+    paths["corrupt"] = (corrupt, None)
+    return paths

@@ -9,13 +9,12 @@ from geometry_msgs.msg import TwistStamped
 from rclpy.clock import ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from reaching import TARGET_POSTURE
 from rosgraph_msgs.msg import Clock as ClockMsg
 from rostools import spin_until as spin_executor_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
-from test_closed_loop import TARGET_POSTURE
-from test_controller_node import model_files  # noqa: F401 -- module fixture
 from trajectory_msgs.msg import JointTrajectory
 
 from stable_ds_ros.nodes.controller import LATCHED, ControllerNode

@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from test_closed_loop import TARGET, TARGET_POSTURE
+from reaching import TARGET, TARGET_POSTURE
 from test_controller_step import LinearDS, _run
 
 from stable_ds_ros.learning import Demonstration, LearnerConfig, learn

@@ -11,29 +11,16 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from reaching import TARGET_POSTURE
 from rostools import spin_until as spin_executor_until
 from std_msgs.msg import String
-from test_closed_loop import TARGET, TARGET_POSTURE, reaching_demos
 
-from stable_ds_ros.learning import LearnerConfig, learn
 from stable_ds_ros.nodes.controller import ControllerNode
 from stable_ds_ros.nodes.sim_arm import SimArmNode
 
 pytestmark = pytest.mark.timeout(90)
 NS = "/g1"
 POSTURE = [float(v) for v in TARGET_POSTURE]
-
-
-@pytest.fixture(scope="module")
-def model_files(tmp_path_factory):
-    """Two learned reaching fields, at TARGET and 1 cm away: ``{name: (path, x*)}``."""
-    folder = tmp_path_factory.mktemp("models")
-    paths = {}
-    for name, shift in (("a", 0.0), ("b", 0.01)):
-        model = learn(reaching_demos(TARGET + shift), candidate="quadratic",
-                      config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
-        paths[name] = (model.save(folder / f"{name}.npz"), model.target)
-    return paths
 
 
 @pytest.fixture()

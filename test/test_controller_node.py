@@ -9,33 +9,17 @@ import rclpy
 from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from reaching import TARGET, TARGET_POSTURE
 from rostools import spin_until as spin_executor_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from test_closed_loop import TARGET, TARGET_POSTURE, reaching_demos
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from stable_ds_ros.learning import LearnerConfig, learn
 from stable_ds_ros.nodes.controller import ControllerNode
 from stable_ds_ros.nodes.sim_arm import SimArmNode
 
 pytestmark = pytest.mark.timeout(60)
-
-
-@pytest.fixture(scope="module")
-def model_files(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("models")
-    paths = {}
-    for name, shift in (("a", 0.0), ("b", 0.01)):
-        model = learn(reaching_demos(TARGET + shift), candidate="quadratic",
-                      config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
-        paths[name] = (folder / f"{name}.npz", model.target)
-        model.save(paths[name][0])
-    corrupt = folder / "corrupt.npz"
-    corrupt.write_bytes(b"not a zip file")
-    paths["corrupt"] = (corrupt, None)
-    return paths
 
 
 @pytest.fixture()
