@@ -19,32 +19,14 @@ import rclpy
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from reaching import KIN, TARGET, TARGET_POSTURE, reaching_demos
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from stable_ds_ros.learning import Demonstration, LearnerConfig, learn
-from stable_ds_ros.robot import ArmKinematics
+from stable_ds_ros.learning import LearnerConfig, learn
 
 pytestmark = pytest.mark.timeout(120)
-
-# A posture well inside the joint limits; the demonstrations end at its hand position.
-TARGET_POSTURE = [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]
-KIN = ArmKinematics()
-TARGET = KIN.forward(np.array(TARGET_POSTURE))
-
-
-def reaching_demos(target: np.ndarray) -> list:
-    """Four minimum-jerk reaches from the corners of a tetrahedron (4 cm), bent sideways 1 cm."""
-    t = np.linspace(0.0, 2.0, 51)
-    s = 10 * (t / 2) ** 3 - 15 * (t / 2) ** 4 + 6 * (t / 2) ** 5
-    demos = []
-    for corner in np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) * 0.04:
-        bend = np.cross(corner, [0.0, 0.0, 1.0])
-        bend *= 0.01 / np.linalg.norm(bend)
-        path = target + corner - corner * s[:, None] + np.sin(np.pi * s)[:, None] * bend
-        demos.append(Demonstration(t, path))
-    return demos
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +57,10 @@ class Probe(Node):
         self.bad_commands = []
         self.create_subscription(JointState, "/joint_states", self._on_state, 50)
         self.create_subscription(String, "/stable_ds_controller/status", self._on_status, 50)
-        self.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command", self._on_twist, 50)
-        self.create_subscription(JointState, "/stable_ds_controller/joint_command", self._on_command, 50)
+        self.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command",
+                                 self._on_twist, 50)
+        self.create_subscription(JointState, "/stable_ds_controller/joint_command",
+                                 self._on_command, 50)
         self.push_pub = self.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10)
         self.state_pub = self.create_publisher(JointState, "/joint_states", 10)
 
@@ -86,7 +70,8 @@ class Probe(Node):
         q = KIN.select(msg.name, msg.position)
         self.hand = KIN.forward(q)
         self.hand_time = time.monotonic()
-        self.hand_speed = float(np.linalg.norm(KIN.jacobian(q) @ KIN.select(msg.name, msg.velocity)))
+        qd = KIN.select(msg.name, msg.velocity)
+        self.hand_speed = float(np.linalg.norm(KIN.jacobian(q) @ qd))
 
     def _on_status(self, msg):
         self.status = json.loads(msg.data)
@@ -129,7 +114,8 @@ class System:
             self.executor.spin_once(timeout_sec=0.02)
             for name, proc in self.processes.items():
                 if proc.poll() is not None:
-                    raise RuntimeError(f"{name} exited with {proc.returncode}: {proc.stderr.read()[-2000:]}")
+                    raise RuntimeError(f"{name} exited with {proc.returncode}: "
+                                       f"{proc.stderr.read()[-2000:]}")
         return condition()
 
     def settle(self, timeout: float = 6.0) -> bool:
@@ -161,7 +147,8 @@ def system(model_file, tmp_path_factory):
     )
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     processes = {}
-    for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"), ("controller", "stable_ds_ros.nodes.controller")):
+    for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"),
+                         ("controller", "stable_ds_ros.nodes.controller")):
         processes[name] = subprocess.Popen(
             [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -178,7 +165,11 @@ def system(model_file, tmp_path_factory):
         assert sysm.spin_until(enable.service_is_ready, 30.0), "no ~/enable service"
         answer = enable.call_async(SetBool.Request(data=True))
         assert sysm.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
-        assert sysm.spin_until(lambda: probe.status.get("state") in ("CONVERGED", "MOVING"), 30.0), \
+
+        def moving():
+            return probe.status.get("state") in ("CONVERGED", "MOVING")
+
+        assert sysm.spin_until(moving, 30.0), \
             f"controller never reported a moving/converged state: {probe.status}"
         yield sysm
     finally:
@@ -231,7 +222,8 @@ def test_push_mid_motion_is_recovered(system):
     # Back toward where it came from (a reachable direction), 2.5 cm.
     away = (p.hand - TARGET) / np.linalg.norm(p.hand - TARGET)
     p.push(0.025 * away)
-    assert system.spin_until(lambda: p.distance() > before + 0.01, 1.5), "push did not move the hand"
+    assert system.spin_until(lambda: p.distance() > before + 0.01, 1.5), \
+        "push did not move the hand"
     assert system.settle(), f"not recovered: {p.distance():.4f} m from target, status {p.status}"
 
 
