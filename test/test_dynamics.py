@@ -286,7 +286,8 @@ def test_bad_parameter_types_and_steps_are_refused(kin):
     with pytest.raises(ValueError, match="dt"):
         DynamicArm(kin).step(-0.01)
     neck = ArmKinematics(joints=["neck_pitch", "neck_roll"], ee_frame="head")
-    with pytest.raises(ValueError, match=r"joint_stiffness: no default for joints \[.neck_pitch., .neck_roll.\]"):
+    no_default = r"joint_stiffness: no default for joints \[.neck_pitch., .neck_roll.\]"
+    with pytest.raises(ValueError, match=no_default):
         DynamicArm(neck)
     with pytest.raises(ValueError, match="base_frame"):
         DynamicArm(ArmKinematics(joints=["torso_pitch", "r_shoulder_pitch"], base_frame="chest"))
