@@ -212,7 +212,9 @@ class BagPlayer(Node):
             due = self.clock.wall_time_of(bag_ns)  # None while paused
             now = time.monotonic()
             if period is not None and self._next_tick <= now:
-                self._publish_clock(self.clock.now())
+                # Never ahead of the message that is due next: a late wake-up on a loaded
+                # machine must not stamp /clock past data that has not been published yet.
+                self._publish_clock(min(self.clock.now(), bag_ns))
                 self._next_tick += period
                 if self._next_tick <= now:  # fell behind: no burst of stale ticks
                     self._next_tick = now + period
