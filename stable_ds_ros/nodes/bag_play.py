@@ -48,6 +48,8 @@ PROG = "stable-ds-bag-play"
 
 #: Sleep until this long before a deadline, then spin; covers the OS timer's lateness.
 _SPIN_MARGIN = 0.0005
+#: Longest wait at the end for reliable subscribers to acknowledge what was sent [s].
+ACK_TIMEOUT = 5.0
 #: Longest nap while paused without /clock: how soon a shutdown is noticed.
 _PAUSED_NAP = 0.1
 _POLICIES = {"history": HistoryPolicy, "reliability": ReliabilityPolicy,
@@ -256,8 +258,21 @@ class BagPlayer(Node):
         while True:
             end = self.play_once(start)
             if not self.options.loop or not rclpy.ok():
+                self.wait_for_acknowledgements()
                 return self.published
             start = end + 1.0 / max(self.options.clock_hz, 100.0)
+
+    def wait_for_acknowledgements(self, timeout: float = ACK_TIMEOUT) -> bool:
+        """Before the process exits: wait until the subscribers of every reliable topic have
+        acknowledged what was sent (a writer destroyed with samples in flight loses them)."""
+        deadline = time.monotonic() + timeout
+        acked = True
+        for publisher in self._outputs.values():
+            left = max(0.0, deadline - time.monotonic())
+            acked &= publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        if not acked:
+            self.get_logger().warning(f"not every message was acknowledged within {timeout} s")
+        return acked
 
 
 def serve_and_play(node: BagPlayer) -> int:
