@@ -6,9 +6,10 @@ is affine, so its interval ``[W c + b -+ |W| rho]`` is exact; every derivative `
 Fermi function is bounded exactly on that interval from its values at the end points and at
 its interior critical points; read-outs are sums of these with fixed coefficients.
 
-Decision: rounding is not controlled by directed rounding; instead every radius is inflated by
-``INFLATE`` times the magnitude of the sum it encloses, far above the float64 error of sums of
-a few hundred terms (``R * 2**-53 ~ 1e-14`` for R = 100).
+Rounding: every enclosure is inflated by the a-priori float64 error bounds of
+:mod:`.rounding` (``gamma(n)`` times the moduli of each sum, the evaluation error of the Fermi
+derivatives, the error of the preactivation), so it holds for the exact field of the stored
+parameters.
 """
 from __future__ import annotations
 
@@ -17,8 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import expit
 
-#: Relative inflation of every enclosure for float64 rounding (see module docstring).
-INFLATE = 1e-12
+from . import rounding
 
 _A2 = float(np.log(2.0 + np.sqrt(3.0)))          # zeros of f''' (extrema of f'')
 _A3 = float(np.log(5.0 + 2.0 * np.sqrt(6.0)))    # zeros of f'''' besides 0 (extrema of f''')
@@ -46,8 +46,11 @@ def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int
     """Exact enclosures ``(mid, rad)`` of ``f^(k)`` on ``[lo, hi]`` for k = 0..order.
 
     ``f^(k)`` is smooth, so its extrema over an interval are at the end points or at interior
-    zeros of ``f^(k+1)`` (``CRITICAL``); ``f`` itself is increasing.
+    zeros of ``f^(k+1)`` (``CRITICAL``); ``f`` itself is increasing. The radii carry the
+    evaluation error of :func:`.rounding.fermi_error` (the end points are taken as exact: the
+    callers widen them by the preactivation's error).
     """
+    err = rounding.fermi_error()
     at_lo = fermi_derivatives(lo, order)
     at_hi = fermi_derivatives(hi, order)
     out = []
@@ -61,45 +64,67 @@ def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int
         mid = 0.5 * (low + high)
         high -= low
         high *= 0.5
-        high += INFLATE * np.abs(mid) + 1e-300
+        high += err + rounding.UNIT * np.abs(mid)
         out.append((mid, high))
     return out
 
 
 def fermi_points(a: np.ndarray, order: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Enclosures of ``f^(k)(a)`` at points (zero width but for the rounding inflation)."""
-    return [(v, INFLATE * np.abs(v) + 1e-300) for v in fermi_derivatives(a, order)]
+    """Enclosures of ``f^(k)(a)`` at exact points ``a`` (zero width but for the evaluation
+    error)."""
+    err = rounding.fermi_error()
+    return [(v, np.full_like(v, err)) for v in fermi_derivatives(a, order)]
 
 
 def icontract(spec: str, a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Enclosure of ``einsum(spec, x, y)`` for all ``x in a``, ``y in b`` (midpoint-radius)."""
+    """Enclosure of ``einsum(spec, x, y)`` for all ``x in a``, ``y in b`` (midpoint-radius).
+
+    The rounding of the midpoint's sum and of the radius's is ``gamma(n + 2)`` of their
+    moduli, ``n`` the length of the contraction (at most the size of ``x``)."""
     am, ar = a
     bm, br = b
     mid = np.einsum(spec, am, bm)
     aa, ba = np.abs(am), np.abs(bm)
-    rad = (np.einsum(spec, aa, br) + np.einsum(spec, ar, ba) + np.einsum(spec, ar, br)
-           + INFLATE * np.einsum(spec, aa, ba))
+    rad = np.einsum(spec, aa, br) + np.einsum(spec, ar, ba) + np.einsum(spec, ar, br)
+    g = rounding.gamma(int(np.prod(am.shape[1:])) + 4)
+    rad = rounding.up(rad + g * (np.einsum(spec, aa, ba) + rad))
     return mid, rad
 
 
 def iadd(*terms: tuple) -> tuple[np.ndarray, np.ndarray]:
     """Enclosure of a sum of enclosures."""
     mid = sum(t[0] for t in terms)
-    rad = sum(t[1] for t in terms) + INFLATE * np.abs(mid)
+    g = rounding.gamma(len(terms) + 1)
+    rad = sum(t[1] for t in terms)
+    rad = rounding.up(rad + g * (sum(np.abs(t[0]) for t in terms) + rad))
     return mid, rad
+
+
+def folded_bias_size(layer) -> np.ndarray:
+    """Moduli (R,) of what :meth:`.elm.InputLayer.folded` sums into each bias, ``|b| +
+    |W scale| |offset|`` (doubled for the rounding of the folding), for the preactivation's
+    error bound."""
+    W, _ = layer.folded()
+    return np.abs(layer.biases) + 2.0 * np.abs(W) @ np.abs(layer.normalizer.offset)
 
 
 class SigmoidLayer:
     """``y = C f(W x + b)`` with derivative tensors up to a fixed order (original coordinates).
 
-    ``coeff[k]`` has shape (R, m * d**k): ``C[m, r] W[r, i1] ... W[r, ik]``.
+    ``coeff[k]`` has shape (R, m * d**k): ``C[m, r] W[r, i1] ... W[r, ik]``. ``bias_size``
+    (R,) bounds the moduli of what was folded into the biases (by default ``|b|``): the
+    preactivation's rounding is ``gamma * (|W| |x| + bias_size)`` (:meth:`preactivation_error`).
     """
 
-    def __init__(self, weights: np.ndarray, biases: np.ndarray, out: np.ndarray, order: int):
+    def __init__(self, weights: np.ndarray, biases: np.ndarray, out: np.ndarray, order: int,
+                 bias_size: np.ndarray | None = None):
         self.W = np.asarray(weights, dtype=float)
         self.b = np.asarray(biases, dtype=float)
         self.C = np.atleast_2d(np.asarray(out, dtype=float))
         R, d = self.W.shape
+        self.absW = np.abs(self.W)
+        self.bias_size = np.abs(self.b) if bias_size is None else np.asarray(bias_size, float)
+        self.gamma = rounding.layer_gamma(R, d)
         m = self.C.shape[0]
         K = self.C.T  # (R, m)
         self.shapes, self.coeff, self.abs_coeff = [], [], []
@@ -110,22 +135,30 @@ class SigmoidLayer:
             self.abs_coeff.append(np.abs(flat))
             K = K[..., None] * self.W.reshape((R,) + (1,) * (K.ndim - 1) + (d,))
 
+    def preactivation_error(self, centre: np.ndarray) -> np.ndarray:
+        """Bound (n, R) of ``|fl(W c + b) - a(c)|``, ``a`` the exact preactivation of the
+        unfolded layer."""
+        return self.gamma * (np.abs(centre) @ self.absW.T + self.bias_size)
+
+    def preactivations(self, centre: np.ndarray, radius: np.ndarray):
+        """``(a_mid, a_err, a_rad)``: the computed preactivation at the centres, its error and
+        an upper bound of the true ``|W_r| rho`` (n, R) each."""
+        a_mid = centre @ self.W.T + self.b
+        a_rad = (radius @ self.absW.T) * (1.0 + self.gamma)
+        return a_mid, self.preactivation_error(centre), a_rad
+
     def enclose(self, centre: np.ndarray, radius: np.ndarray, order: int) -> list[tuple]:
         """Enclosures of ``D^k y`` over the boxes, k = 0..order, shapes (n, m, d, ..., d)."""
         n = centre.shape[0]
-        a_mid = centre @ self.W.T + self.b
-        a_rad = radius @ np.abs(self.W).T + INFLATE * (np.abs(centre) @ np.abs(self.W).T
-                                                       + np.abs(self.b))
-        if np.any(radius):
-            F = fermi_intervals(a_mid - a_rad, a_mid + a_rad, order)
-        else:
-            F = fermi_points(a_mid, order)
+        a_mid, a_err, a_rad = self.preactivations(centre, radius)
+        wide = a_rad + a_err
+        F = fermi_intervals(rounding.down(a_mid - wide), rounding.up(a_mid + wide), order)
         out = []
         for k in range(order + 1):
             fm, fr = F[k]
             mid = fm @ self.coeff[k]
-            fr += INFLATE * np.abs(fm)
-            rad = fr @ self.abs_coeff[k]
+            rad = (fr + self.gamma * np.abs(fm)) @ self.abs_coeff[k]
+            rad = rounding.up(rad * (1.0 + self.gamma))
             out.append((mid.reshape((n,) + self.shapes[k]), rad.reshape((n,) + self.shapes[k])))
         return out
 
@@ -153,6 +186,7 @@ class SigmoidField:
     biases: np.ndarray
     out: np.ndarray
     region: np.ndarray | None = None
+    bias_size: np.ndarray | None = None
 
     def __post_init__(self):
         d = np.asarray(self.target).shape[0]
@@ -165,7 +199,8 @@ class SigmoidField:
             raise ValueError(f"SigmoidField needs weights (R, {d}), biases (R,), out ({d}, R); got "
                              f"{W.shape}, {np.asarray(self.biases).shape}, "
                              f"{np.asarray(self.out).shape}")
-        object.__setattr__(self, "_layer", SigmoidLayer(W, self.biases, self.out, 2))
+        object.__setattr__(self, "_layer", SigmoidLayer(W, self.biases, self.out, 2,
+                                                        self.bias_size))
 
     @classmethod
     def linear(cls, A, target, region=None) -> SigmoidField:
@@ -189,7 +224,8 @@ class SigmoidField:
         W, b = layer.folded()
         d = layer.n_dims
         return cls(np.asarray(model.target, dtype=float), np.zeros((d, d)), W, b,
-                   speed * np.asarray(readout, dtype=float), np.asarray(model.region, dtype=float))
+                   speed * np.asarray(readout, dtype=float), np.asarray(model.region, dtype=float),
+                   folded_bias_size(layer))
 
     @property
     def n_dims(self) -> int:
@@ -210,8 +246,11 @@ class SigmoidField:
         """Enclosures of ``v`` (n, d), ``Dv`` (n, d, d) and ``D^2 v`` (n, d, d, d) over boxes."""
         parts = self._layer.enclose(centre, radius, order)
         lin_mid = (centre - self.target) @ self.A.T
-        lin_rad = radius @ np.abs(self.A).T + INFLATE * (np.abs(centre - self.target)
-                                                        @ np.abs(self.A).T)
+        D = centre - self.target
+        g = rounding.gamma(self.n_dims + 4)
+        lin_rad = rounding.up((radius @ np.abs(self.A).T) * (1 + g)
+                              + g * ((np.abs(D) + np.abs(centre) + np.abs(self.target))
+                                     @ np.abs(self.A).T))
         out = [iadd(parts[0], (lin_mid, lin_rad))]
         if order >= 1:
             out.append(iadd(parts[1], (np.broadcast_to(self.A, parts[1][0].shape),
@@ -241,6 +280,7 @@ class SigmoidScalar:
     weights: np.ndarray
     biases: np.ndarray
     out: np.ndarray
+    bias_size: np.ndarray | None = None
 
     def __post_init__(self):
         d = np.asarray(self.target).shape[0]
@@ -254,7 +294,8 @@ class SigmoidScalar:
         P = np.asarray(self.P)
         if not np.allclose(P, P.T, rtol=1e-12, atol=1e-300):
             raise ValueError(f"SigmoidScalar.P must be symmetric, got {P.tolist()}")
-        object.__setattr__(self, "_layer", SigmoidLayer(W, self.biases, self.out[None, :], 3))
+        object.__setattr__(self, "_layer", SigmoidLayer(W, self.biases, self.out[None, :], 3,
+                                                        self.bias_size))
 
     @classmethod
     def from_candidate(cls, candidate) -> SigmoidScalar:
@@ -266,7 +307,9 @@ class SigmoidScalar:
             raise TypeError("the Lyapunov candidate must be a QuadraticCandidate, "
                             "MatrixCandidate, ElmCandidate or SigmoidScalar, got "
                             f"{type(candidate).__name__}")
-        return cls(np.asarray(candidate.target, dtype=float), *form())
+        layer = getattr(candidate, "layer", None)
+        return cls(np.asarray(candidate.target, dtype=float), *form(),
+                   None if layer is None else folded_bias_size(layer))
 
     @property
     def n_dims(self) -> int:
@@ -292,14 +335,17 @@ class SigmoidScalar:
         D = centre - self.target
         PD = D @ self.P
         absP = np.abs(self.P)
+        # D = fl(c - x*) is off by u |D| or less; the rest is gamma of the moduli.
+        g = rounding.gamma(2 * self.n_dims + 8)
         # 1/2 (D + e)^T P (D + e) = 1/2 D^T P D + (P D)^T e + 1/2 e^T P e, |e| <= rho.
         q_mid = 0.5 * np.einsum("ni,ni->n", D, PD)
         q_rad = (np.einsum("ni,ni->n", np.abs(PD), radius)
                  + 0.5 * np.einsum("ni,ij,nj->n", radius, absP, radius)
-                 + INFLATE * np.einsum("ni,ij,nj->n", np.abs(D), absP, np.abs(D)))
+                 + g * np.einsum("ni,ij,nj->n", np.abs(D) + radius, absP, np.abs(D) + radius))
         out = [iadd(parts[0], (q_mid, q_rad))]
         if order >= 1:
-            out.append(iadd(parts[1], (PD, radius @ absP + INFLATE * (np.abs(D) @ absP))))
+            out.append(iadd(parts[1], (PD, rounding.up(radius @ absP
+                                                       + g * ((np.abs(D) + radius) @ absP)))))
         if order >= 2:
             out.append(iadd(parts[2], (np.broadcast_to(self.P, parts[2][0].shape),
                                        np.zeros_like(parts[2][1]))))

@@ -23,8 +23,9 @@ candidate ``L`` (L_q, L_P or L_ELM):
    x*, so ``{x in Omega : L(x) < c}`` is connected, forward invariant and every trajectory in it
    converges to x* (LaSalle): the certified region of attraction.
 
-Floating point: enclosures are inflated by a relative 1e-12 instead of directed rounding
-(:mod:`.bounds`).
+Floating point: every bound carries the a-priori rounding error bounds of :mod:`.rounding`
+and every box is enlarged by :func:`.rounding.box_slack`, so the proof is about the exact field
+of the stored parameters.
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ import numpy as np
 from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure
 from .certificate import Certificate
 from .region import check_region
+from .rounding import box_slack, gamma
 from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model, taylor_lie_upper
 
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
@@ -56,6 +58,8 @@ class _Search:
     points: list = field(default_factory=list)
     extra: list = field(default_factory=list)
     complete: bool = True
+    #: Undecided boxes (centre, half) as chunks: where the bound is closest to zero.
+    open_boxes: list = field(default_factory=list)
 
 
 def _initial_grid(region: np.ndarray, per_dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -76,6 +80,7 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
     """
     d = region.shape[1]
     s = 2.0 / (region[1] - region[0])
+    slack = box_slack(region)
     out = _Search()
     queue = [_initial_grid(region, 8 if d <= 3 else 4)]
     ticks = np.array([0.0, -2.0 / 3.0, 2.0 / 3.0])
@@ -90,17 +95,19 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
         if time.perf_counter() > deadline or out.boxes >= max_boxes:
             out.undecided += volume.sum() + sum(np.prod(2.0 * h * s, axis=1).sum()
                                                 for _, h in queue)
+            out.open_boxes.append((centre, half))
+            out.open_boxes.extend(queue)
             out.complete = False
             break
         offset = np.abs(centre - target) * s
-        inside = np.linalg.norm(offset + uhalf, axis=1) <= radius
+        inside = np.linalg.norm(offset + (half + slack) * s, axis=1) <= radius * (1 - 1e-9)
         out.ball += volume[inside].sum()
         keep = ~inside
         centre, half, uhalf, volume = centre[keep], half[keep], uhalf[keep], volume[keep]
         if not centre.shape[0]:
             continue
         out.boxes += centre.shape[0]
-        value, upper = bound(centre, half)
+        value, upper = bound(centre, half + slack)
         proven = upper < 0
         out.proven += volume[proven].sum()
         rest = ~proven
@@ -121,6 +128,7 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
         stop = rest & ((widest < tiny_half) | ((widest < refute_half) & (out.refuted > 0)))
         if np.any(stop):
             out.undecided += volume[stop].sum()
+            out.open_boxes.append((centre[stop], half[stop]))
             out.complete = False
             rest &= ~stop
         if np.any(rest):
@@ -166,12 +174,19 @@ def _local(vf: SigmoidField, lyap: SigmoidScalar, s, radius):
     (``mu = -lambda_max(Q)``), negative for ``t > residual``; likewise
     ``L >= L0 - slope t + (lambda_min(H) / 2 - K radius) t^2``.
     """
+    g = gamma(16)  # the few operations of the scalar argument below
     dec = local_lie_model(vf, lyap, s, radius)
-    mu_dec = -np.linalg.eigvalsh(dec["Q"]).max() - dec["K"] * radius
-    res_dec = (_residual(dec["phi0"], dec["slope"], 2.0 * mu_dec) if mu_dec > 0 else np.inf)
+    lam = np.linalg.eigvalsh(dec["Q"]).max()
+    mu_dec = -lam - dec["Q_error"] - dec["K"] * radius
+    mu_dec -= g * (abs(lam) + dec["Q_error"] + dec["K"] * radius)
+    res_dec = (_residual(dec["phi0"], dec["slope"], 2.0 * mu_dec) * (1 + g) if mu_dec > 0
+               else np.inf)
     pos = local_lyapunov_model(lyap, s, radius)
-    mu_pos = 0.5 * np.linalg.eigvalsh(pos["H"]).min() - pos["K"] * radius
-    res_pos = (_residual(-pos["L0"], pos["slope"], 2.0 * mu_pos) if mu_pos > 0 else np.inf)
+    lam = np.linalg.eigvalsh(pos["H"]).min()
+    mu_pos = 0.5 * (lam - pos["H_error"]) - pos["K"] * radius
+    mu_pos -= g * (abs(lam) + pos["H_error"] + pos["K"] * radius)
+    res_pos = (_residual(-pos["L0"], pos["slope"], 2.0 * mu_pos) * (1 + g) if mu_pos > 0
+               else np.inf)
     return {"decrease_ok": bool(mu_dec > 0 and res_dec < radius),
             "positive_ok": bool(mu_pos > 0 and res_pos < radius),
             "mu_decrease": float(mu_dec), "mu_positive": float(mu_pos),
@@ -226,10 +241,11 @@ def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
             centres.append(c)
             halves.append(h)
     centre, half = np.vstack(centres), np.vstack(halves)
+    slack = box_slack(region)
     best, retired, boxes = np.inf, np.inf, 0
     while centre.shape[0]:
         boxes += centre.shape[0]
-        value, upper = bound(centre, half)
+        value, upper = bound(centre, half + slack)
         lower = -upper
         best = min(best, float(np.min(lyap.value(centre))))
         if time.perf_counter() > deadline:
