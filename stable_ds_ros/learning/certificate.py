@@ -48,6 +48,11 @@ class Certificate:
         coordinates), ``decrease_ok``, ``positive_ok``.
     reason : str
         One line saying why the certificate is not proven ("" when proven).
+    undecided : ndarray, shape (k, d)
+        Centres of the smallest boxes left undecided by the L-dot search (where its bound is
+        nearest zero); a repair adds them as constraints when there is no counterexample.
+    undecided_positive : ndarray, shape (k, d)
+        The same for the search of ``L > 0``.
     """
 
     proven: bool
@@ -65,6 +70,13 @@ class Certificate:
     attraction_fraction: float | None = None
     local: dict = field(default_factory=dict)
     reason: str = ""
+    undecided: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    undecided_positive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def boxes_per_second(self) -> float:
+        """Boxes bounded per second of the certificate's run."""
+        return float(self.boxes) / max(float(self.seconds), 1e-9)
 
     def to_dict(self) -> dict:
         """JSON-able dict (a model file keeps it in its fit report)."""
@@ -82,7 +94,9 @@ class Certificate:
                                         else float(self.attraction_fraction)),
                 "local": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
                           for k, v in self.local.items()},
-                "reason": self.reason}
+                "reason": self.reason,
+                "undecided": np.asarray(self.undecided, dtype=float).tolist(),
+                "undecided_positive": np.asarray(self.undecided_positive, dtype=float).tolist()}
 
     @classmethod
     def from_dict(cls, values: dict) -> Certificate:
@@ -104,7 +118,11 @@ class Certificate:
                        level=None if values.get("level") is None else float(values["level"]),
                        attraction_fraction=(None if values.get("attraction_fraction") is None
                                             else float(values["attraction_fraction"])),
-                       local=dict(values.get("local", {})), reason=str(values.get("reason", "")))
+                       local=dict(values.get("local", {})), reason=str(values.get("reason", "")),
+                       undecided=np.asarray(values.get("undecided", []),
+                                            dtype=float).reshape(-1, d),
+                       undecided_positive=np.asarray(values.get("undecided_positive", []),
+                                                     dtype=float).reshape(-1, d))
         except (KeyError, IndexError, TypeError, ValueError) as exc:
             raise ValueError(f"malformed certificate dict: {exc!r}") from exc
 
@@ -116,7 +134,8 @@ class Certificate:
                  f"  region {np.asarray(self.region).tolist()}",
                  f"  local ball radius {self.exclude_radius:g} (unit box), residual "
                  f"{self.residual_radius:.3g}",
-                 f"  {self.boxes} boxes in {self.seconds:.2f} s"]
+                 f"  {self.boxes} boxes in {self.seconds:.2f} s "
+                 f"({self.boxes_per_second:.0f} boxes/s)"]
         if self.level is not None:
             frac = ("" if self.attraction_fraction is None
                     else f" (~{100 * self.attraction_fraction:.1f} % of Omega)")

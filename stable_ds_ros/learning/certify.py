@@ -144,6 +144,18 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
     return out
 
 
+def _open_centres(search: _Search, d: int, count: int) -> np.ndarray:
+    """Centres (k, d) of the ``count`` smallest undecided boxes of a search (where the bound
+    is nearest zero), spread by taking every j-th of them in order of size."""
+    if not search.open_boxes:
+        return np.zeros((0, d))
+    centre = np.vstack([c for c, _ in search.open_boxes])
+    size = np.concatenate([np.prod(h, axis=1) for _, h in search.open_boxes])
+    order = np.argsort(size, kind="stable")[:max(50 * count, count)]
+    step = max(len(order) // max(count, 1), 1)
+    return centre[order[::step][:count]]
+
+
 def _decrease_bound(vf: SigmoidField, lyap: SigmoidScalar):
     """``bound(centre, half) -> (phi(centre), upper bound of phi on the box)``."""
     def bound(centre, half):
@@ -393,6 +405,8 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
         else:
             reason = f"no positive level of L on the boundary of Omega (bound {level})"
     nonpos = np.asarray(pos.points, dtype=float).reshape(-1, d)
+    undecided = _open_centres(dec, d, max_counterexamples)
+    undecided_pos = _open_centres(pos, d, max_counterexamples)
     residual = max(local["residual_decrease"], local["residual_positive"])
     local_info = {k: v for k, v in local.items() if not k.startswith("residual")}
     return Certificate(proven=proven, status=status, certified_fraction=float(certified),
@@ -401,4 +415,4 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
                        residual_radius=float(residual), boxes=int(boxes),
                        seconds=time.perf_counter() - t0, positive_fraction=float(positive),
                        level=level, attraction_fraction=attraction, local=local_info,
-                       reason=reason)
+                       reason=reason, undecided=undecided, undecided_positive=undecided_pos)

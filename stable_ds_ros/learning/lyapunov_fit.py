@@ -13,7 +13,7 @@ from .elm import InputLayer, Workspace, random_input_layer
 from .lyapunov import CANDIDATES, ElmCandidate, MatrixCandidate, QuadraticCandidate
 from .metrics import violation
 from .qp import SampledConstraintQP
-from .region import check_region, default_region, enlarge
+from .region import check_region, default_region, enlarge, unit_distance
 from .sampling import Candidates, Scored, draw_candidates, sampling_loop
 
 #: ``progress(stage, iteration, n_constraints, satisfaction)``, stage "lyapunov" or "ds".
@@ -72,8 +72,13 @@ def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, regio
 
 def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: np.ndarray,
                       config: LearnerConfig, rng: np.random.Generator,
-                      progress: Progress | None = None) -> ElmCandidate:
+                      progress: Progress | None = None, layer: InputLayer | None = None,
+                      points: np.ndarray | None = None) -> ElmCandidate:
     """L_ELM by Alg. 2: fit ``-grad L ~ v`` (Eq. 13) under constraints (a)-(d) of Eq. 14.
+
+    ``layer`` reuses an input layer instead of drawing one; every point of ``points`` (k, d)
+    enters the QP as constraints (b) and (d) before the loop starts, as sampled points would
+    (the repair of a certificate's points with L <= 0, :mod:`.repair`).
 
     Decisions where the paper is ambiguous or misprinted:
 
@@ -92,8 +97,9 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
       there, so (b) points added while (d) is still violated are mostly redundant.
     """
     t0 = time.perf_counter()
-    layer = random_input_layer(region, config.lyapunov_n_hidden, config.lyapunov_input_range,
-                               config.lyapunov_input_range, rng)
+    if layer is None:
+        layer = random_input_layer(region, config.lyapunov_n_hidden,
+                                   config.lyapunov_input_range, config.lyapunov_input_range, rng)
     scale = layer.normalizer.scale
     Vs = V * scale
     Vs = Vs / max(np.max(np.linalg.norm(Vs, axis=1)), 1e-300)
@@ -107,10 +113,16 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
     qp = SampledConstraintQP(gram, linear, config.lyapunov_ridge, equalities,
                              eps=config.osqp_eps, name="L_ELM (Alg. 2)")
     features = _CandidateFeatures(layer, target)
+    families = [_Radial(features, config.lyapunov_margin),
+                _Positive(features, config.lyapunov_margin)]
+    if points is not None and len(points):
+        points = np.asarray(points, dtype=float).reshape(-1, target.shape[0])
+        margin = config.lyapunov_margin * unit_distance(points, target, region) ** 2
+        for family in families:
+            qp.add(*family.rows(points, margin))
     box = enlarge(region, config.sampling_margin)
     result = sampling_loop(
-        qp, [_Radial(features, config.lyapunov_margin),
-             _Positive(features, config.lyapunov_margin)],
+        qp, families,
         lambda: draw_candidates(box, region, target, config.n_candidates, config.exclude_radius,
                                 rng),
         config.satisfaction, config.max_iterations, config.points_per_iteration,

@@ -50,7 +50,11 @@ class FitReport:
     repair_rounds : int
         Refits with counterexamples that led to this model (:mod:`.repair`).
     repair_points : ndarray, shape (k, d)
-        All counterexamples added as constraints by those refits.
+        All points added as L-dot constraints of Alg. 1 by those refits (counterexamples, or
+        the centres of undecided boxes).
+    repair_positive : ndarray, shape (k, d)
+        All points with L <= 0 (or undecided L > 0) added as constraints (b) and (d) of Alg. 2
+        when the candidate was refitted.
     seconds_repair : float
         Seconds of those refits.
     """
@@ -69,10 +73,12 @@ class FitReport:
     repair_rounds: int = 0
     repair_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     seconds_repair: float = 0.0
+    repair_positive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def __post_init__(self):
         object.__setattr__(self, "lyapunov", MappingProxyType(dict(self.lyapunov)))
         object.__setattr__(self, "repair_points", _frozen_points(self.repair_points))
+        object.__setattr__(self, "repair_positive", _frozen_points(self.repair_positive))
 
     @property
     def seconds(self) -> float:
