@@ -151,14 +151,19 @@ def test_model_file_of_the_layout_before_the_report_loads(saved, tmp_path):
                     "seconds_repair": 0.4, "repair_rounds": 1,
                     "certificate": cert.to_dict(), "figures": {"n_demos": 4}}
     np.savez(tmp_path / "old.npz", __meta__=np.array(json.dumps(meta)), **arrays)
-    old = StableDS.load(tmp_path / "old.npz")
+    with pytest.warns(UserWarning, match="records no digest"):
+        old = StableDS.load(tmp_path / "old.npz")
     X = sample_region(model.region, 200, np.random.default_rng(4))
     np.testing.assert_array_equal(old.velocity(X), model.velocity(X))
     report = old.report
     assert (report.iterations, report.draws, report.constraint_samples) == (7, 3, 6)
     assert report.violation == 0.03 and report.candidate == "quadratic"
     assert report.repair_rounds == 1 and report.repair_points.tolist() == [[1.0, 2.0]]
-    assert report.certificate.proven and report.certificate.boxes == 1234
+    # Its certificate records no digest of the model it proved: kept, but never read as
+    # proven (issue 15; the controller proves such a model again).
+    assert report.certificate.boxes == 1234 and report.certificate.level == 0.1
+    assert not report.certificate.proven and report.certificate.status == "unbound"
+    assert "the file said proven" in report.certificate.reason
     assert StableDS.load_meta(tmp_path / "old.npz") == {"figures": {"n_demos": 4}}
 
 

@@ -16,8 +16,10 @@ from .repair import certify_and_repair, refit_with_points
 from .report import FitReport
 from .seds import SEDSModel, fit_seds
 from .stable_ds import StableDS, fit_elm, fit_stable_ds, learn
+from .verify import certificate_gate, verify_model
 
 __all__ = ["Certificate", "ConstraintError", "Demonstration", "ElmCandidate", "FitReport",
            "LearnerConfig", "MatrixCandidate", "ModelFileError", "QuadraticCandidate",
            "SEDSModel", "StableDS", "certify", "certify_and_repair", "fit_elm", "fit_lyapunov",
-           "fit_seds", "fit_stable_ds", "learn", "refit_with_points"]
+           "certificate_gate", "fit_seds", "fit_stable_ds", "learn", "refit_with_points",
+           "verify_model"]

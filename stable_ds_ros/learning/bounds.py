@@ -124,7 +124,7 @@ class SigmoidLayer:
         R, d = self.W.shape
         self.absW = np.abs(self.W)
         self.bias_size = np.abs(self.b) if bias_size is None else np.asarray(bias_size, float)
-        self.gamma = rounding.layer_gamma(R, d)
+
         m = self.C.shape[0]
         K = self.C.T  # (R, m)
         self.shapes, self.coeff, self.abs_coeff = [], [], []
@@ -134,6 +134,11 @@ class SigmoidLayer:
             self.coeff.append(flat)
             self.abs_coeff.append(np.abs(flat))
             K = K[..., None] * self.W.reshape((R,) + (1,) * (K.ndim - 1) + (d,))
+
+    @property
+    def gamma(self) -> float:
+        """``rounding.layer_gamma`` of this layer (read at call time, like ``rounding.UNIT``)."""
+        return rounding.layer_gamma(*self.W.shape)
 
     def preactivation_error(self, centre: np.ndarray) -> np.ndarray:
         """Bound (n, R) of ``|fl(W c + b) - a(c)|``, ``a`` the exact preactivation of the

@@ -1,9 +1,40 @@
-"""The result of the ex-post certificate (:func:`.certify.certify`), and its JSON form."""
+"""The result of the ex-post certificate (:func:`.certify.certify`), its JSON form, and its
+binding to the model it proved.
+
+Binding: a certificate records the SHA-256 digest of every array of the field and of the
+candidate it proved and of the metadata the proof depends on (speed scale, candidate kind),
+:func:`binding_digests`, and a ``seal``, the SHA-256 of its own JSON form (its claims and those
+digests). :meth:`Certificate.check_binding` recomputes both. Decision: these are integrity
+checks against corruption and edits, not signatures (anyone can recompute a SHA-256), which is
+why the controller proves a loaded model again by default (:func:`.verify.verify_model`).
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+#: Statuses a loaded certificate gets when it does not belong to its model (never proven).
+UNBOUND, MISMATCH = "unbound", "mismatch"
+
+
+def array_digest(array) -> str:
+    """SHA-256 of an array's dtype, shape and bytes (C order), hex."""
+    a = np.ascontiguousarray(np.asarray(array))
+    h = hashlib.sha256(f"{a.dtype.str}{list(a.shape)}".encode())
+    h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def binding_digests(arrays: Mapping, meta: Mapping) -> dict:
+    """``{name: array_digest}`` for every array, and ``"__meta__"``: the SHA-256 of ``meta`` as
+    sorted JSON."""
+    out = {str(k): array_digest(v) for k, v in arrays.items()}
+    out["__meta__"] = hashlib.sha256(json.dumps(dict(meta), sort_keys=True).encode()).hexdigest()
+    return out
 
 
 @dataclass
@@ -53,6 +84,11 @@ class Certificate:
         nearest zero); a repair adds them as constraints when there is no counterexample.
     undecided_positive : ndarray, shape (k, d)
         The same for the search of ``L > 0``.
+    digests : dict
+        :func:`binding_digests` of the model and candidate that were proved (empty for a bare
+        :class:`~.bounds.SigmoidField`).
+    seal : str
+        SHA-256 of the rest of :meth:`to_dict`; set by :meth:`sealed`.
     """
 
     proven: bool
@@ -72,6 +108,8 @@ class Certificate:
     reason: str = ""
     undecided: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     undecided_positive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    digests: dict = field(default_factory=dict)
+    seal: str = ""
 
     @property
     def boxes_per_second(self) -> float:
@@ -96,7 +134,37 @@ class Certificate:
                           for k, v in self.local.items()},
                 "reason": self.reason,
                 "undecided": np.asarray(self.undecided, dtype=float).tolist(),
-                "undecided_positive": np.asarray(self.undecided_positive, dtype=float).tolist()}
+                "undecided_positive": np.asarray(self.undecided_positive, dtype=float).tolist(),
+                "digests": dict(self.digests), "seal": self.seal}
+
+    def _seal_of(self) -> str:
+        values = self.to_dict()
+        values.pop("seal")
+        return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
+
+    def sealed(self) -> Certificate:
+        """A copy whose ``seal`` is the digest of its content."""
+        return replace(self, seal=self._seal_of())
+
+    def check_binding(self, arrays: Mapping, meta: Mapping) -> tuple[bool, str]:
+        """Whether this certificate belongs to the model of ``arrays`` and ``meta``
+        (:func:`binding_digests`) and is unchanged since it was sealed; ``(ok, reason)``."""
+        if not self.digests or not self.seal:
+            return False, "the certificate records no digest of its model (an older file)"
+        if self._seal_of() != self.seal:
+            return False, "the certificate was changed after its proof (its seal does not match)"
+        now = binding_digests(arrays, meta)
+        differ = sorted(k for k in set(now) | set(self.digests)
+                        if now.get(k) != self.digests.get(k))
+        if differ:
+            return False, f"the model differs from the one proven: {', '.join(differ)}"
+        return True, ""
+
+    def unbound(self, reason: str, status: str = MISMATCH) -> Certificate:
+        """A copy marked as not belonging to its model: never proven, ``reason`` first."""
+        was = f"{self.status}" + (f": {self.reason}" if self.reason else "")
+        return replace(self, proven=False, status=status,
+                       reason=f"{reason} (the file said {was})")
 
     @classmethod
     def from_dict(cls, values: dict) -> Certificate:
@@ -122,7 +190,10 @@ class Certificate:
                        undecided=np.asarray(values.get("undecided", []),
                                             dtype=float).reshape(-1, d),
                        undecided_positive=np.asarray(values.get("undecided_positive", []),
-                                                     dtype=float).reshape(-1, d))
+                                                     dtype=float).reshape(-1, d),
+                       digests={str(k): str(v) for k, v in dict(values.get("digests", {})
+                                                                ).items()},
+                       seal=str(values.get("seal", "")))
         except (KeyError, IndexError, TypeError, ValueError) as exc:
             raise ValueError(f"malformed certificate dict: {exc!r}") from exc
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure
-from .certificate import Certificate
+from .certificate import Certificate, binding_digests
 from .region import check_region
 from .rounding import box_slack, gamma
 from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model, taylor_lie_upper
@@ -344,6 +344,8 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
     if not (isinstance(max_seconds, (int, float)) and max_seconds > 0):
         raise ValueError(f"max_seconds must be > 0, got {max_seconds!r}")
 
+    binding = getattr(model, "binding", None)
+    digests = {} if binding is None else binding_digests(*binding(candidate))
     velocity = model.velocity
     gradient = candidate.gradient
     value = candidate.value
@@ -415,4 +417,5 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
                        residual_radius=float(residual), boxes=int(boxes),
                        seconds=time.perf_counter() - t0, positive_fraction=float(positive),
                        level=level, attraction_fraction=attraction, local=local_info,
-                       reason=reason, undecided=undecided, undecided_positive=undecided_pos)
+                       reason=reason, undecided=undecided, undecided_positive=undecided_pos,
+                       digests=digests).sealed()

@@ -145,7 +145,7 @@ def certify_and_repair(demos: Sequence[Demonstration], candidate: str = "elm", c
                                       positive=positive, max_seconds=max_seconds)
         except ConstraintError as exc:
             cert = replace(cert, reason=f"{cert.reason}; repair round {rounds + 1} failed: "
-                                        f"{exc}")
+                                        f"{exc}").sealed()
             break
         rounds += 1
         model = refit

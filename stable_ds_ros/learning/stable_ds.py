@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
+from .certificate import MISMATCH, UNBOUND
 from .config import LearnerConfig
 from .demonstration import Demonstration
 from .elm import InputLayer, as_points, random_input_layer, ridge_readout
@@ -90,6 +92,19 @@ class StableDS:
         return np.einsum("ni,ni->n", self.lyapunov_gradient(X), self.velocity(X))
 
     # -- files ---------------------------------------------------------------------------
+    def binding(self, candidate=None) -> tuple[dict, dict]:
+        """``(arrays, meta)`` a certificate of this field with ``candidate`` (default its own)
+        is bound to (:func:`.certificate.binding_digests`): every array of the field and the
+        candidate, the speed scale and the candidate's kind."""
+        candidate = self.candidate if candidate is None else candidate
+        arrays = self.layer.to_arrays("ds_")
+        arrays.update(ds_readout=self.readout, target=self.target, region=self.region)
+        if candidate is not None and hasattr(candidate, "to_arrays"):
+            arrays.update(candidate.to_arrays())
+        meta = {"speed_scale": float(self.speed_scale),
+                "candidate": getattr(candidate, "kind", None)}
+        return arrays, meta
+
     def save(self, path, meta: Mapping | None = None) -> Path:
         """Write the model as ``.npz`` + JSON metadata (see :mod:`.modelfile`), atomically.
 
@@ -113,6 +128,12 @@ class StableDS:
 
         Files written before the fit report existed (an ``info`` dict instead of ``report``)
         load too: their figures become the report.
+
+        A certificate in the report is checked against the loaded arrays
+        (:meth:`.certificate.Certificate.check_binding`): one that does not match (arrays or
+        metadata edited, or the certificate itself) or records no digest (older files) is
+        replaced by a copy that is not proven, status ``"mismatch"`` or ``"unbound"``, with the
+        reason, and a warning is issued.
         """
         arrays, meta = load_model_file(path, kind="stable_ds")
         try:
@@ -134,10 +155,20 @@ class StableDS:
                                                          meta["candidate"].get("info", {}))
             report = FitReport.from_dict(meta["report"] if "report" in meta
                                          else meta.get("info", {}))
-            return cls(layer, readout, float(meta["speed_scale"]), target, region, candidate,
-                       config, report)
+            model = cls(layer, readout, float(meta["speed_scale"]), target, region, candidate,
+                        config, report)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFileError(f"model file {str(path)!r} is inconsistent: {exc}") from exc
+        cert = report.certificate
+        if cert is not None:
+            ok, reason = cert.check_binding(*model.binding())
+            if not ok:
+                status = UNBOUND if not cert.digests else MISMATCH
+                warnings.warn(f"model file {str(path)!r}: {reason}; its certificate is not "
+                              "taken as proven", stacklevel=2)
+                model = model.with_report(report.with_changes(
+                    certificate=cert.unbound(reason, status)))
+        return model
 
     @staticmethod
     def load_meta(path) -> dict:

@@ -1,0 +1,68 @@
+"""Checking a loaded model's certificate before it drives a robot (ROS-free; the controller
+node calls :func:`certificate_gate`)."""
+from __future__ import annotations
+
+from .certify import certify
+
+
+def stored_certificate(model) -> tuple[bool, str]:
+    """What the model's own report says: ``(proven, reason)``. A certificate that does not
+    match its model was already marked not proven by :meth:`.stable_ds.StableDS.load`."""
+    cert = getattr(getattr(model, "report", None), "certificate", None)
+    if cert is None:
+        return False, "the model carries no certificate"
+    if cert.proven:
+        return True, "stored certificate proven and bound to the model"
+    return False, f"stored certificate {cert.status}: {cert.reason}"
+
+
+def verify_model(model, max_seconds: float = 10.0) -> tuple[bool, str]:
+    """Prove the model again (:func:`.certify.certify` with its own candidate and region);
+    ``(proven, reason)``, whatever its file says.
+
+    Raises
+    ------
+    ValueError
+        ``max_seconds`` not a positive number.
+    """
+    if isinstance(max_seconds, bool) or not isinstance(max_seconds, (int, float)) \
+            or not max_seconds > 0:
+        raise ValueError(f"max_seconds must be a number > 0, got {max_seconds!r}")
+    if getattr(model, "candidate", None) is None:
+        return False, "the model has no Lyapunov candidate to prove it with"
+    try:
+        cert = certify(model, max_seconds=float(max_seconds))
+    except (TypeError, ValueError) as exc:
+        return False, f"the certificate cannot be computed: {exc}"
+    if cert.proven:
+        return True, (f"proven again in {cert.seconds:.2f} s ({cert.boxes} boxes, residual "
+                      f"radius {cert.residual_radius:.2g})")
+    return False, f"re-verification {cert.status} after {cert.seconds:.2f} s: {cert.reason}"
+
+
+def certificate_gate(model, verify: bool = True, max_seconds: float = 10.0,
+                     allow_uncertified: bool = False) -> dict:
+    """Decide whether a loaded model may be used; the decision as a status dict.
+
+    With ``verify`` the model is proven again (:func:`verify_model`), else its stored
+    certificate is taken (:func:`stored_certificate`). A model that is not proven is refused
+    unless ``allow_uncertified``.
+
+    Returns
+    -------
+    dict
+        ``{"proven": bool, "verified": bool, "accepted": bool, "result": str}``.
+
+    Raises
+    ------
+    ValueError
+        The model is not proven and ``allow_uncertified`` is false; the message is the reason.
+    """
+    proven, reason = verify_model(model, max_seconds) if verify else stored_certificate(model)
+    if not verify:
+        reason = f"not re-verified (verify_certificate false); {reason}"
+    if not proven and not allow_uncertified:
+        raise ValueError(f"model is not proven stable: {reason} (set allow_uncertified to use "
+                         "it anyway)")
+    return {"proven": bool(proven), "verified": bool(verify), "accepted": True,
+            "result": reason if proven else f"UNCERTIFIED (allowed): {reason}"}
