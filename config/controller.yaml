@@ -3,6 +3,9 @@
 stable_ds_controller:
   ros__parameters:
     model_path: ""                # StableDS .npz (metres, base frame); set at run time to reload
+    verify_certificate: true      # prove the model's stability again on loading
+    certificate_max_seconds: 10.0 # budget of that proof [s]
+    allow_uncertified: false      # true: use a model that is not proven (status says so)
     rate: 100.0                   # control loop [Hz]
     joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
              r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]

@@ -155,6 +155,7 @@ def system(model_file, tmp_path_factory):
         f"    model_path: '{path}'\n"
         f"    rest_positions: {_floats(TARGET_POSTURE)}\n"
         "    state_timeout: 0.1\n"
+        "    allow_uncertified: true\n"  # a small L_q fit, not proven stable
         "stable_ds_sim_arm:\n  ros__parameters:\n"
         f"    initial_positions: {_floats(TARGET_POSTURE)}\n"
     )

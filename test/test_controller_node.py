@@ -59,6 +59,9 @@ def ros():
 
 
 def _controller(context, model_path="", **overrides):
+    # The models of these tests are small L_q fits that are not proven stable (refuted by the
+    # certificate): the node is told to use them anyway unless a test says otherwise.
+    overrides.setdefault("allow_uncertified", True)
     params = [Parameter("model_path", value=str(model_path)),
               Parameter("rest_positions", value=[float(v) for v in TARGET_POSTURE])]
     params += [Parameter(k, value=v) for k, v in overrides.items()]
@@ -176,7 +179,80 @@ def test_status_reports_the_models_certificate(ros, model_files, tmp_path):
     model = model.with_report(model.report.with_changes(certificate=cert))
     certified = model.save(tmp_path / "certified.npz")
     node = add(_controller(context, model_files["a"][0]))
-    assert node.model_certificate is None  # that file carries no certificate
+    assert node.model_certificate["stored"] is None  # that file carries no certificate
     assert node.set_parameters([Parameter("model_path", value=str(certified))])[0].successful
-    assert node.model_certificate == {"status": cert.status, "proven": cert.proven,
-                                      "certified_fraction": cert.certified_fraction}
+    assert node.model_certificate["stored"] == {"status": cert.status, "proven": cert.proven,
+                                                "certified_fraction": cert.certified_fraction}
+    # Proven again on loading (verify_certificate defaults to true): this L_q fit is not
+    # stable, and the node uses it only because allow_uncertified is set.
+    assert node.model_certificate["verified"] and not node.model_certificate["proven"]
+    assert node.model_certificate["result"].startswith("UNCERTIFIED (allowed)")
+
+
+@pytest.fixture(scope="module")
+def proven_files(tmp_path_factory):
+    """A proven iCub model (L_q, eps_RR = 1e-5, certified) and the same file with
+    ``ds_readout`` negated and saved again: the field runs away from x*, the file still says
+    proven."""
+    from stable_ds_ros.demos import extract_demonstrations
+    from stable_ds_ros.learning import certify
+    from stable_ds_ros.learning.modelfile import load_model_file, save_model_file
+
+    demos = extract_demonstrations("bags/icub_kinesthetic")
+    model = learn(demos, candidate="quadratic", config=LearnerConfig(ridge=1e-5), seed=0)
+    cert = certify(model, max_seconds=30.0)
+    assert cert.proven, cert.summary()
+    folder = tmp_path_factory.mktemp("proven")
+    good = model.with_report(model.report.with_changes(certificate=cert)).save(
+        folder / "good.npz")
+    arrays, meta = load_model_file(good)
+    arrays["ds_readout"] = -arrays["ds_readout"]
+    kind = meta.pop("kind")
+    for key in ("format", "format_version", "shapes"):
+        meta.pop(key)
+    altered = save_model_file(folder / "altered.npz", kind, arrays, meta)
+    return good, altered
+
+
+class _Log:
+    """Stands in for the node's logger and keeps every message."""
+
+    def __init__(self):
+        self.lines = []
+
+    def __getattr__(self, level):
+        return lambda msg, *a, **k: self.lines.append((level, str(msg)))
+
+
+def test_an_altered_model_file_is_refused_with_the_reason_logged(ros, proven_files,
+                                                                 monkeypatch):
+    context, add, _ = ros
+    good, altered = proven_files
+    node = add(_controller(context, good, allow_uncertified=False))
+    assert node.controller is not None
+    assert node.model_certificate["proven"] and node.model_certificate["verified"]
+    assert node.model_certificate["stored"]["proven"]
+    assert "proven again" in node.model_certificate["result"]
+    log = _Log()
+    monkeypatch.setattr(node, "get_logger", lambda: log)
+    running = node.controller.model
+    with pytest.warns(UserWarning, match="differs from the one proven: ds_readout"):
+        result = node.set_parameters([Parameter("model_path", value=str(altered))])[0]
+    assert not result.successful
+    assert "not proven stable" in result.reason and "refuted" in result.reason
+    assert any(level == "error" and "not proven stable" in line and str(altered) in line
+               for level, line in log.lines), log.lines
+    assert node.controller.model is running and node.model_path == str(good)
+
+
+def test_an_altered_model_file_at_start_leaves_the_node_without_a_model(ros, proven_files):
+    context, add, _ = ros
+    _, altered = proven_files
+    with pytest.warns(UserWarning, match="ds_readout"):
+        node = add(_controller(context, altered, allow_uncertified=False))
+    assert node.controller is None and node.model_certificate is None
+    # Without re-verification the stored certificate decides: marked mismatch on loading.
+    with pytest.warns(UserWarning):
+        node = add(_controller(context, altered, allow_uncertified=False,
+                               verify_certificate=False))
+    assert node.controller is None

@@ -41,8 +41,10 @@ def learned(tmp_path_factory):
 def system(learned, tmp_path_factory):
     model, path = learned
     env = dict(os.environ, PYTHONUNBUFFERED="1")  # conftest's isolated domain
+    # The model is learned without its certificate (certify=False), so the controllers are
+    # told to take it unproven.
     arms = ArmSystem(path, posture_from_bag(BAG, CHAIN), tmp_path_factory.mktemp("lanes"), env,
-                     n_lanes=2)
+                     n_lanes=2, controller={"allow_uncertified": True})
     try:
         arms.wait_ready(model.target, 0.01, timeout=40.0)
         yield arms

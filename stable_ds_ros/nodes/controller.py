@@ -19,7 +19,7 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..learning import StableDS
+from ..learning import StableDS, certificate_gate
 from ..robot.control import (
     HALT_STALE_STATE,
     ArmController,
@@ -39,15 +39,24 @@ NO_MODEL = "NO_MODEL"
 _CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error")
 
 
-def load_model(path: str):
-    """Load and check a StableDS model file; raises ValueError naming the file on any problem."""
+def load_model(path: str, verify_certificate: bool = True, certificate_max_seconds: float = 10.0,
+               allow_uncertified: bool = False):
+    """Load and check a StableDS model file and its stability proof; ``(model, certificate
+    status)``. Raises ValueError naming the file on any problem, including a model that is not
+    proven (:func:`~stable_ds_ros.learning.verify.certificate_gate`: proven again within
+    ``certificate_max_seconds`` when ``verify_certificate``) unless ``allow_uncertified``."""
     if not path:
         raise ValueError("model_path is empty")
     try:
-        model = StableDS.load(path)
-        return check_model(model)
+        model = check_model(StableDS.load(path))
+        gate = certificate_gate(model, verify_certificate, certificate_max_seconds,
+                                allow_uncertified)
     except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
         raise ValueError(f"model_path {path!r} refused: {type(exc).__name__}: {exc}") from exc
+    cert = model.report.certificate
+    stored = None if cert is None else {"status": cert.status, "proven": cert.proven,
+                                        "certified_fraction": cert.certified_fraction}
+    return model, {"stored": stored, **gate}
 
 
 def _parameter_spec() -> dict:
@@ -56,6 +65,13 @@ def _parameter_spec() -> dict:
         "model_path": ("", describe(
             "StableDS .npz model file (metres, base frame); setting it reloads the model, a bad "
             "file is refused and the old model keeps running")),
+        "verify_certificate": (True, describe(
+            "prove a model's stability again when it is loaded (its file's certificate is not "
+            "trusted); a model that is not proven is refused", **ro)),
+        "certificate_max_seconds": (10.0, describe(
+            "time budget of that proof [s]", **ro, float_range=(0.1, 600.0))),
+        "allow_uncertified": (False, describe(
+            "use a model that is not proven stable anyway (the status says so)", **ro)),
         "rate": (100.0, describe("control loop rate [Hz]", **ro, float_range=(1.0, 1000.0))),
         "joints": (list(DEFAULT_ARM_JOINTS), describe(
             "joints of the kinematic chain, in command order", **ro)),
@@ -141,7 +157,7 @@ class ControllerNode(Node):
         self._pending_model = None
         if p["model_path"]:
             try:
-                self.set_model(load_model(p["model_path"]), p["model_path"])
+                self.set_model(*self._load(p["model_path"]), p["model_path"])
             except ValueError as exc:
                 self.get_logger().error(f"{exc}; running without a model (no commands)")
 
@@ -179,8 +195,18 @@ class ControllerNode(Node):
             self.get_logger().info(f"loop thread runs SCHED_FIFO priority {priority}")
 
     # ------------------------------------------------------------------ parameters
-    def set_model(self, model, path: str) -> None:
-        """Use ``model`` (already checked) from now on; ``path`` labels it in the status."""
+    def _load(self, path: str):
+        """:func:`load_model` with this node's certificate parameters; logs the result."""
+        p = self._p
+        model, certificate = load_model(path, p["verify_certificate"],
+                                        p["certificate_max_seconds"], p["allow_uncertified"])
+        log = self.get_logger().info if certificate["proven"] else self.get_logger().warning
+        log(f"model {path}: certificate {certificate['result']}")
+        return model, certificate
+
+    def set_model(self, model, certificate, path: str) -> None:
+        """Use ``model`` (already checked) from now on; ``certificate`` is its status from
+        :func:`load_model`; ``path`` labels it in the status."""
         if self.controller is None:
             self.controller = ArmController(self.kinematics, model, self.config)
         else:
@@ -188,11 +214,7 @@ class ControllerNode(Node):
         self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
                                        self._p["prediction_dt"])
         self.model_path = path
-        cert = getattr(getattr(model, "report", None), "certificate", None)
-        # What the model file says about its ex-post stability proof, for the status.
-        self.model_certificate = None if cert is None else {
-            "status": cert.status, "proven": cert.proven,
-            "certified_fraction": cert.certified_fraction}
+        self.model_certificate = certificate
 
     def _validate_parameters(self, params) -> SetParametersResult:
         """Check a batch of changes; load a new model here so a bad file is refused up front."""
@@ -200,7 +222,7 @@ class ControllerNode(Node):
         for param in params:
             if param.name == "model_path":
                 try:
-                    self._pending_model = (load_model(param.value), param.value)
+                    self._pending_model = (*self._load(param.value), param.value)
                 except ValueError as exc:
                     self.get_logger().error(str(exc))
                     return SetParametersResult(successful=False, reason=str(exc))
@@ -216,8 +238,8 @@ class ControllerNode(Node):
         changes = {}
         for param in params:
             if param.name == "model_path" and self._pending_model is not None:
-                model, path = self._pending_model
-                self.set_model(model, path)
+                self.set_model(*self._pending_model)
+                path = self._pending_model[-1]
                 self.get_logger().info(f"model reloaded from {path}")
             elif param.name in _CONFIG_PARAMS:
                 changes[param.name] = param.value
