@@ -69,13 +69,6 @@ def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int
     return out
 
 
-def fermi_points(a: np.ndarray, order: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Enclosures of ``f^(k)(a)`` at exact points ``a`` (zero width but for the evaluation
-    error)."""
-    err = rounding.fermi_error()
-    return [(v, np.full_like(v, err)) for v in fermi_derivatives(a, order)]
-
-
 def icontract(spec: str, a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
     """Enclosure of ``einsum(spec, x, y)`` for all ``x in a``, ``y in b`` (midpoint-radius).
 
