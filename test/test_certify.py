@@ -246,3 +246,18 @@ def test_bad_input_is_named(small_model, angle_elm):
         certify(small_model, lyapunov="quadratic")
     with pytest.raises(ValueError, match="malformed certificate"):
         Certificate.from_dict({"proven": True})
+
+
+def test_what_proven_claims_holds_on_a_dense_sample(small_model):
+    # "Proven": L-dot < 0 and L > 0 at every point of Omega outside the residual ball (the
+    # exclusion ball is part of the claim), as a dense check of 2e5 points tests it.
+    cert = certify(small_model, max_seconds=20)
+    assert cert.proven, cert.summary()
+    region = cert.region
+    U = np.random.default_rng(7).uniform(region[0], region[1], size=(200_000, 2))
+    r = np.linalg.norm(2.0 * (U - small_model.target) / (region[1] - region[0]), axis=1)
+    assert 0 < cert.residual_radius < cert.exclude_radius
+    U = U[r > cert.residual_radius]
+    assert np.all(small_model.lyapunov_derivative(U) < 0)
+    assert np.all(small_model.lyapunov(U) > 0)
+    assert cert.boxes_per_second > 0 and cert.digests and cert.seal
