@@ -182,7 +182,9 @@ def _node_callback(model, steps: int) -> dict:
             Parameter("rest_positions", value=[float(v) for v in TARGET_POSTURE]),
             Parameter("autostart", value=True),
             Parameter("trajectory_topic", value="/bench/joint_trajectory")])
-        node.set_model(model, "<benchmark>")
+        # An in-memory model, not a file: nothing to re-verify (the status says so).
+        node.set_model(model, {"status": "uncertified", "proven": False, "verified": False,
+                               "result": "in-memory benchmark model"}, "<benchmark>")
         sim = SimulatedArm(ArmKinematics(velocity_limit=100.0, null_space_gain=0.0),
                            initial=dict(zip(node.kinematics.joints, TARGET_POSTURE, strict=True)))
         sim.push([0.03, -0.03, 0.02])

@@ -10,6 +10,9 @@
     model_topic: stable_ds_learner/model   # announced model paths (transient local); "" disables
     autostart: false              # true: command as soon as model + joint state; false: ~/enable
     enable_ramp: 0.2              # commands ramp in over this after enabling / a model swap [s]
+    verify_certificate: true      # prove the model's stability again on loading
+    certificate_max_seconds: 10.0 # budget of that proof [s]
+    allow_uncertified: false      # true: use a model that is not proven (status says so)
     rate: 100.0                   # control loop [Hz]
     joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
              r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]

@@ -1,9 +1,40 @@
-"""The result of the ex-post certificate (:func:`.certify.certify`), and its JSON form."""
+"""The result of the ex-post certificate (:func:`.certify.certify`), its JSON form, and its
+binding to the model it proved.
+
+Binding: a certificate records the SHA-256 digest of every array of the field and of the
+candidate it proved and of the metadata the proof depends on (speed scale, candidate kind),
+:func:`binding_digests`, and a ``seal``, the SHA-256 of its own JSON form (its claims and those
+digests). :meth:`Certificate.check_binding` recomputes both. Decision: these are integrity
+checks against corruption and edits, not signatures (anyone can recompute a SHA-256), which is
+why the controller proves a loaded model again by default (:func:`.verify.verify_model`).
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+#: Statuses a loaded certificate gets when it does not belong to its model (never proven).
+UNBOUND, MISMATCH = "unbound", "mismatch"
+
+
+def array_digest(array) -> str:
+    """SHA-256 of an array's dtype, shape and bytes (C order), hex."""
+    a = np.ascontiguousarray(np.asarray(array))
+    h = hashlib.sha256(f"{a.dtype.str}{list(a.shape)}".encode())
+    h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def binding_digests(arrays: Mapping, meta: Mapping) -> dict:
+    """``{name: array_digest}`` for every array, and ``"__meta__"``: the SHA-256 of ``meta`` as
+    sorted JSON."""
+    out = {str(k): array_digest(v) for k, v in arrays.items()}
+    out["__meta__"] = hashlib.sha256(json.dumps(dict(meta), sort_keys=True).encode()).hexdigest()
+    return out
 
 
 @dataclass
@@ -48,6 +79,16 @@ class Certificate:
         coordinates), ``decrease_ok``, ``positive_ok``.
     reason : str
         One line saying why the certificate is not proven ("" when proven).
+    undecided : ndarray, shape (k, d)
+        Centres of the smallest boxes left undecided by the L-dot search (where its bound is
+        nearest zero); a repair adds them as constraints when there is no counterexample.
+    undecided_positive : ndarray, shape (k, d)
+        The same for the search of ``L > 0``.
+    digests : dict
+        :func:`binding_digests` of the model and candidate that were proved (empty for a bare
+        :class:`~.bounds.SigmoidField`).
+    seal : str
+        SHA-256 of the rest of :meth:`to_dict`; set by :meth:`sealed`.
     """
 
     proven: bool
@@ -65,6 +106,15 @@ class Certificate:
     attraction_fraction: float | None = None
     local: dict = field(default_factory=dict)
     reason: str = ""
+    undecided: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    undecided_positive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    digests: dict = field(default_factory=dict)
+    seal: str = ""
+
+    @property
+    def boxes_per_second(self) -> float:
+        """Boxes bounded per second of the certificate's run."""
+        return float(self.boxes) / max(float(self.seconds), 1e-9)
 
     def to_dict(self) -> dict:
         """JSON-able dict (a model file keeps it in its fit report)."""
@@ -82,7 +132,39 @@ class Certificate:
                                         else float(self.attraction_fraction)),
                 "local": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
                           for k, v in self.local.items()},
-                "reason": self.reason}
+                "reason": self.reason,
+                "undecided": np.asarray(self.undecided, dtype=float).tolist(),
+                "undecided_positive": np.asarray(self.undecided_positive, dtype=float).tolist(),
+                "digests": dict(self.digests), "seal": self.seal}
+
+    def _seal_of(self) -> str:
+        values = self.to_dict()
+        values.pop("seal")
+        return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
+
+    def sealed(self) -> Certificate:
+        """A copy whose ``seal`` is the digest of its content."""
+        return replace(self, seal=self._seal_of())
+
+    def check_binding(self, arrays: Mapping, meta: Mapping) -> tuple[bool, str]:
+        """Whether this certificate belongs to the model of ``arrays`` and ``meta``
+        (:func:`binding_digests`) and is unchanged since it was sealed; ``(ok, reason)``."""
+        if not self.digests or not self.seal:
+            return False, "the certificate records no digest of its model (an older file)"
+        if self._seal_of() != self.seal:
+            return False, "the certificate was changed after its proof (its seal does not match)"
+        now = binding_digests(arrays, meta)
+        differ = sorted(k for k in set(now) | set(self.digests)
+                        if now.get(k) != self.digests.get(k))
+        if differ:
+            return False, f"the model differs from the one proven: {', '.join(differ)}"
+        return True, ""
+
+    def unbound(self, reason: str, status: str = MISMATCH) -> Certificate:
+        """A copy marked as not belonging to its model: never proven, ``reason`` first."""
+        was = f"{self.status}" + (f": {self.reason}" if self.reason else "")
+        return replace(self, proven=False, status=status,
+                       reason=f"{reason} (the file said {was})")
 
     @classmethod
     def from_dict(cls, values: dict) -> Certificate:
@@ -104,7 +186,14 @@ class Certificate:
                        level=None if values.get("level") is None else float(values["level"]),
                        attraction_fraction=(None if values.get("attraction_fraction") is None
                                             else float(values["attraction_fraction"])),
-                       local=dict(values.get("local", {})), reason=str(values.get("reason", "")))
+                       local=dict(values.get("local", {})), reason=str(values.get("reason", "")),
+                       undecided=np.asarray(values.get("undecided", []),
+                                            dtype=float).reshape(-1, d),
+                       undecided_positive=np.asarray(values.get("undecided_positive", []),
+                                                     dtype=float).reshape(-1, d),
+                       digests={str(k): str(v) for k, v in dict(values.get("digests", {})
+                                                                ).items()},
+                       seal=str(values.get("seal", "")))
         except (KeyError, IndexError, TypeError, ValueError) as exc:
             raise ValueError(f"malformed certificate dict: {exc!r}") from exc
 
@@ -116,7 +205,8 @@ class Certificate:
                  f"  region {np.asarray(self.region).tolist()}",
                  f"  local ball radius {self.exclude_radius:g} (unit box), residual "
                  f"{self.residual_radius:.3g}",
-                 f"  {self.boxes} boxes in {self.seconds:.2f} s"]
+                 f"  {self.boxes} boxes in {self.seconds:.2f} s "
+                 f"({self.boxes_per_second:.0f} boxes/s)"]
         if self.level is not None:
             frac = ("" if self.attraction_fraction is None
                     else f" (~{100 * self.attraction_fraction:.1f} % of Omega)")

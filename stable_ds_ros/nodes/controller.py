@@ -100,7 +100,7 @@ class ControllerNode(Node):
         self._pending_model = None
         if p["model_path"]:
             try:
-                self.set_model(load_model(p["model_path"]), p["model_path"])
+                self.set_model(*self._load(p["model_path"]), p["model_path"])
             except ValueError as exc:
                 self._refused(str(exc))
                 self.get_logger().error(f"{exc}; running without a model (no commands)")
@@ -156,8 +156,18 @@ class ControllerNode(Node):
         return self._enabled if self.controller is None else self.controller.enabled
 
     # ------------------------------------------------------------------ parameters
-    def set_model(self, model, path: str) -> None:
-        """Use ``model`` (already checked) from now on; ``path`` labels it in the status.
+    def _load(self, path: str):
+        """:func:`load_model` with this node's certificate parameters; logs the result."""
+        p = self._p
+        model, certificate = load_model(path, p["verify_certificate"],
+                                        p["certificate_max_seconds"], p["allow_uncertified"])
+        log = self.get_logger().info if certificate["proven"] else self.get_logger().warning
+        log(f"model {path}: certificate {certificate['result']}")
+        return model, certificate
+
+    def set_model(self, model, certificate: dict, path: str) -> None:
+        """Use ``model`` (already checked) from now on; ``certificate`` is what
+        :func:`load_model` found of its proof; ``path`` labels it in the status.
 
         A swap while enabled blends the old field into the new one over ``enable_ramp``.
         """
@@ -175,11 +185,7 @@ class ControllerNode(Node):
         self.model_path = path
         self.model_refused = ""
         self.counters["models_loaded"] += 1
-        cert = getattr(getattr(model, "report", None), "certificate", None)
-        # What the model file says about its ex-post stability proof, for the status.
-        self.model_certificate = None if cert is None else {
-            "status": cert.status, "proven": cert.proven,
-            "certified_fraction": cert.certified_fraction}
+        self.model_certificate = certificate
 
     def _refused(self, why: str) -> None:
         self.model_refused = why
@@ -191,7 +197,7 @@ class ControllerNode(Node):
         for param in params:
             if param.name == "model_path":
                 try:
-                    self._pending_model = (load_model(param.value), param.value)
+                    self._pending_model = (*self._load(param.value), param.value)
                 except ValueError as exc:
                     self.get_logger().error(str(exc))
                     self._refused(str(exc))
@@ -210,8 +216,8 @@ class ControllerNode(Node):
         changes = {}
         for param in params:
             if param.name == "model_path" and self._pending_model is not None:
-                model, path = self._pending_model
-                self.set_model(model, path)
+                model, certificate, path = self._pending_model
+                self.set_model(model, certificate, path)
                 self.get_logger().info(f"model reloaded from {path}")
             elif param.name in _CONFIG_PARAMS:
                 changes[param.name] = param.value
@@ -372,7 +378,7 @@ class ControllerNode(Node):
         values = {
             "state": state.name, "code": int(state), "enabled": self.enabled,
             "model_path": self.model_path, "model_refused": self.model_refused,
-            "certificate": cert.get("status", "none"),
+            "certificate": cert.get("status", "none"), "certificate_result": cert.get("result", ""),
             "certified_fraction": cert.get("certified_fraction"),
             "loop_rate": self.loop_rate, "rate": self.config.rate, "state_age": age,
             "state_timeout": self.config.state_timeout,

@@ -6,23 +6,38 @@ import numpy as np
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ..learning import StableDS, certificate_gate
 from ..robot.control import check_model
 from ..robot.goal import INSIDE_CERTIFIED, INSIDE_OMEGA, OUTSIDE
 from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE
 from ._params import describe
 
 
-def load_model(path: str):
-    """Load and check a StableDS model file; raises ValueError naming the file on any problem."""
-    from stable_ds_ros.learning import StableDS
+def load_model(path: str, verify_certificate: bool = True, certificate_max_seconds: float = 10.0,
+               allow_uncertified: bool = False):
+    """Load and check a StableDS model file and its stability proof; ``(model, certificate)``.
 
+    Raises ValueError naming the file on any problem, including a model that is not proven
+    (:func:`~stable_ds_ros.learning.verify.certificate_gate`: proven again within
+    ``certificate_max_seconds`` when ``verify_certificate``) unless ``allow_uncertified``.
+    ``certificate`` is what the status and the diagnostics show: ``status`` ("proven" or
+    "uncertified"), ``proven``, ``verified``, ``result`` (the reason), and the stored
+    certificate's ``stored_status`` and ``certified_fraction``.
+    """
     if not path:
         raise ValueError("model_path is empty")
     try:
-        model = StableDS.load(path)
-        return check_model(model)
+        model = check_model(StableDS.load(path))
+        gate = certificate_gate(model, verify_certificate, certificate_max_seconds,
+                                allow_uncertified)
     except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
         raise ValueError(f"model_path {path!r} refused: {type(exc).__name__}: {exc}") from exc
+    stored = model.report.certificate
+    return model, {"status": "proven" if gate["proven"] else "uncertified",
+                   "proven": gate["proven"], "verified": gate["verified"],
+                   "result": gate["result"],
+                   "stored_status": None if stored is None else stored.status,
+                   "certified_fraction": None if stored is None else stored.certified_fraction}
 
 
 def parameter_spec() -> dict:
@@ -32,6 +47,13 @@ def parameter_spec() -> dict:
         "model_path": ("", describe(
             "StableDS .npz model file (metres, base frame); setting it reloads the model, a bad "
             "file is refused and the old model keeps running")),
+        "verify_certificate": (True, describe(
+            "prove a model's stability again when it is loaded (its file's certificate is not "
+            "trusted); a model that is not proven is refused", **ro)),
+        "certificate_max_seconds": (10.0, describe(
+            "time budget of that proof [s]", **ro, float_range=(0.1, 600.0))),
+        "allow_uncertified": (False, describe(
+            "use a model that is not proven stable anyway (the status says so)", **ro)),
         "model_topic": ("stable_ds_learner/model", describe(
             "std_msgs/String (reliable, transient local) announcing model paths, each loaded "
             "like model_path; empty disables", **ro)),
