@@ -11,20 +11,24 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 
 @pytest.fixture(scope="module")
 def model_files(tmp_path_factory):
-    """Two learned reaching fields, at TARGET and 1 cm away, and a corrupt file.
+    """Two learned and proven reaching fields, at TARGET and 1 cm away, and a corrupt file.
 
     ``{name: (path, x*)}`` with names ``"a"``, ``"b"`` and ``"corrupt"`` (x* None).
     """
     # Imported here, not at the top: the environment above is set before the package loads.
     from reaching import TARGET, reaching_demos
 
-    from stable_ds_ros.learning import LearnerConfig, learn
+    from stable_ds_ros.learning import LearnerConfig
+    from stable_ds_ros.learning.repair import certify_and_repair
 
     folder = tmp_path_factory.mktemp("models")
     paths = {}
     for name, shift in (("a", 0.0), ("b", 0.01)):
-        model = learn(reaching_demos(TARGET + shift), candidate="quadratic",
-                      config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
+        # The learner's path (learn, certify, repair): the controller refuses unproven models.
+        model, cert = certify_and_repair(reaching_demos(TARGET + shift), candidate="quadratic",
+                                         config=LearnerConfig(n_hidden=30, n_candidates=5000),
+                                         seed=1, max_seconds=30.0)
+        assert cert.proven, cert.summary()
         paths[name] = (folder / f"{name}.npz", model.target)
         model.save(paths[name][0])
     corrupt = folder / "corrupt.npz"

@@ -72,7 +72,8 @@ class Watch:
 def _nodes(context, add, model_path):
     ctrl = add(ControllerNode(context=context, namespace=NS, parameter_overrides=[
         Parameter("model_path", value=str(model_path)), Parameter("autostart", value=True),
-        Parameter("rest_positions", value=POSTURE)]))
+        # The shared test models are small fits that are not proven stable.
+        Parameter("allow_uncertified", value=True), Parameter("rest_positions", value=POSTURE)]))
     sim = add(SimArmNode(context=context, namespace=NS, parameter_overrides=[
         Parameter("initial_positions", value=POSTURE)]))
     return ctrl, sim

@@ -2,6 +2,7 @@
 commands."""
 import json
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,9 +17,11 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from stable_ds_ros.learning import LearnerConfig, learn
+from stable_ds_ros.learning import LearnerConfig, StableDS
 from stable_ds_ros.nodes.controller import ControllerNode
 from stable_ds_ros.nodes.sim_arm import SimArmNode
+
+ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -166,22 +169,26 @@ def test_no_command_without_state_or_model(ros, model_files):
 
 
 def test_status_reports_the_models_certificate(ros, model_files, tmp_path):
-    from stable_ds_ros.learning import StableDS, certify
+    from reaching import reaching_demos
+
+    from stable_ds_ros.learning import learn
 
     context, add, _ = ros
-    model = StableDS.load(model_files["a"][0])
-    cert = certify(model, max_seconds=30.0)
-    model = model.with_report(model.report.with_changes(certificate=cert))
-    certified = model.save(tmp_path / "certified.npz")
-    node = add(_controller(context, model_files["a"][0]))
-    assert node.model_certificate["stored"] is None  # that file carries no certificate
-    assert node.set_parameters([Parameter("model_path", value=str(certified))])[0].successful
-    assert node.model_certificate["stored"] == {"status": cert.status, "proven": cert.proven,
-                                                "certified_fraction": cert.certified_fraction}
-    # Proven again on loading (verify_certificate defaults to true): this L_q fit is not
-    # stable, and the node uses it only because allow_uncertified is set.
+    # A plain fit without certificate: the node proves it on loading, finds it is not proven,
+    # and uses it only because allow_uncertified is set (by _controller).
+    plain = learn(reaching_demos(TARGET), candidate="quadratic",
+                  config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
+    node = add(_controller(context, plain.save(tmp_path / "plain.npz")))
+    assert node.model_certificate["stored_status"] is None  # that file carries none
     assert node.model_certificate["verified"] and not node.model_certificate["proven"]
     assert node.model_certificate["result"].startswith("UNCERTIFIED (allowed)")
+    # The shared models went through certify_and_repair: stored and re-verified proofs agree.
+    stored = StableDS.load(model_files["a"][0]).report.certificate
+    assert node.set_parameters([Parameter("model_path", value=str(model_files["a"][0]))])[0] \
+        .successful
+    assert node.model_certificate["stored_status"] == stored.status == "proven"
+    assert node.model_certificate["certified_fraction"] == stored.certified_fraction
+    assert node.model_certificate["proven"] and node.model_certificate["status"] == "proven"
 
 
 @pytest.fixture(scope="module")
@@ -190,16 +197,16 @@ def proven_files(tmp_path_factory):
     ``ds_readout`` negated and saved again: the field runs away from x*, the file still says
     proven."""
     from stable_ds_ros.demos import extract_demonstrations
-    from stable_ds_ros.learning import certify
     from stable_ds_ros.learning.modelfile import load_model_file, save_model_file
+    from stable_ds_ros.learning.repair import certify_and_repair
 
-    demos = extract_demonstrations("bags/icub_kinesthetic")
-    model = learn(demos, candidate="quadratic", config=LearnerConfig(ridge=1e-5), seed=0)
-    cert = certify(model, max_seconds=30.0)
+    demos = extract_demonstrations(ROOT / "bags" / "icub_kinesthetic")
+    # The learner's path: learn, certify, repair while refuted.
+    model, cert = certify_and_repair(demos, candidate="quadratic",
+                                     config=LearnerConfig(ridge=1e-5), seed=0, max_seconds=30.0)
     assert cert.proven, cert.summary()
     folder = tmp_path_factory.mktemp("proven")
-    good = model.with_report(model.report.with_changes(certificate=cert)).save(
-        folder / "good.npz")
+    good = model.save(folder / "good.npz")
     arrays, meta = load_model_file(good)
     arrays["ds_readout"] = -arrays["ds_readout"]
     kind = meta.pop("kind")
@@ -226,7 +233,7 @@ def test_an_altered_model_file_is_refused_with_the_reason_logged(ros, proven_fil
     node = add(_controller(context, good, allow_uncertified=False))
     assert node.controller is not None
     assert node.model_certificate["proven"] and node.model_certificate["verified"]
-    assert node.model_certificate["stored"]["proven"]
+    assert node.model_certificate["stored_status"] == "proven"
     assert "proven again" in node.model_certificate["result"]
     log = _Log()
     monkeypatch.setattr(node, "get_logger", lambda: log)

@@ -51,7 +51,7 @@ def imports(folder: str) -> tuple[set, set]:
                 elif func == "find_spec" and "." not in node.args[0].value:
                     optional.add(node.args[0].value)
     # Test modules and the benchmark scripts (tests import some of them) are this repository's.
-    scripts = {p.stem for p in (ROOT / "test").glob("test_*.py")}
+    scripts = {p.stem for p in (ROOT / "test").glob("*.py")}  # tests and their helpers
     scripts |= {p.stem for p in (ROOT / "benchmarks").glob("*.py")}
     drop = set(sys.stdlib_module_names) | LOCAL | scripts
     return required - drop, optional - drop - required

@@ -69,8 +69,10 @@ class ControllerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         p = declare_all(self, parameter_spec())
         self._p = p
-        if p["realtime_priority"] > 0:
-            self._set_realtime(p["realtime_priority"])
+        # This thread spins the loop: SCHED_FIFO if asked for and allowed.
+        refused = p["realtime_priority"] > 0 and set_realtime_priority(p["realtime_priority"])
+        if refused:
+            self.get_logger().warning(f"realtime_priority not applied: {refused}")
         self.kinematics = ArmKinematics(
             urdf_path=p["urdf_path"] or None,
             joints=list(p["joints"]),
@@ -142,13 +144,6 @@ class ControllerNode(Node):
             f"{self.model_path or '(none)'}, {'enabled' if self._enabled else 'disabled'}"
         )
 
-    def _set_realtime(self, priority: int) -> None:
-        """Run this thread (the one that will spin the loop) under SCHED_FIFO, if allowed."""
-        refused = set_realtime_priority(priority)
-        if refused:
-            self.get_logger().warning(f"realtime_priority {priority} not applied: {refused}")
-        else:
-            self.get_logger().info(f"loop thread runs SCHED_FIFO priority {priority}")
 
     @property
     def enabled(self) -> bool:
@@ -161,8 +156,11 @@ class ControllerNode(Node):
         p = self._p
         model, certificate = load_model(path, p["verify_certificate"],
                                         p["certificate_max_seconds"], p["allow_uncertified"])
-        log = self.get_logger().info if certificate["proven"] else self.get_logger().warning
-        log(f"model {path}: certificate {certificate['result']}")
+        message = f"model {path}: certificate {certificate['result']}"
+        if certificate["proven"]:
+            self.get_logger().info(message)
+        else:
+            self.get_logger().warning(message)
         return model, certificate
 
     def set_model(self, model, certificate: dict, path: str) -> None:
