@@ -161,3 +161,17 @@ def test_unconstrained_elm_translates_and_bad_goals_are_named(demos):
         elm.translated([np.nan, 0.0])
     with pytest.raises(ValueError, match="goal must be finite"):
         elm.translated([np.inf, 0.0])
+
+
+def test_a_translation_never_makes_a_foreign_certificate_valid(model):
+    # The certificate of one field attached to another (the field negated): as it stands it
+    # does not belong to its model, and translating the model must not re-bind it.
+    cert = certify(model, max_seconds=30.0)
+    proven = model.with_report(model.report.with_changes(certificate=cert))
+    foreign = StableDS(model.layer, -model.readout, model.speed_scale, model.target,
+                       model.region, model.candidate, model.config, proven.report)
+    goal = _goal(model)
+    honest = proven.translated(goal).report.certificate
+    moved = foreign.translated(goal).report.certificate
+    assert honest.check_binding(*proven.translated(goal).binding())[0]
+    assert not moved.proven and moved.status == "mismatch"

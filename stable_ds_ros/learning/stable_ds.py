@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .certificate import MISMATCH, UNBOUND
+from .certificate import MISMATCH, UNBOUND, binding_digests
 from .config import LearnerConfig
 from .demonstration import Demonstration
 from .elm import InputLayer, Normalizer, as_points, random_input_layer, ridge_readout
@@ -97,9 +97,10 @@ class StableDS:
         shift = goal - self.target
         candidate = None if self.candidate is None else _translated_candidate(self.candidate,
                                                                               shift)
-        return StableDS(_shifted_layer(self.layer, shift), self.readout, self.speed_scale,
-                        goal.copy(), self.region + shift, candidate, self.config,
-                        _translated_report(self.report, shift))
+        moved = StableDS(_shifted_layer(self.layer, shift), self.readout, self.speed_scale,
+                         goal.copy(), self.region + shift, candidate, self.config,
+                         _translated_report(self.report, shift))
+        return _rebound(moved, self)
 
     def velocity(self, X) -> np.ndarray:
         """``v(x)`` of Eq. 3 for ``X`` of shape (n, d) (or one point (d,)); returns (n, d)."""
@@ -243,6 +244,19 @@ def _translated_report(report: FitReport, shift: np.ndarray) -> FitReport:
     if report.repair_points.size:
         changes["repair_points"] = report.repair_points + shift
     return report.with_changes(**changes) if changes else report
+
+
+def _rebound(moved: StableDS, original: StableDS) -> StableDS:
+    """``moved`` with its carried-over certificate bound to its own arrays -- only when the
+    original's certificate belongs to the original (a translation must not launder a
+    certificate that was altered or belongs to another field: that one is marked unbound)."""
+    cert = moved.report.certificate
+    if cert is None:
+        return moved
+    ok, reason = original.report.certificate.check_binding(*original.binding())
+    cert = (replace(cert, digests=binding_digests(*moved.binding())).sealed() if ok
+            else cert.unbound(reason))
+    return moved.with_report(moved.report.with_changes(certificate=cert))
 
 
 def _speed(V: np.ndarray) -> float:
