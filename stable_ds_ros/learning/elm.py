@@ -66,6 +66,42 @@ class Workspace:
         return buffer[:size].reshape(shape)
 
 
+#: Points per block of :class:`TanhStates`: a block of R = 100 neurons (400 kB in float32)
+#: stays in the L2 cache through the matrix product, the tanh and the square.
+BLOCK = 1024
+
+
+class TanhStates:
+    """``t = tanh(a / 2)`` of ``n`` points in float32, for scoring many candidates (Alg. 1, 2).
+
+    ``f(a) = (1 + t) / 2`` and ``f'(a) = f (1 - f) = (1 - t^2) / 4`` (Eq. 3): every read-out of
+    ``f`` or ``f'`` is a constant plus a matrix product with ``t`` or ``t^2``, so neither is
+    ever formed. The states are stored in column blocks of :data:`BLOCK` points, shape
+    ``(n_blocks, R, BLOCK)``, the last one padded.
+    """
+
+    def __init__(self, t: np.ndarray, n: int, squares: np.ndarray | None = None):
+        self.t, self.n, self.squares = t, int(n), squares
+
+    def _columns(self, blocks: np.ndarray) -> np.ndarray:
+        # (n_blocks, m, B) -> (m, n)
+        return blocks.transpose(1, 0, 2).reshape(blocks.shape[1], -1)[:, :self.n]
+
+    def combine(self, C: np.ndarray) -> np.ndarray:
+        """``C @ f(a)`` for ``C`` of shape (m, R): shape (m, n), float32."""
+        C = np.asarray(C, dtype=float)
+        out = self._columns(np.matmul((0.5 * C).astype(np.float32), self.t))
+        out += (0.5 * C.sum(axis=1)).astype(np.float32)[:, None]
+        return out
+
+    def slope_combine(self, C: np.ndarray) -> np.ndarray:
+        """``C @ f'(a)`` for ``C`` of shape (m, R): shape (m, n), float32 (needs ``squares``)."""
+        C = np.asarray(C, dtype=float)
+        out = self._columns(np.matmul((-0.25 * C).astype(np.float32), self.squares))
+        out += (0.25 * C.sum(axis=1)).astype(np.float32)[:, None]
+        return out
+
+
 @dataclass(frozen=True)
 class InputLayer:
     """The fixed random part of an ELM: ``a = W^inp x_n + b`` and ``h = f(a)`` (Eq. 3).
@@ -160,6 +196,33 @@ class InputLayer:
         slope *= h
         radial *= slope
         return h, radial
+
+    def tanh_states(self, X: np.ndarray, workspace: Workspace | None = None,
+                    squares: bool = False) -> TanhStates:
+        """:class:`TanhStates` of ``X`` (n, d), with ``t^2`` too if ``squares`` (for ``f'``).
+
+        Computed block by block (product with the weights, tanh, square), each block in the
+        L2 cache; measured on a slice of 6250 points, half the time of :meth:`hidden_fast`'s
+        passes over the whole slice. ``workspace``: buffers ``"t"`` and ``"t2"`` (see
+        :meth:`hidden_fast`).
+        """
+        d, n, R = self.n_dims, X.shape[0], self.n_hidden
+        blocks = max(1, -(-n // BLOCK))
+        W, b = self.folded()
+        Wb = (0.5 * np.hstack([W, b[:, None]])).astype(np.float32)
+        Xb = np.zeros((d + 1, blocks * BLOCK), dtype=np.float32)
+        Xb[:d, :n] = X.T
+        Xb[d] = 1.0
+        Xb = Xb.reshape(d + 1, blocks, BLOCK).transpose(1, 0, 2).copy()
+        space = Workspace() if workspace is None else workspace
+        t = space.get("t", (blocks, R, BLOCK))
+        q = space.get("t2", (blocks, R, BLOCK)) if squares else None
+        for k in range(blocks):
+            np.matmul(Wb, Xb[k], out=t[k])
+            np.tanh(t[k], out=t[k])
+            if squares:
+                np.multiply(t[k], t[k], out=q[k])
+        return TanhStates(t, n, q)
 
     def to_arrays(self, prefix: str) -> dict[str, np.ndarray]:
         return {f"{prefix}weights": self.weights, f"{prefix}biases": self.biases,

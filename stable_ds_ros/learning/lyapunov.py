@@ -127,14 +127,10 @@ class ElmCandidate:
     def gradient_fast(self, X: np.ndarray, workspace=None) -> np.ndarray:
         """Eq. 15 in float32 for scoring many candidate points in Alg. 1, transposed:
         shape (d, n). Constraint rows are built from :meth:`gradient`. ``workspace``: see
-        :meth:`.elm.InputLayer.hidden_fast`."""
-        s = self.layer.hidden_fast(X, workspace=workspace)  # (R, n)
-        s *= 1.0 - s  # f' = f (1 - f)
+        :meth:`.elm.InputLayer.tanh_states`."""
+        states = self.layer.tanh_states(X, workspace=workspace, squares=True)
         weights = self.readout[:, None] * self.layer.weights * self.layer.normalizer.scale[None, :]
-        weights = weights.T.astype(np.float32)  # (d, R)
-        # One matrix-vector product per dimension: (d, R) @ (R, n) with d = 2 or 3 is several
-        # times slower in OpenBLAS than d products with a vector.
-        return np.stack([row @ s for row in weights])
+        return states.slope_combine(weights.T)  # (d, R) @ f'(a)
 
     def to_arrays(self) -> dict:
         arrays = self.layer.to_arrays("lyapunov_")

@@ -126,7 +126,8 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
 
 
 class _CandidateFeatures:
-    """Float32 features ``(R, n)`` of one candidate draw, shared by (b) and (d) of Eq. 14."""
+    """Float32 features of one candidate draw, shared by (b) and (d) of Eq. 14: the
+    :class:`.elm.TanhStates` with squares and the offsets ``(u_n - x*_n)^T``, shape (d, n)."""
 
     def __init__(self, layer: InputLayer, target: np.ndarray):
         self.layer = layer
@@ -136,9 +137,10 @@ class _CandidateFeatures:
 
     def of(self, cand: Candidates):
         if self._key is not cand:
-            # rows of grad_n L(u)^T (u_n - x*_n) per neuron, Eq. 15
-            self._key, self._value = cand, self.layer.hidden_fast(
-                cand.points, radial_about=self.target_unit, workspace=self._workspace)
+            offset = (self.layer.normalizer(cand.points) - self.target_unit).T
+            self._key, self._value = cand, (
+                self.layer.tanh_states(cand.points, self._workspace, squares=True),
+                offset.astype(np.float32))
         return self._value
 
     def radial_rows(self, points: np.ndarray) -> np.ndarray:
@@ -150,17 +152,15 @@ class _CandidateFeatures:
 class _Positive:
     """(b) of Eq. 14, ``L(u) > 0``, as the sampled family ``-L(u) < 0``."""
 
-    index = 0
-
     def __init__(self, features: _CandidateFeatures, gamma: float):
         self.features, self.gamma = features, gamma
 
     def prepare(self, cand: Candidates) -> Scored:
-        return Scored(cand.points, self.gamma * cand.radius ** 2,
-                      self.features.of(cand)[self.index])
+        return Scored(cand.points, self.gamma * cand.radius ** 2, self.features.of(cand))
 
     def value(self, features, w):
-        return -(w.astype(np.float32) @ features)
+        states, _ = features
+        return -states.combine(w[None, :])[0]
 
     def rows(self, points, margin):
         return self.features.layer.hidden(points), margin, np.full(points.shape[0], np.inf)
@@ -172,7 +172,12 @@ class _Positive:
 class _Radial(_Positive):
     """(d) of Eq. 14, L-dot < 0 along ``x' = -(x - x*)``: ``-grad L(u)^T (u - x*) < 0``."""
 
-    index = 1
+    def value(self, features, w):
+        # grad_n L(u)_i = sum_j w_j f'(a_j) W^inp_ji (Eq. 15), dotted with u_n - x*_n
+        states, offset = features
+        grad = states.slope_combine((w[:, None] * self.features.layer.weights).T)
+        grad *= offset
+        return -grad.sum(axis=0)
 
     def rows(self, points, margin):
         return self.features.radial_rows(points), margin, np.full(points.shape[0], np.inf)

@@ -36,16 +36,14 @@ class DecreaseConstraint:
         else:
             G = self._direction(cand.points).T.astype(np.float32)
         G /= np.maximum(np.linalg.norm(G, axis=0), np.finfo(np.float32).tiny)
-        features = (G, self.layer.hidden_fast(cand.points, workspace=self._workspace))
+        features = (G, self.layer.tanh_states(cand.points, workspace=self._workspace))
         return Scored(cand.points, self.gamma * cand.radius, features)
 
     def value(self, features, w):
         G, H = features
-        W = w.reshape(G.shape[0], -1).astype(np.float32)
-        total = G[0] * (W[0] @ H)
-        for i in range(1, G.shape[0]):
-            total += G[i] * (W[i] @ H)
-        return total
+        total = H.combine(w.reshape(G.shape[0], -1))  # v(u) = W^out h(u), (d, n)
+        total *= G
+        return total.sum(axis=0)
 
     def rows(self, points, margin):
         G, H = self._direction(points), self.layer.hidden(points)
