@@ -97,11 +97,14 @@ def fit_elm_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, region: 
     scale = layer.normalizer.scale
     Vs = V * scale
     Vs = Vs / max(np.max(np.linalg.norm(Vs, axis=1)), 1e-300)
-    _, dh = layer.hidden_gradient(X)
-    F = (dh / scale[None, :, None]).reshape(-1, layer.n_hidden)  # Eq. 15 in unit-box coordinates
+    # Eq. 15 in unit-box coordinates: the rows F[(k, i), j] = f'(a_j(x_k)) W^inp_ji, so
+    # F^T F = (S^T S) * (W W^T) elementwise with S[k, j] = f'(a_j(x_k)): a product of
+    # (n, R) instead of (n d, R) matrices
+    h = layer.hidden(X)
+    S = h * (1.0 - h)
     n = X.shape[0]
-    gram = F.T @ F / n
-    linear = F.T @ (-Vs.reshape(-1)) / n
+    gram = (S.T @ S) * (layer.weights @ layer.weights.T) / n
+    linear = np.einsum("kj,kj->j", S, -Vs @ layer.weights.T) / n
     h_star, dh_star = layer.hidden_gradient(target[None, :])
     equalities = np.vstack([h_star, dh_star[0] / scale[:, None]])  # (a) and (c)
     qp = SampledConstraintQP(gram, linear, config.lyapunov_ridge, equalities,
