@@ -181,7 +181,7 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
 
     Returns ``(fractions, None)`` when every family meets ``satisfaction`` on the whole draw.
     Otherwise ``(fractions, work)``: the candidates of the scanned slices that violate or are
-    within their margin, followed by the whole last scanned slice, to iterate on. A failed
+    within their margin, to iterate on (a failed draw has at least one). A failed
     draw is scanned to its end, so that all of its violators are worked on (as when the whole
     draw was re-scored every iteration); only when it has failed and its marginal candidates
     already outnumber a slice (early in a loop, where the read-out violates much of S) is the
@@ -210,15 +210,15 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
             counts[i] += int(np.count_nonzero(v >= 0))
             near |= v + cache.margin >= 0
         n_near += int(np.count_nonzero(near))
-        if max(counts) > allowed and n_near > part.points.shape[0]:
-            fractions = [1.0 - c / max(nominal, 1) for c in counts]
-            return fractions, _concat(near_parts + [part])
         if near.any():
             near_parts.append(_subset(part, near))
+        if max(counts) > allowed and n_near > part.points.shape[0]:
+            fractions = [1.0 - c / max(nominal, 1) for c in counts]
+            return fractions, _concat(near_parts)
     fractions = [1.0 - c / max(total, 1) for c in counts]
     if min(fractions) > satisfaction:
         return fractions, None
-    return fractions, _concat(near_parts + [part])
+    return fractions, _concat(near_parts)
 
 
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
@@ -231,8 +231,7 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     The stopping test of the paper, ``nu / N_C > p`` for every family on a freshly drawn set
     of N_C candidates at the current read-out, is the only way the loop ends. The draw is
     generated, prepared and scored in ``chunks`` slices (:func:`_confirm`). When it fails, the
-    loop works on a small set: its violating or marginal candidates and its last scanned
-    slice. Each iteration evaluates the families on that set in
+    loop works on a small set: its violating or marginal candidates. Each iteration evaluates the families on that set in
     their order; where fewer than ``satisfaction`` of them satisfy one, its most violating
     candidates are added as constraints and the QP is solved again. A family is only
     evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
