@@ -221,6 +221,35 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
     return fractions, _concat(near_parts)
 
 
+#: Work sets up to this size are scored in float64 from their exact constraint rows (built
+#: once per set; ``rows`` do not depend on the read-out), larger ones from float32 features.
+EXACT_WORK = 4096
+
+
+@dataclass
+class _ExactScored(Scored):
+    """A work set's exact rows ``A`` and the sign with which ``A @ w`` is the family's value."""
+
+    sign: np.ndarray | None = None
+
+
+def _work_cache(family, work: Candidates) -> Scored:
+    """What the sampling loop scores a failed draw's work set from (see :data:`EXACT_WORK`)."""
+    cache = family.prepare(work)  # the margins (and the features of a large set)
+    if work.points.shape[0] > EXACT_WORK:
+        return cache
+    A, lower, _ = family.rows(work.points, np.zeros(work.points.shape[0]))
+    # rows(points, 0) demand lower <= A w (the value is -A w) or A w <= upper (it is A w)
+    sign = np.where(np.isfinite(lower), -1.0, 1.0)
+    return _ExactScored(cache.points, cache.margin, A, sign)
+
+
+def _work_values(family, cache: Scored, w: np.ndarray) -> np.ndarray:
+    if isinstance(cache, _ExactScored):
+        return cache.sign * (cache.features @ w)
+    return _checked(family, cache, w)
+
+
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                   draw: Callable[[], Candidates], satisfaction: float, max_iterations: int,
                   points_per_iteration: int,
@@ -265,12 +294,12 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                 if progress is not None:
                     progress(k, qp.n_constraints, min(fractions))
                 return LoopResult(w, k, draws, fractions)
-            caches = [family.prepare(work) for family in families]
+            caches = [_work_cache(family, work) for family in families]
         values, met = [], []
         for family, cache in zip(families, caches):
             if met and not met[-1]:
                 break  # later families wait until this one is met on the set
-            values.append(_checked(family, cache, w))
+            values.append(_work_values(family, cache, w))
             total = max(cache.points.shape[0], 1)
             met.append(1.0 - float(np.count_nonzero(values[-1] >= 0)) / total > satisfaction)
             fractions = [1.0 - float(np.count_nonzero(v >= 0)) / total for v in values]
