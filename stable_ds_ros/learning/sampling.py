@@ -222,32 +222,60 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
 
 
 #: Work sets up to this size are scored in float64 from their exact constraint rows (built
-#: once per set; ``rows`` do not depend on the read-out), larger ones from float32 features.
+#: once per set; ``rows`` do not depend on the read-out), larger ones from float32 features
+#: with the rechecks of :func:`_checked` served from the same rows, built as first needed.
 EXACT_WORK = 4096
 
 
 @dataclass
-class _ExactScored(Scored):
-    """A work set's exact rows ``A`` and the sign with which ``A @ w`` is the family's value."""
+class _WorkScored(Scored):
+    """A work set with exact rows ``A`` (valid where ``have``) and the ``sign`` with which
+    ``A @ w`` is the family's value."""
 
+    rows: np.ndarray | None = None
+    have: np.ndarray | None = None
     sign: np.ndarray | None = None
+
+    def build(self, family, index: np.ndarray) -> None:
+        """Exact rows of the points ``index`` not built yet."""
+        missing = index[~self.have[index]]
+        if missing.size:
+            A, lower, _ = family.rows(self.points[missing], np.zeros(missing.size))
+            if self.rows is None:
+                self.rows = np.empty((self.points.shape[0], A.shape[1]))
+            self.rows[missing] = A
+            # rows(points, 0) demand lower <= A w (the value is -A w) or A w <= upper (A w)
+            self.sign[missing] = np.where(np.isfinite(lower), -1.0, 1.0)
+            self.have[missing] = True
+
+    def exact(self, family, index: np.ndarray | None, w: np.ndarray) -> np.ndarray:
+        """The family's value in float64 at the set's points ``index`` (None: all)."""
+        if index is None:
+            return self.sign * (self.rows @ w)
+        self.build(family, index)
+        return self.sign[index] * (self.rows[index] @ w)
 
 
 def _work_cache(family, work: Candidates) -> Scored:
     """What the sampling loop scores a failed draw's work set from (see :data:`EXACT_WORK`)."""
-    cache = family.prepare(work)  # the margins (and the features of a large set)
-    if work.points.shape[0] > EXACT_WORK:
-        return cache
-    A, lower, _ = family.rows(work.points, np.zeros(work.points.shape[0]))
-    # rows(points, 0) demand lower <= A w (the value is -A w) or A w <= upper (it is A w)
-    sign = np.where(np.isfinite(lower), -1.0, 1.0)
-    return _ExactScored(cache.points, cache.margin, A, sign)
+    n = work.points.shape[0]
+    cache = family.prepare(work)  # the margins and float32 features
+    scored = _WorkScored(cache.points, cache.margin, cache.features, None,
+                         np.zeros(n, dtype=bool), np.zeros(n))
+    if n <= EXACT_WORK:
+        scored.build(family, np.arange(n))  # every row now
+    return scored
 
 
-def _work_values(family, cache: Scored, w: np.ndarray) -> np.ndarray:
-    if isinstance(cache, _ExactScored):
-        return cache.sign * (cache.features @ w)
-    return _checked(family, cache, w)
+def _work_values(family, cache: _WorkScored, w: np.ndarray) -> np.ndarray:
+    if cache.points.shape[0] <= EXACT_WORK:
+        return cache.exact(family, None, w)
+    v = family.value(cache.features, w)
+    near = np.flatnonzero(v + cache.margin >= 0)
+    if 0 < near.size <= EXACT_RECHECK:
+        v = np.array(v, dtype=float)
+        v[near] = cache.exact(family, near, w)
+    return v
 
 
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
