@@ -47,6 +47,8 @@ class Draw:
         U = sample_region(self.box, m, self.rng)
         r = unit_distance(U, self.target, self.region)
         keep = r > self.exclude_radius
+        if keep.all():  # the ball around x* is small: most slices lose no point
+            return Candidates(U, r)
         return Candidates(U[keep], r[keep])
 
     def slices(self, k: int):
