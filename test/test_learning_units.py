@@ -56,6 +56,17 @@ def test_fast_hidden_agrees_with_exact(layer):
     np.testing.assert_allclose(radial.T, expected, atol=1e-5)
 
 
+def test_tanh_states_give_f_and_f_prime_read_outs(layer):
+    # combine(C) = C f(a) and slope_combine(C) = C f'(a) from t = tanh(a/2), over several
+    # blocks with a padded last one
+    X = sample_region(REGION, 2500, np.random.default_rng(5))
+    states = layer.tanh_states(X, squares=True)
+    C = np.random.default_rng(6).uniform(-1, 1, (3, layer.n_hidden))
+    h = layer.hidden(X)
+    np.testing.assert_allclose(states.combine(C), C @ h.T, atol=1e-5)
+    np.testing.assert_allclose(states.slope_combine(C), C @ (h * (1 - h)).T, atol=1e-5)
+
+
 def test_ridge_readout_zeroes_the_gradient_of_eq4(layer):
     X = sample_region(REGION, 200, np.random.default_rng(3))
     H, Y = layer.hidden(X), np.sin(X)
@@ -253,6 +264,36 @@ def test_the_point_picked_as_worst_is_judged_in_float64():
     values = _checked(Family(), cache, np.zeros(1))
     np.testing.assert_allclose(values, [-2e-5, -1.0, 1e-6], rtol=1e-6)
     assert most_violating(values + cache.margin, 1).tolist() == [2]
+
+
+def test_work_sets_are_scored_from_exact_rows():
+    # a small work set is scored from its float64 rows, a large one from the float32 value
+    # with its near points judged from the same rows: both agree with family.exact there
+    from stable_ds_ros.learning import sampling
+
+    class Family:  # value(u) = u . w - 1 < 0, float32 features off by 1e-3
+        def prepare(self, cand):
+            return sampling.Scored(cand.points, np.full(len(cand.points), 1e-3),
+                                   cand.points.astype(np.float32))
+
+        def value(self, features, w):
+            return features @ w.astype(np.float32) - 1.0 + 1e-3
+
+        def rows(self, points, margin):
+            return points, np.full(len(points), -np.inf), 1.0 - margin
+
+        def exact(self, points, w):
+            return points @ w - 1.0
+
+    rng = np.random.default_rng(7)
+    w = np.array([1.0, 0.02])  # about 1 % of the points within the margin
+    for n in (1000, sampling.EXACT_WORK + 1000):
+        points = rng.uniform(0, 1, (n, 2))
+        cache = sampling._work_cache(Family(), sampling.Candidates(points, np.ones(n)))
+        v = sampling._work_values(Family(), cache, w)
+        near = np.flatnonzero(v + 1e-3 >= 0)
+        assert near.size
+        np.testing.assert_allclose(v[near], points[near] @ w - 1.0, atol=1e-12)
 
 
 def test_adaptive_integration_gives_up_on_a_start_whose_field_turns_non_finite():

@@ -231,31 +231,35 @@ EXACT_WORK = 4096
 
 @dataclass
 class _WorkScored(Scored):
-    """A work set with exact rows ``A`` (valid where ``have``) and the ``sign`` with which
-    ``A @ w`` is the family's value."""
+    """A work set with exact rows ``A`` (valid where ``have``): the family's value is
+    ``sign * (A @ w) + offset``."""
 
     rows: np.ndarray | None = None
     have: np.ndarray | None = None
     sign: np.ndarray | None = None
+    offset: np.ndarray | None = None
 
     def build(self, family, index: np.ndarray) -> None:
         """Exact rows of the points ``index`` not built yet."""
         missing = index[~self.have[index]]
         if missing.size:
-            A, lower, _ = family.rows(self.points[missing], np.zeros(missing.size))
+            A, lower, upper = family.rows(self.points[missing], np.zeros(missing.size))
             if self.rows is None:
                 self.rows = np.empty((self.points.shape[0], A.shape[1]))
             self.rows[missing] = A
-            # rows(points, 0) demand lower <= A w (the value is -A w) or A w <= upper (A w)
-            self.sign[missing] = np.where(np.isfinite(lower), -1.0, 1.0)
+            # rows(points, 0) demand lower <= A w (the value is lower - A w) or A w <= upper
+            # (the value is A w - upper): value <= -margin is the row with the margin
+            low = np.isfinite(lower)
+            self.sign[missing] = np.where(low, -1.0, 1.0)
+            self.offset[missing] = np.where(low, lower, -np.asarray(upper, dtype=float))
             self.have[missing] = True
 
     def exact(self, family, index: np.ndarray | None, w: np.ndarray) -> np.ndarray:
         """The family's value in float64 at the set's points ``index`` (None: all)."""
         if index is None:
-            return self.sign * (self.rows @ w)
+            return self.sign * (self.rows @ w) + self.offset
         self.build(family, index)
-        return self.sign[index] * (self.rows[index] @ w)
+        return self.sign[index] * (self.rows[index] @ w) + self.offset[index]
 
 
 def _work_cache(family, work: Candidates) -> Scored:
@@ -263,7 +267,7 @@ def _work_cache(family, work: Candidates) -> Scored:
     n = work.points.shape[0]
     cache = family.prepare(work)  # the margins and float32 features
     scored = _WorkScored(cache.points, cache.margin, cache.features, None,
-                         np.zeros(n, dtype=bool), np.zeros(n))
+                         np.zeros(n, dtype=bool), np.zeros(n), np.zeros(n))
     if n <= EXACT_WORK:
         scored.build(family, np.arange(n))  # every row now
     return scored
