@@ -173,7 +173,7 @@ def test_a_draw_with_few_violators_is_scored_to_the_end_and_all_of_them_are_work
     # w0 = 0.998 unconstrained: about 0.2 % of u in [0, 1) violate w0 > u. The first draw fails
     # but is scanned to its end, and every violator of it is in the set the loop works on.
     rng = np.random.default_rng(1)
-    scored = []
+    scored, built = [], []
 
     class Threshold:
         def prepare(self, cand):
@@ -184,6 +184,7 @@ def test_a_draw_with_few_violators_is_scored_to_the_end_and_all_of_them_are_work
             return features - w[0]
 
         def rows(self, points, margin):
+            built.append(points[:, 0].copy())
             return np.ones((len(points), 1)), points[:, 0] + margin, np.full(len(points), np.inf)
 
         def exact(self, points, w):
@@ -200,5 +201,6 @@ def test_a_draw_with_few_violators_is_scored_to_the_end_and_all_of_them_are_work
     violators = u[u >= start - 1e-4]
     assert violators.size >= 2
     assert np.unique(first).size == 4000  # the whole first draw, at the unconstrained w0
-    worked = scored[16][0]  # the first scoring after the 16 slices: the work set
+    # the work set (small: scored from its exact rows, built first thing after the draw)
+    worked = built[0]
     assert set(violators) <= set(worked)
