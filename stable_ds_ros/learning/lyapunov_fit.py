@@ -147,9 +147,10 @@ class _CandidateFeatures:
         return self._value
 
     def radial_rows(self, points: np.ndarray) -> np.ndarray:
-        _, dh = self.layer.hidden_gradient(points)
+        """Rows ``f'(a_j(u)) W^inp_j (u_n - x*_n)`` (Eq. 15 in unit-box coordinates)."""
+        h = self.layer.hidden(points)
         offset = self.layer.normalizer(points) - self.target_unit
-        return np.einsum("nir,ni->nr", dh / self.layer.normalizer.scale[None, :, None], offset)
+        return h * (1.0 - h) * (offset @ self.layer.weights.T)
 
 
 class _Positive:
