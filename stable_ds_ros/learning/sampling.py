@@ -295,9 +295,9 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     of N_C candidates at the current read-out, is the only way the loop ends. The draw is
     generated, prepared and scored in ``chunks`` slices (:func:`_confirm`). When it fails, the
     loop works on a small set: its violating or marginal candidates. Each iteration evaluates
-    the families on that set in their order; where fewer than ``satisfaction`` of them satisfy one, its most violating
-    candidates are added as constraints and the QP is solved again. A family is only
-    evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
+    the families on that set in their order; where fewer than ``satisfaction`` of them
+    satisfy one, its most violating candidates are added as constraints and the QP is solved
+    again. A family is only evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
     where L grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish
     with the (d) points). Once the set is satisfied, a fresh draw is tested again.
     ``progress`` gets the least satisfaction of the families scored in that iteration.
