@@ -297,9 +297,9 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     loop works on a small set: its violating or marginal candidates. Each iteration evaluates
     the families on that set in their order; where fewer than ``satisfaction`` of them
     satisfy one, its most violating candidates are added as constraints and the QP is solved
-    again. A family is only evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
-    where L grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish
-    with the (d) points). Once the set is satisfied, a fresh draw is tested again.
+    again. A family is only evaluated once every family before it meets ``satisfaction``
+    (Alg. 2 passes (d) first: where L grows along a whole ray from x*, (b) holds on it, so
+    most (b) violations vanish with the (d) points). Once the set is satisfied, a fresh draw is tested again.
     ``progress`` gets the least satisfaction of the families scored in that iteration.
 
     Decision: the paper scores all N_C candidates after every added constraint. Here each
