@@ -299,7 +299,8 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     satisfy one, its most violating candidates are added as constraints and the QP is solved
     again. A family is only evaluated once every family before it meets ``satisfaction``
     (Alg. 2 passes (d) first: where L grows along a whole ray from x*, (b) holds on it, so
-    most (b) violations vanish with the (d) points). Once the set is satisfied, a fresh draw is tested again.
+    most (b) violations vanish with the (d) points). Once the set is satisfied, a fresh draw
+    is tested again.
     ``progress`` gets the least satisfaction of the families scored in that iteration.
 
     Decision: the paper scores all N_C candidates after every added constraint. Here each
