@@ -47,6 +47,8 @@ class Draw:
         U = sample_region(self.box, m, self.rng)
         r = unit_distance(U, self.target, self.region)
         keep = r > self.exclude_radius
+        if keep.all():  # the ball around x* is small: most slices lose no point
+            return Candidates(U, r)
         return Candidates(U[keep], r[keep])
 
     def slices(self, k: int):
@@ -181,7 +183,7 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
 
     Returns ``(fractions, None)`` when every family meets ``satisfaction`` on the whole draw.
     Otherwise ``(fractions, work)``: the candidates of the scanned slices that violate or are
-    within their margin, followed by the whole last scanned slice, to iterate on. A failed
+    within their margin, to iterate on (a failed draw has at least one). A failed
     draw is scanned to its end, so that all of its violators are worked on (as when the whole
     draw was re-scored every iteration); only when it has failed and its marginal candidates
     already outnumber a slice (early in a loop, where the read-out violates much of S) is the
@@ -210,15 +212,76 @@ def _confirm(families, cand: Candidates, w: np.ndarray, satisfaction: float, chu
             counts[i] += int(np.count_nonzero(v >= 0))
             near |= v + cache.margin >= 0
         n_near += int(np.count_nonzero(near))
-        if max(counts) > allowed and n_near > part.points.shape[0]:
-            fractions = [1.0 - c / max(nominal, 1) for c in counts]
-            return fractions, _concat(near_parts + [part])
         if near.any():
             near_parts.append(_subset(part, near))
+        if max(counts) > allowed and n_near > part.points.shape[0]:
+            fractions = [1.0 - c / max(nominal, 1) for c in counts]
+            return fractions, _concat(near_parts)
     fractions = [1.0 - c / max(total, 1) for c in counts]
     if min(fractions) > satisfaction:
         return fractions, None
-    return fractions, _concat(near_parts + [part])
+    return fractions, _concat(near_parts)
+
+
+#: Work sets up to this size are scored in float64 from their exact constraint rows (built
+#: once per set; ``rows`` do not depend on the read-out), larger ones from float32 features
+#: with the rechecks of :func:`_checked` served from the same rows, built as first needed.
+EXACT_WORK = 4096
+
+
+@dataclass
+class _WorkScored(Scored):
+    """A work set with exact rows ``A`` (valid where ``have``): the family's value is
+    ``sign * (A @ w) + offset``."""
+
+    rows: np.ndarray | None = None
+    have: np.ndarray | None = None
+    sign: np.ndarray | None = None
+    offset: np.ndarray | None = None
+
+    def build(self, family, index: np.ndarray) -> None:
+        """Exact rows of the points ``index`` not built yet."""
+        missing = index[~self.have[index]]
+        if missing.size:
+            A, lower, upper = family.rows(self.points[missing], np.zeros(missing.size))
+            if self.rows is None:
+                self.rows = np.empty((self.points.shape[0], A.shape[1]))
+            self.rows[missing] = A
+            # rows(points, 0) demand lower <= A w (the value is lower - A w) or A w <= upper
+            # (the value is A w - upper): value <= -margin is the row with the margin
+            low = np.isfinite(lower)
+            self.sign[missing] = np.where(low, -1.0, 1.0)
+            self.offset[missing] = np.where(low, lower, -np.asarray(upper, dtype=float))
+            self.have[missing] = True
+
+    def exact(self, family, index: np.ndarray | None, w: np.ndarray) -> np.ndarray:
+        """The family's value in float64 at the set's points ``index`` (None: all)."""
+        if index is None:
+            return self.sign * (self.rows @ w) + self.offset
+        self.build(family, index)
+        return self.sign[index] * (self.rows[index] @ w) + self.offset[index]
+
+
+def _work_cache(family, work: Candidates) -> Scored:
+    """What the sampling loop scores a failed draw's work set from (see :data:`EXACT_WORK`)."""
+    n = work.points.shape[0]
+    cache = family.prepare(work)  # the margins and float32 features
+    scored = _WorkScored(cache.points, cache.margin, cache.features, None,
+                         np.zeros(n, dtype=bool), np.zeros(n), np.zeros(n))
+    if n <= EXACT_WORK:
+        scored.build(family, np.arange(n))  # every row now
+    return scored
+
+
+def _work_values(family, cache: _WorkScored, w: np.ndarray) -> np.ndarray:
+    if cache.points.shape[0] <= EXACT_WORK:
+        return cache.exact(family, None, w)
+    v = family.value(cache.features, w)
+    near = np.flatnonzero(v + cache.margin >= 0)
+    if 0 < near.size <= EXACT_RECHECK:
+        v = np.array(v, dtype=float)
+        v[near] = cache.exact(family, near, w)
+    return v
 
 
 def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
@@ -231,13 +294,13 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
     The stopping test of the paper, ``nu / N_C > p`` for every family on a freshly drawn set
     of N_C candidates at the current read-out, is the only way the loop ends. The draw is
     generated, prepared and scored in ``chunks`` slices (:func:`_confirm`). When it fails, the
-    loop works on a small set: its violating or marginal candidates and its last scanned
-    slice. Each iteration evaluates the families on that set in
-    their order; where fewer than ``satisfaction`` of them satisfy one, its most violating
-    candidates are added as constraints and the QP is solved again. A family is only
-    evaluated once every family before it meets ``satisfaction`` (Alg. 2 passes (d) first:
-    where L grows along a whole ray from x*, (b) holds on it, so most (b) violations vanish
-    with the (d) points). Once the set is satisfied, a fresh draw is tested again.
+    loop works on a small set: its violating or marginal candidates. Each iteration evaluates
+    the families on that set in their order; where fewer than ``satisfaction`` of them
+    satisfy one, its most violating candidates are added as constraints and the QP is solved
+    again. A family is only evaluated once every family before it meets ``satisfaction``
+    (Alg. 2 passes (d) first: where L grows along a whole ray from x*, (b) holds on it, so
+    most (b) violations vanish with the (d) points). Once the set is satisfied, a fresh draw
+    is tested again.
     ``progress`` gets the least satisfaction of the families scored in that iteration.
 
     Decision: the paper scores all N_C candidates after every added constraint. Here each
@@ -266,12 +329,12 @@ def sampling_loop(qp: SampledConstraintQP, families: Sequence[ConstraintFamily],
                 if progress is not None:
                     progress(k, qp.n_constraints, min(fractions))
                 return LoopResult(w, k, draws, fractions)
-            caches = [family.prepare(work) for family in families]
+            caches = [_work_cache(family, work) for family in families]
         values, met = [], []
         for family, cache in zip(families, caches):
             if met and not met[-1]:
                 break  # later families wait until this one is met on the set
-            values.append(_checked(family, cache, w))
+            values.append(_work_values(family, cache, w))
             total = max(cache.points.shape[0], 1)
             met.append(1.0 - float(np.count_nonzero(values[-1] >= 0)) / total > satisfaction)
             fractions = [1.0 - float(np.count_nonzero(v >= 0)) / total for v in values]
