@@ -16,8 +16,9 @@ from .repair import certify_and_repair, refit_with_points
 from .report import FitReport
 from .seds import SEDSModel, fit_seds
 from .stable_ds import StableDS, fit_elm, fit_stable_ds, learn
+from .tune import TuneResult, tune
 
 __all__ = ["Certificate", "ConstraintError", "Demonstration", "ElmCandidate", "FitReport",
            "LearnerConfig", "MatrixCandidate", "ModelFileError", "QuadraticCandidate",
-           "SEDSModel", "StableDS", "certify", "certify_and_repair", "fit_elm", "fit_lyapunov",
-           "fit_seds", "fit_stable_ds", "learn", "refit_with_points"]
+           "SEDSModel", "StableDS", "TuneResult", "certify", "certify_and_repair", "fit_elm",
+           "fit_lyapunov", "fit_seds", "fit_stable_ds", "learn", "refit_with_points", "tune"]

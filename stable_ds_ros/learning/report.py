@@ -53,6 +53,9 @@ class FitReport:
         All counterexamples added as constraints by those refits.
     seconds_repair : float
         Seconds of those refits.
+    tuning : mapping
+        Empty unless :func:`.tune.tune` chose this model's config and seed: the chosen
+        overrides and seed, their held-out E_traj, the grid, seeds and folds searched.
     """
 
     candidate: str | None = None
@@ -69,9 +72,11 @@ class FitReport:
     repair_rounds: int = 0
     repair_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     seconds_repair: float = 0.0
+    tuning: Mapping = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "lyapunov", MappingProxyType(dict(self.lyapunov)))
+        object.__setattr__(self, "tuning", MappingProxyType(dict(self.tuning)))
         object.__setattr__(self, "repair_points", _frozen_points(self.repair_points))
 
     @property
@@ -87,6 +92,7 @@ class FitReport:
         """JSON-able dict (the model file's ``report``)."""
         out = {f.name: getattr(self, f.name) for f in fields(self)}
         out["lyapunov"] = dict(self.lyapunov)
+        out["tuning"] = dict(self.tuning)
         out["certificate"] = None if self.certificate is None else self.certificate.to_dict()
         return _jsonable(out)
 

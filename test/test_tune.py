@@ -1,0 +1,149 @@
+"""tune(): leave-one-demonstration-out choice of config and seed, serial and on dask."""
+import math
+
+import numpy as np
+import pytest
+
+from stable_ds_ros.learning import LearnerConfig, StableDS, TuneResult, learn, tune
+from stable_ds_ros.learning.demonstration import stack
+from stable_ds_ros.learning.lasa import load_lasa
+from stable_ds_ros.learning.metrics import convergence, e_traj
+from stable_ds_ros.learning.region import default_region
+from stable_ds_ros.learning.tune import (
+    DEFAULT_GRID,
+    MAX_FOLDS,
+    TuneData,
+    derived_seeds,
+    fold_indices,
+    validate_fold,
+)
+
+# Small and fast, but the real pipeline: L_ELM + Alg. 1 on three LASA demonstrations.
+BASE = LearnerConfig(n_hidden=30, lyapunov_n_hidden=30, n_candidates=3000, satisfaction=0.999)
+GRID = [{}, {"ridge": 1e-6, "weight_range": 2.0, "bias_range": 2.0}]
+POINTS = np.random.default_rng(7).uniform([-40, -10], [5, 45], size=(50, 2))
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return load_lasa("Angle", n_demos=3, subsample=20)
+
+
+@pytest.fixture(scope="module")
+def serial(demos):
+    lines = []
+    result = tune(demos, target=np.zeros(2), grid=GRID, config=BASE, seeds=2, seed=3,
+                  progress=lines.append)
+    return result, lines
+
+
+def test_tune_picks_the_best_validated_candidate_and_refits_it_on_all_demos(demos, serial):
+    result, _ = serial
+    assert isinstance(result, TuneResult) and isinstance(result.model, StableDS)
+    assert len(result.scores) == len(GRID) * 2
+    best = min(result.scores, key=lambda s: s.key)
+    tuning = result.model.report.tuning
+    assert tuning["seed"] == best.seed and tuning["overrides"] == dict(best.overrides)
+    assert result.config == LearnerConfig.from_dict({**BASE.to_dict(), **best.overrides})
+    assert result.model.config == result.config
+    assert tuning["folds"] == [0, 1, 2] and tuning["seeds"] == derived_seeds(3, 2)
+    # The final model is the chosen candidate fitted on all demonstrations, nothing else.
+    again = learn(demos, target=np.zeros(2), config=result.config, seed=best.seed,
+                  region=result.model.region)
+    np.testing.assert_allclose(again.velocity(POINTS), result.model.velocity(POINTS),
+                               rtol=1e-9, atol=1e-9)
+    assert result.seconds > 0
+    for score in result.scores:
+        assert len(score.folds) == 3
+        assert all(f.ok and 0 < f.e_traj < 1 for f in score.folds)
+
+
+def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp_path):
+    model = serial[0].model
+    starts = np.random.default_rng(1).uniform(model.region[0], model.region[1], size=(10, 2))
+    dist = convergence(model.velocity, starts, model.target, 200.0, model.region)
+    assert np.all(dist < 0.01 * np.linalg.norm(model.region[1] - model.region[0]))
+    loaded = StableDS.load(model.save(tmp_path / "tuned.npz"))
+    assert loaded.report.tuning["seed"] == model.report.tuning["seed"]
+    assert loaded.report.tuning["overrides"] == model.report.tuning["overrides"]
+    np.testing.assert_array_equal(loaded.velocity(POINTS), model.velocity(POINTS))
+
+
+def test_progress_reports_every_fit(serial):
+    _, lines = serial
+    tasks = [line for line in lines if line.startswith("tune: task ")]
+    assert len(tasks) == len(GRID) * 2 * 3
+    assert lines[0].startswith("tune: 2 configs x 2 seeds x 3 folds")
+    assert lines[-1].startswith("tune: done")
+
+
+def test_same_seed_same_result_other_seed_other_candidates(demos, serial):
+    first = serial[0]
+    second = tune(demos, target=np.zeros(2), grid=GRID, config=BASE, seeds=2, seed=3)
+    assert repr(second.config) == repr(first.config)
+    np.testing.assert_array_equal(second.model.velocity(POINTS), first.model.velocity(POINTS))
+    assert [s.e_traj for s in second.scores] == [s.e_traj for s in first.scores]
+    assert derived_seeds(4, 3) != derived_seeds(3, 3)
+
+
+def test_a_failing_config_scores_as_bad_and_is_never_chosen(demos):
+    # max_iterations=0: every sampling loop raises ConstraintError.
+    grid = [{"max_iterations": 0}, {}]
+    result = tune(demos, target=np.zeros(2), grid=grid, config=BASE, seeds=1, folds=2)
+    failing = result.scores[0]
+    assert failing.failures == 2 and math.isinf(failing.e_traj)
+    assert all("ConstraintError" in f.error for f in failing.folds)
+    assert result.model.report.tuning["overrides"] == {}
+    assert result.config.max_iterations == BASE.max_iterations
+
+
+def test_validate_fold_leaves_the_fold_out(demos):
+    region = default_region(stack(demos)[0], BASE.region_margin)
+    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE)
+    held_out = validate_fold(data, {}, 0, 1)
+    # A model fitted with demonstration 1 reproduces it at least as well as one without it.
+    fitted = learn(demos, target=np.zeros(2), config=BASE, seed=0, region=data.region)
+    assert held_out.ok and e_traj(fitted.velocity, [demos[1]]) < held_out.e_traj
+
+
+def test_seeds_and_folds():
+    seeds = derived_seeds(5, 4)
+    assert seeds[0] == 5 and len(set(seeds)) == 4 and seeds == derived_seeds(5, 4)
+    assert fold_indices(7, None) == list(range(min(7, MAX_FOLDS)))
+    assert fold_indices(7, 3) == [0, 3, 6]
+    assert fold_indices(4, [2, 0]) == [2, 0]
+    assert len(fold_indices(40, None)) == MAX_FOLDS
+    with pytest.raises(ValueError, match="at least 2"):
+        fold_indices(1, None)
+    with pytest.raises(ValueError, match="folds"):
+        fold_indices(3, [0, 0])
+    with pytest.raises(ValueError, match="folds"):
+        fold_indices(3, 5)
+    with pytest.raises(ValueError, match="seed"):
+        derived_seeds(-1, 2)
+
+
+def test_bad_grid_raises_before_any_fit(demos):
+    with pytest.raises(ValueError, match="n_hiden"):
+        tune(demos, grid=[{"n_hiden": 5}], config=BASE)
+    with pytest.raises(TypeError, match="grid"):
+        tune(demos, grid={"n_hidden": 5}, config=BASE)
+    with pytest.raises(ValueError, match="candidate"):
+        tune(demos, candidate="gmm", config=BASE)
+    assert all(isinstance(entry, type(DEFAULT_GRID[0])) for entry in DEFAULT_GRID)
+
+
+def test_dask_cluster_gives_the_serial_result(demos, serial):
+    import distributed  # the test extra installs dask[distributed]
+
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        lines = []
+        result = tune(demos, target=np.zeros(2), grid=GRID, config=BASE, seeds=2, seed=3,
+                      client=client, progress=lines.append)
+    first = serial[0]
+    assert repr(result.config) == repr(first.config)
+    np.testing.assert_array_equal(result.model.velocity(POINTS), first.model.velocity(POINTS))
+    assert [s.e_traj for s in result.scores] == [s.e_traj for s in first.scores]
+    assert sum(line.startswith("tune: task ") for line in lines) == len(GRID) * 2 * 3
