@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from stable_ds_ros.learning import LearnerConfig, StableDS, TuneResult, learn, tune
+from stable_ds_ros.learning import LearnerConfig, StableDS, TuneResult, certify, learn, tune
 from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import convergence, e_traj
@@ -63,6 +63,9 @@ def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp
     starts = np.random.default_rng(1).uniform(model.region[0], model.region[1], size=(10, 2))
     dist = convergence(model.velocity, starts, model.target, 200.0, model.region)
     assert np.all(dist < 0.01 * np.linalg.norm(model.region[1] - model.region[0]))
+    # Certified like any other model: the ex-post proof goes through this small one.
+    certified = certify(model, max_seconds=20.0)
+    assert certified.proven and len(certified.counterexamples) == 0
     loaded = StableDS.load(model.save(tmp_path / "tuned.npz"))
     assert loaded.report.tuning["seed"] == model.report.tuning["seed"]
     assert loaded.report.tuning["overrides"] == model.report.tuning["overrides"]
@@ -109,7 +112,8 @@ def test_validate_fold_leaves_the_fold_out(demos):
 def test_seeds_and_folds():
     seeds = derived_seeds(5, 4)
     assert seeds[0] == 5 and len(set(seeds)) == 4 and seeds == derived_seeds(5, 4)
-    assert fold_indices(7, None) == list(range(min(7, MAX_FOLDS)))
+    assert fold_indices(7, None) == fold_indices(7, MAX_FOLDS)
+    assert fold_indices(MAX_FOLDS, None) == list(range(MAX_FOLDS))
     assert fold_indices(7, 3) == [0, 3, 6]
     assert fold_indices(4, [2, 0]) == [2, 0]
     assert len(fold_indices(40, None)) == MAX_FOLDS

@@ -28,16 +28,19 @@ from .stable_ds import StableDS, learn
 
 #: The default grid: overrides of :class:`LearnerConfig`, each tried with every derived seed.
 #: Chosen by measurement on LASA (``benchmarks/tune_lasa.py``, docs/learning.md "Tuning").
-DEFAULT_GRID: tuple[Mapping, ...] = (
-    MappingProxyType({}),
-    MappingProxyType({"n_hidden": 60}),
-)
+DEFAULT_GRID: tuple[Mapping, ...] = tuple(MappingProxyType(entry) for entry in (
+    {},
+    {"lyapunov_input_range": 6.0},
+    {"ridge": 1e-6},
+    {"weight_range": 2.0, "bias_range": 2.0},
+    {"weight_range": 5.0, "bias_range": 5.0},
+))
 
 #: Seeds per grid entry: the caller's seed and ``DEFAULT_SEEDS - 1`` derived from it.
-DEFAULT_SEEDS = 3
+DEFAULT_SEEDS = 2
 
 #: Folds when ``folds`` is None: every demonstration is left out once, up to this many.
-MAX_FOLDS = 7
+MAX_FOLDS = 3
 
 #: ``progress(line)``: one human-readable line per finished task and per stage.
 TuneProgress = Callable[[str], None]
