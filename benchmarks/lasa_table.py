@@ -10,6 +10,8 @@ Usage::
 
     MPLBACKEND=Agg .venv/bin/python benchmarks/lasa_table.py --quick          # <= 3 min
     MPLBACKEND=Agg .venv/bin/python benchmarks/lasa_table.py --jobs 2         # full table
+    MPLBACKEND=Agg .venv/bin/python benchmarks/lasa_table.py --dask --jobs 2  # dask LocalCluster
+    MPLBACKEND=Agg .venv/bin/python benchmarks/lasa_table.py --dask tcp://host:8786
 
 Writes ``<out>/lasa_table.md``, ``<out>/lasa_table.json`` (every run) and
 ``<out>/figures/*.png``. Hand-written findings in ``<out>/lasa_table.notes.md`` (if present)
@@ -563,6 +565,10 @@ def parse_args(argv=None):
                         help="number of seeds 0..n-1 (default 10; 3 with --quick)")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (2 cores here)")
+    parser.add_argument("--dask", nargs="?", const="local", default=None, metavar="ADDRESS",
+                        help="run the fits as dask.distributed tasks: on a LocalCluster of "
+                             "--jobs worker processes, or on the scheduler at ADDRESS "
+                             "(e.g. tcp://host:8786); the same records as without it")
     parser.add_argument("--out", default=str(RESULTS), help="output folder")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--figures-only", action="store_true",
@@ -641,6 +647,29 @@ def rewrite_report(out: Path, args) -> int:
     return 0
 
 
+def run_tasks(todo: list[tuple], args):
+    """``run_one`` of every task, yielded as each finishes: in this process (``--jobs 1``), in
+    a process pool (``--jobs N``) or as dask tasks (``--dask [ADDRESS]``)."""
+    if args.dask is not None:
+        from distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if args.dask == "local":
+            cluster = LocalCluster(n_workers=args.jobs, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+        with Client(cluster if cluster is not None else args.dask) as client:
+            for future in as_completed(client.map(run_one, todo, pure=False)):
+                yield future.result()
+        if cluster is not None:
+            cluster.close()
+    elif args.jobs == 1:
+        for task in todo:
+            yield run_one(task)
+    else:
+        with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
+            yield from pool.imap_unordered(run_one, todo)
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     protocol = Protocol()
@@ -693,13 +722,8 @@ def main(argv=None) -> int:
               f"{record['shape']:>16s} {LABELS[record['method']]:>18s} seed {record['seed']}: "
               f"{msg}", flush=True)
 
-    if args.jobs == 1:
-        for task in todo:
-            report(run_one(task))
-    else:
-        with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
-            for record in pool.imap_unordered(run_one, todo):
-                report(record)
+    for record in run_tasks(todo, args):
+        report(record)
     wall = time.perf_counter() - start
     order = {m: i for i, m in enumerate(METHODS)}
     records.sort(key=lambda r: (r["shape"], order[r["method"]], r["seed"]))
