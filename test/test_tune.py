@@ -44,6 +44,7 @@ def test_tune_picks_the_best_validated_candidate_and_refits_it_on_all_demos(demo
     best = min(result.scores, key=lambda s: s.key)
     tuning = result.model.report.tuning
     assert tuning["seed"] == best.seed and tuning["overrides"] == dict(best.overrides)
+    assert result.chosen is best and tuning["validation_e_traj"] == best.e_traj
     assert result.config == LearnerConfig.from_dict({**BASE.to_dict(), **best.overrides})
     assert result.model.config == result.config
     assert tuning["folds"] == [0, 1, 2] and tuning["seeds"] == derived_seeds(3, 2)

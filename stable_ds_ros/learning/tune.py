@@ -127,6 +127,13 @@ class TuneResult:
     scores: tuple[CandidateScore, ...] = field(repr=False)
     seconds: float = 0.0
 
+    @property
+    def chosen(self) -> CandidateScore:
+        """The score of the candidate that was refitted (``model.report.tuning``)."""
+        tuning = self.model.report.tuning
+        return next(s for s in self.scores if s.seed == tuning["seed"]
+                    and dict(s.overrides) == dict(tuning["overrides"]))
+
 
 def derived_seeds(seed: int, n: int) -> list[int]:
     """``seed`` itself, then ``n - 1`` seeds drawn from ``SeedSequence([seed, 16])``."""
