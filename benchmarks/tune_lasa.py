@@ -43,7 +43,8 @@ from stable_ds_ros.learning.tune import DEFAULT_GRID, DEFAULT_SEEDS, MAX_FOLDS  
 RESULTS = Path(__file__).resolve().parent / "results"
 PROTOCOL = lasa_table.Protocol()
 #: Records of another default grid, seeds or folds are not reused.
-GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, MAX_FOLDS))
+GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, MAX_FOLDS,
+                 "score: mean of held-out and all-demonstration E_traj"))
 
 
 def run_one(task: tuple[str, int]) -> dict:
@@ -64,7 +65,8 @@ def run_one(task: tuple[str, int]) -> dict:
         tuning = result.model.report.tuning
         record["chosen"] = {"overrides": tuning["overrides"], "seed": tuning["seed"],
                             "rank": tuning["rank"],
-                            "validation_e_traj": tuning["validation_e_traj"]}
+                            "validation_e_traj": tuning["validation_e_traj"],
+                            "fit_e_traj": tuning["fit_e_traj"]}
         record["fits"] = tuning["fits"]
         record["ok"] = True
     except Exception as exc:  # noqa: BLE001 - a failure is a result of the benchmark
@@ -167,15 +169,21 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", default=str(RESULTS))
     parser.add_argument("--report-only", action="store_true")
+    parser.add_argument("--first", nargs="+", default=None, metavar="SHAPE:SEED",
+                        help="run these (shape, seed) tunes before the others")
     args = parser.parse_args()
+    if args.first:
+        args.first = [(item.split(":")[0], int(item.split(":")[1])) for item in args.first]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     records_path = out / "tune_lasa.jsonl"
     command = "benchmarks/tune_lasa.py " + " ".join(sys.argv[1:])
     if not args.report_only:
         shapes = args.shapes or lasa_table.single_pattern_shapes()
+        first = args.first or []
         done = {(r["shape"], r["seed"]) for r in load_records(records_path) if r.get("ok")}
-        tasks = [(s, seed) for seed in args.seeds for s in shapes if (s, seed) not in done]
+        tasks = first + [(s, seed) for seed in args.seeds for s in shapes
+                         if (s, seed) not in done and (s, seed) not in first]
         print(f"{len(tasks)} (shape, seed) tunes, {len(done)} already recorded", flush=True)
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool, \
                 records_path.open("a") as sink:

@@ -56,7 +56,10 @@ def test_tune_picks_the_best_validated_candidate_and_refits_it_on_all_demos(demo
     assert result.seconds > 0
     for score in result.scores:
         assert len(score.folds) == 3
-        assert all(f.ok and 0 < f.e_traj < 1 for f in score.folds)
+        assert all(f.ok and 0 < f.e_traj < 1 for f in (*score.folds, score.fit))
+        assert score.score == 0.5 * (score.e_traj + score.fit.e_traj)
+    # The fit on all demonstrations is the chosen model itself.
+    assert best.fit.e_traj == e_traj(result.model.velocity, demos)
 
 
 def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp_path):
@@ -76,8 +79,8 @@ def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp
 def test_progress_reports_every_fit(serial):
     _, lines = serial
     tasks = [line for line in lines if line.startswith("tune: task ")]
-    assert len(tasks) == len(GRID) * 2 * 3
-    assert lines[0].startswith("tune: 2 configs x 2 seeds x 3 folds")
+    assert len(tasks) == len(GRID) * 2 * (3 + 1)
+    assert lines[0].startswith("tune: 2 configs x 2 seeds x (3 folds + all)")
     assert lines[-1].startswith("tune: done")
 
 
@@ -95,8 +98,8 @@ def test_a_failing_config_scores_as_bad_and_is_never_chosen(demos):
     grid = [{"max_iterations": 0}, {}]
     result = tune(demos, target=np.zeros(2), grid=grid, config=BASE, seeds=1, folds=2)
     failing = result.scores[0]
-    assert failing.failures == 2 and math.isinf(failing.e_traj)
-    assert all("ConstraintError" in f.error for f in failing.folds)
+    assert failing.failures == 3 and math.isinf(failing.e_traj)
+    assert all("ConstraintError" in f.error for f in (*failing.folds, failing.fit))
     assert result.model.report.tuning["overrides"] == {}
     assert result.config.max_iterations == BASE.max_iterations
 
@@ -151,4 +154,4 @@ def test_dask_cluster_gives_the_serial_result(demos, serial):
     assert repr(result.config) == repr(first.config)
     np.testing.assert_array_equal(result.model.velocity(POINTS), first.model.velocity(POINTS))
     assert [s.e_traj for s in result.scores] == [s.e_traj for s in first.scores]
-    assert sum(line.startswith("tune: task ") for line in lines) == len(GRID) * 2 * 3
+    assert sum(line.startswith("tune: task ") for line in lines) == len(GRID) * 2 * (3 + 1)

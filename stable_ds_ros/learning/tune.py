@@ -3,9 +3,10 @@
 :func:`tune` fits every candidate -- a :class:`LearnerConfig` of the grid with one of several
 seeds derived from the caller's seed -- on all demonstrations but one, reproduces the left-out
 demonstration from its start, and scores the trajectory error (E_traj, Eq. 17) and whether the
-reproduction reaches x*. The best candidate is refitted on all demonstrations. Each
-(candidate, fold) fit is one call of :func:`validate_fold`, a pure function of its arguments, so
-the same tasks run in the caller or on a ``dask.distributed`` cluster with the same results.
+reproduction reaches x*; it also fits the candidate on all demonstrations and scores their
+reproductions. The best candidate is refitted on all demonstrations. Each (candidate, fold)
+fit is one call of :func:`validate_fold`, a pure function of its arguments, so the same tasks
+run in the caller or on a ``dask.distributed`` cluster with the same results.
 """
 from __future__ import annotations
 
@@ -82,17 +83,21 @@ class CandidateScore:
         Fields of :class:`LearnerConfig` that differ from the base config.
     seed : int
     folds : tuple of FoldResult
-        In the order of ``TuneResult.model.report.tuning["folds"]``.
+        Held-out results, in the order of ``TuneResult.model.report.tuning["folds"]``.
+    fit : FoldResult
+        The fit on all demonstrations, judged on all of them.
     """
 
     overrides: Mapping
     seed: int
     folds: tuple[FoldResult, ...]
+    fit: FoldResult
 
     @property
     def failures(self) -> int:
-        """Folds whose fit raised ConstraintError or whose reproduction missed x*."""
-        return sum(not f.ok for f in self.folds)
+        """Fits (folds and the fit on all) that raised ConstraintError or whose reproduction
+        missed x*."""
+        return sum(not f.ok for f in self.folds) + (not self.fit.ok)
 
     @property
     def e_traj(self) -> float:
@@ -101,9 +106,14 @@ class CandidateScore:
         return float(np.mean(values)) if values else math.inf
 
     @property
+    def score(self) -> float:
+        """Mean of the held-out E_traj and the E_traj of the fit on all demonstrations."""
+        return 0.5 * (self.e_traj + self.fit.e_traj)
+
+    @property
     def key(self) -> tuple[int, float]:
-        """Ranking: fewer failures first, then lower held-out E_traj."""
-        return (self.failures, self.e_traj)
+        """Ranking: fewer failures first, then the lower :attr:`score`."""
+        return (self.failures, self.score)
 
 
 @dataclass(frozen=True)
@@ -184,18 +194,20 @@ def candidate_config(base: LearnerConfig, overrides: Mapping) -> LearnerConfig:
     return LearnerConfig.from_dict({**base.to_dict(), **dict(overrides)})
 
 
-def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int) -> FoldResult:
-    """Fit on all demonstrations but ``fold`` and judge the reproduction of ``fold``.
+def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int | None
+                  ) -> FoldResult:
+    """Fit on all demonstrations but ``fold`` and judge the reproduction of ``fold``; with
+    ``fold`` None, fit on all demonstrations and judge the reproductions of all.
 
     A pure function of its arguments (one BLAS thread, so that a cluster worker and the caller
-    compute the same floats). The reproduction is scored by E_traj (Eq. 17) against the
-    left-out demonstration; it reaches x* when the flow from its start ends within
-    ``tolerance`` of Omega's diagonal after ``horizon`` demonstration durations. A fit that
-    raises ConstraintError is a failed fold, not an error of the search.
+    compute the same floats). The reproductions are scored by E_traj (Eq. 17) against their
+    demonstrations; they reach x* when the flow from every start ends within ``tolerance`` of
+    Omega's diagonal after ``horizon`` demonstration durations. A fit that raises
+    ConstraintError is a failed fold, not an error of the search.
     """
     config = candidate_config(data.base, overrides)
     train = [d for i, d in enumerate(data.demos) if i != fold]
-    held = data.demos[fold]
+    judged = list(data.demos) if fold is None else [data.demos[fold]]
     with threadpool_limits(limits=1):
         try:
             model = learn(train, target=data.target, candidate=data.candidate, config=config,
@@ -203,13 +215,13 @@ def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int) -> F
         except ConstraintError as exc:
             return FoldResult(math.inf, False, f"ConstraintError: {exc}")
         with np.errstate(all="ignore"):
-            path = reproduce(model.velocity, [held])[0]
-            error = e_traj(model.velocity, [held], reproductions=[path])
-            duration = float(held.times[-1] - held.times[0])
-            dist = convergence(model.velocity, held.positions[:1], data.target,
-                               data.horizon * duration, data.region)[0]
+            error = e_traj(model.velocity, judged, reproductions=reproduce(model.velocity,
+                                                                           judged))
+            duration = max(float(d.times[-1] - d.times[0]) for d in judged)
+            dist = convergence(model.velocity, np.array([d.positions[0] for d in judged]),
+                               data.target, data.horizon * duration, data.region)
     tol = data.tolerance * float(np.linalg.norm(data.region[1] - data.region[0]))
-    return FoldResult(float(error), bool(dist <= tol))
+    return FoldResult(float(error), bool(np.all(dist <= tol)))
 
 
 def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int]], client,
@@ -219,8 +231,9 @@ def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int]], client,
         if progress is not None:
             overrides, seed, fold = tasks[i]
             status = f"E_traj {result.e_traj:.4g}" + ("" if result.ok else " FAILED")
+            which = "all demonstrations" if fold is None else f"fold {fold}"
             progress(f"tune: task {i + 1}/{len(tasks)} {dict(overrides)} seed {seed} "
-                     f"fold {fold}: {status}")
+                     f"{which}: {status}")
 
     if client is None:
         results = []
@@ -247,6 +260,13 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
          seeds: int = DEFAULT_SEEDS, region=None,
          progress: TuneProgress | None = None) -> TuneResult:
     """Choose the configuration and seed by leave-one-demonstration-out validation, then fit.
+
+    Every candidate (grid entry, seed) is fitted once per fold without that fold's
+    demonstration (held-out E_traj and reach from its start) and once on all demonstrations
+    (E_traj on all of them, reach from every start). Candidates rank by failed fits, then by
+    the mean of the held-out E_traj and the E_traj on all (:attr:`CandidateScore.score`): the
+    first says how the config and seed carry to a start they were not fitted to, the second
+    how the model reproduces the data it will be fitted to.
 
     Parameters
     ----------
@@ -297,14 +317,14 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     fold_list = fold_indices(len(demos), folds)
     data = TuneData(tuple(demos), target, region, candidate, base)
     pairs = [(entry, s) for entry in entries for s in seed_list]
-    tasks = [(entry, s, f) for entry, s in pairs for f in fold_list]
+    tasks = [(entry, s, f) for entry, s in pairs for f in [*fold_list, None]]
     if progress is not None:
-        progress(f"tune: {len(entries)} configs x {len(seed_list)} seeds x {len(fold_list)} "
-                 f"folds = {len(tasks)} fits" + ("" if client is None else " on dask"))
+        progress(f"tune: {len(entries)} configs x {len(seed_list)} seeds x ({len(fold_list)} "
+                 f"folds + all) = {len(tasks)} fits" + ("" if client is None else " on dask"))
     results = _run_tasks(data, tasks, client, progress)
-    k = len(fold_list)
+    k = len(fold_list) + 1
     scores = tuple(CandidateScore(MappingProxyType(dict(entry)), s,
-                                  tuple(results[i * k:(i + 1) * k]))
+                                  tuple(results[i * k:(i + 1) * k - 1]), results[(i + 1) * k - 1])
                    for i, (entry, s) in enumerate(pairs))
     order = sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
     last_error = None
@@ -313,8 +333,8 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         chosen = candidate_config(base, best.overrides)
         if progress is not None:
             progress(f"tune: refit {dict(best.overrides)} seed {best.seed} (held-out E_traj "
-                     f"{best.e_traj:.4g}, {best.failures} failed folds) on {len(demos)} "
-                     f"demonstrations")
+                     f"{best.e_traj:.4g}, on all {best.fit.e_traj:.4g}, {best.failures} failed "
+                     f"fits) on {len(demos)} demonstrations")
         try:
             with threadpool_limits(limits=1):
                 model = learn(demos, target=target, candidate=candidate, config=chosen,
@@ -328,7 +348,8 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
                               f"last: {last_error}")
     seconds = time.perf_counter() - t0
     tuning = {"overrides": dict(best.overrides), "seed": best.seed, "rank": rank,
-              "validation_e_traj": best.e_traj, "failed_folds": best.failures,
+              "validation_e_traj": best.e_traj, "fit_e_traj": best.fit.e_traj,
+              "score": best.score, "failed_fits": best.failures,
               "grid": [dict(e) for e in entries], "seeds": seed_list, "folds": fold_list,
               "fits": len(tasks) + rank + 1, "seconds": seconds}
     model = model.with_report(model.report.with_changes(tuning=tuning))
