@@ -30,6 +30,7 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-threadpoolctl</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
@@ -39,6 +40,7 @@
   <!-- pip: osqp (no rosdep key): pip install "osqp>=1.0" -->
   <!-- pip: mcap (no rosdep key; mcap_vendor is the C++ library): pip install "mcap>=1.1" -->
   <!-- pip: daqp (no rosdep key; the default QP solver, OSQP serves without it): pip install "daqp>=0.11" -->
+  <!-- pip: dask (optional, no rosdep key: tune(client=...) and the dask option of benchmarks/lasa_table.py): pip install "dask[distributed]" -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- pip: rosbags (no rosdep key): pip install "rosbags>=0.9" -->
