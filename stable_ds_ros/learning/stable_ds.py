@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from .certificate import MISMATCH, UNBOUND, binding_digests
 from .config import LearnerConfig
@@ -19,6 +20,9 @@ from .metrics import violation
 from .modelfile import ModelFileError, _jsonable, load_model_file, save_model_file
 from .readout import stable_readout
 from .report import FitReport
+
+#: The BLAS libraries numpy loaded, found once (limiting them per fit then costs microseconds).
+_BLAS = ThreadpoolController()
 
 
 class StableDS:
@@ -325,9 +329,14 @@ def learn(demos: Sequence[Demonstration], target=None, candidate: str = "elm",
 
     ``target`` None means the mean end point of the demonstrations. The returned model's
     ``report`` also holds the violation M (Eq. 12) of its candidate on the data.
+
+    The fit runs with one BLAS thread: its products are (R, d+1) @ (d+1, n) and (R,) @ (R, n)
+    slices, where a second thread costs more in hand-over than it computes (26 LASA shapes,
+    2 cores: median 0.37 s with the default threads, 0.27 s with one; docs/learning.md).
     """
     _, X, V, target, region, config = prepare_data(demos, target, config, region)
-    cand = fit_candidate(X, V, target, region, candidate, config, seed, progress)
-    model = _fit_readout(X, V, cand, config, seed, progress, time.perf_counter())
-    return model.with_report(model.report.with_changes(
-        violation=violation(cand.gradient, X, V, model.region)))
+    with _BLAS.limit(limits=1, user_api="blas"):
+        cand = fit_candidate(X, V, target, region, candidate, config, seed, progress)
+        model = _fit_readout(X, V, cand, config, seed, progress, time.perf_counter())
+        return model.with_report(model.report.with_changes(
+            violation=violation(cand.gradient, X, V, model.region)))
