@@ -15,6 +15,7 @@ from .metrics import violation
 from .qp import SampledConstraintQP
 from .region import check_region, default_region, enlarge, unit_distance
 from .sampling import Candidates, Scored, draw_candidates, sampling_loop
+from .threads import one_blas_thread
 
 #: ``progress(stage, iteration, n_constraints, satisfaction)``, stage "lyapunov" or "ds".
 Progress = Callable[[str, int, int, float], None]
@@ -199,6 +200,7 @@ class _Radial(_Positive):
         return self.features.radial_rows(points), margin, np.full(points.shape[0], np.inf)
 
 
+@one_blas_thread
 def fit_lyapunov(demos: Sequence[Demonstration], target=None, kind: str = "elm",
                  config: LearnerConfig | None = None, seed: int = 0, region=None,
                  progress: Progress | None = None):

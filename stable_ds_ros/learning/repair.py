@@ -13,6 +13,7 @@ from .lyapunov_fit import fit_elm_candidate, prepare_data
 from .qp import ConstraintError
 from .readout import stable_readout
 from .stable_ds import StableDS, learn
+from .threads import one_blas_thread
 
 
 def _budgeted(config, max_seconds):
@@ -23,6 +24,7 @@ def _budgeted(config, max_seconds):
     return replace(config, max_seconds=float(min(config.max_seconds, max_seconds)))
 
 
+@one_blas_thread
 def refit_with_points(model: StableDS, demos: Sequence[Demonstration], points: np.ndarray,
                       seed: int = 0, positive: np.ndarray | None = None,
                       max_seconds: float | None = None) -> StableDS:

@@ -8,7 +8,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
 
 from .certificate import MISMATCH, UNBOUND, binding_digests
 from .config import LearnerConfig
@@ -20,9 +19,7 @@ from .metrics import violation
 from .modelfile import ModelFileError, _jsonable, load_model_file, save_model_file
 from .readout import stable_readout
 from .report import FitReport
-
-#: The BLAS libraries numpy loaded, found once (limiting them per fit then costs microseconds).
-_BLAS = ThreadpoolController()
+from .threads import one_blas_thread
 
 
 class StableDS:
@@ -270,6 +267,7 @@ def _speed(V: np.ndarray) -> float:
     return speed
 
 
+@one_blas_thread
 def fit_elm(demos: Sequence[Demonstration], config: LearnerConfig | None = None, seed: int = 0,
             target=None, region=None) -> StableDS:
     """The unconstrained ELM of Fig. 3: ridge read-out (Eq. 4), no stability constraint."""
@@ -283,6 +281,7 @@ def fit_elm(demos: Sequence[Demonstration], config: LearnerConfig | None = None,
     return StableDS(layer, readout, speed, target, region, None, config, report)
 
 
+@one_blas_thread
 def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConfig | None = None,
                   seed: int = 0, progress: Progress | None = None) -> StableDS:
     """Alg. 1 on a fresh random layer: the read-out of Eq. 7 (:func:`.readout.stable_readout`).
@@ -322,6 +321,7 @@ def _fit_readout(X, V, candidate, config: LearnerConfig, seed: int, progress, t0
                     candidate, config, report)
 
 
+@one_blas_thread
 def learn(demos: Sequence[Demonstration], target=None, candidate: str = "elm",
           config: LearnerConfig | None = None, seed: int = 0, region=None,
           progress: Progress | None = None) -> StableDS:
@@ -329,14 +329,10 @@ def learn(demos: Sequence[Demonstration], target=None, candidate: str = "elm",
 
     ``target`` None means the mean end point of the demonstrations. The returned model's
     ``report`` also holds the violation M (Eq. 12) of its candidate on the data.
-
-    The fit runs with one BLAS thread: its products are (R, d+1) @ (d+1, n) and (R,) @ (R, n)
-    slices, where a second thread costs more in hand-over than it computes (26 LASA shapes,
-    2 cores: median 0.37 s with the default threads, 0.27 s with one; docs/learning.md).
+    One BLAS thread (:mod:`.threads`).
     """
     _, X, V, target, region, config = prepare_data(demos, target, config, region)
-    with _BLAS.limit(limits=1, user_api="blas"):
-        cand = fit_candidate(X, V, target, region, candidate, config, seed, progress)
-        model = _fit_readout(X, V, cand, config, seed, progress, time.perf_counter())
-        return model.with_report(model.report.with_changes(
-            violation=violation(cand.gradient, X, V, model.region)))
+    cand = fit_candidate(X, V, target, region, candidate, config, seed, progress)
+    model = _fit_readout(X, V, cand, config, seed, progress, time.perf_counter())
+    return model.with_report(model.report.with_changes(
+        violation=violation(cand.gradient, X, V, model.region)))
