@@ -1,5 +1,4 @@
 """Controller node in-process, deployment: enable, model hand-off, diagnostics, sim time."""
-from functools import partial
 
 import numpy as np
 import pytest
@@ -7,11 +6,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rclpy.clock import ClockType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from reaching import TARGET_POSTURE
 from rosgraph_msgs.msg import Clock as ClockMsg
-from rostools import spin_until as spin_executor_until
+from rostools import in_process_ros
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
@@ -29,22 +27,8 @@ POSTURE = [float(v) for v in TARGET_POSTURE]
 
 @pytest.fixture()
 def ros():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    def add(node):
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    probe = add(rclpy.create_node("probe", context=context))
-    yield context, add, partial(spin_executor_until, executor), probe
-    executor.shutdown()
-    for node in nodes:
-        node.destroy_node()
-    rclpy.shutdown(context=context)
+    with in_process_ros() as (context, add, spin_until):
+        yield context, add, spin_until, add(rclpy.create_node("probe", context=context))
 
 
 def _controller(context, model_path="", **overrides):

@@ -2,17 +2,15 @@
 diagnostics, max_goal_shift at run time, a model reload resetting the goal."""
 import json
 import math
-from functools import partial
 
 import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from reaching import TARGET_POSTURE
-from rostools import spin_until as spin_executor_until
+from rostools import in_process_ros
 from std_msgs.msg import String
 
 from stable_ds_ros.nodes.controller import ControllerNode
@@ -25,22 +23,8 @@ POSTURE = [float(v) for v in TARGET_POSTURE]
 
 @pytest.fixture()
 def ros():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    def add(node):
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    probe = add(rclpy.create_node("goal_probe", context=context))
-    yield context, add, partial(spin_executor_until, executor), probe
-    executor.shutdown()
-    for node in nodes:
-        node.destroy_node()
-    rclpy.shutdown(context=context)
+    with in_process_ros() as (context, add, spin_until):
+        yield context, add, spin_until, add(rclpy.create_node("goal_probe", context=context))
 
 
 class Watch:

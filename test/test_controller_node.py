@@ -1,17 +1,15 @@
 """Controller node in-process: parameters, model hot-reload, every output topic, no early
 commands."""
 import json
-from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import TwistStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from reaching import TARGET, TARGET_POSTURE
-from rostools import spin_until as spin_executor_until
+from rostools import in_process_ros
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
@@ -28,23 +26,8 @@ pytestmark = pytest.mark.timeout(60)
 
 @pytest.fixture()
 def ros():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    def add(node):
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    spin_until = partial(spin_executor_until, executor)
-
-    yield context, add, spin_until
-    executor.shutdown()
-    for node in nodes:
-        node.destroy_node()
-    rclpy.shutdown(context=context)
+    with in_process_ros() as ros:
+        yield ros
 
 
 def _controller(context, model_path="", autostart=True, **overrides):
