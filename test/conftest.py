@@ -35,3 +35,17 @@ def model_files(tmp_path_factory):
     corrupt.write_bytes(b"not a zip file")
     paths["corrupt"] = (corrupt, None)
     return paths
+
+
+@pytest.fixture(scope="session")
+def icub_model_path(tmp_path_factory):
+    """The learner's default model of the bundled bag (L_ELM, certified), learned once a run."""
+    from pathlib import Path
+
+    from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
+
+    bag = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
+    options = LearnOptions(candidate="elm", seed=0)
+    demos, figures = load_demonstrations(bag, options)
+    result = learn_model(demos, options, figures=figures, evaluate=False)
+    return str(save_model(result, tmp_path_factory.mktemp("icub") / "icub_elm.npz").resolve())

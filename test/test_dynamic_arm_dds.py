@@ -22,22 +22,17 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from stable_ds_ros.cli.demo_system import stop_processes
-from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 from stable_ds_ros.robot import ArmKinematics
 
 pytestmark = pytest.mark.timeout(180)
 
 ROOT = Path(__file__).resolve().parents[1]
-BAG = ROOT / "bags" / "icub_kinesthetic"
 KIN = ArmKinematics()  # the yaml's chain
 
 
 @pytest.fixture(scope="module")
-def model_path(tmp_path_factory):
-    options = LearnOptions(seed=0, certify=False).with_config(n_candidates=20_000)  # L_ELM
-    demos, figures = load_demonstrations(BAG, options)
-    result = learn_model(demos, options, figures=figures, evaluate=False)
-    return save_model(result, tmp_path_factory.mktemp("model") / "icub.npz")
+def model_path(icub_model_path):
+    return icub_model_path
 
 
 class Probe:
