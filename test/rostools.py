@@ -1,10 +1,16 @@
 """Helpers shared by the in-process ROS tests."""
 import contextlib
+import os
+import subprocess
+import sys
 import time
 from functools import partial
+from pathlib import Path
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+
+from stable_ds_ros.cli.demo_system import stop_processes
 
 
 def spin_until(executor, condition, timeout=5.0):
@@ -39,3 +45,31 @@ def in_process_ros():
         for node in nodes:
             node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+class NodeProcesses(dict):
+    """Nodes of this package, each in a process of its own, by name.
+
+    The processes inherit this run's DDS domain (set by conftest) and log to
+    ``log_dir/<name>.log``; :meth:`stop` ends them all and closes the logs.
+    """
+
+    def __init__(self, log_dir):
+        super().__init__()
+        self.log_dir = Path(log_dir)
+        self._logs = []
+
+    def start(self, name, module, namespace, *ros_args):
+        """``python -m stable_ds_ros.nodes.<module> --ros-args -r __ns:=<namespace> ...``."""
+        log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 -- closed by stop()
+        self._logs.append(log)
+        self[name] = subprocess.Popen(
+            [sys.executable, "-m", f"stable_ds_ros.nodes.{module}", "--ros-args",
+             "-r", f"__ns:={namespace}", *ros_args], env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        return self[name]
+
+    def stop(self):
+        stop_processes(list(self.values()))
+        for log in self._logs:
+            log.close()

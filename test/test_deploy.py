@@ -8,8 +8,6 @@ takes its controller's level off OK.
 """
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,11 +16,11 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
+from rostools import NodeProcesses
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
 
-from stable_ds_ros.cli.demo_system import stop_processes
 from stable_ds_ros.nodes.controller import LATCHED
 
 pytestmark = pytest.mark.timeout(180)
@@ -92,16 +90,8 @@ def system(model_path, tmp_path):
     probe = Probe(context)
     announce = probe.node.create_publisher(String, "/r2/stable_ds_learner/model", LATCHED)
     announce.publish(String(data=model_path))
-    env = dict(os.environ, PYTHONUNBUFFERED="1")  # conftest's isolated domain
-    logs = []
-
-    def start(name, module, ns, *extra):
-        log = open(tmp_path / f"{name}.log", "w")
-        logs.append(log)
-        probe.processes[name] = subprocess.Popen(
-            [sys.executable, "-m", f"stable_ds_ros.nodes.{module}", "--ros-args",
-             "-r", f"__ns:={ns}", *extra], env=env, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
+    probe.processes = NodeProcesses(tmp_path)
+    start = probe.processes.start
 
     sim_yaml, ctrl_yaml = str(ROOT / "config" / "sim_arm.yaml"), str(ROOT / "config" /
                                                                      "controller.yaml")
@@ -113,9 +103,7 @@ def system(model_path, tmp_path):
         start("r2_controller", "controller", "/r2", "--params-file", ctrl_yaml)
         yield probe
     finally:
-        stop_processes(list(probe.processes.values()))
-        for log in logs:
-            log.close()
+        probe.processes.stop()
         probe.executor.shutdown()
         probe.node.destroy_node()
         rclpy.shutdown(context=context)

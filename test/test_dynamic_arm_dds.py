@@ -7,9 +7,6 @@ through ``~/enable``) and a 40 N +x push for 0.2 s on ``~/push_force``. Times ar
 ``joint_states`` stamps.
 """
 import json
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,11 +14,11 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rostools import NodeProcesses
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from stable_ds_ros.cli.demo_system import stop_processes
 from stable_ds_ros.robot import ArmKinematics
 
 pytestmark = pytest.mark.timeout(180)
@@ -86,16 +83,8 @@ def arms(model_path, tmp_path_factory):
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = Probe(context, ("/fall", "/hold", "/push"))
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    logs = []
-
-    def start(name, module, ns, *extra):
-        log = open(logs_dir / f"{name}.log", "w")  # noqa: SIM115 -- closed below
-        logs.append(log)
-        probe.processes[name] = subprocess.Popen(
-            [sys.executable, "-m", f"stable_ds_ros.nodes.{module}", "--ros-args",
-             "-r", f"__ns:={ns}", *extra], env=env, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
+    probe.processes = NodeProcesses(logs_dir)
+    start = probe.processes.start
 
     sim_yaml = str(ROOT / "config" / "sim_arm.yaml")
     try:
@@ -107,9 +96,7 @@ def arms(model_path, tmp_path_factory):
               str(ROOT / "config" / "controller.yaml"), "-p", f"model_path:={model_path}")
         yield probe
     finally:
-        stop_processes(list(probe.processes.values()))
-        for log in logs:
-            log.close()
+        probe.processes.stop()
         probe.executor.shutdown()
         probe.node.destroy_node()
         rclpy.shutdown(context=context)

@@ -9,9 +9,6 @@ through its own kinematics.
 """
 import json
 import math
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -21,11 +18,11 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
+from rostools import NodeProcesses
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from stable_ds_ros.cli.demo_system import stop_processes
 from stable_ds_ros.learning import StableDS
 from stable_ds_ros.robot import ArmKinematics
 
@@ -106,27 +103,17 @@ def system(model_path, tmp_path):
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = Probe(context)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")  # conftest's isolated domain
-    logs = []
-
-    def start(name, module, *extra):
-        log = open(tmp_path / f"{name}.log", "w")
-        logs.append(log)
-        probe.processes[name] = subprocess.Popen(
-            [sys.executable, "-m", f"stable_ds_ros.nodes.{module}", "--ros-args",
-             "-r", f"__ns:={NS}", *extra], env=env, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
+    probe.processes = NodeProcesses(tmp_path)
+    start = probe.processes.start
 
     try:
-        start("sim_arm", "sim_arm", "--params-file", str(ROOT / "config" / "sim_arm.yaml"))
-        start("controller", "controller", "--params-file", str(ROOT / "config" /
+        start("sim_arm", "sim_arm", NS, "--params-file", str(ROOT / "config" / "sim_arm.yaml"))
+        start("controller", "controller", NS, "--params-file", str(ROOT / "config" /
                                                                  "controller.yaml"),
               "-p", f"model_path:={model_path}")
         yield probe
     finally:
-        stop_processes(list(probe.processes.values()))
-        for log in logs:
-            log.close()
+        probe.processes.stop()
         probe.executor.shutdown()
         probe.node.destroy_node()
         rclpy.shutdown(context=context)
