@@ -11,6 +11,7 @@ from stable_ds_ros.learning.metrics import (
     e_traj,
     e_velo,
     integrate,
+    reproduce,
     resample_path,
     rollout,
     violation,
@@ -205,6 +206,35 @@ def test_rollout_rk4_and_step_limit():
     fast = rollout(constant_speed, np.array([[1.0, 0.0]]), 0.01, 300, max_step=0.01)
     assert np.all(np.isfinite(fast)) and abs(fast[-1, 0, 0]) <= 0.01 + 1e-12
     assert np.max(np.abs(np.diff(fast[:, 0, 0]))) <= 0.01 + 1e-12
+
+
+def test_a_batch_rollout_with_a_step_per_start_equals_separate_rollouts():
+    A = np.array([[-1.0, 3.0], [-3.0, -0.5]])
+    def field(X):
+        return X @ A.T
+    starts = np.array([[1.0, 0.0], [0.0, 4.0], [-2.0, 1.0]])
+    dt, cap = np.array([0.01, 0.03, 0.002]), np.array([0.5, 0.02, 1.0])
+    batch = rollout(field, starts, dt, 200, cap)
+    for i in range(3):
+        alone = rollout(field, starts[i], dt[i], 200, cap[i])[:, 0]
+        np.testing.assert_allclose(batch[:, i], alone, rtol=1e-13, atol=1e-15)
+    with pytest.raises(ValueError, match="dt must be a float or one per start"):
+        rollout(field, starts, dt[:2], 10)
+    with pytest.raises(ValueError, match="dt > 0"):
+        rollout(field, starts, [0.01, 0.0, 0.01], 10)
+
+
+def test_reproduce_gives_each_demonstration_its_own_step_and_length():
+    slow = line_demo()
+    fast = Demonstration(slow.times[:400:3] * 0.5, slow.positions[:400:3],
+                         2.0 * slow.velocities[:400:3])
+    paths = reproduce(lambda X: -X, [slow, fast], horizon=3.0)
+    for demo, path in zip([slow, fast], paths):
+        dt = float(np.mean(np.diff(demo.times)))
+        steps = int(np.ceil(3.0 * (demo.times[-1] - demo.times[0]) / dt))
+        cap = 5.0 * float(np.max(np.linalg.norm(np.diff(demo.positions, axis=0), axis=1)))
+        np.testing.assert_allclose(path, rollout(lambda X: -X, demo.positions[0], dt, steps,
+                                                 cap)[:, 0], rtol=1e-13, atol=1e-15)
 
 
 def test_adaptive_integration_matches_the_exact_flow_and_stops_escaping_paths():

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .demonstration import Demonstration, check_demonstrations, mean_duration, stack
 
@@ -55,8 +56,7 @@ def e_velo(velocity: VectorField, demos: Sequence[Demonstration], r: float = 0.6
     return float(np.mean(np.sqrt(r * cos_term ** 2 + q * mag_term)))
 
 
-def rollout(velocity: VectorField, x0, dt: float, n_steps: int,
-            max_step: float | None = None) -> np.ndarray:
+def rollout(velocity: VectorField, x0, dt, n_steps: int, max_step=None) -> np.ndarray:
     """Integrate ``x' = v(x)`` from every start with classical Runge-Kutta (RK4).
 
     Parameters
@@ -64,9 +64,11 @@ def rollout(velocity: VectorField, x0, dt: float, n_steps: int,
     velocity : callable
         ``(n, d) -> (n, d)``.
     x0 : array_like, shape (n, d) or (d,)
-    dt : float
+    dt : float or array_like, shape (n,)
+        Step, one for all starts or one per start (the starts are integrated together, each
+        with its own step, in one call of ``velocity`` per stage).
     n_steps : int
-    max_step : float, optional
+    max_step : float or array_like, shape (n,), optional
         Largest displacement of one step. Where ``|v| dt`` would exceed it, that start takes a
         shorter step (``dt * max_step / (|v| dt)``). The system is autonomous, so this only
         re-times the path; it keeps RK4 stable where a learned field is fast (far from the
@@ -78,13 +80,18 @@ def rollout(velocity: VectorField, x0, dt: float, n_steps: int,
     ndarray, shape (n_steps + 1, n, d)
     """
     x = np.atleast_2d(np.asarray(x0, dtype=float))
-    if not dt > 0 or n_steps < 0:
-        raise ValueError(f"rollout needs dt > 0 and n_steps >= 0, got dt={dt}, n_steps={n_steps}")
-    if max_step is not None and not max_step > 0:
-        raise ValueError(f"max_step must be > 0, got {max_step}")
+    n = x.shape[0]
+    dt = _per_start(dt, n, "dt")
+    if not np.all(dt > 0) or n_steps < 0:
+        raise ValueError(f"rollout needs dt > 0 and n_steps >= 0, got dt={dt.ravel()}, "
+                         f"n_steps={n_steps}")
+    if max_step is not None:
+        max_step = _per_start(max_step, n, "max_step")
+        if not np.all(max_step > 0):
+            raise ValueError(f"max_step must be > 0, got {max_step.ravel()}")
     path = np.empty((n_steps + 1,) + x.shape)
     path[0] = x
-    h = np.full((x.shape[0], 1), dt)
+    h = dt
     for k in range(n_steps):
         k1 = velocity(x)
         if max_step is not None:
@@ -96,6 +103,16 @@ def rollout(velocity: VectorField, x0, dt: float, n_steps: int,
         x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         path[k + 1] = x
     return path
+
+
+def _per_start(value, n: int, name: str) -> np.ndarray:
+    """``value`` (a float or one per start) as a column ``(n, 1)``."""
+    column = np.asarray(value, dtype=float).reshape(-1, 1)
+    if column.shape[0] == 1:
+        return np.full((n, 1), float(column[0, 0]))
+    if column.shape[0] != n:
+        raise ValueError(f"{name} must be a float or one per start ({n}), got {column.shape[0]}")
+    return column
 
 
 # Dormand-Prince 5(4) (Dormand & Prince 1980; Hairer, Norsett & Wanner, Solving ODE I, II.5).
@@ -202,15 +219,18 @@ def reproduce(velocity: VectorField, demos: Sequence[Demonstration],
 
     The step is the demonstration's mean sampling interval, no step longer than five times the
     demonstration's longest one; every reproduction is returned as its RK4 path ``(m, d)``.
+    All starts are integrated in one batch (:func:`rollout` with a step per start), each path
+    cut to its own number of steps.
     """
     demos = check_demonstrations(demos)
-    paths = []
-    for demo in demos:
-        dt = float(np.mean(np.diff(demo.times)))
-        steps = int(np.ceil(horizon * (demo.times[-1] - demo.times[0]) / dt))
-        max_step = 5.0 * float(np.max(np.linalg.norm(np.diff(demo.positions, axis=0), axis=1)))
-        paths.append(rollout(velocity, demo.positions[0], dt, steps, max_step)[:, 0, :])
-    return paths
+    dt = np.array([float(np.mean(np.diff(demo.times))) for demo in demos])
+    steps = [int(np.ceil(horizon * (demo.times[-1] - demo.times[0]) / h))
+             for demo, h in zip(demos, dt)]
+    max_step = [5.0 * float(np.max(np.linalg.norm(np.diff(demo.positions, axis=0), axis=1)))
+                for demo in demos]
+    starts = np.array([demo.positions[0] for demo in demos])
+    path = rollout(velocity, starts, dt, max(steps), max_step)
+    return [path[: m + 1, i, :] for i, m in enumerate(steps)]
 
 
 def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float = 3.0,
@@ -235,7 +255,7 @@ def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float
             if path.shape[0] < 2:
                 return float("inf")
         xr = resample_path(path, demo.n_samples)
-        dist = np.linalg.norm(xr[:, None, :] - demo.positions[None, :, :], axis=2).min(axis=1)
+        dist = cKDTree(demo.positions).query(xr)[0]  # exact nearest sample of the demo
         total += float(dist.sum())
         n_total += demo.n_samples
     T = float(np.mean([demo.length for demo in demos]))
