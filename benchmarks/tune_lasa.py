@@ -2,13 +2,15 @@
 """tune() against the defaults on the 26 single-pattern LASA shapes (issue 16, section 2).
 
 For each shape and seed: L_ELM with the library defaults (``learn``) and the model of
-``tune(demos, target, seed=seed)`` (default grid, folds and seeds), both judged by the protocol of
-``benchmarks/lasa_table.py`` (101 samples per demonstration, all 7 demonstrations, E_traj on all
-of them, 100 random starts in Omega over 50 durations). Prints and writes a markdown table:
+``tune(demos, target, seed=seed)`` (default grid, folds and draws), both judged by the protocol of
+``benchmarks/lasa_table.py`` (101 samples per demonstration unless ``--subsample``, all 7
+demonstrations, E_traj on all of them, 100 random starts in Omega over 50 durations); the tuned
+model is then certified with repair. Prints and writes a markdown table:
 E_traj per shape (tuned vs defaults, wins and losses), reach, seconds per tune, the chosen
 config, and the spread of E_traj over seeds (largest / smallest) where several seeds ran.
 
     MPLBACKEND=Agg .venv/bin/python benchmarks/tune_lasa.py --jobs 2 [--seeds 0] [--shapes ...]
+    .venv/bin/python benchmarks/tune_lasa.py --jobs 2 --subsample 1 --target zeros  # issue 16
     .venv/bin/python benchmarks/tune_lasa.py --report-only   # table from the records so far
 
 Every record is appended to ``<out>/tune_lasa.jsonl`` as it finishes (a run can be resumed:
@@ -38,33 +40,50 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import lasa_table  # noqa: E402
 
 from stable_ds_ros.learning import metrics, tune  # noqa: E402
-from stable_ds_ros.learning.tune import DEFAULT_GRID, DEFAULT_SEEDS, MAX_FOLDS  # noqa: E402
+from stable_ds_ros.learning.repair import certify_and_repair  # noqa: E402
+from stable_ds_ros.learning.tune import (  # noqa: E402
+    DEFAULT_DRAWS,
+    DEFAULT_GRID,
+    DEFAULT_KEEP,
+    DEFAULT_SEEDS,
+    MAX_FOLDS,
+)
 
 RESULTS = Path(__file__).resolve().parent / "results"
-PROTOCOL = lasa_table.Protocol()
-#: Records of another default grid, seeds or folds are not reused.
-GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, MAX_FOLDS,
-                 "score: mean of held-out and all-demonstration E_traj"))
+#: Records of another default grid, seeds, folds or selection are not reused.
+GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, DEFAULT_KEEP, DEFAULT_DRAWS,
+                 MAX_FOLDS, "entries by mean held-out E_traj, draws by E_traj on all"))
 
 
-def run_one(task: tuple[str, int]) -> dict:
-    """Defaults and tuned model of one (shape, seed), judged alike; never raises."""
-    shape, seed = task
-    record = {"shape": shape, "seed": seed, "grid": GRID_KEY}
+def run_one(task: tuple[str, int, int, str]) -> dict:
+    """Defaults and tuned model of one (shape, seed, subsample, target), judged alike, the
+    tuned one certified (with repair) like any other model; never raises."""
+    shape, seed, subsample, target_mode = task
+    protocol = lasa_table.Protocol(subsample=subsample)
+    record = {"shape": shape, "seed": seed, "subsample": subsample, "target": target_mode,
+              "grid": GRID_KEY}
     try:
-        demos, target, region = lasa_table.load_shape(shape, PROTOCOL)
-        starts = metrics.random_starts(region, PROTOCOL.n_starts, shape, seed)
+        demos, target, region = lasa_table.load_shape(shape, protocol)
+        if target_mode == "zeros":
+            target = np.zeros(2)
+        starts = metrics.random_starts(region, protocol.n_starts, shape, seed)
         t0 = time.perf_counter()
-        default = lasa_table.fit_method("lelm", demos, target, region, seed, PROTOCOL)
+        default = lasa_table.fit_method("lelm", demos, target, region, seed, protocol)
         record["default_seconds"] = time.perf_counter() - t0
-        record["default"] = lasa_table.evaluate(default, demos, target, region, starts, PROTOCOL)
+        record["default"] = lasa_table.evaluate(default, demos, target, region, starts, protocol)
         result = tune(demos, target=target, seed=seed, region=region)
         record["tune_seconds"] = result.seconds
         record["tuned"] = lasa_table.evaluate(result.model, demos, target, region, starts,
-                                              PROTOCOL)
+                                              protocol)
+        t0 = time.perf_counter()
+        certified, cert = certify_and_repair(demos, seed=seed, target=target, region=region,
+                                             model=result.model, max_seconds=60.0)
+        record["certificate"] = {"status": str(cert.status), "proven": bool(cert.proven),
+                                 "repair_rounds": int(certified.report.repair_rounds),
+                                 "seconds": time.perf_counter() - t0}
         tuning = result.model.report.tuning
         record["chosen"] = {"overrides": tuning["overrides"], "seed": tuning["seed"],
-                            "rank": tuning["rank"],
+                            "kept": tuning["kept"], "rank": tuning["rank"],
                             "validation_e_traj": tuning["validation_e_traj"],
                             "fit_e_traj": tuning["fit_e_traj"]}
         record["fits"] = tuning["fits"]
@@ -75,17 +94,24 @@ def run_one(task: tuple[str, int]) -> dict:
     return record
 
 
-def load_records(path: Path) -> list[dict]:
-    """Records of the current default grid, the last one per (shape, seed)."""
+def load_records(path: Path, subsample: int, target: str) -> list[dict]:
+    """Records of the current default grid and this protocol, the last one per (shape, seed)."""
     if not path.exists():
         return []
     latest = {}
     for line in path.read_text().splitlines():
         if line.strip():
             record = json.loads(line)
-            if record.get("grid") == GRID_KEY:
+            if record.get("grid") == GRID_KEY and record.get("subsample") == subsample \
+                    and record.get("target") == target:
                 latest[(record["shape"], record["seed"])] = record
     return list(latest.values())
+
+
+def _certificate(record: dict) -> str:
+    cert = record["certificate"]
+    rounds = cert["repair_rounds"]
+    return cert["status"] + (f" ({rounds} repair rounds)" if rounds else "")
 
 
 def _overrides(chosen: dict) -> str:
@@ -93,34 +119,41 @@ def _overrides(chosen: dict) -> str:
     return f"{text}; seed {chosen['seed']}"
 
 
-def report(records: list[dict], command: str) -> str:
+def report(records: list[dict], command: str, subsample: int, target: str) -> str:
     ok = [r for r in records if r.get("ok")]
     failed = [r for r in records if not r.get("ok")]
     shapes = sorted({r["shape"] for r in ok})
     seeds = sorted({r["seed"] for r in ok})
+    samples = len(range(0, 1000, subsample))
     lines = ["# tune() vs defaults on the LASA shapes (L_ELM)", "",
              f"Command: `{command}`. Protocol of `benchmarks/lasa_table.py` (all 7 "
-             "demonstrations, 101 samples each, target = mean end point, E_traj on all 7, 100 "
-             "random starts in Omega over 50 durations, reached = within 1 % of Omega's "
-             "diagonal).", "",
-             f"Default grid: {[dict(g) for g in DEFAULT_GRID]}, {DEFAULT_SEEDS} seeds per entry "
-             f"(the given seed and derived ones), at most {MAX_FOLDS} left-out demonstrations "
-             "(evenly spaced). Seconds per tune: one process, one BLAS thread, on "
-             f"{platform.processor() or platform.machine()} with {os.cpu_count()} cores shared "
-             "with other jobs (load from other users inflates every time here).", ""]
+             f"demonstrations, {samples} samples each, target = "
+             f"{'the origin' if target == 'zeros' else 'mean end point'}, E_traj on all 7, "
+             "100 random starts in Omega over 50 durations, reached = within 1 % of Omega's "
+             "diagonal). Defaults: `learn(demos, target, seed=seed)`; tuned: "
+             "`tune(demos, target, seed=seed)`, then certified with repair "
+             "(`certify_and_repair(..., model=tuned)`).", "",
+             f"Default grid: {[dict(g) for g in DEFAULT_GRID]}; validation: {DEFAULT_SEEDS} "
+             f"draws per entry (the given seed and derived ones) x at most {MAX_FOLDS} "
+             f"left-out demonstrations (evenly spaced); draws: the best {DEFAULT_KEEP} entries "
+             f"x {DEFAULT_DRAWS} seeds fitted on all demonstrations. Seconds per tune: one "
+             f"process, one BLAS thread, on {platform.processor() or platform.machine()} with "
+             f"{os.cpu_count()} cores shared with the other jobs of the run.", ""]
     for seed in seeds:
         rows = sorted((r for r in ok if r["seed"] == seed), key=lambda r: r["shape"])
         if not rows:
             continue
         lines += [f"## Seed {seed}: {len(rows)} shapes", "",
                   "| shape | E_traj defaults | E_traj tuned | change | reached defaults | "
-                  "reached tuned | tune [s] | default fit [s] | tune / fit | chosen |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "reached tuned | certificate | tune [s] | default fit [s] | tune / fit | "
+                  "chosen |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             d, t = r["default"]["e_traj"], r["tuned"]["e_traj"]
             lines.append(f"| {r['shape']} | {d:.4f} | {t:.4f} | {100 * (t / d - 1):+.1f} % | "
                          f"{100 * r['default']['reached']:.0f} % | "
-                         f"{100 * r['tuned']['reached']:.0f} % | {r['tune_seconds']:.1f} | "
+                         f"{100 * r['tuned']['reached']:.0f} % | "
+                         f"{_certificate(r)} | {r['tune_seconds']:.1f} | "
                          f"{r['default_seconds']:.2f} | "
                          f"{r['tune_seconds'] / r['default_seconds']:.0f} | "
                          f"{_overrides(r['chosen'])} |")
@@ -135,10 +168,11 @@ def report(records: list[dict], command: str) -> str:
                   f"{np.mean([r['tuned']['reached'] for r in rows]):.3f} (worst shape "
                   f"{min(r['tuned']['reached'] for r in rows):.2f}). Seconds per tune: "
                   f"median {np.median(secs):.1f}, max {secs.max():.1f} "
-                  f"({np.median([r['fits'] for r in rows]):.0f} fits each); a tune took "
-                  f"{np.median(ratio):.0f} times the default fit of the same shape (median), "
-                  f"which at the issue's median default fit of 0.79-0.93 s is "
-                  f"{0.79 * np.median(ratio):.0f}-{0.93 * np.median(ratio):.0f} s.", ""]
+                  f"({np.median([r['fits'] for r in rows]):.0f} fits each), "
+                  f"{np.median(ratio):.0f} times the default fit of the same shape (median). "
+                  f"Certificates of the tuned models: "
+                  f"{sum(r['certificate']['proven'] for r in rows)} of {len(rows)} proven.",
+                  ""]
     multi = [s for s in shapes if len({r["seed"] for r in ok if r["shape"] == s}) > 1]
     if multi:
         lines += ["## Spread over seeds (largest / smallest E_traj)", "",
@@ -166,6 +200,11 @@ def main() -> None:
     parser.add_argument("--shapes", nargs="+", default=None,
                         help="default: the 26 single-pattern shapes")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--subsample", type=int, default=lasa_table.Protocol().subsample,
+                        help="keep every k-th of the 1000 samples (1: all, as tune() is "
+                             "judged by issue 16)")
+    parser.add_argument("--target", choices=("mean", "zeros"), default="mean",
+                        help="x*: the mean end point (lasa_table's protocol) or the origin")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", default=str(RESULTS))
     parser.add_argument("--report-only", action="store_true")
@@ -181,9 +220,12 @@ def main() -> None:
     if not args.report_only:
         shapes = args.shapes or lasa_table.single_pattern_shapes()
         first = args.first or []
-        done = {(r["shape"], r["seed"]) for r in load_records(records_path) if r.get("ok")}
-        tasks = first + [(s, seed) for seed in args.seeds for s in shapes
+        done = {(r["shape"], r["seed"])
+                for r in load_records(records_path, args.subsample, args.target) if r.get("ok")}
+        first = [(s, seed) for s, seed in first if (s, seed) not in done]
+        pairs = first + [(s, seed) for seed in args.seeds for s in shapes
                          if (s, seed) not in done and (s, seed) not in first]
+        tasks = [(s, seed, args.subsample, args.target) for s, seed in pairs]
         print(f"{len(tasks)} (shape, seed) tunes, {len(done)} already recorded", flush=True)
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool, \
                 records_path.open("a") as sink:
@@ -194,14 +236,19 @@ def main() -> None:
                     print(f"{record['shape']} seed {record['seed']}: E_traj "
                           f"{record['default']['e_traj']:.4f} -> "
                           f"{record['tuned']['e_traj']:.4f}, reached "
-                          f"{record['tuned']['reached']:.2f}, tune "
-                          f"{record['tune_seconds']:.1f} s", flush=True)
+                          f"{record['tuned']['reached']:.2f}, certificate "
+                          f"{_certificate(record)}, tune {record['tune_seconds']:.1f} s",
+                          flush=True)
                 else:
                     print(f"{record['shape']} seed {record['seed']}: {record['error']}",
                           flush=True)
-    text = report(load_records(records_path), command)
+    text = report(load_records(records_path, args.subsample, args.target), command,
+                  args.subsample, args.target)
     print(text)
-    (out / "tune_lasa.md").write_text(text + "\n")
+    name = "tune_lasa" if (args.subsample, args.target) == (lasa_table.Protocol().subsample,
+                                                            "mean") \
+        else f"tune_lasa_s{args.subsample}_{args.target}"
+    (out / f"{name}.md").write_text(text + "\n")
 
 
 if __name__ == "__main__":

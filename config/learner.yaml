@@ -17,6 +17,7 @@
     min_samples: 50               # shorter demonstrations are dropped
     min_demonstrations: 1
     max_end_spread: 0.02          # [m] end points further apart do not share a target
+    tune: false                   # choose hyperparameters and draws by validation (slow)
     certify: true                 # ex-post certificate before writing
     allow_uncertified: false      # write a model whose certificate is not proven
     certify_seconds: 120.0        # budget of each certificate [s]

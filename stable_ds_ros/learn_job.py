@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -16,7 +16,7 @@ import numpy as np
 
 from .demos import extract_demonstrations_with_report, report_lines
 from .learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, bag_topic, check_choices
-from .learning import Demonstration, LearnerConfig, StableDS, learn
+from .learning import Demonstration, LearnerConfig, StableDS, learn, tune
 from .learning.lyapunov import CANDIDATES
 from .learning.lyapunov_fit import Progress
 from .learning.metrics import e_traj, e_velo, reproduce
@@ -62,6 +62,10 @@ class LearnOptions:
     repair_rounds : int
         While the certificate is refuted, refit Alg. 1 with its counterexamples as extra
         constraints, at most this many times (:func:`stable_ds_ros.learning.certify_and_repair`).
+    tune : bool
+        Choose the hyperparameters and the random draws by
+        :func:`stable_ds_ros.learning.tune` around ``config`` (seeded by ``seed``) instead of
+        fitting ``config`` once; the chosen model is certified like any other.
     """
 
     candidate: str = DEFAULTS["candidate"]
@@ -78,6 +82,7 @@ class LearnOptions:
     allow_uncertified: bool = DEFAULTS["allow_uncertified"]
     certify_seconds: float = DEFAULTS["certify_seconds"]
     repair_rounds: int = DEFAULTS["repair_rounds"]
+    tune: bool = DEFAULTS["tune"]
 
     def __post_init__(self):
         if self.candidate not in CANDIDATES:
@@ -101,6 +106,8 @@ class LearnOptions:
         if isinstance(self.repair_rounds, bool) or not isinstance(self.repair_rounds, int) \
                 or self.repair_rounds < 0:
             raise ValueError(f"repair_rounds must be an int >= 0, got {self.repair_rounds!r}")
+        if not isinstance(self.tune, bool):
+            raise TypeError(f"tune must be a bool, got {self.tune!r}")
 
     def with_config(self, **changes) -> LearnOptions:
         """A copy whose LearnerConfig has ``changes`` applied."""
@@ -123,7 +130,7 @@ class LearnOptions:
             max_end_spread=float(values["max_end_spread"]), config=config,
             certify=bool(values["certify"]), allow_uncertified=bool(values["allow_uncertified"]),
             certify_seconds=float(values["certify_seconds"]),
-            repair_rounds=int(values["repair_rounds"]))
+            repair_rounds=int(values["repair_rounds"]), tune=bool(values["tune"]))
 
 
 @dataclass
@@ -233,24 +240,38 @@ def check_count_and_end_spread(demos: Sequence[Demonstration], end_spread: float
 
 def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
                 progress: Progress | None = None, figures: dict | None = None,
-                evaluate: bool = True) -> LearnResult:
-    """Fit the candidate and the stabilised DS; measure M, E_velo, E_traj; certify if asked.
+                evaluate: bool = True, log: Callable[[str], None] | None = None) -> LearnResult:
+    """Fit the candidate and the stabilised DS (or tune them, ``options.tune``); measure M,
+    E_velo, E_traj; certify if asked.
+
+    ``progress(stage, iteration, constraints, satisfaction)`` follows a single fit; ``log(line)``
+    gets one line per fit of a tuning run. With ``options.tune`` the figures also hold
+    ``tuning``: the chosen overrides and seed, their validation figures and the time taken.
 
     Raises
     ------
     LearnError
-        The fit failed (infeasible constraints, too many iterations) or the certificate was
-        not proven and ``allow_uncertified`` is False.
+        The fit failed (infeasible constraints, too many iterations, fewer than two
+        demonstrations to tune with) or the certificate was not proven and
+        ``allow_uncertified`` is False.
     """
     figures = dict(figures or {})
     figures.setdefault("n_demos", len(demos))
     figures.setdefault("samples", [d.n_samples for d in demos])
     t0 = time.perf_counter()
     try:
-        model = learn(list(demos), candidate=options.candidate, config=options.config,
-                      seed=options.seed, progress=progress)
+        if options.tune:
+            model = tune(list(demos), candidate=options.candidate, config=options.config,
+                         seed=options.seed, progress=log).model
+            figures["tuning"] = {k: v for k, v in model.report.tuning.items()
+                                 if k in ("overrides", "seed", "validation_e_traj", "fit_e_traj",
+                                          "fits", "seconds")}
+        else:
+            model = learn(list(demos), candidate=options.candidate, config=options.config,
+                          seed=options.seed, progress=progress)
     except (ValueError, TypeError, RuntimeError) as exc:
-        raise LearnError(f"learning {options.candidate} failed: {_one_line(exc)}") from exc
+        what = "tuning" if options.tune else "learning"
+        raise LearnError(f"{what} {options.candidate} failed: {_one_line(exc)}") from exc
     report = model.report
     figures.update(
         candidate=options.candidate, seconds_learn=time.perf_counter() - t0,
@@ -315,6 +336,11 @@ def format_figures(figures: dict) -> str:
              f"{figures.get('seconds_lyapunov', math.nan):.2f} s, DS "
              f"{figures.get('seconds_ds', math.nan):.2f} s, total learn "
              f"{figures.get('seconds_learn', math.nan):.2f} s"]
+    tuning = figures.get("tuning")
+    if tuning:
+        lines.append(f"tuned: {tuning['overrides'] or 'defaults'} seed {tuning['seed']} "
+                     f"(held-out E_traj {tuning['validation_e_traj']:.4g}), {tuning['fits']} "
+                     f"fits in {tuning['seconds']:.1f} s")
     cert = figures.get("certificate")
     if cert:
         lines.append(f"certificate {cert['status']}: {cert['certified_fraction']:.4%} of Omega, "

@@ -95,6 +95,9 @@ LEARNER_PARAMS: tuple[Param, ...] = (
           range=(1, 1000)),
     Param("max_end_spread", 0.02, "largest distance between two demonstration end points [m]",
           range=(1e-6, 10.0)),
+    Param("tune", False, "choose the hyperparameters and the random draws from the "
+          "demonstrations (leave-one-demonstration-out validation, learning.tune; needs >= 2 "
+          "demonstrations, tens of fits) instead of fitting the configured ones once"),
     Param("certify", True, "prove stability on Omega ex post before writing the model"),
     Param("allow_uncertified", False, "write the model even if the certificate is not proven"),
     Param("certify_seconds", 120.0, "time budget of each certificate [s]",

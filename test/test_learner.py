@@ -11,7 +11,7 @@ import yaml
 from sessions import SessionConfig, write_session
 
 from stable_ds_ros.cli.learn import build_parser, main, read_params_file
-from stable_ds_ros.learn_job import LearnError, LearnOptions, load_demonstrations
+from stable_ds_ros.learn_job import LearnError, LearnOptions, learn_model, load_demonstrations
 from stable_ds_ros.learn_params import (
     CONFIG_FIELDS,
     DEFAULTS,
@@ -21,6 +21,13 @@ from stable_ds_ros.learn_params import (
 )
 from stable_ds_ros.learning import LearnerConfig, StableDS
 from stable_ds_ros.learning.metrics import rollout
+from stable_ds_ros.learning.tune import (
+    DEFAULT_DRAWS,
+    DEFAULT_GRID,
+    DEFAULT_KEEP,
+    DEFAULT_SEEDS,
+    derived_seeds,
+)
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -107,6 +114,38 @@ def test_failed_learning_leaves_the_old_model_untouched(capsys, tmp_path):
     assert code == 1 and "learning quadratic failed" in err
     assert out.read_bytes() == b"previous model"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.npz"]
+
+
+def test_tune_flag_tunes_with_progress_lines_and_certifies_the_chosen_model(capsys, tmp_path):
+    out = tmp_path / "tuned.npz"
+    code, text, err = run_main(["--bag", str(BAG), *FAST, "--tune", "--out", str(out)], capsys)
+    assert code == 0, err
+    assert "tuning quadratic (R=40, N_C=5000)" in text
+    lines = text.splitlines()
+    validation = [line for line in lines if line.startswith("tune: validation ")
+                  and " fold " in line]
+    draws = [line for line in lines if line.startswith("tune: draw ")]
+    # The bundled bag has 3 demonstrations: every one is left out once.
+    assert len(validation) == len(DEFAULT_GRID) * DEFAULT_SEEDS * 3
+    assert len(draws) == DEFAULT_KEEP * DEFAULT_DRAWS
+    model = StableDS.load(out)
+    tuning = model.report.tuning
+    assert tuning["overrides"] in [dict(e) for e in DEFAULT_GRID]
+    assert tuning["seed"] in derived_seeds(3, DEFAULT_DRAWS)
+    assert model.config.n_hidden == 40 and model.config.n_candidates == 5000  # the base config
+    assert f"tuned: {tuning['overrides'] or 'defaults'} seed {tuning['seed']}" in text
+    assert "certificate proven" in text
+    figures = StableDS.load_meta(out)["figures"]
+    assert figures["tuning"]["seed"] == tuning["seed"] and figures["tuning"]["fits"] > 40
+
+
+def test_tuning_one_demonstration_is_a_clear_error():
+    demos, _ = load_demonstrations(BAG, LearnOptions())
+    with pytest.raises(LearnError, match="tuning quadratic failed: tune needs at least 2 "
+                                         "demonstrations"):
+        learn_model(demos[:1], LearnOptions(candidate="quadratic", tune=True))
+    with pytest.raises(TypeError, match="tune must be a bool"):
+        LearnOptions(tune="yes")
 
 
 def test_config_yaml_holds_the_defaults():

@@ -20,8 +20,16 @@ from stable_ds_ros.learning.tune import (
 
 # Small and fast, but the real pipeline: L_ELM + Alg. 1 on three LASA demonstrations.
 BASE = LearnerConfig(n_hidden=30, lyapunov_n_hidden=30, n_candidates=3000, satisfaction=0.999)
-GRID = [{}, {"ridge": 1e-6, "weight_range": 2.0, "bias_range": 2.0}]
+GRID = [{}, {"ridge": 1e-6, "weight_range": 2.0, "bias_range": 2.0},
+        {"lyapunov_input_range": 6.0}]
+SEEDS, KEEP, DRAWS = 2, 2, 3
 POINTS = np.random.default_rng(7).uniform([-40, -10], [5, 45], size=(50, 2))
+
+
+def small_tune(demos, **kw):
+    args = dict(target=np.zeros(2), grid=GRID, config=BASE, seeds=SEEDS, keep=KEEP,
+                draws=DRAWS, seed=3)
+    return tune(demos, **{**args, **kw})
 
 
 @pytest.fixture(scope="module")
@@ -32,34 +40,50 @@ def demos():
 @pytest.fixture(scope="module")
 def serial(demos):
     lines = []
-    result = tune(demos, target=np.zeros(2), grid=GRID, config=BASE, seeds=2, seed=3,
-                  progress=lines.append)
+    result = small_tune(demos, progress=lines.append)
     return result, lines
 
 
-def test_tune_picks_the_best_validated_candidate_and_refits_it_on_all_demos(demos, serial):
+def test_validation_ranks_the_entries_and_keeps_the_best(serial):
+    result, _ = serial
+    tuning = result.model.report.tuning
+    assert [dict(e.overrides) for e in result.entries] == GRID
+    for entry in result.entries:
+        assert entry.seeds == tuple(derived_seeds(3, SEEDS))
+        assert len(entry.folds) == SEEDS * 3  # every validated draw left out each demo once
+        assert all(f.ok and 0 < f.e_traj < 1 for f in entry.folds)
+        assert entry.e_traj == pytest.approx(np.mean([f.e_traj for f in entry.folds]))
+    ranked = sorted(result.entries, key=lambda e: e.key)
+    assert tuning["kept"] == [dict(e.overrides) for e in ranked[:KEEP]]
+    assert ranked[0].e_traj <= ranked[-1].e_traj
+    assert dict(ranked[-1].overrides) not in tuning["kept"]
+
+
+def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, serial):
     result, _ = serial
     assert isinstance(result, TuneResult) and isinstance(result.model, StableDS)
-    assert len(result.scores) == len(GRID) * 2
-    best = min(result.scores, key=lambda s: s.key)
     tuning = result.model.report.tuning
-    assert tuning["seed"] == best.seed and tuning["overrides"] == dict(best.overrides)
-    assert result.chosen is best and tuning["validation_e_traj"] == best.e_traj
+    assert len(result.scores) == KEEP * DRAWS
+    assert tuning["draws"] == derived_seeds(3, DRAWS)
+    assert tuning["draws"][:SEEDS] == tuning["seeds"] == derived_seeds(3, SEEDS)
+    assert [dict(s.overrides) for s in result.scores[::DRAWS]] == tuning["kept"]
+    assert [s.seed for s in result.scores[:DRAWS]] == tuning["draws"]
+    best = min(result.scores, key=lambda s: s.key)
+    assert result.chosen is best and tuning["seed"] == best.seed
+    assert tuning["overrides"] == dict(best.overrides)
+    assert tuning["validation_e_traj"] == best.validation.e_traj
+    assert all(best.fit.e_traj <= s.fit.e_traj for s in result.scores if s.fit.ok)
     assert result.config == LearnerConfig.from_dict({**BASE.to_dict(), **best.overrides})
     assert result.model.config == result.config
-    assert tuning["folds"] == [0, 1, 2] and tuning["seeds"] == derived_seeds(3, 2)
-    # The final model is the chosen candidate fitted on all demonstrations, nothing else.
+    assert tuning["folds"] == [0, 1, 2]
+    assert tuning["fits"] == len(GRID) * SEEDS * 3 + KEEP * DRAWS + 1
+    # The final model is the chosen draw fitted on all demonstrations, nothing else.
     again = learn(demos, target=np.zeros(2), config=result.config, seed=best.seed,
                   region=result.model.region)
     np.testing.assert_allclose(again.velocity(POINTS), result.model.velocity(POINTS),
                                rtol=1e-9, atol=1e-9)
-    assert result.seconds > 0
-    for score in result.scores:
-        assert len(score.folds) == 3
-        assert all(f.ok and 0 < f.e_traj < 1 for f in (*score.folds, score.fit))
-        assert score.score == 0.5 * (score.e_traj + score.fit.e_traj)
-    # The fit on all demonstrations is the chosen model itself.
     assert best.fit.e_traj == e_traj(result.model.velocity, demos)
+    assert result.seconds > 0
 
 
 def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp_path):
@@ -78,28 +102,35 @@ def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp
 
 def test_progress_reports_every_fit(serial):
     _, lines = serial
-    tasks = [line for line in lines if line.startswith("tune: task ")]
-    assert len(tasks) == len(GRID) * 2 * (3 + 1)
-    assert lines[0].startswith("tune: 2 configs x 2 seeds x (3 folds + all)")
+    assert lines[0] == f"tune: validation: {len(GRID)} configs x {SEEDS} seeds x 3 folds = " \
+                       f"{len(GRID) * SEEDS * 3} fits"
+    assert sum(line.startswith("tune: validation ") and "fold" in line
+               for line in lines) == len(GRID) * SEEDS * 3
+    assert sum(line.startswith("tune: draw ") and "all demonstrations" in line
+               for line in lines) == KEEP * DRAWS
+    assert any(line.startswith("tune: validation ranks ") for line in lines)
     assert lines[-1].startswith("tune: done")
 
 
-def test_same_seed_same_result_other_seed_other_candidates(demos, serial):
+def test_same_seed_same_result_other_seed_other_draws(demos, serial):
     first = serial[0]
-    second = tune(demos, target=np.zeros(2), grid=GRID, config=BASE, seeds=2, seed=3)
+    second = small_tune(demos)
     assert repr(second.config) == repr(first.config)
     np.testing.assert_array_equal(second.model.velocity(POINTS), first.model.velocity(POINTS))
-    assert [s.e_traj for s in second.scores] == [s.e_traj for s in first.scores]
+    assert [s.fit.e_traj for s in second.scores] == [s.fit.e_traj for s in first.scores]
     assert derived_seeds(4, 3) != derived_seeds(3, 3)
 
 
 def test_a_failing_config_scores_as_bad_and_is_never_chosen(demos):
     # max_iterations=0: every sampling loop raises ConstraintError.
     grid = [{"max_iterations": 0}, {}]
-    result = tune(demos, target=np.zeros(2), grid=grid, config=BASE, seeds=1, folds=2)
-    failing = result.scores[0]
-    assert failing.failures == 3 and math.isinf(failing.e_traj)
-    assert all("ConstraintError" in f.error for f in (*failing.folds, failing.fit))
+    result = tune(demos, target=np.zeros(2), grid=grid, config=BASE, seeds=1, keep=2, draws=1,
+                  folds=2)
+    failing = result.entries[0]
+    assert failing.failures == 2 and math.isinf(failing.e_traj)
+    assert all("ConstraintError" in f.error for f in failing.folds)
+    assert result.model.report.tuning["kept"] == [{}, {"max_iterations": 0}]
+    assert "ConstraintError" in result.scores[1].fit.error and result.scores[1].key[0]
     assert result.model.report.tuning["overrides"] == {}
     assert result.config.max_iterations == BASE.max_iterations
 
@@ -138,6 +169,10 @@ def test_bad_grid_raises_before_any_fit(demos):
         tune(demos, grid={"n_hidden": 5}, config=BASE)
     with pytest.raises(ValueError, match="candidate"):
         tune(demos, candidate="gmm", config=BASE)
+    with pytest.raises(ValueError, match=r"draws \(1\) must be >= seeds \(2\)"):
+        tune(demos, config=BASE, seeds=2, draws=1)
+    with pytest.raises(ValueError, match="keep must be an int >= 1"):
+        tune(demos, config=BASE, keep=0)
     assert all(isinstance(entry, type(DEFAULT_GRID[0])) for entry in DEFAULT_GRID)
 
 
@@ -148,10 +183,12 @@ def test_dask_cluster_gives_the_serial_result(demos, serial):
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         lines = []
-        result = tune(demos, target=np.zeros(2), grid=GRID, config=BASE, seeds=2, seed=3,
-                      client=client, progress=lines.append)
+        result = small_tune(demos, client=client, progress=lines.append)
     first = serial[0]
     assert repr(result.config) == repr(first.config)
     np.testing.assert_array_equal(result.model.velocity(POINTS), first.model.velocity(POINTS))
-    assert [s.e_traj for s in result.scores] == [s.e_traj for s in first.scores]
-    assert sum(line.startswith("tune: task ") for line in lines) == len(GRID) * 2 * (3 + 1)
+    assert [s.fit.e_traj for s in result.scores] == [s.fit.e_traj for s in first.scores]
+    assert [[f.e_traj for f in e.folds] for e in result.entries] == \
+        [[f.e_traj for f in e.folds] for e in first.entries]
+    assert sum(line.startswith(("tune: validation ", "tune: draw ")) and "seed" in line
+               for line in lines) == len(GRID) * SEEDS * 3 + KEEP * DRAWS

@@ -149,9 +149,11 @@ def run_one_shot(ns: argparse.Namespace) -> int:
         raise
     for line in figures["extraction"]:
         say(line)
-    say(f"{len(demos)} demonstrations of {figures['samples']} samples; learning "
-        f"{options.candidate} (R={options.config.n_hidden}, N_C={options.config.n_candidates})")
-    result = learn_model(demos, options, progress=ProgressPrinter(say), figures=figures)
+    say(f"{len(demos)} demonstrations of {figures['samples']} samples; "
+        f"{'tuning' if options.tune else 'learning'} {options.candidate} "
+        f"(R={options.config.n_hidden}, N_C={options.config.n_candidates})")
+    result = learn_model(demos, options, progress=ProgressPrinter(say), figures=figures,
+                         log=say)
     path = save_model(result, out)
     print(format_figures(result.figures), flush=True)
     print(f"model written to {path}", flush=True)

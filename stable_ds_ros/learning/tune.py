@@ -1,12 +1,14 @@
 """Hyperparameters chosen from the demonstrations: leave-one-demonstration-out validation.
 
-:func:`tune` fits every candidate -- a :class:`LearnerConfig` of the grid with one of several
-seeds derived from the caller's seed -- on all demonstrations but one, reproduces the left-out
-demonstration from its start, and scores the trajectory error (E_traj, Eq. 17) and whether the
-reproduction reaches x*; it also fits the candidate on all demonstrations and scores their
-reproductions. The best candidate is refitted on all demonstrations. Each (candidate, fold)
-fit is one call of :func:`validate_fold`, a pure function of its arguments, so the same tasks
-run in the caller or on a ``dask.distributed`` cluster with the same results.
+:func:`tune` works in two stages. **Validation** chooses the configuration: every entry of the
+grid is fitted with ``seeds`` draws (seeds derived from the caller's) on all demonstrations but
+one, the left-out demonstration is reproduced from its start, and the entry scores the failed
+fits (no reach, or no feasible fit) and the mean held-out trajectory error (E_traj, Eq. 17)
+over its draws and folds. **Draws**: the ``keep`` best entries are fitted on all
+demonstrations with ``draws`` seeds each (the validated ones first), and the fit that reaches
+x* from every start and reproduces the demonstrations best is refitted and returned. Each fit
+is one call of :func:`validate_fold`, a pure function of its arguments, so the same tasks run
+in the caller or on a ``dask.distributed`` cluster with the same results.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from .metrics import convergence, e_traj, reproduce
 from .qp import ConstraintError
 from .stable_ds import StableDS, learn
 
-#: The default grid: overrides of :class:`LearnerConfig`, each tried with every derived seed.
+#: The default grid: overrides of :class:`LearnerConfig` (``{}`` = the base config itself).
 #: Chosen by measurement on LASA (``benchmarks/tune_lasa.py``, docs/learning.md "Tuning").
 DEFAULT_GRID: tuple[Mapping, ...] = tuple(MappingProxyType(entry) for entry in (
     {},
@@ -37,8 +39,15 @@ DEFAULT_GRID: tuple[Mapping, ...] = tuple(MappingProxyType(entry) for entry in (
     {"weight_range": 5.0, "bias_range": 5.0},
 ))
 
-#: Seeds per grid entry: the caller's seed and ``DEFAULT_SEEDS - 1`` derived from it.
+#: Draws per grid entry in the validation stage: the caller's seed and ``DEFAULT_SEEDS - 1``
+#: seeds derived from it.
 DEFAULT_SEEDS = 2
+
+#: Grid entries carried from the validation to the draw stage.
+DEFAULT_KEEP = 2
+
+#: Draws per kept entry fitted on all demonstrations (the validation's seeds first).
+DEFAULT_DRAWS = 8
 
 #: Folds when ``folds`` is None: every demonstration is left out once, up to this many.
 MAX_FOLDS = 3
@@ -74,46 +83,63 @@ class FoldResult:
 
 
 @dataclass(frozen=True)
-class CandidateScore:
-    """One candidate of the search: grid overrides, seed, and its validation.
+class EntryScore:
+    """Validation of one grid entry: its draws fitted without each fold.
 
     Attributes
     ----------
     overrides : mapping
         Fields of :class:`LearnerConfig` that differ from the base config.
-    seed : int
+    seeds : tuple of int
+        The draws validated.
     folds : tuple of FoldResult
-        Held-out results, in the order of ``TuneResult.model.report.tuning["folds"]``.
-    fit : FoldResult
-        The fit on all demonstrations, judged on all of them.
+        Held-out results, seed-major (``seeds[0]`` on every fold, then ``seeds[1]``, ...), in
+        the fold order of ``TuneResult.model.report.tuning["folds"]``.
     """
 
     overrides: Mapping
-    seed: int
+    seeds: tuple[int, ...]
     folds: tuple[FoldResult, ...]
-    fit: FoldResult
 
     @property
     def failures(self) -> int:
-        """Fits (folds and the fit on all) that raised ConstraintError or whose reproduction
-        missed x*."""
-        return sum(not f.ok for f in self.folds) + (not self.fit.ok)
+        """Held-out fits that raised ConstraintError or whose reproduction missed x*."""
+        return sum(not f.ok for f in self.folds)
 
     @property
     def e_traj(self) -> float:
-        """Mean held-out E_traj over the folds that did not fail (inf if all failed)."""
+        """Mean held-out E_traj over the fits that did not fail (inf if all failed)."""
         values = [f.e_traj for f in self.folds if f.ok]
         return float(np.mean(values)) if values else math.inf
 
     @property
-    def score(self) -> float:
-        """Mean of the held-out E_traj and the E_traj of the fit on all demonstrations."""
-        return 0.5 * (self.e_traj + self.fit.e_traj)
+    def key(self) -> tuple[int, float]:
+        """Ranking: fewer failed fits first, then the lower mean held-out E_traj."""
+        return (self.failures, self.e_traj)
+
+
+@dataclass(frozen=True)
+class CandidateScore:
+    """One draw of a kept entry, fitted on all demonstrations and judged on all of them.
+
+    Attributes
+    ----------
+    overrides : mapping
+    seed : int
+    fit : FoldResult
+    validation : EntryScore
+        The validation of its grid entry.
+    """
+
+    overrides: Mapping
+    seed: int
+    fit: FoldResult
+    validation: EntryScore
 
     @property
-    def key(self) -> tuple[int, float]:
-        """Ranking: fewer failures first, then the lower :attr:`score`."""
-        return (self.failures, self.score)
+    def key(self) -> tuple[bool, float]:
+        """Ranking: a fit that reaches x* from every start first, then the lower E_traj."""
+        return (not self.fit.ok, self.fit.e_traj)
 
 
 @dataclass(frozen=True)
@@ -123,23 +149,26 @@ class TuneResult:
     Attributes
     ----------
     model : StableDS
-        The best candidate refitted on all demonstrations; ``model.report.tuning`` says how.
+        The best draw refitted on all demonstrations; ``model.report.tuning`` says how.
     config : LearnerConfig
         Its configuration (``model.config``).
     scores : tuple of CandidateScore
-        Every candidate in the order tried (grid entry major, seed minor).
+        Every draw of the draw stage, in the order tried (kept entry major, seed minor).
     seconds : float
         Wall-clock seconds of the whole call.
+    entries : tuple of EntryScore
+        The validation of every grid entry, in grid order.
     """
 
     model: StableDS
     config: LearnerConfig
     scores: tuple[CandidateScore, ...] = field(repr=False)
     seconds: float = 0.0
+    entries: tuple[EntryScore, ...] = field(default=(), repr=False)
 
     @property
     def chosen(self) -> CandidateScore:
-        """The score of the candidate that was refitted (``model.report.tuning``)."""
+        """The score of the draw that was refitted (``model.report.tuning``)."""
         tuning = self.model.report.tuning
         return next(s for s in self.scores if s.seed == tuning["seed"]
                     and dict(s.overrides) == dict(tuning["overrides"]))
@@ -224,15 +253,17 @@ def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int | Non
     return FoldResult(float(error), bool(np.all(dist <= tol)))
 
 
-def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int]], client,
-               progress: TuneProgress | None) -> list[FoldResult]:
-    """Results of ``validate_fold`` for every task, in task order, serially or on ``client``."""
+def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int | None]], client, shared,
+               progress: TuneProgress | None, stage: str) -> list[FoldResult]:
+    """Results of ``validate_fold`` for every task, in task order, serially or on ``client``
+    (where ``shared`` is ``data`` scattered once for all stages: scattering it again per stage
+    gives the same key, which the release of the first copy can take away mid-stage)."""
     def report(i, result):
         if progress is not None:
             overrides, seed, fold = tasks[i]
             status = f"E_traj {result.e_traj:.4g}" + ("" if result.ok else " FAILED")
             which = "all demonstrations" if fold is None else f"fold {fold}"
-            progress(f"tune: task {i + 1}/{len(tasks)} {dict(overrides)} seed {seed} "
+            progress(f"tune: {stage} {i + 1}/{len(tasks)} {dict(overrides)} seed {seed} "
                      f"{which}: {status}")
 
     if client is None:
@@ -243,7 +274,6 @@ def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int]], client,
         return results
     from distributed import as_completed  # optional dependency: pip install "dask[distributed]"
 
-    shared = client.scatter(data, broadcast=True)
     futures = [client.submit(validate_fold, shared, overrides, seed, fold, pure=True)
                for overrides, seed, fold in tasks]
     index = {future.key: i for i, future in enumerate(futures)}
@@ -255,18 +285,30 @@ def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int]], client,
     return results  # type: ignore[return-value]
 
 
+def _count(name: str, value, low: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+    return int(value)
+
+
 def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", grid=None,
          folds=None, client=None, seed: int = 0, *, config: LearnerConfig | None = None,
-         seeds: int = DEFAULT_SEEDS, region=None,
-         progress: TuneProgress | None = None) -> TuneResult:
-    """Choose the configuration and seed by leave-one-demonstration-out validation, then fit.
+         seeds: int = DEFAULT_SEEDS, keep: int = DEFAULT_KEEP, draws: int = DEFAULT_DRAWS,
+         region=None, progress: TuneProgress | None = None) -> TuneResult:
+    """Choose the configuration by leave-one-demonstration-out validation, then the draw.
 
-    Every candidate (grid entry, seed) is fitted once per fold without that fold's
-    demonstration (held-out E_traj and reach from its start) and once on all demonstrations
-    (E_traj on all of them, reach from every start). Candidates rank by failed fits, then by
-    the mean of the held-out E_traj and the E_traj on all (:attr:`CandidateScore.score`): the
-    first says how the config and seed carry to a start they were not fitted to, the second
-    how the model reproduces the data it will be fitted to.
+    1. **Validation** (the configuration). Every grid entry is fitted with ``seeds`` draws
+       (:func:`derived_seeds` of ``seed``) once per fold without that fold's demonstration;
+       the left-out demonstration is reproduced from its start and scored by E_traj and by
+       whether the flow reaches x*. Entries rank by failed fits, then by the mean held-out
+       E_traj over all their draws and folds (:attr:`EntryScore.key`): averaging over draws
+       judges the configuration, not one lucky draw.
+    2. **Draws** (the random input layers and candidate samples). The ``keep`` best entries
+       are fitted on all demonstrations with ``draws`` seeds each (the validated seeds first,
+       then more derived from ``seed``) and judged on all of them; the draw that reaches x*
+       from every start with the lowest E_traj (:attr:`CandidateScore.key`) is refitted on all
+       demonstrations and returned. Picking the best of many draws of validated
+       configurations is what makes the result depend little on ``seed``.
 
     Parameters
     ----------
@@ -282,19 +324,22 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         Demonstrations left out: None = each once (at most :data:`MAX_FOLDS`, evenly
         spaced), ``k`` = ``k`` evenly spaced ones, or explicit indices.
     client : dask.distributed.Client, optional
-        Run each (candidate, fold) fit as a task there; results equal the serial run's.
+        Run each fit as a task there; results equal the serial run's.
     seed : int
-        Candidates are tried with ``seed`` and ``seeds - 1`` seeds derived from it
-        (:func:`derived_seeds`); the same inputs and seed give the same result.
+        Seeds the derived draws; the same inputs and seed give the same result.
     config : LearnerConfig, optional
         Base configuration the grid entries override (defaults).
     seeds : int
-        Seeds per grid entry.
+        Draws per grid entry in the validation.
+    keep : int
+        Grid entries carried to the draw stage (at most the grid's size).
+    draws : int
+        Draws per kept entry fitted on all demonstrations (at least ``seeds``).
     region : array_like, shape (2, d), optional
-        Omega; by default the box of all demonstrations. Every fold fit uses the same target
-        and Omega as the final model, so a seed draws the same input layers in all of them.
+        Omega; by default the box of all demonstrations. Every fit uses the same target and
+        Omega as the final model, so a seed draws the same input layers in all of them.
     progress : callable, optional
-        ``progress(line)`` per finished fold fit and per stage.
+        ``progress(line)`` per finished fit and per stage.
 
     Returns
     -------
@@ -303,8 +348,8 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     Raises
     ------
     ValueError, TypeError
-        Bad demonstrations, grid, folds or seed. ConstraintError if every candidate failed
-        its final fit on all demonstrations.
+        Bad demonstrations, grid, folds, seed or counts. ConstraintError if every draw
+        failed its fit on all demonstrations.
     """
     t0 = time.perf_counter()
     if candidate not in CANDIDATES:
@@ -313,28 +358,46 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     entries = _check_grid(grid)
     for entry in entries:
         candidate_config(base, entry)  # bad fields raise here, before any fit
-    seed_list = derived_seeds(seed, seeds)
+    seeds, keep = _count("seeds", seeds), _count("keep", keep)
+    draws = _count("draws", draws)
+    if draws < seeds:
+        raise ValueError(f"draws ({draws}) must be >= seeds ({seeds}): the validated draws "
+                         "are among those fitted on all demonstrations")
+    keep = min(keep, len(entries))
+    seed_list = derived_seeds(seed, draws)
     fold_list = fold_indices(len(demos), folds)
     data = TuneData(tuple(demos), target, region, candidate, base)
-    pairs = [(entry, s) for entry in entries for s in seed_list]
-    tasks = [(entry, s, f) for entry, s in pairs for f in [*fold_list, None]]
-    if progress is not None:
-        progress(f"tune: {len(entries)} configs x {len(seed_list)} seeds x ({len(fold_list)} "
-                 f"folds + all) = {len(tasks)} fits" + ("" if client is None else " on dask"))
-    results = _run_tasks(data, tasks, client, progress)
-    k = len(fold_list) + 1
-    scores = tuple(CandidateScore(MappingProxyType(dict(entry)), s,
-                                  tuple(results[i * k:(i + 1) * k - 1]), results[(i + 1) * k - 1])
-                   for i, (entry, s) in enumerate(pairs))
+    say = progress or (lambda line: None)
+    on = "" if client is None else " on dask"
+
+    tasks = [(entry, s, f) for entry in entries for s in seed_list[:seeds] for f in fold_list]
+    say(f"tune: validation: {len(entries)} configs x {seeds} seeds x {len(fold_list)} folds "
+        f"= {len(tasks)} fits{on}")
+    shared = None if client is None else client.scatter(data, broadcast=True)
+    results = _run_tasks(data, tasks, client, shared, progress, "validation")
+    k = seeds * len(fold_list)
+    validated = tuple(EntryScore(MappingProxyType(dict(entry)), tuple(seed_list[:seeds]),
+                                 tuple(results[i * k:(i + 1) * k]))
+                      for i, entry in enumerate(entries))
+    kept = sorted(range(len(entries)), key=lambda i: (validated[i].key, i))[:keep]
+    say("tune: validation ranks " + "; ".join(
+        f"{dict(validated[i].overrides)}: held-out E_traj {validated[i].e_traj:.4g}, "
+        f"{validated[i].failures} failed" for i in kept) + f" (best {keep} of {len(entries)})")
+
+    tasks = [(entries[i], s, None) for i in kept for s in seed_list]
+    say(f"tune: draws: {keep} configs x {draws} seeds on all {len(demos)} demonstrations "
+        f"= {len(tasks)} fits{on}")
+    results = _run_tasks(data, tasks, client, shared, progress, "draw")
+    scores = tuple(CandidateScore(validated[i].overrides, s, results[j * draws + n],
+                                  validated[i])
+                   for j, i in enumerate(kept) for n, s in enumerate(seed_list))
     order = sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
     last_error = None
     for rank, i in enumerate(order):  # noqa: B007 -- the rank is reported after the loop
         best = scores[i]
         chosen = candidate_config(base, best.overrides)
-        if progress is not None:
-            progress(f"tune: refit {dict(best.overrides)} seed {best.seed} (held-out E_traj "
-                     f"{best.e_traj:.4g}, on all {best.fit.e_traj:.4g}, {best.failures} failed "
-                     f"fits) on {len(demos)} demonstrations")
+        say(f"tune: refit {dict(best.overrides)} seed {best.seed} (E_traj {best.fit.e_traj:.4g} "
+            f"on all, held-out {best.validation.e_traj:.4g}) on {len(demos)} demonstrations")
         try:
             with threadpool_limits(limits=1):
                 model = learn(demos, target=target, candidate=candidate, config=chosen,
@@ -344,16 +407,17 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
             continue
         break
     else:
-        raise ConstraintError(f"tune: every candidate failed its fit on all demonstrations; "
+        raise ConstraintError(f"tune: every draw failed its fit on all demonstrations; "
                               f"last: {last_error}")
     seconds = time.perf_counter() - t0
+    n_fits = len(entries) * k + len(scores) + rank + 1
     tuning = {"overrides": dict(best.overrides), "seed": best.seed, "rank": rank,
-              "validation_e_traj": best.e_traj, "fit_e_traj": best.fit.e_traj,
-              "score": best.score, "failed_fits": best.failures,
-              "grid": [dict(e) for e in entries], "seeds": seed_list, "folds": fold_list,
-              "fits": len(tasks) + rank + 1, "seconds": seconds}
+              "validation_e_traj": best.validation.e_traj, "fit_e_traj": best.fit.e_traj,
+              "failed_fits": best.validation.failures + (not best.fit.ok),
+              "grid": [dict(e) for e in entries], "kept": [dict(entries[i]) for i in kept],
+              "seeds": seed_list[:seeds], "draws": seed_list, "folds": fold_list,
+              "fits": n_fits, "seconds": seconds}
     model = model.with_report(model.report.with_changes(tuning=tuning))
-    if progress is not None:
-        progress(f"tune: done in {seconds:.1f} s: {dict(best.overrides)} seed {best.seed}")
-    return TuneResult(model, chosen, scores, seconds)
-
+    say(f"tune: done in {seconds:.1f} s ({n_fits} fits): {dict(best.overrides)} seed "
+        f"{best.seed}")
+    return TuneResult(model, chosen, scores, seconds, validated)

@@ -219,8 +219,13 @@ class LearnerNode(Node):
         self.message = (f"learning [{name}] iteration {iteration}: {n_constraints} "
                         f"constraint samples, satisfaction {satisfaction:.5f}")
 
+    def _on_tune_line(self, line: str) -> None:
+        self.message = line
+        self.get_logger().info(line)
+
     def _learn(self, bags_fn, options: LearnOptions, out: Path, recorded: bool) -> None:
-        """Worker thread: never touches ROS entities; hands the outcome to the timer."""
+        """Worker thread: touches no ROS entity but the (thread-safe) logger; hands the outcome to
+        the timer."""
         try:
             bags = bags_fn()
             if recorded:  # our own bag: markers around every window
@@ -228,7 +233,7 @@ class LearnerNode(Node):
                                   topic=self._sample_sub.topic_name)
             demos, figures = load_demonstrations(bags, options)
             result = learn_model(demos, options, figures=figures,
-                                 progress=self._on_progress)
+                                 progress=self._on_progress, log=self._on_tune_line)
             save_model(result, out)
             self._finished = ("ok", result)
         except LearnError as exc:
