@@ -262,7 +262,9 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
     try:
         if options.tune:
             model = tune(list(demos), candidate=options.candidate, config=options.config,
-                         seed=options.seed, progress=log).model
+                         seed=options.seed, progress=log,
+                         certify_seconds=options.certify_seconds if options.certify else None,
+                         repair_rounds=options.repair_rounds).model
             figures["tuning"] = {k: v for k, v in model.report.tuning.items()
                                  if k in ("overrides", "seed", "validation_e_traj", "fit_e_traj",
                                           "fits", "seconds")}
@@ -279,8 +281,9 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
         iterations=int(report.iterations), constraint_samples=int(report.constraint_samples),
         satisfaction=float(report.satisfaction),
         violation=math.nan if report.violation is None else float(report.violation))
-    if options.certify:
-        model, figures["certificate"] = _certify(model, demos, options)
+    if options.certify:  # a tuned model was certified (and repaired) by tune
+        model, figures["certificate"] = _certify(model, demos, options,
+                                                 done=options.tune)
     reproductions = []
     if evaluate:
         reproductions = reproduce(model.velocity, demos)
@@ -289,17 +292,23 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
     return LearnResult(model, list(demos), figures, reproductions)
 
 
-def _certify(model: StableDS, demos, options: LearnOptions) -> tuple[StableDS, dict]:
-    """Certify (and repair while refuted); raise LearnError if not proven and not allowed."""
+def _certify(model: StableDS, demos, options: LearnOptions, done: bool = False
+             ) -> tuple[StableDS, dict]:
+    """Certify (and repair while refuted) unless ``done`` (the model's report holds its
+    certificate); raise LearnError if not proven and not allowed."""
     t0 = time.perf_counter()
-    model, cert = certify_and_repair(list(demos), seed=options.seed,
-                                     max_rounds=options.repair_rounds,
-                                     max_seconds=options.certify_seconds, model=model)
+    reused = done and model.report.certificate is not None
+    if reused:
+        cert = model.report.certificate
+    else:
+        model, cert = certify_and_repair(list(demos), seed=options.seed,
+                                         max_rounds=options.repair_rounds,
+                                         max_seconds=options.certify_seconds, model=model)
     summary = {"proven": bool(cert.proven), "status": str(cert.status),
                "certified_fraction": float(cert.certified_fraction),
                "counterexamples": int(len(cert.counterexamples)),
                "repair_rounds": int(model.report.repair_rounds),
-               "seconds": time.perf_counter() - t0}
+               "seconds": float(cert.seconds) if reused else time.perf_counter() - t0}
     if not cert.proven and not options.allow_uncertified:
         where = ""
         if len(cert.counterexamples):

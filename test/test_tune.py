@@ -1,5 +1,6 @@
 """tune(): leave-one-demonstration-out choice of config and seed, serial and on dask."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -77,6 +78,9 @@ def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, seria
     assert result.model.config == result.config
     assert tuning["folds"] == [0, 1, 2]
     assert tuning["fits"] == len(GRID) * SEEDS * 3 + KEEP * DRAWS + 1
+    # Certified like any other model, proven at the first try, so no repair changed it.
+    assert tuning["certificate"] == "proven" and result.model.report.certificate.proven
+    assert result.model.report.repair_rounds == 0 and tuning["rank"] == 0
     # The final model is the chosen draw fitted on all demonstrations, nothing else.
     again = learn(demos, target=np.zeros(2), config=result.config, seed=best.seed,
                   region=result.model.region)
@@ -133,6 +137,39 @@ def test_a_failing_config_scores_as_bad_and_is_never_chosen(demos):
     assert "ConstraintError" in result.scores[1].fit.error and result.scores[1].key[0]
     assert result.model.report.tuning["overrides"] == {}
     assert result.config.max_iterations == BASE.max_iterations
+
+
+def test_a_draw_whose_certificate_is_refused_is_passed_over(demos, serial, monkeypatch):
+    import importlib
+
+    tune_module = importlib.import_module("stable_ds_ros.learning.tune")  # not the function
+
+    real, calls = tune_module.certify_and_repair, []
+
+    def first_refused(*args, **kwargs):
+        model, cert = real(*args, **kwargs)
+        calls.append(args[3])  # the draw's seed
+        if len(calls) == 1:
+            cert = replace(cert, status="refuted", proven=False, reason="test").sealed()
+            model = model.with_report(model.report.with_changes(certificate=cert))
+        return model, cert
+
+    monkeypatch.setattr(tune_module, "certify_and_repair", first_refused)
+    lines = []
+    result = small_tune(demos, progress=lines.append)
+    ranked = sorted(serial[0].scores, key=lambda s: s.key)
+    tuning = result.model.report.tuning
+    assert calls == [ranked[0].seed, ranked[1].seed]
+    assert tuning["rank"] == 1 and tuning["seed"] == ranked[1].seed
+    assert tuning["certificate"] == "proven" and result.chosen is result.scores[
+        serial[0].scores.index(ranked[1])]
+    assert tuning["fits"] == len(GRID) * SEEDS * 3 + KEEP * DRAWS + 2
+    assert sum(line.startswith("tune: certificate refuted") for line in lines) == 1
+    # Without a certificate the best draw is returned as validated.
+    plain = small_tune(demos, certify_seconds=None)
+    assert plain.model.report.certificate is None and plain.model.report.tuning["rank"] == 0
+    with pytest.raises(ValueError, match="certify_seconds"):
+        small_tune(demos, certify_seconds=0.0)
 
 
 def test_validate_fold_leaves_the_fold_out(demos):

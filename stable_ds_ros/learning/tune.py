@@ -27,6 +27,7 @@ from .lyapunov import CANDIDATES
 from .lyapunov_fit import prepare_data
 from .metrics import convergence, e_traj, reproduce
 from .qp import ConstraintError
+from .repair import certify_and_repair
 from .stable_ds import StableDS, learn
 
 #: The default grid: overrides of :class:`LearnerConfig` (``{}`` = the base config itself).
@@ -51,6 +52,9 @@ DEFAULT_DRAWS = 8
 
 #: Folds when ``folds`` is None: every demonstration is left out once, up to this many.
 MAX_FOLDS = 3
+
+#: Draws refitted and certified, best first, until one is proven; then the best is returned.
+MAX_CERTIFY_TRIES = 4
 
 #: ``progress(line)``: one human-readable line per finished task and per stage.
 TuneProgress = Callable[[str], None]
@@ -294,7 +298,8 @@ def _count(name: str, value, low: int = 1) -> int:
 def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", grid=None,
          folds=None, client=None, seed: int = 0, *, config: LearnerConfig | None = None,
          seeds: int = DEFAULT_SEEDS, keep: int = DEFAULT_KEEP, draws: int = DEFAULT_DRAWS,
-         region=None, progress: TuneProgress | None = None) -> TuneResult:
+         region=None, certify_seconds: float | None = 60.0, repair_rounds: int = 3,
+         progress: TuneProgress | None = None) -> TuneResult:
     """Choose the configuration by leave-one-demonstration-out validation, then the draw.
 
     1. **Validation** (the configuration). Every grid entry is fitted with ``seeds`` draws
@@ -309,6 +314,11 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
        from every start with the lowest E_traj (:attr:`CandidateScore.key`) is refitted on all
        demonstrations and returned. Picking the best of many draws of validated
        configurations is what makes the result depend little on ``seed``.
+    3. **Certificate.** Unless ``certify_seconds`` is None, the refitted draw is certified
+       (:func:`~.repair.certify_and_repair`, at most ``repair_rounds`` repairs); if it is not
+       proven, the next draw is refitted and certified, up to :data:`MAX_CERTIFY_TRIES`
+       draws. The first proven one is returned (with its certificate in ``report``); if none
+       is, the best draw is, with its refused certificate, for the caller to judge.
 
     Parameters
     ----------
@@ -338,6 +348,10 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     region : array_like, shape (2, d), optional
         Omega; by default the box of all demonstrations. Every fit uses the same target and
         Omega as the final model, so a seed draws the same input layers in all of them.
+    certify_seconds : float or None
+        Budget of each certificate (and sampling loop of a repair); None: no certificate.
+    repair_rounds : int
+        Repairs of a refuted draw before the next draw is tried.
     progress : callable, optional
         ``progress(line)`` per finished fit and per stage.
 
@@ -364,6 +378,10 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         raise ValueError(f"draws ({draws}) must be >= seeds ({seeds}): the validated draws "
                          "are among those fitted on all demonstrations")
     keep = min(keep, len(entries))
+    if certify_seconds is not None and (isinstance(certify_seconds, bool) or not (
+            isinstance(certify_seconds, (int, float)) and certify_seconds > 0)):
+        raise ValueError(f"certify_seconds must be > 0 or None, got {certify_seconds!r}")
+    repair_rounds = _count("repair_rounds", repair_rounds, low=0)
     seed_list = derived_seeds(seed, draws)
     fold_list = fold_indices(len(demos), folds)
     data = TuneData(tuple(demos), target, region, candidate, base)
@@ -392,28 +410,47 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
                                   validated[i])
                    for j, i in enumerate(kept) for n, s in enumerate(seed_list))
     order = sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
-    last_error = None
-    for rank, i in enumerate(order):  # noqa: B007 -- the rank is reported after the loop
+    tried: list[tuple[int, StableDS]] = []  # (rank, model) of the refits that did not fail
+    last_error, refits = None, 0
+    for rank, i in enumerate(order):
         best = scores[i]
-        chosen = candidate_config(base, best.overrides)
+        refits += 1
         say(f"tune: refit {dict(best.overrides)} seed {best.seed} (E_traj {best.fit.e_traj:.4g} "
             f"on all, held-out {best.validation.e_traj:.4g}) on {len(demos)} demonstrations")
         try:
             with threadpool_limits(limits=1):
-                model = learn(demos, target=target, candidate=candidate, config=chosen,
-                              seed=best.seed, region=region)
+                model = learn(demos, target=target, candidate=candidate,
+                              config=candidate_config(base, best.overrides), seed=best.seed,
+                              region=region)
+                if certify_seconds is not None:
+                    model, cert = certify_and_repair(demos, candidate, model.config, best.seed,
+                                                     max_rounds=repair_rounds, target=target,
+                                                     region=region,
+                                                     max_seconds=float(certify_seconds),
+                                                     model=model)
+                    say(f"tune: certificate {cert.status} ({cert.certified_fraction:.4%} of "
+                        f"Omega, {model.report.repair_rounds} repair rounds)")
         except ConstraintError as exc:
             last_error = exc
             continue
-        break
-    else:
+        tried.append((rank, model))
+        if certify_seconds is None or cert.proven or len(tried) == MAX_CERTIFY_TRIES:
+            break
+    if not tried:
         raise ConstraintError(f"tune: every draw failed its fit on all demonstrations; "
                               f"last: {last_error}")
+    certificate = model.report.certificate
+    if certificate is not None and not certificate.proven:  # none proven: the best draw
+        rank, model = tried[0]
+        certificate = model.report.certificate
+    best = scores[order[rank]]
+    chosen = candidate_config(base, best.overrides)
     seconds = time.perf_counter() - t0
-    n_fits = len(entries) * k + len(scores) + rank + 1
+    n_fits = len(entries) * k + len(scores) + refits
     tuning = {"overrides": dict(best.overrides), "seed": best.seed, "rank": rank,
               "validation_e_traj": best.validation.e_traj, "fit_e_traj": best.fit.e_traj,
               "failed_fits": best.validation.failures + (not best.fit.ok),
+              "certificate": None if certificate is None else str(certificate.status),
               "grid": [dict(e) for e in entries], "kept": [dict(entries[i]) for i in kept],
               "seeds": seed_list[:seeds], "draws": seed_list, "folds": fold_list,
               "fits": n_fits, "seconds": seconds}
