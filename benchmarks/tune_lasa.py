@@ -52,7 +52,8 @@ from stable_ds_ros.learning.tune import (  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results"
 #: Records of another default grid, seeds, folds or selection are not reused.
 GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, DEFAULT_KEEP, DEFAULT_DRAWS,
-                 MAX_FOLDS, "entries by mean held-out E_traj, draws by E_traj on all"))
+                 MAX_FOLDS, "entries by mean of held-out and all E_traj over draws, "
+                 "draws by E_traj on all, certified"))
 
 
 def run_one(task: tuple[str, int, int, str]) -> dict:
@@ -135,8 +136,10 @@ def report(records: list[dict], command: str, subsample: int, target: str) -> st
              "(`certify_and_repair(..., model=tuned)`).", "",
              f"Default grid: {[dict(g) for g in DEFAULT_GRID]}; validation: {DEFAULT_SEEDS} "
              f"draws per entry (the given seed and derived ones) x at most {MAX_FOLDS} "
-             f"left-out demonstrations (evenly spaced); draws: the best {DEFAULT_KEEP} entries "
-             f"x {DEFAULT_DRAWS} seeds fitted on all demonstrations. Seconds per tune: one "
+             "left-out demonstrations (evenly spaced), plus each draw fitted on all; draws: "
+             f"the best {DEFAULT_KEEP} entries "
+             f"x {DEFAULT_DRAWS} seeds fitted on all demonstrations (the best one that is "
+             "certified, with repair, is returned). Seconds per tune: one "
              f"process, one BLAS thread, on {platform.processor() or platform.machine()} with "
              f"{os.cpu_count()} cores shared with the other jobs of the run.", ""]
     for seed in seeds:

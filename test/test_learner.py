@@ -127,7 +127,7 @@ def test_tune_flag_tunes_with_progress_lines_and_certifies_the_chosen_model(caps
     draws = [line for line in lines if line.startswith("tune: draw ")]
     # The bundled bag has 3 demonstrations: every one is left out once.
     assert len(validation) == len(DEFAULT_GRID) * DEFAULT_SEEDS * 3
-    assert len(draws) == DEFAULT_KEEP * DEFAULT_DRAWS
+    assert len(draws) == DEFAULT_KEEP * (DEFAULT_DRAWS - DEFAULT_SEEDS)
     model = StableDS.load(out)
     tuning = model.report.tuning
     assert tuning["overrides"] in [dict(e) for e in DEFAULT_GRID]

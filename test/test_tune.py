@@ -52,11 +52,14 @@ def test_validation_ranks_the_entries_and_keeps_the_best(serial):
     for entry in result.entries:
         assert entry.seeds == tuple(derived_seeds(3, SEEDS))
         assert len(entry.folds) == SEEDS * 3  # every validated draw left out each demo once
-        assert all(f.ok and 0 < f.e_traj < 1 for f in entry.folds)
+        assert len(entry.fits) == SEEDS  # and fitted on all of them
+        assert all(f.ok and 0 < f.e_traj < 1 for f in (*entry.folds, *entry.fits))
         assert entry.e_traj == pytest.approx(np.mean([f.e_traj for f in entry.folds]))
+        assert entry.fit_e_traj == pytest.approx(np.mean([f.e_traj for f in entry.fits]))
+        assert entry.score == 0.5 * (entry.e_traj + entry.fit_e_traj)
     ranked = sorted(result.entries, key=lambda e: e.key)
     assert tuning["kept"] == [dict(e.overrides) for e in ranked[:KEEP]]
-    assert ranked[0].e_traj <= ranked[-1].e_traj
+    assert ranked[0].score <= ranked[-1].score
     assert dict(ranked[-1].overrides) not in tuning["kept"]
 
 
@@ -69,6 +72,10 @@ def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, seria
     assert tuning["draws"][:SEEDS] == tuning["seeds"] == derived_seeds(3, SEEDS)
     assert [dict(s.overrides) for s in result.scores[::DRAWS]] == tuning["kept"]
     assert [s.seed for s in result.scores[:DRAWS]] == tuning["draws"]
+    # The validated draws' fits on all demonstrations are reused, not fitted again.
+    for score in result.scores:
+        if score.seed in tuning["seeds"]:
+            assert score.fit is score.validation.fits[tuning["seeds"].index(score.seed)]
     best = min(result.scores, key=lambda s: s.key)
     assert result.chosen is best and tuning["seed"] == best.seed
     assert tuning["overrides"] == dict(best.overrides)
@@ -77,7 +84,7 @@ def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, seria
     assert result.config == LearnerConfig.from_dict({**BASE.to_dict(), **best.overrides})
     assert result.model.config == result.config
     assert tuning["folds"] == [0, 1, 2]
-    assert tuning["fits"] == len(GRID) * SEEDS * 3 + KEEP * DRAWS + 1
+    assert tuning["fits"] == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS) + 1
     # Certified like any other model, proven at the first try, so no repair changed it.
     assert tuning["certificate"] == "proven" and result.model.report.certificate.proven
     assert result.model.report.repair_rounds == 0 and tuning["rank"] == 0
@@ -106,12 +113,12 @@ def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp
 
 def test_progress_reports_every_fit(serial):
     _, lines = serial
-    assert lines[0] == f"tune: validation: {len(GRID)} configs x {SEEDS} seeds x 3 folds = " \
-                       f"{len(GRID) * SEEDS * 3} fits"
-    assert sum(line.startswith("tune: validation ") and "fold" in line
-               for line in lines) == len(GRID) * SEEDS * 3
+    assert lines[0] == f"tune: validation: {len(GRID)} configs x {SEEDS} seeds x (3 folds + " \
+                       f"all) = {len(GRID) * SEEDS * 4} fits"
+    assert sum(line.startswith("tune: validation ") and " seed " in line
+               for line in lines) == len(GRID) * SEEDS * 4
     assert sum(line.startswith("tune: draw ") and "all demonstrations" in line
-               for line in lines) == KEEP * DRAWS
+               for line in lines) == KEEP * (DRAWS - SEEDS)
     assert any(line.startswith("tune: validation ranks ") for line in lines)
     assert lines[-1].startswith("tune: done")
 
@@ -131,8 +138,8 @@ def test_a_failing_config_scores_as_bad_and_is_never_chosen(demos):
     result = tune(demos, target=np.zeros(2), grid=grid, config=BASE, seeds=1, keep=2, draws=1,
                   folds=2)
     failing = result.entries[0]
-    assert failing.failures == 2 and math.isinf(failing.e_traj)
-    assert all("ConstraintError" in f.error for f in failing.folds)
+    assert failing.failures == 3 and math.isinf(failing.e_traj)
+    assert all("ConstraintError" in f.error for f in (*failing.folds, *failing.fits))
     assert result.model.report.tuning["kept"] == [{}, {"max_iterations": 0}]
     assert "ConstraintError" in result.scores[1].fit.error and result.scores[1].key[0]
     assert result.model.report.tuning["overrides"] == {}
@@ -163,7 +170,7 @@ def test_a_draw_whose_certificate_is_refused_is_passed_over(demos, serial, monke
     assert tuning["rank"] == 1 and tuning["seed"] == ranked[1].seed
     assert tuning["certificate"] == "proven" and result.chosen is result.scores[
         serial[0].scores.index(ranked[1])]
-    assert tuning["fits"] == len(GRID) * SEEDS * 3 + KEEP * DRAWS + 2
+    assert tuning["fits"] == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS) + 2
     assert sum(line.startswith("tune: certificate refuted") for line in lines) == 1
     # Without a certificate the best draw is returned as validated.
     plain = small_tune(demos, certify_seconds=None)
@@ -228,4 +235,4 @@ def test_dask_cluster_gives_the_serial_result(demos, serial):
     assert [[f.e_traj for f in e.folds] for e in result.entries] == \
         [[f.e_traj for f in e.folds] for e in first.entries]
     assert sum(line.startswith(("tune: validation ", "tune: draw ")) and "seed" in line
-               for line in lines) == len(GRID) * SEEDS * 3 + KEEP * DRAWS
+               for line in lines) == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS)

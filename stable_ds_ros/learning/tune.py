@@ -1,14 +1,16 @@
 """Hyperparameters chosen from the demonstrations: leave-one-demonstration-out validation.
 
-:func:`tune` works in two stages. **Validation** chooses the configuration: every entry of the
-grid is fitted with ``seeds`` draws (seeds derived from the caller's) on all demonstrations but
-one, the left-out demonstration is reproduced from its start, and the entry scores the failed
-fits (no reach, or no feasible fit) and the mean held-out trajectory error (E_traj, Eq. 17)
-over its draws and folds. **Draws**: the ``keep`` best entries are fitted on all
-demonstrations with ``draws`` seeds each (the validated ones first), and the fit that reaches
-x* from every start and reproduces the demonstrations best is refitted and returned. Each fit
-is one call of :func:`validate_fold`, a pure function of its arguments, so the same tasks run
-in the caller or on a ``dask.distributed`` cluster with the same results.
+:func:`tune` works in three stages. **Validation** chooses the configuration: every entry of
+the grid is fitted with ``seeds`` draws (seeds derived from the caller's) on all
+demonstrations but one, the left-out demonstration is reproduced from its start, and each
+draw is also fitted on all demonstrations; the entry scores its failed fits (no reach, or no
+feasible fit) and the mean of the held-out and the all-demonstration trajectory errors
+(E_traj, Eq. 17) over its draws. **Draws**: the ``keep`` best entries get ``draws`` draws each
+fitted on all demonstrations, and the one that reaches x* from every start and reproduces the
+demonstrations best is refitted. **Certificate**: it is certified (with repair); a refused
+one gives way to the next draw. Each fit is one call of :func:`validate_fold`, a pure function
+of its arguments, so the same tasks run in the caller or on a ``dask.distributed`` cluster
+with the same results.
 """
 from __future__ import annotations
 
@@ -88,7 +90,7 @@ class FoldResult:
 
 @dataclass(frozen=True)
 class EntryScore:
-    """Validation of one grid entry: its draws fitted without each fold.
+    """Validation of one grid entry: its draws fitted without each fold, and on all.
 
     Attributes
     ----------
@@ -99,27 +101,46 @@ class EntryScore:
     folds : tuple of FoldResult
         Held-out results, seed-major (``seeds[0]`` on every fold, then ``seeds[1]``, ...), in
         the fold order of ``TuneResult.model.report.tuning["folds"]``.
+    fits : tuple of FoldResult
+        Each validated draw fitted on all demonstrations and judged on all of them.
     """
 
     overrides: Mapping
     seeds: tuple[int, ...]
     folds: tuple[FoldResult, ...]
+    fits: tuple[FoldResult, ...]
 
     @property
     def failures(self) -> int:
-        """Held-out fits that raised ConstraintError or whose reproduction missed x*."""
-        return sum(not f.ok for f in self.folds)
+        """Fits (held-out and on all) that raised ConstraintError or whose reproduction
+        missed x*."""
+        return sum(not f.ok for f in (*self.folds, *self.fits))
 
     @property
     def e_traj(self) -> float:
         """Mean held-out E_traj over the fits that did not fail (inf if all failed)."""
-        values = [f.e_traj for f in self.folds if f.ok]
-        return float(np.mean(values)) if values else math.inf
+        return _mean_ok(self.folds)
+
+    @property
+    def fit_e_traj(self) -> float:
+        """Mean E_traj of the fits on all demonstrations that did not fail."""
+        return _mean_ok(self.fits)
+
+    @property
+    def score(self) -> float:
+        """Mean of :attr:`e_traj` and :attr:`fit_e_traj`: how the configuration carries to a
+        start it was not fitted to, and how it reproduces the data it will be fitted to."""
+        return 0.5 * (self.e_traj + self.fit_e_traj)
 
     @property
     def key(self) -> tuple[int, float]:
-        """Ranking: fewer failed fits first, then the lower mean held-out E_traj."""
-        return (self.failures, self.e_traj)
+        """Ranking: fewer failed fits first, then the lower :attr:`score`."""
+        return (self.failures, self.score)
+
+
+def _mean_ok(results: Sequence[FoldResult]) -> float:
+    values = [f.e_traj for f in results if f.ok]
+    return float(np.mean(values)) if values else math.inf
 
 
 @dataclass(frozen=True)
@@ -303,17 +324,18 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     """Choose the configuration by leave-one-demonstration-out validation, then the draw.
 
     1. **Validation** (the configuration). Every grid entry is fitted with ``seeds`` draws
-       (:func:`derived_seeds` of ``seed``) once per fold without that fold's demonstration;
-       the left-out demonstration is reproduced from its start and scored by E_traj and by
-       whether the flow reaches x*. Entries rank by failed fits, then by the mean held-out
-       E_traj over all their draws and folds (:attr:`EntryScore.key`): averaging over draws
-       judges the configuration, not one lucky draw.
+       (:func:`derived_seeds` of ``seed``) once per fold without that fold's demonstration,
+       whose reproduction from its start is scored by E_traj and by whether the flow reaches
+       x*, and once on all demonstrations, scored on all of them. Entries rank by failed
+       fits, then by the mean of the held-out E_traj and the E_traj on all, each averaged
+       over the entry's draws (:attr:`EntryScore.key`): averaging over draws judges the
+       configuration, not one lucky draw.
     2. **Draws** (the random input layers and candidate samples). The ``keep`` best entries
-       are fitted on all demonstrations with ``draws`` seeds each (the validated seeds first,
-       then more derived from ``seed``) and judged on all of them; the draw that reaches x*
-       from every start with the lowest E_traj (:attr:`CandidateScore.key`) is refitted on all
-       demonstrations and returned. Picking the best of many draws of validated
-       configurations is what makes the result depend little on ``seed``.
+       are fitted on all demonstrations with ``draws - seeds`` more seeds each; of all their
+       fits on all demonstrations (the validated draws' included), the one that reaches x*
+       from every start with the lowest E_traj (:attr:`CandidateScore.key`) is refitted on
+       all demonstrations. Picking the best of many draws of validated configurations is
+       what makes the result depend little on ``seed``.
     3. **Certificate.** Unless ``certify_seconds`` is None, the refitted draw is certified
        (:func:`~.repair.certify_and_repair`, at most ``repair_rounds`` repairs); if it is not
        proven, the next draw is refitted and certified, up to :data:`MAX_CERTIFY_TRIES`
@@ -388,26 +410,33 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     say = progress or (lambda line: None)
     on = "" if client is None else " on dask"
 
-    tasks = [(entry, s, f) for entry in entries for s in seed_list[:seeds] for f in fold_list]
-    say(f"tune: validation: {len(entries)} configs x {seeds} seeds x {len(fold_list)} folds "
-        f"= {len(tasks)} fits{on}")
+    tasks = [(entry, s, f) for entry in entries for s in seed_list[:seeds]
+             for f in [*fold_list, None]]
+    say(f"tune: validation: {len(entries)} configs x {seeds} seeds x ({len(fold_list)} folds "
+        f"+ all) = {len(tasks)} fits{on}")
     shared = None if client is None else client.scatter(data, broadcast=True)
     results = _run_tasks(data, tasks, client, shared, progress, "validation")
-    k = seeds * len(fold_list)
+    k = len(fold_list) + 1
     validated = tuple(EntryScore(MappingProxyType(dict(entry)), tuple(seed_list[:seeds]),
-                                 tuple(results[i * k:(i + 1) * k]))
+                                 tuple(r for j in range(seeds)
+                                       for r in results[(i * seeds + j) * k:][:k - 1]),
+                                 tuple(results[(i * seeds + j) * k + k - 1]
+                                       for j in range(seeds)))
                       for i, entry in enumerate(entries))
     kept = sorted(range(len(entries)), key=lambda i: (validated[i].key, i))[:keep]
     say("tune: validation ranks " + "; ".join(
-        f"{dict(validated[i].overrides)}: held-out E_traj {validated[i].e_traj:.4g}, "
-        f"{validated[i].failures} failed" for i in kept) + f" (best {keep} of {len(entries)})")
+        f"{dict(validated[i].overrides)}: held-out E_traj {validated[i].e_traj:.4g}, on all "
+        f"{validated[i].fit_e_traj:.4g}, {validated[i].failures} failed" for i in kept)
+        + f" (best {keep} of {len(entries)})")
 
-    tasks = [(entries[i], s, None) for i in kept for s in seed_list]
-    say(f"tune: draws: {keep} configs x {draws} seeds on all {len(demos)} demonstrations "
-        f"= {len(tasks)} fits{on}")
+    tasks = [(entries[i], s, None) for i in kept for s in seed_list[seeds:]]
+    say(f"tune: draws: {keep} configs x {draws - seeds} more seeds on all {len(demos)} "
+        f"demonstrations = {len(tasks)} fits{on}")
     results = _run_tasks(data, tasks, client, shared, progress, "draw")
-    scores = tuple(CandidateScore(validated[i].overrides, s, results[j * draws + n],
-                                  validated[i])
+    more = draws - seeds
+    scores = tuple(CandidateScore(validated[i].overrides, s,
+                                  validated[i].fits[n] if n < seeds
+                                  else results[j * more + n - seeds], validated[i])
                    for j, i in enumerate(kept) for n, s in enumerate(seed_list))
     order = sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
     tried: list[tuple[int, StableDS]] = []  # (rank, model) of the refits that did not fail
@@ -446,7 +475,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     best = scores[order[rank]]
     chosen = candidate_config(base, best.overrides)
     seconds = time.perf_counter() - t0
-    n_fits = len(entries) * k + len(scores) + refits
+    n_fits = len(entries) * seeds * k + keep * more + refits
     tuning = {"overrides": dict(best.overrides), "seed": best.seed, "rank": rank,
               "validation_e_traj": best.validation.e_traj, "fit_e_traj": best.fit.e_traj,
               "failed_fits": best.validation.failures + (not best.fit.ok),
