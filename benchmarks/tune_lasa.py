@@ -52,7 +52,7 @@ from stable_ds_ros.learning.tune import (  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results"
 #: Records of another default grid, seeds, folds or selection are not reused.
 GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, DEFAULT_KEEP, DEFAULT_DRAWS,
-                 MAX_FOLDS, "entries by mean of held-out and all E_traj over draws, "
+                 MAX_FOLDS, "entries by geometric mean of held-out and all E_traj over draws, "
                  "draws by E_traj on all, certified"))
 
 

@@ -56,7 +56,7 @@ def test_validation_ranks_the_entries_and_keeps_the_best(serial):
         assert all(f.ok and 0 < f.e_traj < 1 for f in (*entry.folds, *entry.fits))
         assert entry.e_traj == pytest.approx(np.mean([f.e_traj for f in entry.folds]))
         assert entry.fit_e_traj == pytest.approx(np.mean([f.e_traj for f in entry.fits]))
-        assert entry.score == 0.5 * (entry.e_traj + entry.fit_e_traj)
+        assert entry.score == pytest.approx(np.sqrt(entry.e_traj * entry.fit_e_traj))
     ranked = sorted(result.entries, key=lambda e: e.key)
     assert tuning["kept"] == [dict(e.overrides) for e in ranked[:KEEP]]
     assert ranked[0].score <= ranked[-1].score

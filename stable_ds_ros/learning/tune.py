@@ -4,13 +4,13 @@
 the grid is fitted with ``seeds`` draws (seeds derived from the caller's) on all
 demonstrations but one, the left-out demonstration is reproduced from its start, and each
 draw is also fitted on all demonstrations; the entry scores its failed fits (no reach, or no
-feasible fit) and the mean of the held-out and the all-demonstration trajectory errors
-(E_traj, Eq. 17) over its draws. **Draws**: the ``keep`` best entries get ``draws`` draws each
-fitted on all demonstrations, and the one that reaches x* from every start and reproduces the
-demonstrations best is refitted. **Certificate**: it is certified (with repair); a refused
-one gives way to the next draw. Each fit is one call of :func:`validate_fold`, a pure function
-of its arguments, so the same tasks run in the caller or on a ``dask.distributed`` cluster
-with the same results.
+feasible fit) and the geometric mean of the held-out and the all-demonstration trajectory
+errors (E_traj, Eq. 17), each averaged over its draws. **Draws**: the ``keep`` best entries
+get ``draws`` draws each fitted on all demonstrations, and the one that reaches x* from every
+start and reproduces the demonstrations best is refitted. **Certificate**: it is certified
+(with repair); a refused one gives way to the next draw. Each fit is one call of
+:func:`validate_fold`, a pure function of its arguments, so the same tasks run in the caller
+or on a ``dask.distributed`` cluster with the same results.
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ DEFAULT_GRID: tuple[Mapping, ...] = tuple(MappingProxyType(entry) for entry in (
 DEFAULT_SEEDS = 2
 
 #: Grid entries carried from the validation to the draw stage.
-DEFAULT_KEEP = 2
+DEFAULT_KEEP = 3
 
 #: Draws per kept entry fitted on all demonstrations (the validation's seeds first).
 DEFAULT_DRAWS = 8
@@ -128,9 +128,12 @@ class EntryScore:
 
     @property
     def score(self) -> float:
-        """Mean of :attr:`e_traj` and :attr:`fit_e_traj`: how the configuration carries to a
-        start it was not fitted to, and how it reproduces the data it will be fitted to."""
-        return 0.5 * (self.e_traj + self.fit_e_traj)
+        """Geometric mean of :attr:`e_traj` and :attr:`fit_e_traj`: how the configuration
+        carries to a start it was not fitted to, and how it reproduces the data it will be
+        fitted to. Geometric, so that each counts by its ratio between entries: held-out
+        errors are larger (a left-out start can lie outside the others, PShape: 0.02-0.03
+        against 0.006-0.012 on all) and would decide an arithmetic mean alone."""
+        return math.sqrt(self.e_traj * self.fit_e_traj)
 
     @property
     def key(self) -> tuple[int, float]:
@@ -327,8 +330,8 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
        (:func:`derived_seeds` of ``seed``) once per fold without that fold's demonstration,
        whose reproduction from its start is scored by E_traj and by whether the flow reaches
        x*, and once on all demonstrations, scored on all of them. Entries rank by failed
-       fits, then by the mean of the held-out E_traj and the E_traj on all, each averaged
-       over the entry's draws (:attr:`EntryScore.key`): averaging over draws judges the
+       fits, then by the geometric mean of the held-out E_traj and the E_traj on all, each
+       averaged over the entry's draws (:attr:`EntryScore.key`): averaging over draws judges the
        configuration, not one lucky draw.
     2. **Draws** (the random input layers and candidate samples). The ``keep`` best entries
        are fitted on all demonstrations with ``draws - seeds`` more seeds each; of all their
