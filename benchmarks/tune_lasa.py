@@ -14,7 +14,8 @@ config, and the spread of E_traj over seeds (largest / smallest) where several s
     .venv/bin/python benchmarks/tune_lasa.py --report-only   # table from the records so far
 
 Every record is appended to ``<out>/tune_lasa.jsonl`` as it finishes (a run can be resumed:
-records already there are not recomputed); ``<out>/tune_lasa.md`` is rewritten at the end.
+records already there are not recomputed); ``<out>/tune_lasa.md`` (``tune_lasa_s<k>_<target>.md``
+for another ``--subsample`` or ``--target``) is rewritten at the end.
 Each (shape, seed) is one process with one BLAS thread; ``--jobs`` runs that many at once, so
 the seconds per tune are those of one core (shared with whatever else runs on the machine).
 """
