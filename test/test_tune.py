@@ -5,7 +5,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from stable_ds_ros.learning import LearnerConfig, StableDS, TuneResult, certify, learn, tune
+from stable_ds_ros.learning import (
+    ConstraintError,
+    LearnerConfig,
+    StableDS,
+    TuneResult,
+    certify,
+    learn,
+    tune,
+)
 from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import convergence, e_traj
@@ -57,10 +65,23 @@ def test_validation_ranks_the_entries_and_keeps_the_best(serial):
         assert entry.e_traj == pytest.approx(np.mean([f.e_traj for f in entry.folds]))
         assert entry.fit_e_traj == pytest.approx(np.mean([f.e_traj for f in entry.fits]))
         assert entry.score == pytest.approx(np.sqrt(entry.e_traj * entry.fit_e_traj))
-    ranked = sorted(result.entries, key=lambda e: e.key)
-    assert tuning["kept"] == [dict(e.overrides) for e in ranked[:KEEP]]
-    assert ranked[0].score <= ranked[-1].score
-    assert dict(ranked[-1].overrides) not in tuning["kept"]
+    # The ranking, recomputed from the raw results: geometric mean of the two means.
+    keys = [(sum(not f.ok for f in (*e.folds, *e.fits)),
+             math.sqrt(np.mean([f.e_traj for f in e.folds]) * np.mean([f.e_traj for f in e.fits])))
+            for e in result.entries]
+    order = sorted(range(len(GRID)), key=lambda i: (keys[i], i))
+    assert tuning["kept"] == [GRID[i] for i in order[:KEEP]]
+    assert GRID[order[-1]] not in tuning["kept"]
+
+
+def test_validation_results_belong_to_their_entry_seed_and_fold(demos, serial):
+    result = serial[0]
+    data = TuneData(tuple(demos), np.zeros(2), result.model.region, "elm", BASE)
+    entry = result.entries[1]
+    for j, seed in enumerate(entry.seeds):
+        for f in range(3):
+            assert entry.folds[j * 3 + f].e_traj == validate_fold(data, GRID[1], seed, f).e_traj
+        assert entry.fits[j].e_traj == validate_fold(data, GRID[1], seed, None).e_traj
 
 
 def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, serial):
@@ -172,11 +193,36 @@ def test_a_draw_whose_certificate_is_refused_is_passed_over(demos, serial, monke
         serial[0].scores.index(ranked[1])]
     assert tuning["fits"] == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS) + 2
     assert sum(line.startswith("tune: certificate refuted") for line in lines) == 1
+    # Nothing proven: MAX_CERTIFY_TRIES draws tried, the best one returned, refused.
+    calls.clear()
+
+    def all_refused(*args, **kwargs):
+        model, cert = real(*args, **kwargs)
+        calls.append(args[3])
+        cert = replace(cert, status="refuted", proven=False, reason="test").sealed()
+        return model.with_report(model.report.with_changes(certificate=cert)), cert
+
+    monkeypatch.setattr(tune_module, "certify_and_repair", all_refused)
+    refused = small_tune(demos)
+    assert calls == [s.seed for s in ranked[:tune_module.MAX_CERTIFY_TRIES]]
+    assert refused.model.report.tuning["rank"] == 0
+    assert refused.model.report.tuning["seed"] == ranked[0].seed
+    assert refused.model.report.tuning["certificate"] == "refuted"
+    assert not refused.model.report.certificate.proven
+    monkeypatch.setattr(tune_module, "certify_and_repair", real)
     # Without a certificate the best draw is returned as validated.
     plain = small_tune(demos, certify_seconds=None)
     assert plain.model.report.certificate is None and plain.model.report.tuning["rank"] == 0
     with pytest.raises(ValueError, match="certify_seconds"):
         small_tune(demos, certify_seconds=0.0)
+
+
+def test_every_draw_failing_raises_without_refitting_them(demos):
+    lines = []
+    with pytest.raises(ConstraintError, match="every draw failed its fit on all"):
+        tune(demos, target=np.zeros(2), grid=[{"max_iterations": 0}], config=BASE, seeds=1,
+             keep=1, draws=2, folds=2, progress=lines.append)
+    assert not any(line.startswith("tune: refit") for line in lines)
 
 
 def test_validate_fold_leaves_the_fold_out(demos):
@@ -223,11 +269,15 @@ def test_bad_grid_raises_before_any_fit(demos):
 def test_dask_cluster_gives_the_serial_result(demos, serial):
     import distributed  # the test extra installs dask[distributed]
 
+    # A grid entry given twice makes equal tasks (one dask key); draws == seeds.
+    twice = dict(grid=[{}, {}], config=BASE, target=np.zeros(2), seeds=1, keep=2, draws=1,
+                 folds=2, certify_seconds=None)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         lines = []
         result = small_tune(demos, client=client, progress=lines.append)
+        on_dask = tune(demos, client=client, **twice)
     first = serial[0]
     assert repr(result.config) == repr(first.config)
     np.testing.assert_array_equal(result.model.velocity(POINTS), first.model.velocity(POINTS))
@@ -236,3 +286,7 @@ def test_dask_cluster_gives_the_serial_result(demos, serial):
         [[f.e_traj for f in e.folds] for e in first.entries]
     assert sum(line.startswith(("tune: validation ", "tune: draw ")) and "seed" in line
                for line in lines) == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS)
+    alone = tune(demos, **twice)
+    assert repr(on_dask.config) == repr(alone.config)
+    assert [s.fit.e_traj for s in on_dask.scores] == [s.fit.e_traj for s in alone.scores]
+    assert on_dask.entries[0].folds == on_dask.entries[1].folds == alone.entries[0].folds

@@ -304,10 +304,11 @@ def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int | None]], client
 
     futures = [client.submit(validate_fold, shared, overrides, seed, fold, pure=True)
                for overrides, seed, fold in tasks]
-    index = {future.key: i for i, future in enumerate(futures)}
+    # By object, not by key: equal tasks (a grid entry given twice) share one key.
+    index = {id(future): i for i, future in enumerate(futures)}
     results: list[FoldResult | None] = [None] * len(tasks)
     for future in as_completed(futures):
-        i = index[future.key]
+        i = index[id(future)]
         results[i] = future.result()
         report(i, results[i])
     return results  # type: ignore[return-value]
@@ -441,7 +442,13 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
                                   validated[i].fits[n] if n < seeds
                                   else results[j * more + n - seeds], validated[i])
                    for j, i in enumerate(kept) for n, s in enumerate(seed_list))
-    order = sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
+    # A fit on all demonstrations that raised raises again when refitted (the same pure
+    # computation): only the others are refitted.
+    order = [i for i in sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
+             if "ConstraintError" not in scores[i].fit.error]
+    if not order:
+        raise ConstraintError(f"tune: every draw failed its fit on all demonstrations; first: "
+                              f"{scores[0].fit.error}")
     tried: list[tuple[int, StableDS]] = []  # (rank, model) of the refits that did not fail
     last_error, refits = None, 0
     for rank, i in enumerate(order):
@@ -451,26 +458,27 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
             f"on all, held-out {best.validation.e_traj:.4g}) on {len(demos)} demonstrations")
         try:
             with threadpool_limits(limits=1):
-                model = learn(demos, target=target, candidate=candidate,
-                              config=candidate_config(base, best.overrides), seed=best.seed,
-                              region=region)
+                fitted = learn(demos, target=target, candidate=candidate,
+                               config=candidate_config(base, best.overrides), seed=best.seed,
+                               region=region)
                 if certify_seconds is not None:
-                    model, cert = certify_and_repair(demos, candidate, model.config, best.seed,
-                                                     max_rounds=repair_rounds, target=target,
-                                                     region=region,
-                                                     max_seconds=float(certify_seconds),
-                                                     model=model)
+                    fitted, cert = certify_and_repair(demos, candidate, fitted.config,
+                                                      best.seed, max_rounds=repair_rounds,
+                                                      target=target, region=region,
+                                                      max_seconds=float(certify_seconds),
+                                                      model=fitted)
                     say(f"tune: certificate {cert.status} ({cert.certified_fraction:.4%} of "
-                        f"Omega, {model.report.repair_rounds} repair rounds)")
+                        f"Omega, {fitted.report.repair_rounds} repair rounds)")
         except ConstraintError as exc:
             last_error = exc
             continue
-        tried.append((rank, model))
+        tried.append((rank, fitted))
         if certify_seconds is None or cert.proven or len(tried) == MAX_CERTIFY_TRIES:
             break
     if not tried:
         raise ConstraintError(f"tune: every draw failed its fit on all demonstrations; "
                               f"last: {last_error}")
+    rank, model = tried[-1]
     certificate = model.report.certificate
     if certificate is not None and not certificate.proven:  # none proven: the best draw
         rank, model = tried[0]
