@@ -284,8 +284,7 @@ def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int | Non
 def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int | None]], client, shared,
                progress: TuneProgress | None, stage: str) -> list[FoldResult]:
     """Results of ``validate_fold`` for every task, in task order, serially or on ``client``
-    (where ``shared`` is ``data`` scattered once for all stages: scattering it again per stage
-    gives the same key, which the release of the first copy can take away mid-stage)."""
+    (where ``shared`` is ``data``, scattered once for all stages under a key of its own)."""
     def report(i, result):
         if progress is not None:
             overrides, seed, fold = tasks[i]
@@ -302,15 +301,21 @@ def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int | None]], client
         return results
     from distributed import as_completed  # optional dependency: pip install "dask[distributed]"
 
-    futures = [client.submit(validate_fold, shared, overrides, seed, fold, pure=True)
-               for overrides, seed, fold in tasks]
-    # By object, not by key: equal tasks (a grid entry given twice) share one key.
-    index = {id(future): i for i, future in enumerate(futures)}
+    # Equal tasks (a grid entry given twice) are submitted once: they would share one key,
+    # and as_completed does not promise to yield a key's future twice.
+    unique: dict[tuple, list[int]] = {}
+    for i, (overrides, seed, fold) in enumerate(tasks):
+        unique.setdefault((repr(sorted(dict(overrides).items())), seed, fold), []).append(i)
+    futures = {}
+    for positions in unique.values():
+        overrides, seed, fold = tasks[positions[0]]
+        future = client.submit(validate_fold, shared, overrides, seed, fold, pure=True)
+        futures[future.key] = (future, positions)  # distinct tasks, distinct keys
     results: list[FoldResult | None] = [None] * len(tasks)
-    for future in as_completed(futures):
-        i = index[id(future)]
-        results[i] = future.result()
-        report(i, results[i])
+    for future in as_completed([f for f, _ in futures.values()]):
+        for i in futures[future.key][1]:
+            results[i] = future.result()
+            report(i, results[i])
     return results  # type: ignore[return-value]
 
 
@@ -418,7 +423,9 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
              for f in [*fold_list, None]]
     say(f"tune: validation: {len(entries)} configs x {seeds} seeds x ({len(fold_list)} folds "
         f"+ all) = {len(tasks)} fits{on}")
-    shared = None if client is None else client.scatter(data, broadcast=True)
+    # hash=False: a key of its own, so that a release of an earlier call's copy of the same
+    # data (a tune on the same demonstrations) cannot take it away mid-run.
+    shared = None if client is None else client.scatter(data, broadcast=True, hash=False)
     results = _run_tasks(data, tasks, client, shared, progress, "validation")
     k = len(fold_list) + 1
     validated = tuple(EntryScore(MappingProxyType(dict(entry)), tuple(seed_list[:seeds]),
