@@ -109,6 +109,17 @@ def system(model_path, tmp_path):
         rclpy.shutdown(context=context)
 
 
+def _named_endpoints(p, info_by_topic, topic: str, timeout: float = 5.0) -> list[tuple]:
+    """(namespace, node) of each endpoint of ``topic``. DDS discovery can announce an endpoint
+    before the name of its node (``_NODE_NAME_UNKNOWN_`` for a moment): wait for the names."""
+    def pairs():
+        return [(i.node_namespace, i.node_name) for i in info_by_topic(topic)]
+
+    p.spin_until(lambda: not any("_UNKNOWN_" in name for pair in pairs() for name in pair),
+                 timeout)
+    return pairs()
+
+
 def test_two_namespaces_enable_diagnostics_and_stale_arm(system, model_path):
     p = system
     # Both controllers up with a model: /r1 from model_path, /r2 from the announcement.
@@ -123,10 +134,11 @@ def test_two_namespaces_enable_diagnostics_and_stale_arm(system, model_path):
     for ns in NAMESPACES:
         for topic, node in (("joint_states", "stable_ds_sim_arm"),
                             ("stable_ds_controller/joint_command", "stable_ds_controller")):
-            pubs = p.node.get_publishers_info_by_topic(f"{ns}/{topic}")
-            assert [(i.node_namespace, i.node_name) for i in pubs] == [(ns, node)], topic
-        subs = p.node.get_subscriptions_info_by_topic(f"{ns}/stable_ds_controller/joint_command")
-        assert {(i.node_namespace, i.node_name) for i in subs} >= {(ns, "stable_ds_sim_arm")}
+            pubs = _named_endpoints(p, p.node.get_publishers_info_by_topic, f"{ns}/{topic}")
+            assert pubs == [(ns, node)], topic
+        subs = _named_endpoints(p, p.node.get_subscriptions_info_by_topic,
+                                f"{ns}/stable_ds_controller/joint_command")
+        assert set(subs) >= {(ns, "stable_ds_sim_arm")}
     for topic in ("/joint_states", "/stable_ds_controller/joint_command",
                   "/forward_position_controller/commands"):
         assert not p.node.get_publishers_info_by_topic(topic), topic
