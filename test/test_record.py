@@ -196,6 +196,10 @@ def test_sigterm_mid_stream_leaves_a_whole_readable_bag(ros, tmp_path):
 def test_all_finds_late_topics_with_their_qos(ros, tmp_path):
     node, executor = ros
     bag = tmp_path / "all"
+    counts = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: counts.extend(
+        int({kv.key: kv.value for kv in s.values}.get("messages", 0))
+        for s in m.status if s.name == "/stable_ds_recorder"), 10)
     recorder = Recorder(tmp_path, "--all", "--out", bag, "--poll-interval", "0.05")
     try:
         latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -206,6 +210,9 @@ def test_all_finds_late_topics_with_their_qos(ros, tmp_path):
             depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         matched(node, executor, latched)
         matched(node, executor, fast)
+        # Matching is not delivery: the latched sample reaches the late reader a moment later,
+        # and a stop before it arrives has nothing of it to drain. Wait until it is counted.
+        assert spin_until(executor, lambda: counts and counts[-1] >= 1, DISCOVERY), counts
         start = node.create_client(Trigger, "/stable_ds_recorder/mark_start")
         call(node, executor, start)
         code, log = recorder.stop(signal.SIGINT)
