@@ -30,7 +30,7 @@ from stable_ds_ros.learning import LearnerConfig, learn  # noqa: E402
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa  # noqa: E402
 from stable_ds_ros.learning.metrics import e_traj  # noqa: E402
 from stable_ds_ros.learning.qp import ConstraintError  # noqa: E402
-from stable_ds_ros.learning.tune import candidate_config  # noqa: E402
+from stable_ds_ros.learning.tune_tasks import candidate_config  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

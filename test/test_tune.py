@@ -18,14 +18,8 @@ from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import convergence, e_traj
 from stable_ds_ros.learning.region import default_region
-from stable_ds_ros.learning.tune import (
-    DEFAULT_GRID,
-    MAX_FOLDS,
-    TuneData,
-    derived_seeds,
-    fold_indices,
-    validate_fold,
-)
+from stable_ds_ros.learning.tune import DEFAULT_GRID, MAX_FOLDS, derived_seeds, fold_indices
+from stable_ds_ros.learning.tune_tasks import TuneData, validate_fold
 
 # Small and fast, but the real pipeline: L_ELM + Alg. 1 on three LASA demonstrations.
 BASE = LearnerConfig(n_hidden=30, lyapunov_n_hidden=30, n_candidates=3000, satisfaction=0.999)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
@@ -27,10 +27,10 @@ from .config import LearnerConfig
 from .demonstration import Demonstration
 from .lyapunov import CANDIDATES
 from .lyapunov_fit import prepare_data
-from .metrics import convergence, e_traj, reproduce
 from .qp import ConstraintError
 from .repair import certify_and_repair
 from .stable_ds import StableDS, learn
+from .tune_tasks import FoldResult, TuneData, TuneProgress, candidate_config, run_tasks
 
 #: The default grid: overrides of :class:`LearnerConfig` (``{}`` = the base config itself).
 #: Chosen by measurement on LASA (``benchmarks/tune_lasa.py``, docs/learning.md "Tuning").
@@ -57,35 +57,6 @@ MAX_FOLDS = 3
 
 #: Draws refitted and certified, best first, until one is proven; then the best is returned.
 MAX_CERTIFY_TRIES = 4
-
-#: ``progress(line)``: one human-readable line per finished task and per stage.
-TuneProgress = Callable[[str], None]
-
-
-@dataclass(frozen=True)
-class TuneData:
-    """Everything a fold fit needs (sent once to a cluster)."""
-
-    demos: tuple[Demonstration, ...]
-    target: np.ndarray
-    region: np.ndarray
-    candidate: str
-    base: LearnerConfig
-    horizon: float = 50.0
-    tolerance: float = 0.01
-
-
-@dataclass(frozen=True)
-class FoldResult:
-    """Validation of one candidate on one left-out demonstration."""
-
-    e_traj: float
-    reached: bool
-    error: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.reached and math.isfinite(self.e_traj) and not self.error
 
 
 @dataclass(frozen=True)
@@ -246,79 +217,6 @@ def _check_grid(grid) -> list[dict]:
     return out
 
 
-def candidate_config(base: LearnerConfig, overrides: Mapping) -> LearnerConfig:
-    """``base`` with ``overrides``; unknown fields or bad values raise naming them."""
-    return LearnerConfig.from_dict({**base.to_dict(), **dict(overrides)})
-
-
-def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int | None
-                  ) -> FoldResult:
-    """Fit on all demonstrations but ``fold`` and judge the reproduction of ``fold``; with
-    ``fold`` None, fit on all demonstrations and judge the reproductions of all.
-
-    A pure function of its arguments (one BLAS thread, so that a cluster worker and the caller
-    compute the same floats). The reproductions are scored by E_traj (Eq. 17) against their
-    demonstrations; they reach x* when the flow from every start ends within ``tolerance`` of
-    Omega's diagonal after ``horizon`` demonstration durations. A fit that raises
-    ConstraintError is a failed fold, not an error of the search.
-    """
-    config = candidate_config(data.base, overrides)
-    train = [d for i, d in enumerate(data.demos) if i != fold]
-    judged = list(data.demos) if fold is None else [data.demos[fold]]
-    with threadpool_limits(limits=1):
-        try:
-            model = learn(train, target=data.target, candidate=data.candidate, config=config,
-                          seed=seed, region=data.region)
-        except ConstraintError as exc:
-            return FoldResult(math.inf, False, f"ConstraintError: {exc}")
-        with np.errstate(all="ignore"):
-            error = e_traj(model.velocity, judged, reproductions=reproduce(model.velocity,
-                                                                           judged))
-            duration = max(float(d.times[-1] - d.times[0]) for d in judged)
-            dist = convergence(model.velocity, np.array([d.positions[0] for d in judged]),
-                               data.target, data.horizon * duration, data.region)
-    tol = data.tolerance * float(np.linalg.norm(data.region[1] - data.region[0]))
-    return FoldResult(float(error), bool(np.all(dist <= tol)))
-
-
-def _run_tasks(data: TuneData, tasks: list[tuple[dict, int, int | None]], client, shared,
-               progress: TuneProgress | None, stage: str) -> list[FoldResult]:
-    """Results of ``validate_fold`` for every task, in task order, serially or on ``client``
-    (where ``shared`` is ``data``, scattered once for all stages under a key of its own)."""
-    def report(i, result):
-        if progress is not None:
-            overrides, seed, fold = tasks[i]
-            status = f"E_traj {result.e_traj:.4g}" + ("" if result.ok else " FAILED")
-            which = "all demonstrations" if fold is None else f"fold {fold}"
-            progress(f"tune: {stage} {i + 1}/{len(tasks)} {dict(overrides)} seed {seed} "
-                     f"{which}: {status}")
-
-    if client is None:
-        results = []
-        for i, (overrides, seed, fold) in enumerate(tasks):
-            results.append(validate_fold(data, overrides, seed, fold))
-            report(i, results[-1])
-        return results
-    from distributed import as_completed  # optional dependency: pip install "dask[distributed]"
-
-    # Equal tasks (a grid entry given twice) are submitted once: they would share one key,
-    # and as_completed does not promise to yield a key's future twice.
-    unique: dict[tuple, list[int]] = {}
-    for i, (overrides, seed, fold) in enumerate(tasks):
-        unique.setdefault((repr(sorted(dict(overrides).items())), seed, fold), []).append(i)
-    futures = {}
-    for positions in unique.values():
-        overrides, seed, fold = tasks[positions[0]]
-        future = client.submit(validate_fold, shared, overrides, seed, fold, pure=True)
-        futures[future.key] = (future, positions)  # distinct tasks, distinct keys
-    results: list[FoldResult | None] = [None] * len(tasks)
-    for future in as_completed([f for f, _ in futures.values()]):
-        for i in futures[future.key][1]:
-            results[i] = future.result()
-            report(i, results[i])
-    return results  # type: ignore[return-value]
-
-
 def _count(name: str, value, low: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
@@ -426,7 +324,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     # hash=False: a key of its own, so that a release of an earlier call's copy of the same
     # data (a tune on the same demonstrations) cannot take it away mid-run.
     shared = None if client is None else client.scatter(data, broadcast=True, hash=False)
-    results = _run_tasks(data, tasks, client, shared, progress, "validation")
+    results = run_tasks(data, tasks, client, shared, progress, "validation")
     k = len(fold_list) + 1
     validated = tuple(EntryScore(MappingProxyType(dict(entry)), tuple(seed_list[:seeds]),
                                  tuple(r for j in range(seeds)
@@ -443,7 +341,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     tasks = [(entries[i], s, None) for i in kept for s in seed_list[seeds:]]
     say(f"tune: draws: {keep} configs x {draws - seeds} more seeds on all {len(demos)} "
         f"demonstrations = {len(tasks)} fits{on}")
-    results = _run_tasks(data, tasks, client, shared, progress, "draw")
+    results = run_tasks(data, tasks, client, shared, progress, "draw")
     more = draws - seeds
     scores = tuple(CandidateScore(validated[i].overrides, s,
                                   validated[i].fits[n] if n < seeds
