@@ -26,6 +26,7 @@ from results_log import machine_line, publish
 from sensor_msgs.msg import JointState
 
 from stable_ds_ros.bags import BagReader
+from stable_ds_ros.nodes.domain import isolate
 from stable_ds_ros.robot.realtime import set_realtime_priority
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,8 +39,7 @@ def measure(bag: Path, rate: float, priority: int, topic: str = "/joint_states")
         if refused:
             raise RuntimeError(f"SCHED_FIFO refused: {refused}")
     recorded = np.array([t for _, _, t in BagReader(bag).raw_messages([topic])], dtype=np.int64)
-    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    isolate()  # a DDS domain of this run's own, on this machine only
     rclpy.init()
     node = rclpy.create_node("replay_timing_probe")
     arrivals: list[int] = []

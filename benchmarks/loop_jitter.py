@@ -30,6 +30,7 @@ from sensor_msgs.msg import JointState
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from controller_step import TARGET_POSTURE, synthetic_model  # noqa: E402
 
+from stable_ds_ros.nodes.domain import isolate
 from stable_ds_ros.robot import ArmKinematics  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "loop_jitter.md"
@@ -61,8 +62,7 @@ def main(argv=None) -> int:
                          "run each)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+    isolate()  # a DDS domain of this run's own, on this machine only
 
     kin = ArmKinematics()
     target = kin.forward(np.array(TARGET_POSTURE))

@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from stable_ds_ros.nodes.domain import isolate
+
 RESULTS = Path(__file__).resolve().parent / "results" / "record_throughput.md"
 JOINTS = 32
 _TICK = os.sysconf("SC_CLK_TCK")
@@ -84,8 +86,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def measure(rate: float, duration: float, compression: str) -> dict:
-    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 90))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    isolate()  # a DDS domain of this run's own, on this machine only
     from rosbags.rosbag2 import Reader
 
     folder = Path(tempfile.mkdtemp(prefix="record_throughput_"))

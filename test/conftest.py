@@ -1,12 +1,15 @@
 """Shared test setup: an isolated DDS domain for this run, headless plotting, shared fixtures."""
 import os
+import types
 
 import pytest
 
+from stable_ds_ros.nodes.domain import isolate
+
 os.environ.setdefault("MPLBACKEND", "Agg")
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# One domain per test run, so parallel runs on this machine never see each other.
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+# A DDS domain of this process's own (each pytest-xdist worker claims one), discovery on this
+# machine only: parallel workers and runs never see each other. Node processes inherit it.
+isolate()
 
 
 @pytest.fixture(scope="module")
@@ -49,3 +52,21 @@ def icub_model_path(tmp_path_factory):
     demos, figures = load_demonstrations(bag, options)
     result = learn_model(demos, options, figures=figures, evaluate=False)
     return str(save_model(result, tmp_path_factory.mktemp("icub") / "icub_elm.npz").resolve())
+
+
+def _uses_dds(module) -> bool:
+    """True for a test module that talks over DDS: it holds something of rclpy or of the
+    node-process helpers (``rostools``)."""
+    for value in vars(module).values():
+        name = value.__name__ if isinstance(value, types.ModuleType) else \
+            getattr(value, "__module__", None)
+        if isinstance(name, str) and (name.split(".")[0] == "rclpy" or name == "rostools"):
+            return True
+    return False
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test of a DDS module ``dds`` (``-m dds``: benchmarks/flake_hunt.py)."""
+    for item in items:
+        if item.module is not None and _uses_dds(item.module):
+            item.add_marker(pytest.mark.dds)

@@ -64,10 +64,43 @@ def test_markers_delimit_the_demonstrations_and_rosbags_reads_it(icub_demos):
     assert counts == {"/joint_states": report.streams[0].n_messages, "/demonstration": 6}
 
 
+#: A regenerated bag's joint positions [rad] and velocities [rad/s] match the bundled ones to
+#: these. The generator integrates the differential IK over ~3800 steps, and Pinocchio and BLAS
+#: kernels differ between CPUs in the last bits: bytes differ across machines (measured on one
+#: machine against the bundled bag: 1.0e-10 rad, and 7.1e-9 rad/s for the velocities, which are
+#: finite differences over 10 ms). The tolerances are 1000 times that, and still 1000 times
+#: below the generator's own encoder noise (1.5e-4 rad), so any real change of it fails.
+POSITION_TOLERANCE = 1e-7
+VELOCITY_TOLERANCE = 1e-5
+
+
+def _decoded(bag):
+    """Every message of ``bag`` as ``(topic, log time, stamp ns, names, text, floats)``."""
+    rows = []
+    for topic, msg, log_time in BagReader(bag).messages():
+        if topic == "/joint_states":
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            rows.append((topic, log_time, stamp, tuple(msg.name), None,
+                         np.array([msg.position, msg.velocity])))
+        else:
+            rows.append((topic, log_time, None, (), msg.data, None))
+    return rows
+
+
 def test_the_generator_reproduces_the_bundled_bag(tmp_path):
+    """The same messages in the same order: topics, log times, stamps, joint names and markers
+    exactly (integers and strings of the seeded generator), joint values within the tolerances."""
     out = write_teaching_bag(tmp_path / "icub_kinesthetic", seed=0)
-    for name in ("metadata.yaml", "icub_kinesthetic_0.mcap"):
-        assert (out / name).read_bytes() == (ICUB / name).read_bytes(), name
+    # metadata.yaml holds counts and integer times only, no float computed by the IK.
+    assert (out / "metadata.yaml").read_text() == (ICUB / "metadata.yaml").read_text()
+    new, bundled = _decoded(out), _decoded(ICUB)
+    assert len(new) == len(bundled) == 3788
+    assert [r[:5] for r in new] == [r[:5] for r in bundled]
+    values = np.array([r[5] for r in new if r[5] is not None])
+    reference = np.array([r[5] for r in bundled if r[5] is not None])
+    assert values.shape == reference.shape == (3782, 2, 10)
+    np.testing.assert_allclose(values[:, 0], reference[:, 0], rtol=0.0, atol=POSITION_TOLERANCE)
+    np.testing.assert_allclose(values[:, 1], reference[:, 1], rtol=0.0, atol=VELOCITY_TOLERANCE)
 
 
 def test_lasa_bags_hold_the_lasa_demonstrations(tmp_path):

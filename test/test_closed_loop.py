@@ -79,7 +79,9 @@ class Probe(Node):
 
     def _on_twist(self, msg):
         v = np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z])
-        self.twists.append((time.monotonic(), v))
+        # By the controller's stamp: topics are delivered (and processed here) in no common
+        # order, so a twist published before a status may be taken after it.
+        self.twists.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, v))
         if not np.isfinite(v).all():
             self.bad_commands.append(("twist", v))
 
@@ -229,20 +231,30 @@ def test_push_mid_motion_is_recovered(system):
 
 
 def test_stale_joint_states_halt_with_zero_velocity(system):
+    """Once the arm's joint states stop, the controller says HALT_STALE_STATE, and every twist
+    it stamps from that status on is zero; it resumes when they come back.
+
+    The order is judged by the controller's own stamps (status ``stamp``, twist header), not by
+    when this probe receives them: under load, delivery and this process lag by seconds (seen
+    with both cores busy: a status arrived 1.0 s after its stamp). So the waits are long and
+    the facts are stamped ones; test_stale_state.py proves the step and the node's loop."""
     p = system.probe
     system.place_hand(TARGET + np.array([-0.03, 0.03, 0.02]))
     sim = system.processes["sim_arm"]
     sim.send_signal(signal.SIGSTOP)  # the "driver" freezes: /joint_states stops
     try:
-        assert system.spin_until(lambda: p.status.get("state") == "HALT_STALE_STATE", 2.0), p.status
-        halted_at = time.monotonic()
-        assert system.spin_until(lambda: sum(t > halted_at for t, _ in p.twists) >= 10, 2.0)
-        after = [v for t, v in p.twists if t > halted_at]
-        assert all(not v.any() for v in after), "non-zero velocity while halted"
+        assert system.spin_until(lambda: p.status.get("state") == "HALT_STALE_STATE", 20.0), \
+            f"no HALT_STALE_STATE status within 20 s of stopping the arm; last {p.status}"
+        halted = p.status["stamp"]
+        assert system.spin_until(lambda: sum(t >= halted for t, _ in p.twists) >= 10, 20.0), \
+            "fewer than 10 twists stamped after the halt within 20 s"
+        after = [v for t, v in p.twists if t >= halted]
+        assert all(not v.any() for v in after), "non-zero velocity stamped after the halt"
     finally:
         sim.send_signal(signal.SIGCONT)
-    assert system.spin_until(lambda: p.status.get("state") != "HALT_STALE_STATE", 2.0)
-    assert system.settle()
+    assert system.spin_until(lambda: p.status.get("state") != "HALT_STALE_STATE", 20.0), \
+        f"still halted 20 s after the arm resumed: {p.status}"
+    assert system.settle(20.0), f"not settled after the arm resumed: {p.status}"
 
 
 def test_nan_state_is_never_propagated(system):

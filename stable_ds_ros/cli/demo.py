@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-candidates", type=int, default=None,
                         help="N_C of the learning (default the learner's, 1e5)")
     parser.add_argument("--domain-id", type=int, default=None,
-                        help="ROS_DOMAIN_ID (default 100 + pid %% 100)")
+                        help="ROS_DOMAIN_ID (default: a free one, claimed for the run)")
     return parser
 
 

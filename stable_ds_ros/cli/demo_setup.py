@@ -10,6 +10,7 @@ import numpy as np
 
 from ..bags import BagReader
 from ..demos.samples import MARKER_TOPIC
+from ..nodes.domain import isolate
 from ..robot.kinematics import DEFAULT_ARM_JOINTS, TORSO_JOINTS
 
 #: The torso helps the arm: without it the iCub's right hand sits on a joint limit
@@ -18,11 +19,9 @@ CHAIN = (*TORSO_JOINTS, *DEFAULT_ARM_JOINTS)
 
 
 def isolated_environment(domain_id: int | None = None) -> dict:
-    """``os.environ`` with a private ROS_DOMAIN_ID and discovery limited to this machine."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100 if domain_id is None else int(domain_id))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
+    """A copy of ``os.environ`` on a DDS domain of this process's own (claimed when
+    ``domain_id`` is None, :func:`~stable_ds_ros.nodes.domain.isolate`), on this machine only."""
+    env = isolate(dict(os.environ), domain_id)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
