@@ -204,7 +204,8 @@ def test_start_paused_publishes_nothing_until_resume_then_everything(small_bag, 
         answer = _call(node, executor, "resume")
         assert answer.success and answer.message.startswith("playing at bag time")
         assert spin_until(executor, lambda: len(received) >= N - 5 and player.poll() is not None,
-                          30)
+                          30), \
+            "waited 30 s for len(received) >= N - 5 and player.poll() is not None"
         assert player.returncode == 0
     assert received == _recorded(small_bag)[5:]
     assert clocks == sorted(clocks) and clocks[-1] > T0_NS + 100_000_000
@@ -219,21 +220,26 @@ def test_pause_resume_and_toggle_by_service_freeze_and_continue_the_timeline(sma
                   "--start-paused", "--wait-for-subscribers", "1"]) as player:
         assert _call(node, executor, "pause").message.startswith("already paused")
         assert _call(node, executor, "toggle_paused").message.startswith("playing")
-        assert spin_until(executor, lambda: len(received) >= 10, 30)
+        assert spin_until(executor, lambda: len(received) >= 10, 30), \
+            "waited 30 s for len(received) >= 10"
         answer = _call(node, executor, "pause")
         assert answer.success and answer.message.startswith("paused at bag time")
         # once ticks published after the pause arrive, nothing more is played while paused
         ticks = len(clocks)
-        assert spin_until(executor, lambda: len(clocks) >= ticks + 5, 30)
+        assert spin_until(executor, lambda: len(clocks) >= ticks + 5, 30), \
+            "waited 30 s for len(clocks) >= ticks + 5"
         held, frozen = len(received), clocks[-1]
         ticks = len(clocks)
-        assert spin_until(executor, lambda: len(clocks) >= ticks + 10, 30)
+        assert spin_until(executor, lambda: len(clocks) >= ticks + 10, 30), \
+            "waited 30 s for len(clocks) >= ticks + 10"
         assert len(received) == held < N and clocks[-10:] == [frozen] * 10
         assert _call(node, executor, "resume").message.startswith("playing")
-        assert spin_until(executor, lambda: len(received) >= held + 10, 30)
+        assert spin_until(executor, lambda: len(received) >= held + 10, 30), \
+            "waited 30 s for len(received) >= held + 10"
         assert _call(node, executor, "toggle_paused").message.startswith("paused")
         assert _call(node, executor, "toggle_paused").message.startswith("playing")
-        assert spin_until(executor, lambda: len(received) >= N and player.poll() is not None, 30)
+        assert spin_until(executor, lambda: len(received) >= N and player.poll() is not None, 30), \
+            "waited 30 s for len(received) >= N and player.poll() is not None"
         assert player.returncode == 0
     assert received == _recorded(small_bag)  # resumed where it stopped: nothing skipped
     assert clocks == sorted(clocks)
@@ -261,7 +267,8 @@ def test_qos_override_makes_a_topic_transient_local_for_a_late_subscriber(tmp_pa
         node.create_subscription(String, "/demonstration", late.append, QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        assert spin_until(executor, lambda: late, 30)
+        assert spin_until(executor, lambda: late, 30), \
+            "waited 30 s for late"
         assert player.poll() is None
         state = node.get_publishers_info_by_topic("/joint_states")
         assert [o.qos_profile.durability for o in state] == [DurabilityPolicy.VOLATILE]

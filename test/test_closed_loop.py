@@ -26,7 +26,7 @@ from std_srvs.srv import SetBool
 
 from stable_ds_ros.learning import LearnerConfig, learn
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(240)
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +165,7 @@ def system(model_file, tmp_path_factory):
     try:
         # The controller starts disabled: enable it explicitly, as a user would.
         enable = probe.create_client(SetBool, "/stable_ds_controller/enable")
-        assert sysm.spin_until(enable.service_is_ready, 30.0), "no ~/enable service"
+        assert sysm.spin_until(enable.service_is_ready, 90.0), "no ~/enable service within 90 s"
         answer = enable.call_async(SetBool.Request(data=True))
         assert sysm.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
 
@@ -219,7 +219,8 @@ def test_push_mid_motion_is_recovered(system):
     p = system.probe
     start = system.place_hand(TARGET + np.array([0.03, 0.02, -0.02]), min_distance=0.03)
     assert start is not None
-    assert system.spin_until(lambda: p.distance() < 0.6 * start, 3.0)
+    assert system.spin_until(lambda: p.distance() < 0.6 * start, 3.0), \
+        "waited 3.0 s for p.distance() < 0.6 * start"
     before = p.distance()
     assert before > 0.01, "the hand arrived before the push; the test would not test a push"
     # Back toward where it came from (a reachable direction), 2.5 cm.

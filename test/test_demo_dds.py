@@ -136,25 +136,29 @@ def test_live_mode_records_replayed_bag_learns_and_controller_reloads(system, tm
         assert statuses[-1]["state"] == "IDLE"
         # Nothing recorded yet: the learn service refuses.
         future = learn.call_async(Trigger.Request())
-        assert system.spin_until(future.done, 5.0)
+        assert system.spin_until(future.done, 5.0), \
+            "waited 5.0 s for the answer of future"
         assert not future.result().success and "no demonstrations" in future.result().message
         play = system.spawn("bag_play", [
             sys.executable, "-m", "stable_ds_ros.nodes.bag_play", str(BAG), "--rate", "4",
             "--wait-for-subscribers", "1"])
-        assert system.spin_until(lambda: play.poll() is not None, 30.0)
+        assert system.spin_until(lambda: play.poll() is not None, 30.0), \
+            "waited 30.0 s for play.poll() is not None"
         assert play.returncode == 0, system.log_tail("bag_play")
         assert system.spin_until(lambda: statuses[-1]["demonstrations"] == 3, 5.0), statuses[-1]
         future = learn.call_async(Trigger.Request())
         assert system.spin_until(future.done, 5.0) and future.result().success, \
             future.result().message
-        assert system.spin_until(lambda: statuses[-1]["state"] in ("DONE", "ERROR"), 60.0)
+        assert system.spin_until(lambda: statuses[-1]["state"] in ("DONE", "ERROR"), 60.0), \
+            "waited 60.0 s for statuses[-1]['state'] in ('DONE', 'ERROR')"
         assert statuses[-1]["state"] == "DONE", statuses[-1]
         assert statuses[-1]["figures"]["n_demos"] == 3
         assert statuses[-1]["figures"]["certificate"]["proven"]
         # A late subscriber still gets the announcement (transient local).
         node.create_subscription(String, "/stable_ds_learner/model",
                                  lambda m: models.append(m.data), latched)
-        assert system.spin_until(lambda: models, 5.0)
+        assert system.spin_until(lambda: models, 5.0), \
+            "waited 5.0 s for models"
         assert models[-1] == str(out.resolve()) and out.exists()
         assert system.spin_until(lambda: lane.status.get("model_path") == models[-1], 10.0), \
             lane.status

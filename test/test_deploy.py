@@ -77,9 +77,11 @@ class Probe:
 
     def enable(self, ns):
         client = self.node.create_client(SetBool, f"{ns}/stable_ds_controller/enable")
-        assert self.spin_until(client.service_is_ready, 20.0)
+        assert self.spin_until(client.service_is_ready, 20.0), \
+            "waited 20.0 s for the service of client client to be ready"
         future = client.call_async(SetBool.Request(data=True))
-        assert self.spin_until(future.done, 10.0)
+        assert self.spin_until(future.done, 10.0), \
+            "waited 10.0 s for the answer of future"
         return future.result()
 
 

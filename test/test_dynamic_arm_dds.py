@@ -71,6 +71,14 @@ class Probe:
         states = self.states[ns][since:]
         return states[-1][0] - states[0][0] if len(states) > 1 else 0.0
 
+    def still(self, ns, seconds=0.5, tol=5e-4) -> bool:
+        """The hand of ``ns`` moved less than ``tol`` [m] over the last ``seconds`` of stamps."""
+        states = self.states[ns]
+        if not states or states[-1][0] - states[0][0] < seconds:
+            return False
+        recent = np.array([h for t, h, _ in states[-400:] if t >= states[-1][0] - seconds])
+        return float(np.linalg.norm(recent - recent[-1], axis=1).max()) < tol
+
     def hands(self, ns, since=0, seconds=None):
         states = self.states[ns][since:]
         t0 = states[0][0]
@@ -103,7 +111,8 @@ def arms(model_path, tmp_path_factory):
 
 
 def test_unsupported_arm_drops_its_hand_5cm_within_2s(arms):
-    assert arms.spin_until(lambda: arms.span("/fall") >= 2.0, 30.0)
+    assert arms.spin_until(lambda: arms.span("/fall") >= 2.0, 30.0), \
+        "waited 30.0 s for arms.span('/fall') >= 2.0"
     hands = arms.hands("/fall", seconds=2.0)
     drop = hands[0, 2] - hands[:, 2]
     assert drop.max() >= 0.05, f"dropped {drop.max() * 1000:.1f} mm in 2 s"
@@ -111,7 +120,8 @@ def test_unsupported_arm_drops_its_hand_5cm_within_2s(arms):
 
 
 def test_compensated_arm_holds_within_2mm_for_3s_with_efforts(arms):
-    assert arms.spin_until(lambda: arms.span("/hold") >= 3.0, 30.0)
+    assert arms.spin_until(lambda: arms.span("/hold") >= 3.0, 30.0), \
+        "waited 30.0 s for arms.span('/hold') >= 3.0"
     hands = arms.hands("/hold", seconds=3.0)
     worst = np.linalg.norm(hands - hands[0], axis=1).max()
     assert worst <= 0.002
@@ -129,16 +139,21 @@ def test_controller_recovers_from_a_40N_push_along_x(arms, model_path):
 
     target = StableDS.load(model_path).target
     enable = arms.node.create_client(SetBool, "/push/stable_ds_controller/enable")
-    assert arms.spin_until(enable.service_is_ready, 40.0)
+    assert arms.spin_until(enable.service_is_ready, 40.0), \
+        "waited 40.0 s for the service of client enable to be ready"
     answer = enable.call_async(SetBool.Request(data=True))
     assert arms.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
 
     def distance():
         return float(np.linalg.norm(arms.states["/push"][-1][1] - target))
+    # Converged and still: within 5 mm the controller may still be closing in, and under load
+    # the push takes effect late, so residual motion would pass for the push's first millimetre.
     assert arms.spin_until(lambda: arms.status["/push"].get("state") == "CONVERGED"
-                           and distance() < 0.005, 60.0), (arms.status["/push"], distance())
+                           and distance() < 0.005 and arms.still("/push"), 60.0), \
+        ("not converged and still within 60 s", arms.status["/push"], distance())
     pub = arms.node.create_publisher(WrenchStamped, "/push/stable_ds_sim_arm/push_force", 10)
-    assert arms.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    assert arms.spin_until(lambda: pub.get_subscription_count() > 0, 10.0), \
+        "waited 10.0 s for pub.get_subscription_count() > 0"
     since = len(arms.states["/push"])
     before = arms.states["/push"][-1][1]
     msg = WrenchStamped()
@@ -148,7 +163,7 @@ def test_controller_recovers_from_a_40N_push_along_x(arms, model_path):
     assert arms.spin_until(lambda: np.linalg.norm(arms.states["/push"][-1][1] - before) > 0.01,
                            5.0), "the push did not move the converged hand by 1 cm"
     moving = next(h for _, h, _ in arms.states["/push"][since:]
-                  if np.linalg.norm(h - before) > 1e-3)
+                  if np.linalg.norm(h - before) > 3e-3)
     assert moving[0] - before[0] > 0, "the hand did not start along +x"
     start = next(k for k in range(since, len(arms.states["/push"]))
                  if np.linalg.norm(arms.states["/push"][k][1] - before) > 1e-4) - 1

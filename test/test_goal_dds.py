@@ -124,13 +124,16 @@ def test_goals_are_reached_and_bad_goals_refused(system, model_path):
     model = StableDS.load(model_path)
     learned = model.target
     client = p.node.create_client(SetBool, f"{NS}/stable_ds_controller/enable")
-    assert p.spin_until(client.service_is_ready, 60.0)
+    assert p.spin_until(client.service_is_ready, 60.0), \
+        "waited 60.0 s for the service of client client to be ready"
     future = client.call_async(SetBool.Request(data=True))
-    assert p.spin_until(future.done, 10.0) and future.result().success
+    assert p.spin_until(future.done, 10.0) and future.result().success, \
+        "waited 10.0 s for the answer of future"
     assert p.spin_until(lambda: p.status.get("state") == "CONVERGED"
                         and p.distance(learned) < 0.005, 60.0), p.status
     assert p.status["goal"] == pytest.approx(list(learned), abs=1e-12)
-    assert p.spin_until(lambda: p.node.count_subscribers(p.goal_pub.topic_name) > 0, 10.0)
+    assert p.spin_until(lambda: p.node.count_subscribers(p.goal_pub.topic_name) > 0, 10.0), \
+        "waited 10.0 s for p.node.count_subscribers(p.goal_pub.topic_name) > 0"
 
     # +x keeps the hand (at x*) inside the moved Omega; -x starts it outside (x* is 6 mm from
     # Omega's upper x face), where the controller approaches in a straight line.
@@ -142,7 +145,8 @@ def test_goals_are_reached_and_bad_goals_refused(system, model_path):
     for goal in goals:
         p.publish_goal(goal)
         assert p.spin_until(lambda g=goal: p.status.get("goal") == pytest.approx(list(g),
-                                                                               abs=1e-12), 5.0)
+                                                                               abs=1e-12), 5.0), \
+            "waited 5.0 s for p.status.get('goal') == pytest.approx(list(g), abs=1e-12)"
         start = time.monotonic()
         reached = p.spin_until(lambda g=goal: (seen_regions.add(p.status.get("region"))
                                                or p.distance(g) < 0.005), 20.0)
@@ -161,6 +165,7 @@ def test_goals_are_reached_and_bad_goals_refused(system, model_path):
         p.publish_goal(point)
         assert p.spin_until(lambda r=reason: r in p.status.get("goal_refused", ""), 5.0), \
             p.status
-        assert p.spin_until(lambda k=k: p.diagnostics.get("goals_refused") == str(k + 1), 5.0)
+        assert p.spin_until(lambda k=k: p.diagnostics.get("goals_refused") == str(k + 1), 5.0), \
+            "waited 5.0 s for p.diagnostics.get('goals_refused') == str(k + 1)"
         assert p.status["goal"] == pytest.approx(list(last), abs=1e-12)
         assert p.worst_error(last, 2.0) < 0.01

@@ -90,7 +90,8 @@ def matched(node, executor, publisher, timeout=DISCOVERY):
 def call(node, executor, client, timeout=DISCOVERY):
     assert client.wait_for_service(timeout_sec=timeout), f"no service {client.srv_name}"
     future = client.call_async(Trigger.Request())
-    assert spin_until(executor, future.done, timeout)
+    assert spin_until(executor, future.done, timeout), \
+        "waited timeout s for the answer of future"
     assert future.result().success, future.result().message
     return future.result().message
 
@@ -339,7 +340,8 @@ def test_drain_takes_every_message_waiting_in_the_reader(ros, tmp_path):
     try:
         recorder_executor = SingleThreadedExecutor()
         recorder_executor.add_node(recorder)
-        assert spin_until(recorder_executor, lambda: states.get_subscription_count() >= 1, 10)
+        assert spin_until(recorder_executor, lambda: states.get_subscription_count() >= 1, 10), \
+            "waited 10 s for states.get_subscription_count() >= 1"
         n = 250
         for k in range(n):
             states.publish(joint_state(NAMES, np.full(32, k * 1e-3), T0_NS + k))
