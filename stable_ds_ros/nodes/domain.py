@@ -55,8 +55,15 @@ def isolate(env: dict | None = None, domain_id: int | None = None) -> dict:
 
     ``domain_id`` None claims one (:func:`claim_domain`); discovery is limited to localhost and
     static peers are dropped, so nothing reaches beyond this machine.
+
+    Raises
+    ------
+    ValueError
+        ``domain_id`` is not an integer of 0-232 (the DDS domains ROS 2 allows).
     """
     env = os.environ if env is None else env
+    if domain_id is not None and (not str(domain_id).isdigit() or int(domain_id) > 232):
+        raise ValueError(f"ROS_DOMAIN_ID must be an integer of 0-232, got {domain_id!r}")
     env["ROS_DOMAIN_ID"] = str(claim_domain() if domain_id is None else int(domain_id))
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)
