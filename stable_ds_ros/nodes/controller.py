@@ -308,8 +308,10 @@ class ControllerNode(Node):
     def _on_joint_state(self, msg: JointState) -> None:
         if self.controller is None:
             return
+        stamp = msg.header.stamp
         if not self.controller.update_state(msg.name, msg.position, self._now(),
-                                            wall=time.monotonic()):
+                                            wall=time.monotonic(),
+                                            measured=stamp.sec + 1e-9 * stamp.nanosec):
             self.get_logger().warning(f"joint state ignored: {self.controller.last_invalid}",
                                       throttle_duration_sec=1.0)
 

@@ -23,6 +23,7 @@ from .goal import (
     reach_error,
 )
 from .kinematics import ArmKinematics
+from .lateness import StateLateness
 from .prediction import PathPredictor
 from .states import (  # noqa: F401 -- re-exported: the step's statuses live with it for users
     CONVERGED,
@@ -242,6 +243,7 @@ class ArmController:
         self.state_time = -math.inf
         self.state_wall_time = -math.inf
         self.state_age = math.inf
+        self.lateness = StateLateness()
         self.q_ref: np.ndarray | None = None
         self.orientation: np.ndarray | None = None
         self.invalid_states = 0
@@ -250,7 +252,7 @@ class ArmController:
 
     # ------------------------------------------------------------------ input
     def update_state(self, names: Sequence[str], positions: Sequence[float], stamp: float,
-                     wall: float | None = None) -> bool:
+                     wall: float | None = None, measured: float | None = None) -> bool:
         """Take a joint state received at time ``stamp`` [s].
 
         Parameters
@@ -262,6 +264,11 @@ class ArmController:
         wall : float, optional
             Receipt time on a steady clock (the ``wall`` of :meth:`step`): under simulated time
             a stopped clock then still ages the state.
+        measured : float, optional
+            The state's own stamp (when it was measured, on the driver's clock; None or 0 if
+            it has none). A state that arrives late is as old as its lateness beyond the least
+            transport lag seen (:class:`~.lateness.StateLateness`): a queued state never
+            passes for fresh.
 
         Returns
         -------
@@ -277,9 +284,10 @@ class ArmController:
             bad = [j for j, x in zip(self.kinematics.joints, q) if not math.isfinite(x)]
             return self._reject(f"non-finite joint positions for {bad}")
         self.q_meas = q
-        self.state_time = float(stamp)
+        late = self.lateness.observe(float(stamp), measured, self.config.state_timeout)
+        self.state_time = float(stamp) - late
         if wall is not None:
-            self.state_wall_time = float(wall)
+            self.state_wall_time = float(wall) - late
         return True
 
     def _reject(self, why: str) -> bool:
