@@ -232,25 +232,31 @@ def test_push_mid_motion_is_recovered(system):
 
 
 def test_stale_joint_states_halt_with_zero_velocity(system):
-    """Once the arm's joint states stop, the controller says HALT_STALE_STATE, and every twist
-    it stamps from that status on is zero; it resumes when they come back.
+    """Once the arm's joint states stop, every status the controller stamps later than
+    ``state_timeout`` plus one period says HALT_STALE_STATE and every twist it stamps then is
+    zero; it resumes when they come back.
 
-    The order is judged by the controller's own stamps (status ``stamp``, twist header), not by
-    when this probe receives them: under load, delivery and this process lag by seconds (seen
-    with both cores busy: a status arrived 1.0 s after its stamp). So the waits are long and
-    the facts are stamped ones; test_stale_state.py proves the step and the node's loop."""
+    Judged by the controller's own stamps (status ``stamp``, twist header), against the moment
+    the arm was stopped (its last state was measured before): under load, delivery and this
+    process lag by seconds (seen with both cores busy: a status arrived 1.0 s after its stamp),
+    and a halt may come and go while queued states still arrive. test_stale_state.py proves
+    the step on random schedules."""
     p = system.probe
     system.place_hand(TARGET + np.array([-0.03, 0.03, 0.02]))
     sim = system.processes["sim_arm"]
     sim.send_signal(signal.SIGSTOP)  # the "driver" freezes: /joint_states stops
+    stopped = time.time()  # the system clock, which the controller stamps with
+    bound = stopped + 0.1 + 0.01 + 0.01  # state_timeout, a period, transport lag and clocks
     try:
-        assert system.spin_until(lambda: p.status.get("state") == "HALT_STALE_STATE", 20.0), \
-            f"no HALT_STALE_STATE status within 20 s of stopping the arm; last {p.status}"
-        halted = p.status["stamp"]
-        assert system.spin_until(lambda: sum(t >= halted for t, _ in p.twists) >= 10, 20.0), \
-            "fewer than 10 twists stamped after the halt within 20 s"
-        after = [v for t, v in p.twists if t >= halted]
-        assert all(not v.any() for v in after), "non-zero velocity stamped after the halt"
+        assert system.spin_until(lambda: p.status.get("stamp", 0.0) > bound + 0.1
+                                 and len(p.twists) and p.twists[-1][0] > bound + 0.1, 20.0), \
+            f"no status and twist stamped 0.1 s past the bound within 20 s; last {p.status}"
+        late = [s for s in p.statuses if s["stamp"] > bound]
+        assert late and all(s["state"] == "HALT_STALE_STATE" for s in late), \
+            [(s["stamp"] - stopped, s["state"]) for s in late]
+        after = [v for t, v in p.twists if t > bound]
+        assert len(after) >= 5 and all(not v.any() for v in after), \
+            "non-zero velocity stamped past the bound"
     finally:
         sim.send_signal(signal.SIGCONT)
     assert system.spin_until(lambda: p.status.get("state") != "HALT_STALE_STATE", 20.0), \
