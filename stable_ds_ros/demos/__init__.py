@@ -6,15 +6,15 @@ refitted where the stamps jitter, repeat or run backwards), map joint positions 
 position, resample to a uniform rate, Savitzky-Golay smoothing and differentiation. Then cut
 into demonstrations at ``std_msgs/String`` markers, or else by the session rule of
 :mod:`.session` over all bags: a demonstration is a movement that ends at rest at the common
-target (found from the data); pauses short of it are joined, other movements (return motions,
-aborted attempts) dropped and reported. Trim the rest at both ends of each demonstration and
-align the end points to one common target.
+target (found from the data); the pauses inside it (told from rests by time and by the session)
+are joined, other movements (return motions, aborted attempts) dropped and reported. Trim the
+rest at both ends of each demonstration and align the end points to one common target.
 """
 from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from .samples import (
     source_types,
 )
 from .segments import SPLITS, split_at_markers, trim_rests
-from .session import classify, find_target, movements
+from .session import Undecided, classify, find_target, movements, pause_threshold
 
 _LOG = logging.getLogger(__name__)
 
@@ -39,7 +39,8 @@ _LOG = logging.getLogger(__name__)
 @dataclass
 class DemoInfo:
     """One demonstration returned: its bag, start [s from the bag's first sample], duration [s],
-    samples, arc length [task-space units] and the pauses joined inside it."""
+    samples, arc length [task-space units], the number of pauses joined inside it and each
+    pause's ``(time [s from the bag's first sample], duration [s])``."""
 
     bag: str
     start: float
@@ -47,6 +48,7 @@ class DemoInfo:
     samples: int
     arc_length: float
     pauses: int = 0
+    pause_times: list = field(default_factory=list)
 
 
 @dataclass
@@ -92,6 +94,9 @@ class ExtractionReport:
         One per movement not returned (return motions, aborted attempts, too short ones).
     joined_pauses : int
         Pauses (stops short of the target) joined into the demonstrations.
+    undecided : list of Undecided
+        Stops the data cannot decide (as long as the session's rests, or no clear pause and
+        shorter than every rest): both readings and the one taken.
     notes : list of str
         How the target was found and how each bag's time base was made.
     traces : list of Trace
@@ -106,6 +111,7 @@ class ExtractionReport:
     demonstrations: list[DemoInfo] = field(default_factory=list)
     dropped: list[Drop] = field(default_factory=list)
     joined_pauses: int = 0
+    undecided: list[Undecided] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     traces: list[Trace] = field(default_factory=list, repr=False)
 
@@ -148,7 +154,8 @@ def extract_demonstrations_with_report(
         bags, source: str = "joint_states", topic: str = "/joint_states", *,
         joints: Sequence[str] | None = None, kinematics=None, split: str = "auto",
         marker_topic: str = MARKER_TOPIC, rest_speed: float = 0.01,
-        rest_duration: float = 0.3, max_pause: float = 2.5, target_radius: float | None = None,
+        rest_duration: float = 0.3, max_pause: float | None = None,
+        target_radius: float | None = None,
         rate: float | None = None, smoothing: float = 0.11, min_samples: int = 20,
         align: bool = True, target: Sequence[float] | None = None,
 ) -> tuple[list[Demonstration], ExtractionReport]:
@@ -156,9 +163,12 @@ def extract_demonstrations_with_report(
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     for name, value in (("rest_speed", rest_speed), ("rest_duration", rest_duration),
-                        ("max_pause", max_pause), ("smoothing", smoothing)):
+                        ("smoothing", smoothing)):
         if not np.isfinite(value) or value < 0:
             raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+    if max_pause is not None and not (np.isfinite(max_pause) and max_pause > 0):
+        raise ValueError(f"max_pause must be a positive number of seconds or None (estimated "
+                         f"from the session's rests), got {max_pause!r}")
     if target_radius is not None and not (np.isfinite(target_radius) and target_radius > 0):
         raise ValueError(f"target_radius must be a positive number, got {target_radius!r}")
     if not isinstance(min_samples, int) or min_samples < 2:
@@ -187,10 +197,10 @@ def extract_demonstrations_with_report(
             # Markers carry log times; map them onto the samples' clock.
             log_times = np.maximum.accumulate(stream.log_times)
             windows += [(i, float(np.interp(a, log_times, times)),
-                         float(np.interp(b, log_times, times)), 0)
+                         float(np.interp(b, log_times, times)), ())
                         for a, b in split_at_markers(stream.report.markers, log_times, where)]
         elif split == "none":
-            windows.append((i, float(times[0]), float(times[-1]), 0))
+            windows.append((i, float(times[0]), float(times[-1]), ()))
         else:
             cut.append(movements(i, grid, x, speed, hz, rest_speed))
     names = [s.bag for s in report.streams]
@@ -208,10 +218,10 @@ def extract_demonstrations_with_report(
             continue
         start, times, x, v = piece
         pieces.append((times, x, v))
-        report.joined_pauses += pauses
+        report.joined_pauses += len(pauses)
         arc = float(np.sum(np.linalg.norm(np.diff(x, axis=0), axis=1)))
         report.demonstrations.append(DemoInfo(names[i], start, float(times[-1]), len(times),
-                                              arc, pauses))
+                                              arc, len(pauses), list(pauses)))
     report.dropped.sort(key=lambda d: (names.index(d.bag), d.start))
     if not pieces:
         raise ValueError(f"no demonstration of at least {min_samples} samples found in "
@@ -232,9 +242,10 @@ def extract_demonstrations_with_report(
 
 
 def _cut_sessions(cut, names, report, rest_speed, rest_duration, max_pause, min_samples,
-                  radius, target) -> list[tuple[int, float, float, int]]:
-    """Windows ``(bag, t0, t1, pauses)`` of the demonstrations in bags cut by the target rule;
-    the target's note and the drops go into ``report``."""
+                  radius, target) -> list[tuple[int, float, float, tuple]]:
+    """Windows ``(bag, t0, t1, pauses)`` of the demonstrations in bags cut by the target rule,
+    ``pauses`` their ``(time, duration)``; the notes, drops and undecided stops go into
+    ``report``."""
     every = [p for pieces in cut for p in pieces]
     if not every:
         raise ValueError(f"no demonstration of at least {min_samples} samples found in "
@@ -242,12 +253,15 @@ def _cut_sessions(cut, names, report, rest_speed, rest_duration, max_pause, min_
                          "throughout)")
     found = find_target(every, names, rest_speed, rest_duration, min_samples, radius, target,
                         max_pause)
-    report.notes.append(found.note)
+    pause = pause_threshold(every, found, max_pause)
+    report.notes += [found.note, pause.note]
     windows = []
     for pieces in cut:
-        groups, drops = classify(pieces, found, max_pause)
-        windows += [(g[0].bag, g[0].t0, g[-1].t1, len(g) - 1) for g in groups]
+        groups, drops, undecided = classify(pieces, found, pause)
+        windows += [(g[0].bag, g[0].t0, g[-1].t1, tuple((p.t1, p.rest_after) for p in g[:-1]))
+                    for g in groups]
         report.dropped += [Drop(names[r[0].bag], r[0].t0, r[-1].t1, why) for r, why in drops]
+        report.undecided += [replace(u, bag=names[u.bag]) for u in undecided]
     return windows
 
 
@@ -316,10 +330,11 @@ def extract_demonstrations(bags, source: str = "joint_states", topic: str = "/jo
     rest_duration : float
         Seconds of rest after a movement for its end point to count toward finding the target
         (full weight from 1 s on; the end of a bag counts fully).
-    max_pause : float
+    max_pause : float, optional
         A stop short of the target shorter than this [s] is a pause inside a demonstration
-        (the stop counts the slowing down and speeding up around the hesitation too),
-        joined when the hand did not start at the target and did not move away from it.
+        (the stop counts the slowing down and speeding up around the hesitation too); default
+        estimated per session from its rests (:func:`.session.pause_threshold`). A longer stop
+        is a pause too when the movement before it began at a start.
     target_radius : float, optional
         End points within this distance of the target end there; default 0.15 times the
         longest start-to-end distance of the movements that end at rest.

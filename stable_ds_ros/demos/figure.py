@@ -2,8 +2,9 @@
 
 ``report_lines`` is what ``stable-ds-learn`` prints; ``plot_segmentation`` draws what
 ``stable-ds-learn --plot FILE`` writes: per bag the hand speed over time with the kept
-demonstrations shaded and the dropped movements marked, and the learned field with the
-demonstrations in the plane of their two main directions.
+demonstrations shaded, the pauses joined and the stops the data cannot decide marked, the
+dropped movements hatched, and the learned field with the demonstrations in the plane of their
+two main directions.
 """
 from __future__ import annotations
 
@@ -15,9 +16,10 @@ import numpy as np
 def report_lines(report) -> list[str]:
     """The :class:`~stable_ds_ros.demos.ExtractionReport` as lines of text.
 
-    One line per bag (messages and repairs), per time-base and target note, per demonstration
-    (bag, start, duration, samples, arc length, pauses joined), per dropped movement (bag, time
-    window, reason), and a last line with the totals.
+    One line per bag (messages and repairs), per time-base, target and pause-threshold note,
+    per demonstration (bag, start, duration, samples, arc length, the pauses joined with their
+    times and durations), per dropped movement (bag, time window, reason), per stop the data
+    cannot decide (both readings and the one taken), and a last line with the totals.
     """
     lines = [f"{s.bag} {s.topic}: {s.n_messages} messages, {s.nan_dropped} NaN dropped, "
              f"{s.out_of_order} stamps backwards, {s.repeated} repeated, "
@@ -25,11 +27,14 @@ def report_lines(report) -> list[str]:
              f"header stamp, {len(s.markers)} markers" for s in report.streams]
     lines += list(report.notes)
     for k, d in enumerate(report.demonstrations, 1):
+        joined = "".join(f"{', ' if j else ': '}at {t:.2f} s for {dur:.2f} s"
+                         for j, (t, dur) in enumerate(d.pause_times))
         lines.append(f"demonstration {k}: {d.bag} from {d.start:.2f} s, {d.duration:.2f} s, "
                      f"{d.samples} samples, arc length {d.arc_length:.3f}, "
-                     f"{d.pauses} pauses joined")
+                     f"{d.pauses} pauses joined{joined}")
     for d in report.dropped:
         lines.append(f"dropped: {d.bag} {d.start:.2f}-{d.stop:.2f} s: {d.reason}")
+    lines += [u.describe() for u in report.undecided]
     lines.append(f"{len(report.demonstrations)} demonstrations, {len(report.dropped)} movements "
                  f"dropped ({report.too_short} too short), {report.joined_pauses} pauses "
                  f"joined, end spread {report.end_spread:.4g} before alignment")
@@ -106,6 +111,16 @@ def plot_segmentation(report, path, model=None, demos=None) -> Path:
         for k, d in enumerate(kept):
             ax.axvspan(d.start, d.start + d.duration, color="tab:green", alpha=0.25,
                        label="demonstration" if k == 0 else None)
+        pauses = [p for d in kept for p in d.pause_times]
+        for k, (t, dur) in enumerate(pauses):
+            ax.axvspan(t, t + dur, color="tab:blue", alpha=0.3,
+                       label="pause joined" if k == 0 else None)
+        for k, u in enumerate([u for u in report.undecided if u.bag == bag]):
+            ax.axvspan(u.time, u.time + u.duration, color="tab:orange", alpha=0.5,
+                       label="undecided stop" if k == 0 else None)
+            ax.annotate(f"undecided: taken as a {u.taken}", (u.time + 0.5 * u.duration, 0.85),
+                        xycoords=("data", "axes fraction"), ha="center", va="top", fontsize=7,
+                        color="tab:orange")
         for k, d in enumerate([d for d in report.dropped if d.bag == bag]):
             ax.axvspan(d.start, d.stop, color="tab:red", alpha=0.15, hatch="//",
                        label="dropped" if k == 0 else None)
