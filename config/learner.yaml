@@ -11,6 +11,7 @@
     source: joint_states          # joint_states (hand through ArmKinematics) | pose | point
     marker_topic: demonstration   # std_msgs/String "start" / "stop" around each demonstration
     split: auto                   # auto | markers | rests | none
+    max_pause: 0.0                # [s] longest pause inside a demonstration; 0: from the rests
     candidate: elm                # quadratic (L_q) | matrix (L_P) | elm (L_ELM)
     seed: 0
     out: model.npz                # written atomically

@@ -43,6 +43,10 @@ class LearnOptions:
         a relative name is looked up under ``/`` (:func:`~stable_ds_ros.learn_params.bag_topic`).
     split : {"auto", "markers", "rests", "none"}
         How a bag is cut into demonstrations.
+    max_pause : float
+        Longest stop [s] inside a demonstration of a session cut by the session rule; 0:
+        estimated per session from its rests
+        (:func:`stable_ds_ros.demos.session.pause_threshold`).
     min_samples : int
         Demonstrations with fewer samples are dropped; none left is an error.
     min_demonstrations : int
@@ -74,6 +78,7 @@ class LearnOptions:
     topic: str = DEFAULTS["topic"]
     marker_topic: str = DEFAULTS["marker_topic"]
     split: str = DEFAULTS["split"]
+    max_pause: float = DEFAULTS["max_pause"]
     min_samples: int = DEFAULTS["min_samples"]
     min_demonstrations: int = DEFAULTS["min_demonstrations"]
     max_end_spread: float = DEFAULTS["max_end_spread"]
@@ -93,6 +98,10 @@ class LearnOptions:
         if isinstance(self.min_samples, bool) or not isinstance(self.min_samples, int) \
                 or self.min_samples < 2:
             raise ValueError(f"min_samples must be an int >= 2, got {self.min_samples!r}")
+        if isinstance(self.max_pause, bool) or not isinstance(self.max_pause, (int, float)) \
+                or not 0 <= self.max_pause < math.inf:
+            raise ValueError(f"max_pause must be a number of seconds >= 0 (0: estimated from the "
+                             f"session's rests), got {self.max_pause!r}")
         if isinstance(self.min_demonstrations, bool) \
                 or not isinstance(self.min_demonstrations, int) or self.min_demonstrations < 1:
             raise ValueError(f"min_demonstrations must be an int >= 1, got "
@@ -125,6 +134,7 @@ class LearnOptions:
         return cls(
             candidate=values["candidate"], seed=int(values["seed"]), source=values["source"],
             topic=values["topic"], marker_topic=values["marker_topic"], split=values["split"],
+            max_pause=float(values["max_pause"]),
             min_samples=int(values["min_samples"]),
             min_demonstrations=int(values["min_demonstrations"]),
             max_end_spread=float(values["max_end_spread"]), config=config,
@@ -210,7 +220,8 @@ def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions,
         marker_topic = bag_topic(options.marker_topic, "marker_topic")
         demos, report = extract_demonstrations_with_report(
             bags, options.source, topic, split=options.split,
-            marker_topic=marker_topic, min_samples=options.min_samples)
+            marker_topic=marker_topic, min_samples=options.min_samples,
+            max_pause=options.max_pause or None)
     except (ValueError, TypeError) as exc:  # BagError is a ValueError
         raise LearnError(_one_line(exc)) from exc
     figures = {"n_demos": len(demos), "samples": list(report.samples),

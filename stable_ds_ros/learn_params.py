@@ -84,6 +84,9 @@ LEARNER_PARAMS: tuple[Param, ...] = (
           read_only=True),
     Param("split", "auto", "how a bag is cut into demonstrations: auto, markers, rests or none",
           choices=SPLITS),
+    Param("max_pause", 0.0, "longest stop [s] inside a demonstration of a session cut without "
+          "markers (a longer one is a pause only when the movement before it began at a start); "
+          "0: estimated per session from its rests", range=(0.0, 3600.0)),
     Param("candidate", "elm", "Lyapunov candidate: quadratic (L_q), matrix (L_P) or elm (L_ELM)",
           choices=tuple(CANDIDATES)),
     Param("seed", 0, "seed of the random networks and the constraint sampling",

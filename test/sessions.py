@@ -3,6 +3,9 @@
 A session as people record one: the arm rests at a start, the operator guides the hand around
 the tower to the target (``TOWER_PATH``), hesitating almost to a stop at a via point partway,
 lets it rest at the target, guides it back by hand to a new start, rests, demonstrates again.
+The via point is on the tower path, or (``via_angle``) off it in any direction from the start:
+behind it (away from the target, as when reaching over an obstacle first), sideways, toward the
+target; the return motions may pass near it (``return_via``).
 The hand path goes through the arm's differential IK into joint positions of all 32 iCub joints
 (published in a shuffled order, encoder noise) at 200 Hz. Header stamps are taken at publish
 time: they jitter, come in bursts, repeat and run backwards; a few messages are recorded twice,
@@ -54,6 +57,13 @@ class SessionConfig:
     path_scale: float = 1.0               # the tower path shrunk about its end point
     cut_at: str = "start"                 # split bags in the rest at a "start" or the "target"
     aborted: tuple[int, ...] = ()         # before these demos: an attempt given up partway
+    # Via point off the tower path: its direction from the start at this angle [deg] from the
+    # direction away from the target (0: behind the start, 90: sideways, 180: toward the
+    # target), a number or a (low, high) range drawn per demonstration, the azimuth at random;
+    # None: the hesitation on the tower path.
+    via_angle: float | tuple[float, float] | None = None
+    via_distance: tuple[float, float] = (0.06, 0.1)    # from the start
+    return_via: bool = False              # return motions pass within ~1 cm of the via point
 
 
 @dataclass
@@ -66,6 +76,8 @@ class BagTruth:
     returns: list = field(default_factory=list)    # (t_start, t_stop)
     aborted: list = field(default_factory=list)    # an attempt and the move to the next start
     pauses: int = 0
+    pause_windows: list = field(default_factory=list)  # (t_start, t_stop) of each via pause
+    demo_ends: list = field(default_factory=list)   # (start, end) hand positions [m]
 
 
 def _min_jerk(tau):
@@ -92,7 +104,6 @@ def _demo_points(rng, cfg, start):
 
 def _demo(rng, cfg, path):
     """Positions of one demonstration: min-jerk to a via point, a pause, min-jerk to the end."""
-    dt = 1.0 / cfg.rate
     total = rng.uniform(*cfg.demo_time)
     s_via = rng.uniform(0.35, 0.6)
     pause = rng.uniform(*cfg.pause)
@@ -103,14 +114,57 @@ def _demo(rng, cfg, path):
     s = np.r_[(s_via - creep) * _min_jerk(np.arange(n1) / n1),
               s_via - creep + 2 * creep * np.arange(n_p) / max(n_p, 1),
               s_via + creep + (1 - s_via - creep) * _min_jerk(np.arange(n2 + 1) / n2)]
-    return path(s), n1 * dt, pause
+    return path(s), (n1, n1 + n_p)
 
 
-def session_path(seed: int, cfg: SessionConfig = SessionConfig()):
+def _via_point(rng, cfg, start, reachable):
+    """A via point ``cfg.via_distance`` from ``start`` at ``cfg.via_angle`` from the direction
+    away from the target, drawn again while the arm cannot reach it (or the way to it)."""
+    away = start - _tower(cfg)[-1]
+    away /= np.linalg.norm(away)
+    for _ in range(100):
+        side = np.cross(away, rng.normal(0.0, 1.0, 3))
+        side /= np.linalg.norm(side)
+        angle = np.radians(rng.uniform(*np.broadcast_to(cfg.via_angle, 2)))
+        via = start + rng.uniform(*cfg.via_distance) * (np.cos(angle) * away + np.sin(angle) * side)
+        if reachable is None or all(reachable(start + f * (via - start)) for f in (0.5, 1.0)):
+            return via
+    raise ValueError(f"no reachable via point at {cfg.via_angle} deg, {cfg.via_distance} m from "
+                     f"the start {start}")
+
+
+def _via_demo(rng, cfg, start, reachable):
+    """One demonstration to a via point off the tower path: a leg to it, a pause, a leg to the
+    target around the tower (its waypoints closer to the target than the via point)."""
+    via = _via_point(rng, cfg, start, reachable)
+    tower = _tower(cfg)
+    end = tower[-1] + rng.normal(0.0, cfg.end_noise, 3)
+    bend = 0.5 * (start + via) + rng.normal(0.0, 0.004, 3)
+    middle = tower[1:-1] + rng.normal(0.0, 0.006, (len(tower) - 2, 3))
+    middle = middle[np.linalg.norm(middle - end, axis=1) < np.linalg.norm(via - end)]
+    legs = [CubicSpline([0.0, 0.5, 1.0], [start, bend, via], bc_type="clamped")]
+    points = np.vstack([via, middle, end])
+    chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]
+    legs.append(CubicSpline(chord / chord[-1], points, bc_type="clamped"))
+    total = rng.uniform(*cfg.demo_time)
+    share = np.linalg.norm(via - start) / (np.linalg.norm(via - start) + chord[-1])
+    t1 = total * np.clip(share, 0.3, 0.5)
+    n1, n_p, n2 = (int(round(t * cfg.rate)) for t in (t1, rng.uniform(*cfg.pause), total - t1))
+    creep = rng.normal(0.0, 1.0, 3)
+    creep *= cfg.pause_creep / np.linalg.norm(creep)
+    first = legs[0](_min_jerk(np.arange(n1) / n1))
+    pause = via + creep * (np.arange(n_p) / max(n_p, 1))[:, None]
+    second = legs[1](_min_jerk(np.arange(n2 + 1) / n2)) + creep
+    return np.vstack([first, pause, second]), via, (n1, n1 + n_p)
+
+
+def session_path(seed: int, cfg: SessionConfig = SessionConfig(), reachable=None):
     """Hand positions (M, 3) at ``cfg.rate`` and the event list of the whole session.
 
-    Events are ``(kind, k0, k1, arc)`` sample ranges: kind "demo", "return", "aborted" or
-    "rest".
+    ``reachable(point) -> bool`` (optional) keeps the via points where the arm reaches them.
+
+    Events are ``(kind, k0, k1, arc)`` sample ranges: kind "demo", "return", "aborted",
+    "rest" or "pause" (the via-point pause inside the demonstration before it).
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / cfg.rate
@@ -149,13 +203,18 @@ def session_path(seed: int, cfg: SessionConfig = SessionConfig()):
             start = new_start()
             move(attempt, start, "aborted")
             rest(start)
-        path = _demo_points(rng, cfg, start)
-        points, _, _ = _demo(rng, cfg, path)
+        if cfg.via_angle is None:
+            points, pause = _demo(rng, cfg, _demo_points(rng, cfg, start))
+        else:
+            points, via, pause = _via_demo(rng, cfg, start, reachable)
         add("demo", points, _arc(points))
+        events.append(("pause", count - len(points) + pause[0], count - len(points) + pause[1],
+                       0.0))
         rest(points[-1])
         if i + 1 < cfg.n_demos or cfg.end_with_return:
             start = new_start()
-            over = _tower(cfg)[2] + [0.03, 0.0, 0.06] + rng.normal(0, 0.01, 3)
+            over = ((via if cfg.return_via and cfg.via_angle is not None
+                     else _tower(cfg)[2] + [0.03, 0.0, 0.06]) + rng.normal(0, 0.01, 3))
             back = CubicSpline([0.0, 0.5, 1.0], [points[-1], over, start], bc_type="clamped")
             n = int(round(rng.uniform(*cfg.return_time) * cfg.rate))
             ret = back(_min_jerk(np.arange(n + 1) / n))
@@ -175,6 +234,14 @@ def _joints(positions, rate, kinematics):
         q = kinematics.ik_step(q, (p - kinematics.forward(q)) / dt, dt)
         out[k] = q
     return out
+
+
+def _reaches(kinematics, point, tolerance=1e-3):
+    """The arm's IK settles on ``point`` (within ``tolerance`` m) from its home posture."""
+    q = kinematics.home()
+    for _ in range(300):
+        q = kinematics.ik_step(q, 8.0 * (point - kinematics.forward(q)), 0.01)
+    return bool(np.linalg.norm(kinematics.forward(q) - point) < tolerance)
 
 
 def _stamps(rng, cfg, n):
@@ -208,7 +275,7 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
         from stable_ds_ros.robot.kinematics import ArmKinematics
         kinematics = ArmKinematics(null_space_gain=0.2, velocity_limit=2.0)
     rng = np.random.default_rng([seed, 7])
-    positions, events = session_path(seed, cfg)
+    positions, events = session_path(seed, cfg, lambda p: _reaches(kinematics, p))
     q = _joints(positions, cfg.rate, kinematics)
     split = cfg.split or (cfg.n_demos,)
     if sum(split) != cfg.n_demos:
@@ -236,18 +303,21 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
         n = k1 - k0
         true, stamps, log = _stamps(rng, cfg, n)
         truth = BagTruth()
-        for kind, a, e, arc in events:
+        for kind, a, e, _ in events:
             if kind in ("demo", "return") and a >= k0 and e <= k1:
                 window = (true[a - k0], true[e - 1 - k0])
                 if kind == "demo":
                     hand = np.array([kinematics.forward(qk) for qk in q[a:e]])
                     speed = np.linalg.norm(np.gradient(hand, 1.0 / cfg.rate, axis=0), axis=1)
                     truth.demos.append(window)
-                    truth.demo_arcs.append(arc)
+                    truth.demo_arcs.append(_arc(hand))  # what the hand did
                     truth.demo_peaks.append(float(speed.max()))
+                    truth.demo_ends.append((hand[0], hand[-1]))
                     truth.pauses += 1
                 else:
                     truth.returns.append(window)
+            elif kind == "pause" and a >= k0 and e <= k1:
+                truth.pause_windows.append((true[a - k0], true[e - 1 - k0]))
             elif kind == "aborted" and a >= k0 and e <= k1:
                 truth.aborted.append((true[a - k0], true[e - 1 - k0]))
         nan_at = int(rng.integers(n // 4, 3 * n // 4)) if cfg.nan_sample else -1
