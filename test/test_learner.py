@@ -307,6 +307,41 @@ def test_session_report_names_demonstrations_and_drops_and_plot_is_written(sessi
     assert saved == [line for line in lines if line in saved] and len(saved) >= 5
 
 
+@pytest.fixture(scope="module")
+def via_session(tmp_path_factory):
+    """2 + 1 demonstrations in two bags, each first away from the target to a via point where
+    it stops for about 0.5 s, then to the target; return motions past the via point."""
+    cfg = SessionConfig(split=(2, 1), path_scale=0.7, via_angle=(0.0, 60.0),
+                        via_distance=(0.04, 0.07), pause=(0.4, 0.6), rest=(1.0, 3.0),
+                        return_via=True)
+    return write_session(tmp_path_factory.mktemp("via"), 21, cfg)
+
+
+def test_a_via_point_away_from_the_target_keeps_its_demonstrations_whole(via_session, capsys,
+                                                                         tmp_path):
+    bags, truth = via_session
+    code, out, err = run_main(["--bag", *map(str, bags), *FAST, "--no-certify",
+                               "--out", str(tmp_path / "m.npz")], capsys)
+    assert code == 0, err
+    lines = out.splitlines()
+    demos = [line for line in lines if line.startswith("demonstration ")]
+    arcs = [arc for t in truth for arc in t.demo_arcs]
+    assert len(demos) == len(arcs) == 3, out
+    for line, arc in zip(demos, arcs):  # whole, with the via point's pause joined
+        assert float(line.split("arc length ")[1].split(",")[0]) == pytest.approx(arc, rel=0.05)
+        assert "1 pauses joined: at " in line, line
+    dropped = [line for line in lines if line.startswith("dropped: ")]
+    assert len(dropped) == sum(len(t.returns) for t in truth) == 2, out
+    assert all("a return motion" in line for line in dropped)
+    assert any(line.startswith("pause threshold") for line in lines)
+    # max_pause overrides the estimate
+    code, out, _ = run_main(["--bag", *map(str, bags), *FAST, "--no-certify",
+                             "--max-pause", "1.5", "--out", str(tmp_path / "m2.npz")], capsys)
+    assert code == 0 and "pause threshold 1.50 s (max_pause given)" in out
+    with pytest.raises(ValueError, match=r"max_pause must be a number of seconds >= 0"):
+        LearnOptions(max_pause=-0.5)
+
+
 def test_session_without_common_target_is_one_line_and_writes_nothing(tmp_path, capsys):
     from bagtools import smooth_move, write_pose_bag
 

@@ -1,5 +1,6 @@
-"""Continuous teaching sessions: the demonstrations found are the ones generated, and every
-decision is reported; the time base survives publish-time stamps; bad sessions are errors."""
+"""Continuous teaching sessions: the demonstrations found are the ones generated (whole, also
+when they first go away from the target to a via point), and every decision is reported; the
+time base survives publish-time stamps; bad sessions are errors."""
 from dataclasses import replace
 
 import numpy as np
@@ -30,6 +31,22 @@ VARIANTS = {
     "clean stamps": (6, replace(BASE, stamp_jitter=0.0, burst_period=0.0, backwards=0,
                                 repeated=0, recorded_twice=0, nan_sample=False,
                                 extra_topic=False, shuffle=False)),
+}
+#: Via points off the tower path (the arm reaches them on the smaller path), rests of 1-3 s,
+#: return motions past the via point; the angle from the direction away from the target.
+VIA = replace(BASE, path_scale=0.7, via_distance=(0.04, 0.07), rest=(1.0, 3.0), return_via=True)
+VARIANTS |= {
+    "via away from the target, 0.5 s pauses, 2+1": (
+        21, replace(VIA, split=(2, 1), via_angle=(0.0, 60.0), pause=(0.4, 0.6))),
+    "via behind the start, 2+1": (22, replace(VIA, split=(2, 1), via_angle=(0.0, 30.0))),
+    "via sideways, four demos": (23, replace(VIA, n_demos=4, via_angle=(80.0, 100.0))),
+    "via toward the target, short pauses": (
+        24, replace(VIA, via_angle=(150.0, 180.0), pause=(0.2, 0.4))),
+    "via anywhere, 150 Hz, 3+2": (
+        25, replace(VIA, n_demos=5, split=(3, 2), via_angle=(0.0, 180.0), rate=150.0)),
+    "via anywhere, long pauses, an aborted attempt": (
+        26, replace(VIA, n_demos=4, split=(2, 2), via_angle=(0.0, 180.0), aborted=(2,),
+                    pause=(0.7, 1.0))),
 }
 
 
@@ -62,6 +79,10 @@ def test_exactly_the_generated_demonstrations(session):
         assert window[0] - 0.1 <= found[0] and found[1] <= window[1] + 0.1, (found, window)
         assert _overlap(found, window) >= 0.75 * (window[1] - window[0])
         assert info.arc_length == pytest.approx(arc, rel=0.05)
+    ends = [e for t in truth for e in t.demo_ends]
+    for demo, (start, end) in zip(demos, ends):  # whole: from its start (end before alignment)
+        assert np.linalg.norm(demo.positions[0] - start) < 0.005
+        assert np.linalg.norm(demo.positions[-1] - end) < 0.01
     # they share the target: the learner's end-spread check passes
     assert report.end_spread < 0.01
 
@@ -81,12 +102,21 @@ def test_every_return_motion_and_aborted_attempt_is_reported_once(session):
 
 
 def test_pauses_are_joined_and_counted(session):
-    _, cfg, _, truth, demos, report = session
+    _, cfg, bags, truth, demos, report = session
     pauses = sum(t.pauses for t in truth)
     assert report.joined_pauses == sum(d.pauses for d in report.demonstrations)
     assert 1 <= report.joined_pauses <= pauses + len(demos)
     if cfg.pause[0] >= 0.8:  # long pauses creep slower than rest_speed: each one is a stop
         assert report.joined_pauses >= pauses
+    for info in report.demonstrations:
+        assert len(info.pause_times) == info.pauses
+        for time, duration in info.pause_times:  # inside its demonstration
+            assert info.start < time and time + duration < info.start + info.duration
+    for bag, t in zip(bags, truth):  # a true pause of 0.5 s or more is a stop: joined there
+        joined = [p for d in report.demonstrations if d.bag == str(bag) for p in d.pause_times]
+        for window in t.pause_windows:
+            if window[1] - window[0] >= 0.5:
+                assert any(_overlap(window, (a, a + d)) > 0 for a, d in joined), (window, joined)
 
 
 def test_velocities_follow_the_hand_not_the_stamp_noise(session):
@@ -123,6 +153,8 @@ def test_report_lines_and_figure(tmp_path, session):
     lines = report_lines(report)
     assert sum(line.startswith("demonstration ") for line in lines) == len(demos)
     assert sum(line.startswith("dropped: ") for line in lines) == len(report.dropped)
+    assert sum(line.startswith("undecided stop: ") for line in lines) == len(report.undecided)
+    assert any(line.startswith("pause threshold") for line in lines)
     assert any("target" in line for line in lines)
 
     class Sink:
@@ -185,3 +217,87 @@ def test_markers_still_decide(tmp_path):
                                                        kinematics=ToyKinematics(), align=False)
     assert len(demos) == 2 and report.dropped == []
     np.testing.assert_allclose(demos[1].positions[-1], C, atol=1e-3)
+
+
+def _toy_session(path, parts, rate=100.0):
+    """A toy-arm bag from ``parts``: ``(point, seconds)`` holds there, ``(point,)`` moves there
+    (1.5 s, minimum jerk); returns the times [s] at which each part begins."""
+    rows, begins = [np.asarray(parts[0][0], dtype=float)[None]], []
+    for part in parts:
+        begins.append(sum(len(r) for r in rows) / rate)
+        here = rows[-1][-1]
+        if len(part) == 2:
+            rows.append(np.repeat(here[None], int(round(part[1] * rate)), axis=0))
+        else:
+            rows.append(smooth_move(here, part[0], int(1.5 * rate))[1:])
+    write_joint_bag(path, [np.vstack(rows)], rate=rate, names=("jx", "jy", "jz"), rest=0)
+    return begins
+
+
+# A behind the start S (away from the target X), a second start S2, the via point V2 sideways.
+S, X, S2 = np.array([0.0, 0.2, 0.0]), np.array([0.0, 0.0, 0.0]), np.array([0.05, 0.2, 0.0])
+V, V2 = np.array([0.0, 0.3, 0.05]), np.array([0.1, 0.2, 0.05])
+
+
+@pytest.mark.parametrize("pause", [0.3, 0.6])
+def test_a_via_point_away_from_the_target_stays_in_its_demonstration(tmp_path, pause):
+    begins = _toy_session(tmp_path / "bag", [(S, 2.0), (V,), (V, pause), (X,), (X, 2.0), (S2,),
+                                             (S2, 2.0), (V2,), (V2, pause), (X,), (X, 2.0)])
+    demos, report = extract_demonstrations_with_report(tmp_path / "bag",
+                                                       kinematics=ToyKinematics(), align=False)
+    assert len(demos) == 2, report_lines(report)
+    for demo, info, start, via_at in zip(demos, report.demonstrations, (S, S2), (2, 8)):
+        np.testing.assert_allclose(demo.positions[[0, -1]], [start, X], atol=2e-3)
+        via = V if start is S else V2
+        whole = np.linalg.norm(via - start) + np.linalg.norm(X - via)
+        assert info.arc_length == pytest.approx(whole, rel=0.03)
+        ((time, duration),) = info.pause_times  # the via point's pause, where it was
+        assert _overlap((time, time + duration), (begins[via_at], begins[via_at] + pause)) > 0
+    ((drop),) = report.dropped
+    assert "a return motion" in drop.reason and drop.start == pytest.approx(begins[5], abs=0.1)
+    assert report.undecided == []
+    lines = report_lines(report)
+    assert any(f"1 pauses joined: at {report.demonstrations[0].pause_times[0][0]:.2f} s for "
+               in line for line in lines)
+
+
+def test_a_stop_as_long_as_the_rests_is_undecided_and_max_pause_decides(tmp_path):
+    # the pause at V (1.6 s) is as long as the rests (1.6-2 s): the start rule takes it as a
+    # pause (the movement before it began where the bag begins) and the report says so
+    _toy_session(tmp_path / "bag", [(S, 1.6), (V,), (V, 1.6), (X,), (X, 2.0), (S2,), (S2, 1.8),
+                                    (X,), (X, 1.6)])
+    demos, report = extract_demonstrations_with_report(tmp_path / "bag",
+                                                       kinematics=ToyKinematics(), align=False)
+    assert len(demos) == 2 and report.demonstrations[0].pauses == 1
+    np.testing.assert_allclose(demos[0].positions[0], S, atol=2e-3)
+    (undecided,) = report.undecided
+    assert undecided.taken == "pause" and undecided.duration > undecided.threshold
+    line = next(ln for ln in report_lines(report) if ln.startswith("undecided stop: "))
+    assert "taken as a pause: the demonstration from" in line
+    assert "the other reading: a rest at a start" in line
+    out = plot_segmentation(report, tmp_path / "seg.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # max_pause over the stop: a clear pause, nothing undecided
+    _, given = extract_demonstrations_with_report(tmp_path / "bag", kinematics=ToyKinematics(),
+                                                  align=False, max_pause=3.0)
+    assert given.undecided == [] and given.joined_pauses == 1
+    assert any("pause threshold 3.00 s (max_pause given)" in n for n in given.notes)
+    with pytest.raises(ValueError, match=r"max_pause must be a positive number .* got -1"):
+        extract_demonstrations_with_report(tmp_path / "bag", kinematics=ToyKinematics(),
+                                           max_pause=-1)
+
+
+def test_a_long_stop_after_a_movement_from_elsewhere_is_a_rest(tmp_path):
+    # an attempt given up at A (rest 2 s), the move on to a new start S2 (rest 2 s) and the
+    # demonstration from there: the move to the new start began where no return brought the
+    # hand, so the rest at S2 is no pause, as long as it is
+    A = np.array([0.0, 0.1, 0.05])
+    _toy_session(tmp_path / "bag", [(X, 2.0), (S,), (S, 2.0), (A,), (A, 2.0), (S2,), (S2, 2.0),
+                                    (V2,), (V2, 0.4), (X,), (X, 2.0)])
+    demos, report = extract_demonstrations_with_report(
+        tmp_path / "bag", kinematics=ToyKinematics(), align=False, target=X)  # one arrival
+    assert len(demos) == 1, report_lines(report)
+    np.testing.assert_allclose(demos[0].positions[[0, -1]], [S2, X], atol=2e-3)
+    reasons = [d.reason for d in report.dropped]
+    assert len(reasons) == 3 and "a return motion" in reasons[0]
+    assert all("an aborted attempt or a move to a new start" in r for r in reasons[1:])

@@ -147,9 +147,10 @@ def find_target(pieces: list[Piece], bags: list[str], rest_speed: float, rest_du
     :data:`FULL_REST`). Around each candidate, the end points within ``radius`` form a cluster
     (its centre the median, twice re-centred). Clusters within :data:`TIE` of the largest total
     weight are tied: the one whose segmentation (:func:`classify`) leaves the fewest dropped
-    movements and undecided stops per demonstration wins (starts that cluster as tightly as the
-    target are told apart this way: taken as the target, every demonstration would be dropped
-    or cut in pieces at its pauses, and the rests at the target left undecided), then the
+    movements per demonstration and the fewest stops as long as the rests taken as pauses wins
+    (starts that cluster as tightly as the target are told apart this way: taken as the target,
+    every demonstration would be dropped or cut in pieces at its pauses, and the rests at the
+    target taken as pauses), then the
     tighter one (the target is common to all demonstrations, the starts differ), then the one
     with more members.
     ``radius`` defaults to 0.15 times the longest start-to-end distance of the candidates.
@@ -184,14 +185,16 @@ def find_target(pieces: list[Piece], bags: list[str], rest_speed: float, rest_du
     by_bag = [[p for p in pieces if p.bag == b] for b in sorted({p.bag for p in pieces})]
 
     def unexplained(c) -> int:
-        """Movements dropped minus demonstrations plus undecided stops if the target were the
-        centre of ``c``."""
+        """Movements dropped minus demonstrations, plus stops as long as the rests taken as
+        pauses, if the target were the centre of ``c``."""
         if len(tied) == 1:
             return 0
         trial = Target(c[3], radius, "")
         pause = pause_threshold(pieces, trial, max_pause)
         cut = [classify(bag_pieces, trial, pause) for bag_pieces in by_bag]
-        return sum(sum(len(run) for run, _ in drops) - len(groups) + len(undecided)
+        long = pause.rest if pause.rest is not None else pause.value
+        return sum(sum(len(run) for run, _ in drops) - len(groups)
+                   + sum(u.taken == "pause" and u.duration >= long for u in undecided)
                    for groups, drops, undecided in cut)
 
     keys = sorted(((unexplained(c), c[2] if c[1] > 1 else np.inf, -c[1]), i)
