@@ -298,10 +298,11 @@ def classify(pieces: list[Piece], target: Target, threshold: Threshold
     A piece that ends at rest within ``target.radius`` of the target ends a demonstration
     (unless it also starts there: no demonstration). Walking back, a stop is a pause inside
     it while clearly shorter than the session's rests (``threshold.value``), or when the
-    movement before it began at a start (see :func:`_links`), wherever its via point lies;
-    a piece that
-    starts at the target (a return motion) never belongs to a demonstration. A stop as long
-    as the rests taken as a pause by the start rule, and a stop before a demonstration that
+    movement before it began at a start (see :func:`_links`), wherever its via point lies; a
+    piece that starts at the target (a return motion) never belongs to a demonstration. The
+    rule is one vector per piece; consecutive linked pieces share a chain label (cumulative
+    sum), and a chain whose last piece arrives at the target is a demonstration. A stop over
+    the threshold taken as a pause by the start rule, and a stop before a demonstration that
     is no clear pause but shorter than every rest, are :class:`Undecided`. The rest is
     dropped, pieces separated by clearly short stops as one movement.
     """
