@@ -215,9 +215,14 @@ def test_a_batch_rollout_with_a_step_per_start_equals_separate_rollouts():
     starts = np.array([[1.0, 0.0], [0.0, 4.0], [-2.0, 1.0]])
     dt, cap = np.array([0.01, 0.03, 0.002]), np.array([0.5, 0.02, 1.0])
     batch = rollout(field, starts, dt, 200, cap)
+    # (3, 2) @ (2, 2) and (1, 2) @ (2, 2) are different BLAS calls, with or without FMA by CPU
+    # (measured: bit-equal with OPENBLAS_CORETYPE=Sandybridge, 6e-17 apart on Haswell). So the
+    # paths agree to 1e-12 of the starts' scale, not to the bit; a start integrated with
+    # another start's step or cap differs by > 0.06.
+    scale = np.abs(starts).max()
     for i in range(3):
         alone = rollout(field, starts[i], dt[i], 200, cap[i])[:, 0]
-        np.testing.assert_allclose(batch[:, i], alone, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(batch[:, i], alone, rtol=0.0, atol=1e-12 * scale)
     with pytest.raises(ValueError, match="dt must be a float or one per start"):
         rollout(field, starts, dt[:2], 10)
     with pytest.raises(ValueError, match="dt > 0"):
