@@ -72,6 +72,7 @@ def test_validation_results_belong_to_their_entry_seed_and_fold(demos, serial):
     result = serial[0]
     data = TuneData(tuple(demos), np.zeros(2), result.model.region, "elm", BASE)
     entry = result.entries[1]
+    # The same pure function (one BLAS thread) on equal inputs in this process: bit-identical.
     for j, seed in enumerate(entry.seeds):
         for f in range(3):
             assert entry.folds[j * 3 + f].e_traj == validate_fold(data, GRID[1], seed, f).e_traj
@@ -108,7 +109,10 @@ def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, seria
                   region=result.model.region)
     np.testing.assert_allclose(again.velocity(POINTS), result.model.velocity(POINTS),
                                rtol=1e-9, atol=1e-9)
-    assert best.fit.e_traj == e_traj(result.model.velocity, demos)
+    # validate_fold scored it with one BLAS thread, this call runs with the default threads
+    # (OpenBLAS splits some sums by thread count): equal to 1e-9, far below the E_traj
+    # differences between configs or seeds (3 % and more here).
+    assert best.fit.e_traj == pytest.approx(e_traj(result.model.velocity, demos), rel=1e-9)
     assert result.seconds > 0
 
 
@@ -123,6 +127,7 @@ def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp
     loaded = StableDS.load(model.save(tmp_path / "tuned.npz"))
     assert loaded.report.tuning["seed"] == model.report.tuning["seed"]
     assert loaded.report.tuning["overrides"] == model.report.tuning["overrides"]
+    # The file keeps the float64 arrays bit for bit; the same code on them: bit-identical.
     np.testing.assert_array_equal(loaded.velocity(POINTS), model.velocity(POINTS))
 
 
@@ -140,7 +145,7 @@ def test_progress_reports_every_fit(serial):
 
 def test_same_seed_same_result_other_seed_other_draws(demos, serial):
     first = serial[0]
-    second = small_tune(demos)
+    second = small_tune(demos)  # the same call on the same inputs in this process: bit-identical
     assert repr(second.config) == repr(first.config)
     np.testing.assert_array_equal(second.model.velocity(POINTS), first.model.velocity(POINTS))
     assert [s.fit.e_traj for s in second.scores] == [s.fit.e_traj for s in first.scores]
@@ -273,6 +278,9 @@ def test_dask_cluster_gives_the_serial_result(demos, serial):
         result = small_tune(demos, client=client, progress=lines.append)
         on_dask = tune(demos, client=client, **twice)
     first = serial[0]
+    # Exact on purpose (docs/learning.md): every fit runs validate_fold with one BLAS thread,
+    # in a worker as here, and the workers inherit this process's numpy, OpenBLAS, CPU and
+    # environment; the final refit runs here. One machine, not several, promises equal floats.
     assert repr(result.config) == repr(first.config)
     np.testing.assert_array_equal(result.model.velocity(POINTS), first.model.velocity(POINTS))
     assert [s.fit.e_traj for s in result.scores] == [s.fit.e_traj for s in first.scores]
