@@ -60,6 +60,7 @@ def test_rosbags_reads_our_bag_identically(tmp_path, compression):
             assert theirs.header.stamp.nanosec == ours.header.stamp.nanosec
             assert theirs.header.frame_id == ours.header.frame_id
             assert list(theirs.name) == list(ours.name)
+            # CDR stores float64 as its 8 bytes: nothing is computed, so exact on any machine.
             np.testing.assert_array_equal(theirs.position, ours.position)
             np.testing.assert_array_equal(theirs.velocity, ours.velocity)
         else:
@@ -111,7 +112,7 @@ def test_we_read_rosbags_bags_identically(tmp_path, plugin):
         assert isinstance(msg, JointState) and topic == "/joint_states" and ns == log_ns
         assert msg.header.stamp.sec == sec and msg.header.stamp.nanosec == 7
         assert list(msg.name) == ["a", "b"]
-        np.testing.assert_array_equal(msg.position, position)
+        np.testing.assert_array_equal(msg.position, position)  # float64 bytes, stored as given
 
 
 def test_split_bag_reads_in_order_and_single_file_reads_alone(tmp_path):

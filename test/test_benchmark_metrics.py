@@ -60,12 +60,15 @@ def test_evaluate_matches_library_functions():
     region = np.array([[-6.0, -6.0], [6.0, 6.0]])
     starts = metrics.random_starts(region, 30, "Spiral", 0)
     out = metrics.evaluate(model, demos, target, region, starts, **HORIZONS)
+    # evaluate() calls these functions on the same inputs in this process: bit-identical.
     assert out["violation"] == metrics.violation(model.lyapunov_gradient, X, V, region)
     assert out["violation_fraction"] == metrics.violation_fraction(model.lyapunov_gradient, X, V)
     assert out["e_velo"] == metrics.e_velo(model.velocity, demos)
     assert out["e_traj"] == metrics.e_traj(model.velocity, demos, horizon=3.0)
     final = metrics.convergence(model.velocity, starts, target,
                                 HORIZONS["start_horizon"] * mean_duration(demos), region)
+    # A share of starts, not a float: every final distance is < 2 % of the tolerance, far
+    # beyond the rounding between flow() with one output time and with two.
     assert out["reached"] == np.mean(final <= out["tolerance"])
     np.testing.assert_allclose(out["tolerance"], 0.01 * np.linalg.norm([12.0, 12.0]))
 
@@ -128,7 +131,7 @@ def test_random_starts_are_shared_and_inside_omega():
     a = metrics.random_starts(region, 50, "Angle", 3)
     b = metrics.random_starts(region, 50, "Angle", 3)
     c = metrics.random_starts(region, 50, "Angle", 4)
-    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, b)  # the same seed, the same stream: exact
     assert not np.allclose(a, c)
     assert np.all((a >= region[0]) & (a <= region[1]))
 

@@ -52,6 +52,8 @@ def test_a_valid_re_saved_model_keeps_its_proof(certified, tmp_path):
     again = model.save(tmp_path / "again.npz")
     loaded, caught = _load_quietly(again)
     assert not caught and loaded.report.certificate.proven
+    # A digest of the stored float64 bytes, exact on purpose: the proof binds these bits, and
+    # a save and load keeps them (nothing is recomputed).
     assert loaded.report.certificate.digests["ds_readout"] == \
         model.report.certificate.digests["ds_readout"]
     assert certificate_gate(loaded)["proven"]

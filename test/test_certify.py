@@ -211,7 +211,7 @@ def test_learned_model_certificate_round_trips_through_the_model_file(small_mode
     path = certified.save(tmp_path / "model.npz")
     loaded = StableDS.load(path).report.certificate
     assert loaded.proven and loaded.boxes == cert.boxes
-    assert np.array_equal(loaded.region, cert.region)
+    assert np.array_equal(loaded.region, cert.region)  # stored floats round-trip bit for bit
     assert loaded.to_dict() == json.loads(json.dumps(cert.to_dict()))
 
 

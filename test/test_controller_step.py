@@ -120,7 +120,7 @@ def test_stale_state_halts_with_zero_velocity(kin):
     out = ctrl.step(0.2 + 0.11)
     assert out.status == HALT_STALE_STATE and out.command
     assert not out.velocity.any() and not out.qdot.any()
-    np.testing.assert_array_equal(out.q_target, last_target)
+    np.testing.assert_array_equal(out.q_target, last_target)  # a hold copies: exact
     # Fresh state again: motion resumes.
     ctrl.update_state(sim.names, sim.positions, 0.4)
     assert ctrl.step(0.4).status != HALT_STALE_STATE
@@ -173,7 +173,7 @@ def test_model_error_gives_zero_velocity(kin):
     assert out.status == MODEL_ERROR and not out.velocity.any()
     # It holds the joints: no null-space motion either.
     assert not out.qdot.any()
-    np.testing.assert_array_equal(out.q_target, ctrl.step(0.01).q_target)
+    np.testing.assert_array_equal(out.q_target, ctrl.step(0.01).q_target)  # held: a copy
 
 
 def test_set_model_refuses_bad_models_and_keeps_the_old(kin):
@@ -244,6 +244,7 @@ def test_path_predictor_in_chunks_equals_one_rollout(kin):
         chunks += 1
         assert predictor.path is None  # nothing published until a rollout is complete
     assert chunks == 40 // 3 and predictor.idle
+    # predict_path runs the same predictor's steps in one call: the same floats, in order.
     np.testing.assert_array_equal(predictor.path, whole)
     assert len(whole) == 41
 
@@ -394,7 +395,7 @@ def test_a_stopped_node_clock_halts_even_while_fresh_states_arrive(kin):
     out = ctrl.step(0.3, wall=50.01, clock_stopped=0.15)
     assert out.status == HALT_STALE_STATE and out.command
     assert not out.velocity.any() and not out.qdot.any()
-    np.testing.assert_array_equal(out.q_target, moving.q_target)
+    np.testing.assert_array_equal(out.q_target, moving.q_target)  # a hold copies: exact
     assert "clock" in out.message
 
 

@@ -208,6 +208,8 @@ def test_sub_steps_are_one_millisecond(kin):
     b.step(0.05)
     for _ in range(50):
         c.step(0.001)
+    # Exact: both run the same 1 ms sub-step on the same states the same number of times (the
+    # count is Python float arithmetic, IEEE-rounded alike on every machine).
     assert np.array_equal(b.positions, c.positions)
     assert not np.array_equal(a.positions, b.positions)
     # Periods that are not whole milliseconds add up: 40 x 2.5 ms = 100 sub-steps.

@@ -46,7 +46,7 @@ def test_jacobian_equals_finite_differences(which, request):
     for _ in range(20):
         q = _random_q(kin, rng)
         J6 = kin.jacobian6(q)
-        np.testing.assert_array_equal(kin.jacobian(q), J6[:3])
+        np.testing.assert_array_equal(kin.jacobian(q), J6[:3])  # rows of it: a copy, exact
         for i in range(kin.n):
             dq = np.zeros(kin.n)
             dq[i] = h

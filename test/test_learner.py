@@ -252,6 +252,8 @@ def test_bag_topics_resolve_relative_names_under_the_root():
     relative, _ = load_demonstrations(BAG, LearnOptions())
     absolute, _ = load_demonstrations(BAG, LearnOptions(topic="/joint_states",
                                                         marker_topic="/demonstration"))
+    # Counts from thresholds on the bundled bag's fixed bytes: its nearest hand speed is 0.5 %
+    # from rest_speed, so the CPU's last bits in the FK and filters cannot change them.
     assert [d.n_samples for d in relative] == [d.n_samples for d in absolute] == [586, 630, 554]
     with pytest.raises(LearnError, match="topic must be a topic name"):
         load_demonstrations(BAG, LearnOptions(topic="~/joint_states"))

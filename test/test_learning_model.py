@@ -87,6 +87,8 @@ def test_save_and_load_give_identical_velocities(model, tmp_path):
     path = model.save(tmp_path / "model.npz")
     loaded = StableDS.load(path)
     X = sample_region(model.region, 500, np.random.default_rng(8))
+    # The file keeps the float64 arrays bit for bit (and their layout); the same code on them
+    # in one process: bit-identical.
     np.testing.assert_array_equal(loaded.velocity(X), model.velocity(X))
     np.testing.assert_array_equal(loaded.lyapunov(X), model.lyapunov(X))
     assert loaded.config == model.config and loaded.candidate.kind == model.candidate.kind
@@ -154,7 +156,7 @@ def test_model_file_of_the_layout_before_the_report_loads(saved, tmp_path):
     with pytest.warns(UserWarning, match="records no digest"):
         old = StableDS.load(tmp_path / "old.npz")
     X = sample_region(model.region, 200, np.random.default_rng(4))
-    np.testing.assert_array_equal(old.velocity(X), model.velocity(X))
+    np.testing.assert_array_equal(old.velocity(X), model.velocity(X))  # the same arrays: exact
     report = old.report
     assert (report.iterations, report.draws, report.constraint_samples) == (7, 3, 6)
     assert report.violation == 0.03 and report.candidate == "quadratic"

@@ -159,7 +159,7 @@ def test_the_loop_stops_only_on_a_whole_fresh_draw_and_abandons_failing_ones_ear
                            points_per_iteration=1)
     last = count[0]
     assert result.draws == last and last not in added
-    final_w = float(result.readout[0])
+    final_w = float(result.readout[0])  # the w the loop scored with, not recomputed: == holds
     final = np.concatenate([u[ids == last] for ids, u, w in scored if w == final_w])
     assert np.unique(final).size == 4000  # the whole last draw, with the final read-out
     assert result.fractions[0] > 0.999

@@ -53,7 +53,7 @@ def test_repair_samples_the_fits_sampling_box(demos, monkeypatch):
     # highest corner), so the box tells the two apart.
     assert not np.allclose(S, enlarge(model.region, CONFIG.sampling_margin))
     assert fit_boxes and boxes
-    for box in fit_boxes + boxes:
+    for box in fit_boxes + boxes:  # sampling_box of the same inputs in this process: exact
         np.testing.assert_array_equal(box, S)
 
 

@@ -121,6 +121,7 @@ def test_save_load_round_trip(fitted, tmp_path):
     path = model.save(tmp_path / "seds.npz")
     loaded = SEDSModel.load(path)
     X = np.random.default_rng(2).uniform(-5.0, 5.0, size=(100, 2))
+    # The file keeps the float64 arrays bit for bit; the same code on them: bit-identical.
     np.testing.assert_array_equal(loaded.velocity(X), model.velocity(X))
     np.testing.assert_array_equal(loaded.target, model.target)
     assert loaded.info["iterations"] == model.info["iterations"]

@@ -83,7 +83,7 @@ def test_a_step_on_a_stale_state_never_moves_the_arm(kin, seed):
             assert out.status not in (CONVERGED, MOVING)
             assert out.command and not out.velocity.any() and not out.qdot.any()
             if held is not None:
-                np.testing.assert_array_equal(out.q_target, held)
+                np.testing.assert_array_equal(out.q_target, held)  # a hold copies: exact
             held = out.q_target.copy()
         else:
             held = out.q_target.copy() if out.command else held

@@ -79,6 +79,7 @@ def test_translated_model_saves_and_loads(model, tmp_path):
     moved = model.translated(_goal(model))
     loaded = StableDS.load(moved.save(tmp_path / "moved.npz"))
     X = sample_region(moved.region, 200, np.random.default_rng(1))
+    # The file keeps the float64 arrays bit for bit; the same code on them: bit-identical.
     np.testing.assert_array_equal(loaded.velocity(X), moved.velocity(X))
     np.testing.assert_array_equal(loaded.lyapunov(X), moved.lyapunov(X))
     np.testing.assert_array_equal(loaded.target, moved.target)
@@ -121,6 +122,7 @@ def test_the_report_certificate_carries_over_with_its_points_moved(certified, tm
     shift = np.array([-1.5, 4.0])
     moved = model.translated(model.target + shift)
     carried = moved.report.certificate
+    # Carried over, not recomputed: level and fractions are the same floats.
     assert carried is not cert and carried.proven and carried.level == cert.level
     assert carried.certified_fraction == cert.certified_fraction
     np.testing.assert_allclose(carried.region, cert.region + shift, atol=1e-12)
@@ -132,6 +134,8 @@ def test_the_report_certificate_carries_over_with_its_points_moved(certified, tm
     X = sample_region(cert.region, 2000, np.random.default_rng(4))
     inside = model.lyapunov(X) < cert.level
     assert 0 < inside.sum() < len(X)
+    # Two paths (the shift is in the normaliser) differ by < 2e-13 of the level; the nearest
+    # of these points is 0.9 % of the level away from it, so none can change sides.
     np.testing.assert_array_equal(moved.lyapunov(X + shift) < carried.level, inside)
 
 
