@@ -8,6 +8,8 @@
   ros__parameters:
     model_path: ""                # StableDS .npz (metres, base frame); set at run time to reload
     model_topic: stable_ds_learner/model   # announced model paths (transient local); "" disables
+    max_model_bytes: 16777216     # larger model files are refused before they are opened
+    max_model_shift: 0.1          # while enabled, a new model's x* must be this close to the goal [m]
     autostart: false              # true: command as soon as model + joint state; false: ~/enable
     enable_ramp: 0.2              # commands ramp in over this after enabling / a model swap [s]
     verify_certificate: true      # prove the model's stability again on loading

@@ -181,8 +181,8 @@ def test_diagnostics_follow_the_diagnostic_updater_conventions(ros, model_files)
     watch = Watch(probe)
     ctrl = add(_controller(context, model_files["a"][0]))
     sim = add(_sim(context))
-    assert spin_until(lambda: watch.diag()[0] is not None and watch.diag("stable_ds_sim_arm")[0]
-                      is not None, 10.0)
+    assert spin_until(lambda: watch.diag()[1].get("state") == "DISABLED"
+                      and watch.diag("stable_ds_sim_arm")[0] is not None, 20.0), watch.diag()
     assert ctrl.diagnostics.name == "/n1/stable_ds_controller"
     assert ctrl.diagnostics.publisher.topic_name == "/diagnostics"
     for node in (ctrl, sim):  # >= 1 Hz on a steady clock (it runs on when /clock stops)

@@ -128,7 +128,9 @@ def test_max_goal_shift_changes_at_run_time_and_a_reload_resets_the_goal(ros, mo
     assert spin_until(lambda: ctrl.counters["goals_accepted"] == 1, 5.0)
     np.testing.assert_array_equal(ctrl.controller.target, goal)
     # A new model starts at its own x* (docs/robot.md).
-    ctrl.set_parameters([Parameter("model_path", value=str(model_files["b"][0]))])
+    assert ctrl.set_parameters([Parameter("model_path", value=str(model_files["b"][0]))])[0] \
+        .successful
+    assert spin_until(lambda: ctrl.model_path == str(model_files["b"][0]), 30.0)
     np.testing.assert_array_equal(ctrl.controller.target, model_files["b"][1])
     assert spin_until(lambda: watch.status.get("goal") == pytest.approx(
         list(model_files["b"][1]), abs=1e-12), 5.0), watch.status

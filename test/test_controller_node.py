@@ -1,6 +1,7 @@
 """Controller node in-process: parameters, model hot-reload, every output topic, no early
 commands."""
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +42,12 @@ def _controller(context, model_path="", autostart=True, **overrides):
     return ControllerNode(context=context, parameter_overrides=params)
 
 
+def _settled(node, spin_until, timeout=30.0):
+    """Spin until every model asked of ``node`` has been taken or refused (the worker's check
+    and the loop's swap)."""
+    return spin_until(lambda: node.handoff.idle, timeout)
+
+
 def _sim(context):
     return SimArmNode(context=context, parameter_overrides=[
         Parameter("initial_positions", value=[float(v) for v in TARGET_POSTURE])])
@@ -67,8 +74,9 @@ def test_parameters_are_described_with_ranges(ros, model_files):
 
 
 def test_parameter_changes_are_validated(ros, model_files):
-    context, add, _ = ros
+    context, add, spin_until = ros
     node = add(_controller(context, model_files["a"][0]))
+    assert _settled(node, spin_until) and node.controller is not None
     assert not node.set_parameters([Parameter("rate", value=50.0)])[0].successful
     assert not node.set_parameters([Parameter("max_speed", value=50.0)])[0].successful
     assert not node.set_parameters([Parameter("state_timeout", value=-1.0)])[0].successful
@@ -79,18 +87,31 @@ def test_parameter_changes_are_validated(ros, model_files):
     np.testing.assert_allclose(node.kinematics.velocity_limit, 0.3)
 
 
-def test_model_path_hot_reload_refuses_bad_files(ros, model_files):
-    context, add, _ = ros
+def test_model_path_hot_reload_refuses_bad_files(ros, model_files, tmp_path):
+    context, add, spin_until = ros
     (path_a, target_a), (path_b, target_b) = model_files["a"], model_files["b"]
     node = add(_controller(context, path_a))
+    assert _settled(node, spin_until)
     np.testing.assert_allclose(node.controller.target, target_a)
     assert node.set_parameters([Parameter("model_path", value=str(path_b))])[0].successful
+    assert _settled(node, spin_until)
     np.testing.assert_allclose(node.controller.target, target_b)
     running = node.controller.model
-    for bad in (model_files["corrupt"][0], path_a.with_name("missing.npz"), ""):
+    fifo = tmp_path / "fifo.npz"
+    os.mkfifo(fifo)  # nobody writes: reading it would block forever
+    big = tmp_path / "big.npz"
+    big.write_bytes(b"PK\x03\x04" + bytes(4096))
+    node.set_parameters([Parameter("max_model_bytes", value=2048)])
+    # Refused by the set itself, with what the file is: nothing is read of any of them.
+    for bad, reason in ((model_files["corrupt"][0], "not a model"),
+                        (path_a.with_name("missing.npz"), "does not exist"),
+                        ("", "non-empty path"), ("/dev/zero", "character device"),
+                        (tmp_path, "a directory"), (fifo, "a FIFO"),
+                        (big, "larger than max_model_bytes (2048)")):
         result = node.set_parameters([Parameter("model_path", value=str(bad))])[0]
-        assert not result.successful and ("refused" in result.reason or "empty" in result.reason)
-        assert node.controller.model is running
+        assert not result.successful and reason in result.reason, (bad, result.reason)
+        assert node.controller.model is running and node.model_refused == result.reason
+    assert node.counters["models_refused"] == 7
     assert node.get_parameter("model_path").value == str(path_b)
     assert node.model_path == str(path_b)
 
@@ -145,7 +166,8 @@ def test_no_command_without_state_or_model(ros, model_files):
     assert spin_until(lambda: "NO_MODEL" in states())
     result = ctrl.set_parameters([Parameter("model_path", value=str(model_files["a"][0]))])[0]
     assert result.successful
-    assert spin_until(lambda: "WAITING_FOR_STATE" in states())
+    assert spin_until(lambda: "WAITING_FOR_STATE" in states(), 30.0)
+    assert "LOADING" in states()  # while the worker checked it, said so
     assert not rec.msgs["/stable_ds_controller/joint_command"]
     add(_sim(context))
     assert spin_until(lambda: len(rec.msgs["/stable_ds_controller/joint_command"]) > 0)
@@ -156,12 +178,13 @@ def test_status_reports_the_models_certificate(ros, model_files, tmp_path):
 
     from stable_ds_ros.learning import learn
 
-    context, add, _ = ros
+    context, add, spin_until = ros
     # A plain fit without certificate: the node proves it on loading, finds it is not proven,
     # and uses it only because allow_uncertified is set (by _controller).
     plain = learn(reaching_demos(TARGET), candidate="quadratic",
                   config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
     node = add(_controller(context, plain.save(tmp_path / "plain.npz")))
+    assert _settled(node, spin_until)
     assert node.model_certificate["stored_status"] is None  # that file carries none
     assert node.model_certificate["verified"] and not node.model_certificate["proven"]
     assert node.model_certificate["result"].startswith("UNCERTIFIED (allowed)")
@@ -169,6 +192,7 @@ def test_status_reports_the_models_certificate(ros, model_files, tmp_path):
     stored = StableDS.load(model_files["a"][0]).report.certificate
     assert node.set_parameters([Parameter("model_path", value=str(model_files["a"][0]))])[0] \
         .successful
+    assert _settled(node, spin_until)
     assert node.model_certificate["stored_status"] == stored.status == "proven"
     assert node.model_certificate["certified_fraction"] == stored.certified_fraction
     assert node.model_certificate["proven"] and node.model_certificate["status"] == "proven"
@@ -211,10 +235,10 @@ class _Log:
 
 def test_an_altered_model_file_is_refused_with_the_reason_logged(ros, proven_files,
                                                                  monkeypatch):
-    context, add, _ = ros
+    context, add, spin_until = ros
     good, altered = proven_files
     node = add(_controller(context, good, allow_uncertified=False))
-    assert node.controller is not None
+    assert _settled(node, spin_until) and node.controller is not None
     assert node.model_certificate["proven"] and node.model_certificate["verified"]
     assert node.model_certificate["stored_status"] == "proven"
     assert "proven again" in node.model_certificate["result"]
@@ -222,22 +246,27 @@ def test_an_altered_model_file_is_refused_with_the_reason_logged(ros, proven_fil
     monkeypatch.setattr(node, "get_logger", lambda: log)
     running = node.controller.model
     with pytest.warns(UserWarning, match="differs from the one proven: ds_readout"):
-        result = node.set_parameters([Parameter("model_path", value=str(altered))])[0]
-    assert not result.successful
-    assert "not proven stable" in result.reason and "refuted" in result.reason
+        # The file passes the set's cheap checks; the worker's proof refuses it afterwards.
+        assert node.set_parameters([Parameter("model_path", value=str(altered))])[0].successful
+        assert _settled(node, spin_until)
+    assert "not proven stable" in node.model_refused and "refuted" in node.model_refused
     assert any(level == "error" and "not proven stable" in line and str(altered) in line
                for level, line in log.lines), log.lines
     assert node.controller.model is running and node.model_path == str(good)
+    assert node.get_parameter("model_path").value == str(good)  # it names what runs
 
 
 def test_an_altered_model_file_at_start_leaves_the_node_without_a_model(ros, proven_files):
-    context, add, _ = ros
+    context, add, spin_until = ros
     _, altered = proven_files
     with pytest.warns(UserWarning, match="ds_readout"):
         node = add(_controller(context, altered, allow_uncertified=False))
+        assert _settled(node, spin_until)
     assert node.controller is None and node.model_certificate is None
+    assert "not proven stable" in node.model_refused and node.counters["models_refused"] == 1
     # Without re-verification the stored certificate decides: marked mismatch on loading.
     with pytest.warns(UserWarning):
         node = add(_controller(context, altered, allow_uncertified=False,
                                verify_certificate=False))
-    assert node.controller is None
+        assert _settled(node, spin_until)
+    assert node.controller is None and "not proven stable" in node.model_refused

@@ -3,7 +3,8 @@
 Thin ROS shell around :class:`stable_ds_ros.robot.control.ArmController` (node
 ``stable_ds_controller``): parameters, topics, a loop timer at ``rate``, ``~/enable``
 (``std_srvs/SetBool``), model hand-off through the ``model_path`` parameter and the learner's
-transient-local ``stable_ds_learner/model`` topic, the goal on ``~/goal``
+transient-local ``stable_ds_learner/model`` topic (checked on a worker thread, taken by the loop
+at a period boundary: :mod:`.controller_handoff`), the goal on ``~/goal``
 (``geometry_msgs/PointStamped``), ``/diagnostics``. Every topic name is relative
 or private, so ``-r __ns:=/r1`` moves the whole pair; rename with ROS remapping.
 """
@@ -34,22 +35,23 @@ from ..robot.control import (
     PathPredictor,
     State,
 )
-from ..robot.kinematics import ArmKinematics
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
 from ._params import declare_all
 from .controller_commands import CommandPublishers, step_status
-from .controller_params import build_markers, format_point, load_model, parameter_spec
+from .controller_handoff import ModelHandoff
+from .controller_params import build_kinematics, build_markers, format_point, parameter_spec
 from .diagnostics import WARN, Diagnostics, Report
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
+LOADING = State.LOADING.name
 
 # Parameters that map one-to-one onto ControllerConfig fields and may change at run time.
 _CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error",
-                  "enable_ramp", "max_goal_shift", "outside_speed")
+                  "enable_ramp", "max_goal_shift", "outside_speed", "max_model_shift")
 # ... of which these may be 0.
-_NONNEGATIVE = ("enable_ramp", "max_goal_shift")
+_NONNEGATIVE = ("enable_ramp", "max_goal_shift", "max_model_shift")
 # Reliable, transient local, depth 1: what the learner's ~/model publisher offers.
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -73,22 +75,14 @@ class ControllerNode(Node):
         refused = p["realtime_priority"] > 0 and set_realtime_priority(p["realtime_priority"])
         if refused:
             self.get_logger().warning(f"realtime_priority not applied: {refused}")
-        self.kinematics = ArmKinematics(
-            urdf_path=p["urdf_path"] or None,
-            joints=list(p["joints"]),
-            ee_frame=p["ee_frame"],
-            base_frame=p["base_frame"],
-            velocity_limit=p["joint_velocity_limit"],
-            rest=list(p["rest_positions"]),
-            null_space_gain=p["null_space_gain"],
-        )
+        self.kinematics = build_kinematics(p)
         self.config = ControllerConfig(
             rate=p["rate"], hold_orientation=p["hold_orientation"],
             **{name: p[name] for name in _CONFIG_PARAMS},
         )
         self.controller: ArmController | None = None
         self.predictor: PathPredictor | None = None
-        self._enabled = bool(p["autostart"])  # before a model exists
+        self._enabled = bool(p["autostart"])  # enable the first model accepted
         # Predicted-path steps per control period: one full rollout per marker period.
         steps = max(1, int(round(p["prediction_horizon"] / p["prediction_dt"])))
         self._predict_chunk = max(1, math.ceil(steps * p["marker_rate"] / p["rate"]))
@@ -99,13 +93,10 @@ class ControllerNode(Node):
                          "enables": 0, "watchdog_ticks": 0, "goals_accepted": 0,
                          "goals_refused": 0}
         self.goal_refused = ""  # why the latest goal was refused ("" after an accepted one)
-        self._pending_model = None
+        # Its own chain: the worker's reach checks must not share Pinocchio data with the loop.
+        self.handoff = ModelHandoff(self, build_kinematics(p), p["max_model_bytes"])
         if p["model_path"]:
-            try:
-                self.set_model(*self._load(p["model_path"]), p["model_path"])
-            except ValueError as exc:
-                self._refused(str(exc))
-                self.get_logger().error(f"{exc}; running without a model (no commands)")
+            self.handoff.request(p["model_path"], "model_path")
 
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -141,28 +132,20 @@ class ControllerNode(Node):
         self.diagnostics = Diagnostics(self, self._diagnose)
         self.get_logger().info(
             f"controlling {self._joint_names} at {self.config.rate} Hz, model "
-            f"{self.model_path or '(none)'}, {'enabled' if self._enabled else 'disabled'}"
-        )
+            f"{self.handoff.loading or '(none)'}, "
+            f"{'enabled once the model is accepted' if self._enabled else 'disabled'}")
 
 
     @property
     def enabled(self) -> bool:
-        """True while the node commands the arm."""
-        return self._enabled if self.controller is None else self.controller.enabled
+        """True while the node commands the arm (never before a model is accepted)."""
+        return self.controller is not None and self.controller.enabled
 
-    # ------------------------------------------------------------------ parameters
-    def _load(self, path: str):
-        """:func:`load_model` with this node's certificate parameters; logs the result."""
-        p = self._p
-        model, certificate = load_model(path, p["verify_certificate"],
-                                        p["certificate_max_seconds"], p["allow_uncertified"])
-        message = f"model {path}: certificate {certificate['result']}"
-        if certificate["proven"]:
-            self.get_logger().info(message)
-        else:
-            self.get_logger().warning(message)
-        return model, certificate
+    def destroy_node(self) -> None:
+        self.handoff.stop()
+        super().destroy_node()
 
+    # ------------------------------------------------------------------ model hand-off
     def set_model(self, model, certificate: dict, path: str) -> None:
         """Use ``model`` (already checked) from now on; ``certificate`` is what
         :func:`load_model` found of its proof; ``path`` labels it in the status.
@@ -185,20 +168,21 @@ class ControllerNode(Node):
         self.counters["models_loaded"] += 1
         self.model_certificate = certificate
 
-    def _refused(self, why: str) -> None:
+    def refused(self, why: str) -> None:
+        """Count a model refused for ``why`` (the status and diagnostics show it)."""
         self.model_refused = why
         self.counters["models_refused"] += 1
 
     def _validate_parameters(self, params) -> SetParametersResult:
-        """Check a batch of changes; load a new model here so a bad file is refused up front."""
-        self._pending_model = None
+        """Check a batch of changes. ``model_path``: the cheap file checks refuse the set; the
+        load, proof and acceptance follow on the worker (docs/robot.md, "Model hand-off")."""
         for param in params:
-            if param.name == "model_path":
+            if param.name == "model_path" and not self.handoff.reverting:
                 try:
-                    self._pending_model = (*self._load(param.value), param.value)
+                    self.handoff.check(param.value)
                 except ValueError as exc:
                     self.get_logger().error(str(exc))
-                    self._refused(str(exc))
+                    self.refused(str(exc))
                     return SetParametersResult(successful=False, reason=str(exc))
             elif param.name in _CONFIG_PARAMS or param.name == "joint_velocity_limit":
                 low = 0.0 if param.name in _NONNEGATIVE else math.nextafter(0.0, 1.0)
@@ -213,15 +197,15 @@ class ControllerNode(Node):
     def _apply_parameters(self, params) -> None:
         changes = {}
         for param in params:
-            if param.name == "model_path" and self._pending_model is not None:
-                model, certificate, path = self._pending_model
-                self.set_model(model, certificate, path)
-                self.get_logger().info(f"model reloaded from {path}")
+            if param.name == "model_path" and not self.handoff.reverting:
+                self.handoff.request(param.value, "model_path set")
             elif param.name in _CONFIG_PARAMS:
                 changes[param.name] = param.value
             elif param.name == "joint_velocity_limit":
                 self.kinematics.velocity_limit = param.value
-        self._pending_model = None
+                self.handoff.kinematics.velocity_limit = param.value
+            elif param.name == "max_model_bytes":
+                self.handoff.max_bytes = int(param.value)
         if changes:
             fields = {name: getattr(self.config, name)
                       for name in ControllerConfig.__dataclass_fields__}
@@ -231,13 +215,12 @@ class ControllerNode(Node):
                 self.controller.config = self.config
 
     def _on_model_announced(self, msg: String) -> None:
-        """A path on ``model_topic``: load it through ``model_path`` (same checks, one path)."""
+        """A path on ``model_topic``: set as ``model_path`` (same checks, one path)."""
         path = msg.data.strip()  # the same path again is a new file there (the learner's out)
         self.get_logger().info(f"model announced on {self.sub_model.topic_name}: {path}")
         result = self.set_parameters([Parameter("model_path", value=path)])[0]
         if not result.successful:
-            self.get_logger().error(f"announced model kept out: {result.reason}; still running "
-                                    f"{self.model_path or '(no model)'}")
+            self.get_logger().error(f"announced model kept out: {result.reason}")
 
     # ------------------------------------------------------------------ goal
     def _on_goal(self, msg: PointStamped) -> None:
@@ -276,7 +259,10 @@ class ControllerNode(Node):
         if request.data:
             if self.controller is None:
                 response.success = False
-                response.message = "no model loaded: set model_path or announce one"
+                loading = self.handoff.loading
+                response.message = (f"no model loaded: {loading} is being checked (LOADING)"
+                                    if loading else
+                                    "no model loaded: set model_path or announce one")
             elif self.controller.enabled:
                 response.success, response.message = True, "already enabled"
             else:
@@ -287,6 +273,7 @@ class ControllerNode(Node):
                                     f"in over {self.config.enable_ramp} s")
         else:
             if not self.enabled:
+                self._enabled = False  # and not once a model is accepted (autostart)
                 response.success, response.message = True, "already disabled"
             else:
                 self._enabled = False
@@ -316,6 +303,7 @@ class ControllerNode(Node):
     def _on_timer(self) -> None:
         self._last_tick_wall = time.monotonic()
         self._ticks += 1
+        self.handoff.swap()  # between two periods, never in the middle of one
         self._tick(self._now(), self._last_tick_wall)
 
     def _on_watchdog(self) -> None:
@@ -324,12 +312,15 @@ class ControllerNode(Node):
         stopped = wall - self._last_tick_wall
         if stopped > self.config.state_timeout:
             self.counters["watchdog_ticks"] += 1
+            self.handoff.swap()
             self._tick(self._now(), wall, clock_stopped=stopped)
 
     def _tick(self, now: float, wall: float, clock_stopped: float | None = None) -> None:
         if self.controller is None:
-            self._status(now, {"state": NO_MODEL, "message": "no model loaded (set model_path "
-                               "or announce one)"})
+            loading = self.handoff.loading
+            self._status(now, {"state": LOADING, "message": f"checking the model {loading}"}
+                         if loading else {"state": NO_MODEL, "message": "no model loaded (set "
+                                          "model_path or announce one)"})
             return
         try:
             out = self.controller.step(now, wall, clock_stopped)
@@ -369,6 +360,9 @@ class ControllerNode(Node):
             age = max(age, wall - ctrl.state_wall_time)
         if state == State.DISABLED and age > self.config.state_timeout:
             level, message = max(level, WARN), f"{message}; joint state {age:.3g} s old"
+        loading = self.handoff.loading
+        if loading and state != State.LOADING:
+            message = f"{message}; LOADING {loading}"
         if self.model_refused:
             level, message = max(level, WARN), f"{message}; model refused: {self.model_refused}"
         cert = self.model_certificate or {}
@@ -376,6 +370,7 @@ class ControllerNode(Node):
         values = {
             "state": state.name, "code": int(state), "enabled": self.enabled,
             "model_path": self.model_path, "model_refused": self.model_refused,
+            "loading": loading, "max_model_shift": self.config.max_model_shift,
             "certificate": cert.get("status", "none"), "certificate_result": cert.get("result", ""),
             "certified_fraction": cert.get("certified_fraction"),
             "loop_rate": self.loop_rate, "rate": self.config.rate, "state_age": age,
@@ -406,6 +401,9 @@ class ControllerNode(Node):
         body["stamp"] = now
         body["model_path"] = self.model_path
         body["model_refused"] = self.model_refused
+        body["loading"] = self.handoff.loading or None
+        body["models_loaded"] = self.counters["models_loaded"]
+        body["models_refused"] = self.counters["models_refused"]
         body["certificate"] = self.model_certificate
         ctrl = self.controller
         body["invalid_states"] = 0 if ctrl is None else ctrl.invalid_states

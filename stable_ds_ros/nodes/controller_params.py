@@ -9,7 +9,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ..learning import StableDS, certificate_gate
 from ..robot.control import check_model
 from ..robot.goal import INSIDE_CERTIFIED, INSIDE_OMEGA, OUTSIDE
-from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE
+from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE, ArmKinematics
 from ._params import describe
 
 
@@ -45,8 +45,18 @@ def parameter_spec() -> dict:
     ro = {"read_only": True}
     return {
         "model_path": ("", describe(
-            "StableDS .npz model file (metres, base frame); setting it reloads the model, a bad "
-            "file is refused and the old model keeps running")),
+            "StableDS .npz model file (metres, base frame); setting it reloads the model off the "
+            "control loop: a file that is not a regular model-sized zip is refused by the set, "
+            "one that fails the load, the proof or the reach and shift checks afterwards (the "
+            "status says so, the parameter returns to the running model); the old model keeps "
+            "running meanwhile")),
+        "max_model_bytes": (16 * 1024 * 1024, describe(
+            "largest model file read [bytes]; a larger one is refused before it is opened",
+            int_range=(1024, 2**31 - 1))),
+        "max_model_shift": (0.1, describe(
+            "farthest x* of a new model (announced or set) from the current goal taken while "
+            "enabled [m]; a farther model is taken only while disabled (the arm moves there "
+            "after ~/enable)", float_range=(0.0, 1.0))),
         "verify_certificate": (True, describe(
             "prove a model's stability again when it is loaded (its file's certificate is not "
             "trusted); a model that is not proven is refused", **ro)),
@@ -113,6 +123,14 @@ def parameter_spec() -> dict:
         "trajectory_time_from_start": (0.05, describe(
             "time_from_start of the trajectory point [s]", float_range=(0.001, 10.0))),
     }
+
+
+def build_kinematics(p: dict) -> ArmKinematics:
+    """The arm's chain from the node's parameter values ``p`` (``{name: value}``)."""
+    return ArmKinematics(urdf_path=p["urdf_path"] or None, joints=list(p["joints"]),
+                         ee_frame=p["ee_frame"], base_frame=p["base_frame"],
+                         velocity_limit=p["joint_velocity_limit"], rest=list(p["rest_positions"]),
+                         null_space_gain=p["null_space_gain"])
 
 
 def format_point(x) -> str:

@@ -34,6 +34,9 @@ class ControllerConfig:
     outside_speed : float
         Hand speed [m/s] of the straight-line approach to the goal while the hand is outside
         Omega, where the learned field is an extrapolation.
+    max_model_shift : float
+        Farthest x* [m] of a new model from the current goal that is taken while enabled
+        (:func:`.handoff.accept_model`); a farther one only while disabled.
     """
 
     rate: float = 100.0
@@ -45,6 +48,7 @@ class ControllerConfig:
     enable_ramp: float = 0.2
     max_goal_shift: float = 0.1
     outside_speed: float = 0.03
+    max_model_shift: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("rate", "max_speed", "goal_tolerance", "state_timeout", "max_tracking_error",
@@ -54,7 +58,7 @@ class ControllerConfig:
                 raise TypeError(f"ControllerConfig.{name} must be a number, got {value!r}")
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ControllerConfig.{name} must be finite and > 0, got {value}")
-        for name in ("enable_ramp", "max_goal_shift"):
+        for name in ("enable_ramp", "max_goal_shift", "max_model_shift"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0):

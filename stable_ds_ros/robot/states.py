@@ -38,6 +38,7 @@ class State(IntEnum):
     HALT_STALE_STATE = 8
     MODEL_ERROR = 9
     INTERNAL_ERROR = 10
+    LOADING = 11
 
     @property
     def level(self) -> int:
@@ -47,7 +48,8 @@ class State(IntEnum):
 
 _LEVELS = {
     State.CONVERGED: OK, State.MOVING: OK, State.DISABLED: OK,
-    State.NO_MODEL: WARN, State.WAITING_FOR_STATE: WARN, State.JOINT_LIMIT: WARN,
+    State.NO_MODEL: WARN, State.LOADING: WARN, State.WAITING_FOR_STATE: WARN,
+    State.JOINT_LIMIT: WARN,
     State.SINGULARITY: WARN, State.INVALID_STATE: WARN,
     State.HALT_STALE_STATE: STALE, State.MODEL_ERROR: ERROR, State.INTERNAL_ERROR: ERROR,
 }
