@@ -1,10 +1,16 @@
-"""The controller node's model hand-off: models are loaded, proven and accepted on a worker
-thread (:class:`~stable_ds_ros.robot.handoff.ModelWorker`); the loop timer takes the result at
-a period boundary. Nothing here waits on the worker."""
+"""The controller node's model hand-off: models are read and accepted on a worker thread
+(:class:`~stable_ds_ros.robot.handoff.ModelWorker`) and proven in a child process
+(:class:`.proof_process.ProofProcess`); the loop timer takes the result at a period boundary.
+Nothing here waits on the worker."""
 from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
 
 from rclpy.parameter import Parameter
 
+from ..learning import StableDS
 from ..robot.handoff import (
     HandoffContext,
     Job,
@@ -12,9 +18,10 @@ from ..robot.handoff import (
     Outcome,
     accept_model,
     check_model_file,
+    read_model_file,
 )
 from ..robot.kinematics import ArmKinematics
-from .controller_params import load_model
+from .proof_process import ProofProcess
 
 
 class ModelHandoff:
@@ -39,6 +46,9 @@ class ModelHandoff:
         p = node._p
         self._certificate = (bool(p["verify_certificate"]), float(p["certificate_max_seconds"]),
                              bool(p["allow_uncertified"]))
+        self._private = Path(tempfile.mkdtemp(prefix="stable_ds_controller_"))
+        self.prover = ProofProcess()
+        self.prover.start()  # its imports take seconds: not at the first model
         self.worker = ModelWorker(self._check, name="stable_ds_model_check")
         self.reverting = False  # model_path set back to the running model: no new check
 
@@ -134,21 +144,41 @@ class ModelHandoff:
                 self.reverting = False
 
     def stop(self) -> None:
-        """End the worker thread after its current check."""
+        """End the worker thread after its current check, and the proof process."""
         self.worker.stop()
+        self.prover.stop()
+        shutil.rmtree(self._private, ignore_errors=True)
 
     def _check(self, job: Job) -> Outcome:
-        """On the worker thread: file checks, load and proof (:func:`load_model`), acceptance."""
+        """On the worker thread: the file read once (:func:`read_model_file`) into a private
+        copy, the model parsed from it and accepted (:func:`accept_model`: a model that could
+        not run is refused before its proof), then the same bytes proven in the child process
+        (:func:`.controller_params.load_model` there)."""
+        copy = self._private / f"model_{job.number}.npz"
         try:
-            if job.loaded is None:
-                check_model_file(job.path, self.max_bytes)
-                model, certificate = load_model(job.path, *self._certificate)
-            else:
-                model, certificate = job.loaded
+            if job.loaded is not None:
+                self._accept(job, job.loaded[0])
+                return Outcome(job, *job.loaded)
+            copy.write_bytes(read_model_file(job.path, self.max_bytes))
             try:
-                accept_model(model, self.kinematics, job.context)
-            except (ValueError, TypeError) as exc:
-                raise ValueError(f"model_path {job.path!r} refused: {exc}") from exc
+                model = StableDS.load(copy)
+                self._accept(job, model)
+                certificate = self.prover.prove(str(copy), *self._certificate,
+                                                cancelled=lambda: self.worker.stale(job))
+            except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
+                why = str(exc).replace(repr(str(copy)), repr(job.path))
+                why = why.replace(str(copy), job.path)
+                if not why.startswith("model_path"):
+                    why = f"model_path {job.path!r} refused: {type(exc).__name__}: {why}"
+                raise ValueError(why) from exc
         except ValueError as exc:
             return Outcome(job, refused=str(exc))
+        finally:
+            copy.unlink(missing_ok=True)
         return Outcome(job, model, certificate)
+
+    def _accept(self, job: Job, model) -> None:
+        try:
+            accept_model(model, self.kinematics, job.context)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"model_path {job.path!r} refused: {exc}") from exc

@@ -35,13 +35,13 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
-def check_model_file(path: str, max_bytes: int) -> int:
-    """Refuse, without blocking, what cannot be a model file; return its size [bytes].
+def check_model_file(path: str, max_bytes: int) -> None:
+    """Refuse, without blocking, what cannot be a model file.
 
     The path is examined with ``stat`` before anything opens it, so a device, a folder or a FIFO
     is never read; a regular file is opened non-blocking, checked to be the file just examined,
     and only its first four bytes are read (a ``.npz`` is a zip archive). The full parse, the
-    format version and the certificate are :func:`load_model`'s (the worker's).
+    format version and the certificate come later (:func:`read_model_file`, the proof).
 
     Raises
     ------
@@ -50,6 +50,21 @@ def check_model_file(path: str, max_bytes: int) -> int:
         directory / FIFO / character device / ..., larger than ``max_bytes``, empty file, not a
         model (no zip header).
     """
+    _read_checked(path, max_bytes, len(ZIP_MAGIC))
+
+
+def read_model_file(path: str, max_bytes: int) -> bytes:
+    """The whole content of a model file, after the checks of :func:`check_model_file`.
+
+    Read once from one descriptor, never more than ``max_bytes``: the caller parses these bytes
+    (a private copy), so the file cannot be swapped for another between checks and use.
+    """
+    return _read_checked(path, max_bytes, None)
+
+
+def _read_checked(path: str, max_bytes: int, head: int | None) -> bytes:
+    """``head`` bytes (None: all) of ``path`` once it is known to be a regular file no larger
+    than ``max_bytes`` starting with the zip header; ValueError naming the reason."""
     if not isinstance(path, str) or not path:
         raise ValueError(f"model_path must be a non-empty path, got {path!r}")
 
@@ -75,13 +90,22 @@ def check_model_file(path: str, max_bytes: int) -> int:
         if (opened.st_dev, opened.st_ino) != (info.st_dev, info.st_ino) \
                 or not stat.S_ISREG(opened.st_mode):
             raise refuse("it was replaced while being checked")
-        head = os.read(fd, len(ZIP_MAGIC))
+        chunks, left = [], len(ZIP_MAGIC) if head is not None else max_bytes + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
     finally:
         os.close(fd)
-    if head != ZIP_MAGIC:
-        what = "an empty file" if not head else f"it starts with {head!r}"
+    data = b"".join(chunks)
+    if len(data) > max_bytes:
+        raise refuse(f"it grew beyond max_model_bytes ({max_bytes}) while being read")
+    if data[:len(ZIP_MAGIC)] != ZIP_MAGIC:
+        what = "an empty file" if not data else f"it starts with {data[:4]!r}"
         raise refuse(f"not a model: {what}, a model file (.npz) is a zip archive")
-    return int(opened.st_size)
+    return data
 
 
 @dataclass(frozen=True)
@@ -211,6 +235,10 @@ class ModelWorker:
         """True when no job is queued or running and no outcome waits for :meth:`poll`."""
         with self._cond:
             return self._queued is None and self._running is None and self._done is None
+
+    def stale(self, job: Job) -> bool:
+        """True once a newer job has been submitted: ``job``'s outcome will be dropped."""
+        return job.number != self._latest
 
     def poll(self) -> Outcome | None:
         """The outcome of the newest job once it is done (returned once), else None."""
