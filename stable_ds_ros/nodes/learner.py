@@ -278,7 +278,8 @@ class LearnerNode(Node):
 
     def _answered(self, node: str, refusal: str | None) -> None:
         if refusal is None:
-            self.get_logger().info(f"{node} now runs {self.model_path}")
+            self.get_logger().info(f"{node} took {self.model_path} for checking (its status "
+                                   "has the outcome)")
             return
         self.state = "ERROR"
         self.message = self.last_error = f"{node} {refusal}"
