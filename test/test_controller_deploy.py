@@ -92,7 +92,7 @@ def test_disabled_commands_nothing_enable_ramps_in_disable_holds(ros, model_file
     ctrl = add(_controller(context, model_files["b"][0]))  # target 1 cm off: it must move
     sim = add(_sim(context))
     assert spin_until(lambda: watch.diag()[1].get("state") == "DISABLED"
-                      and ctrl.controller.q_meas is not None, 10.0)
+                      and ctrl.controller.q_meas is not None, 30.0)
     seen = watch.reports
     assert spin_until(lambda: watch.reports >= seen + 3, 10.0)  # a while of being disabled
     assert watch.total() == 0
@@ -150,7 +150,8 @@ def test_announced_models_are_loaded_refused_and_swapped_without_a_jump(ros, mod
     # Started after the announcement: transient local hands it the latest model.
     ctrl = add(_controller(context, "", autostart=True))
     add(_sim(context))
-    assert spin_until(lambda: watch.diag()[1].get("model_path") == str(model_files["a"][0]), 10.0)
+    assert spin_until(lambda: watch.diag()[1].get("model_path") == str(model_files["a"][0]),
+                      30.0)
     assert ctrl.get_parameter("model_path").value == str(model_files["a"][0])
     assert spin_until(lambda: watch.diag()[1].get("state") == "CONVERGED", 10.0), watch.diag()
     running = ctrl.controller.model
@@ -165,7 +166,7 @@ def test_announced_models_are_loaded_refused_and_swapped_without_a_jump(ros, mod
     # Swap to a field whose target is 1 cm away while enabled: the velocity blends in.
     start = len(watch.twists)
     announce.publish(String(data=str(model_files["b"][0])))
-    assert spin_until(lambda: watch.diag()[1].get("model_path") == str(model_files["b"][0]), 5.0)
+    assert spin_until(lambda: watch.diag()[1].get("model_path") == str(model_files["b"][0]), 30.0)
     assert watch.diag()[1]["model_refused"] == ""
     assert spin_until(lambda: len(watch.twists) >= start + 60, 5.0)
     v = np.array([[t.twist.linear.x, t.twist.linear.y, t.twist.linear.z]
@@ -228,7 +229,7 @@ def test_a_stopped_clock_halts_under_sim_time_and_shows_in_the_diagnostics(ros, 
     probe.create_timer(0.01, advance)
     ctrl = add(_controller(context, model_files["b"][0], use_sim_time=True, autostart=True))
     add(_sim(context, use_sim_time=True))
-    assert spin_until(lambda: watch.diag()[1].get("state") in ("MOVING", "CONVERGED"), 10.0), \
+    assert spin_until(lambda: watch.diag()[1].get("state") in ("MOVING", "CONVERGED"), 30.0), \
         watch.diag()
     assert watch.diag()[0] == 0
     ticks["running"] = False  # /clock stops: the nodes' timers and stamps stand still

@@ -72,7 +72,7 @@ def test_goal_topic_moves_the_hand_and_shows_in_status_and_diagnostics(ros, mode
     watch = Watch(probe)
     ctrl, sim = _nodes(context, add, model_files["a"][0])
     learned = model_files["a"][1]
-    assert spin_until(lambda: watch.status.get("state") == "CONVERGED", 10.0), watch.status
+    assert spin_until(lambda: watch.status.get("state") == "CONVERGED", 30.0), watch.status
     assert watch.status["goal"] == pytest.approx(list(learned), abs=1e-12)
     assert watch.status["region"] in ("INSIDE_CERTIFIED", "INSIDE_OMEGA")
     goal = learned + np.array([0.02, -0.01, 0.02])
@@ -115,7 +115,7 @@ def test_max_goal_shift_changes_at_run_time_and_a_reload_resets_the_goal(ros, mo
     watch = Watch(probe)
     ctrl, _ = _nodes(context, add, model_files["a"][0])
     learned = model_files["a"][1]
-    assert spin_until(lambda: watch.status.get("state") == "CONVERGED", 10.0)
+    assert spin_until(lambda: watch.status.get("state") == "CONVERGED", 30.0)
     assert spin_until(lambda: probe.count_subscribers(watch.goal_pub.topic_name) > 0, 5.0)
     result = ctrl.set_parameters([Parameter("max_goal_shift", value=0.01)])[0]
     assert result.successful and ctrl.controller.config.max_goal_shift == 0.01

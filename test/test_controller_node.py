@@ -112,6 +112,19 @@ def test_model_path_hot_reload_refuses_bad_files(ros, model_files, tmp_path):
         assert not result.successful and reason in result.reason, (bad, result.reason)
         assert node.controller.model is running and node.model_refused == result.reason
     assert node.counters["models_refused"] == 7
+    # A model file of another format version passes the set's checks; the worker names both.
+    arrays = dict(np.load(path_a))
+    meta = json.loads(str(arrays["__meta__"]))
+    meta["format_version"] = 2
+    arrays["__meta__"] = np.array(json.dumps(meta))
+    other = tmp_path / "v2.npz"
+    np.savez(other, **arrays)
+    node.set_parameters([Parameter("max_model_bytes", value=1 << 20)])
+    assert node.set_parameters([Parameter("model_path", value=str(other))])[0].successful
+    assert _settled(node, spin_until)
+    assert f"model_path {str(other)!r} refused" in node.model_refused
+    assert "model format version 2; this stable_ds_ros reads version 1" in node.model_refused
+    assert node.counters["models_refused"] == 8 and node.controller.model is running
     assert node.get_parameter("model_path").value == str(path_b)
     assert node.model_path == str(path_b)
 
@@ -130,6 +143,7 @@ def test_all_outputs_are_published(ros, model_files):
         ("/stable_ds_controller/markers", MarkerArray),
         ("/stable_ds_controller/status", String),
     ])
+    assert _settled(ctrl, spin_until)
     assert spin_until(lambda: all(len(m) >= 2 for m in rec.msgs.values()), 10.0), \
         {k: len(v) for k, v in rec.msgs.items()}
     joints = list(ctrl.kinematics.joints)
@@ -270,3 +284,26 @@ def test_an_altered_model_file_at_start_leaves_the_node_without_a_model(ros, pro
                                verify_certificate=False))
         assert _settled(node, spin_until)
     assert node.controller is None and "not proven stable" in node.model_refused
+
+
+def test_a_model_far_from_the_goal_is_taken_only_while_disabled(ros, model_files):
+    from std_srvs.srv import SetBool
+
+    context, add, spin_until = ros
+    (path_a, _), (path_b, target_b) = model_files["a"], model_files["b"]  # x* 1 cm apart
+    node = add(_controller(context, path_a, autostart=True, max_model_shift=0.005))
+    assert not node.enabled  # autostart: enabled only once its model is accepted
+    assert _settled(node, spin_until) and node.enabled and node.model_path == str(path_a)
+    assert node.set_parameters([Parameter("model_path", value=str(path_b))])[0].successful
+    assert _settled(node, spin_until)
+    assert "max_model_shift is 0.005 m while enabled" in node.model_refused
+    assert node.model_path == node.get_parameter("model_path").value == str(path_a)
+    assert node._srv_enable(SetBool.Request(data=False), SetBool.Response()).success
+    loaded = node.counters["models_loaded"]
+    # Two in a row: the second supersedes the first while it is checked.
+    for path in (path_a, path_b):
+        assert node.set_parameters([Parameter("model_path", value=str(path))])[0].successful
+    assert _settled(node, spin_until)
+    assert node.model_path == str(path_b) and node.counters["models_loaded"] == loaded + 1
+    assert not node.enabled and node.model_refused == ""
+    np.testing.assert_allclose(node.controller.target, target_b)

@@ -1,21 +1,18 @@
 """A child process that proves model files (:func:`.controller_params.load_model`) for the
 controller: the proof runs on another interpreter, so it never holds the loop's GIL.
 
-The child is started once (``spawn``: nothing of the node's threads or DDS state is copied), at
-a lower CPU priority (:data:`PROOF_NICE`), and serves one request at a time over a pipe; a
-request that is superseded or overruns its time is ended by terminating the child, and the next
-request starts a fresh one.
+The child is started once (``spawn``: nothing of the node's threads or DDS state is copied) and
+serves one request at a time over a pipe; a request that is superseded or overruns its time is
+ended by terminating the child, and the next request starts a fresh one. It runs at the node's
+priority: the proof's budget is wall-clock time, so a lower one would starve it into refusals on
+a busy machine (nice 10 made no difference to the loop's gaps measured on this loaded one).
 """
 from __future__ import annotations
 
 import multiprocessing
-import os
 import time
 from collections.abc import Callable
 
-#: Niceness added to the child: the loop's process comes first for the CPU, the proof after it
-#: (its budget is wall-clock time, so more would starve it into refusals on a busy machine).
-PROOF_NICE = 10
 #: Beyond the proof's own budget, how long [s] a child may take to answer (its start included)
 #: before it is ended and the model refused.
 GRACE_SECONDS = 60.0
@@ -27,7 +24,6 @@ def _serve(conn) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent ends it, not a Ctrl-C
-    os.nice(PROOF_NICE)
     from .controller_params import load_model
 
     while True:
