@@ -166,15 +166,26 @@ def test_announced_models_are_loaded_refused_and_swapped_without_a_jump(ros, mod
     # Swap to a field whose target is 1 cm away while enabled: the velocity blends in.
     start = len(watch.twists)
     announce.publish(String(data=str(model_files["b"][0])))
-    assert spin_until(lambda: watch.diag()[1].get("model_path") == str(model_files["b"][0]), 30.0)
+    # Checked off the loop: the swap comes a proof later, somewhere after ``start``.
+    assert spin_until(lambda: ctrl.model_path == str(model_files["b"][0]), 30.0)
+    swapped = len(watch.twists)
+    assert spin_until(lambda: watch.diag()[1].get("model_path") == str(model_files["b"][0]), 5.0)
     assert watch.diag()[1]["model_refused"] == ""
-    assert spin_until(lambda: len(watch.twists) >= start + 60, 5.0)
+    assert spin_until(lambda: len(watch.twists) >= swapped + 60, 5.0)
     v = np.array([[t.twist.linear.x, t.twist.linear.y, t.twist.linear.z]
-                  for t in watch.twists[start:start + 60]])
+                  for t in watch.twists[start:swapped + 60]])
     steps = np.linalg.norm(np.diff(v, axis=0), axis=1)
     peak = np.linalg.norm(v, axis=1).max()
     assert peak > 1e-3, "the new field does not move the hand; the test would test nothing"
-    assert steps.max() < 0.3 * peak, (steps.max(), peak)
+    # The blend follows the loop's clock, whatever the executor's timing here (ticks 20-60 ms
+    # apart on this loaded machine): per step at most the smoothstep's steepest slope
+    # (1.5 / enable_ramp) times the time between the stamps (+ 20 ms: a stamp is taken at
+    # publication, the blend's time at the start of the tick) times the change; a jump would be
+    # the whole change in one step.
+    stamps = np.array([t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec
+                       for t in watch.twists[start:swapped + 60]])
+    bound = 1.5 * (np.diff(stamps) + 0.02) / 0.2 * peak
+    assert np.all(steps <= bound), np.c_[steps, bound][steps > bound]
 
 
 def test_diagnostics_follow_the_diagnostic_updater_conventions(ros, model_files):
@@ -182,8 +193,13 @@ def test_diagnostics_follow_the_diagnostic_updater_conventions(ros, model_files)
     watch = Watch(probe)
     ctrl = add(_controller(context, model_files["a"][0]))
     sim = add(_sim(context))
+    # The model is checked off the loop: once it runs and a joint state came, a report later
+    # the disabled controller is OK.
     assert spin_until(lambda: watch.diag()[1].get("state") == "DISABLED"
-                      and watch.diag("stable_ds_sim_arm")[0] is not None, 20.0), watch.diag()
+                      and ctrl.controller.q_meas is not None
+                      and watch.diag("stable_ds_sim_arm")[0] is not None, 30.0), watch.diag()
+    seen = watch.reports
+    assert spin_until(lambda: watch.reports >= seen + 2, 10.0)
     assert ctrl.diagnostics.name == "/n1/stable_ds_controller"
     assert ctrl.diagnostics.publisher.topic_name == "/diagnostics"
     for node in (ctrl, sim):  # >= 1 Hz on a steady clock (it runs on when /clock stops)
