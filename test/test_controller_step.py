@@ -331,7 +331,7 @@ def test_state_codes_are_stable_and_every_status_has_one():
     assert {s.name: int(s) for s in State} == {
         "CONVERGED": 0, "MOVING": 1, "DISABLED": 2, "NO_MODEL": 3, "WAITING_FOR_STATE": 4,
         "JOINT_LIMIT": 5, "SINGULARITY": 6, "INVALID_STATE": 7, "HALT_STALE_STATE": 8,
-        "MODEL_ERROR": 9, "INTERNAL_ERROR": 10}
+        "MODEL_ERROR": 9, "INTERNAL_ERROR": 10, "LOADING": 11}
     assert set(STATES) <= {s.name for s in State}
     assert State.MOVING.level == 0 and State.HALT_STALE_STATE.level == 3
     assert State.MODEL_ERROR.level == 2 and State.NO_MODEL.level == 1

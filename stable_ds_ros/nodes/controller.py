@@ -253,16 +253,18 @@ class ControllerNode(Node):
     def _srv_enable(self, request, response):
         """``~/enable`` (SetBool): true arms from the measured state, false stops there.
 
-        ``success`` tells whether the controller is now in the requested state; ``message``
-        says why (or why not).
+        ``success`` tells whether the controller is now in the requested state (or will be once
+        the first model, being checked, is accepted); ``message`` says why (or why not).
         """
         if request.data:
-            if self.controller is None:
+            if self.controller is None and not self.handoff.idle:
+                self._enabled = True  # as autostart: armed once the model is accepted
+                response.success = True
+                response.message = (f"enabled once the model {self.handoff.loading or ''} is "
+                                    f"accepted (LOADING); no command until then")
+            elif self.controller is None:
                 response.success = False
-                loading = self.handoff.loading
-                response.message = (f"no model loaded: {loading} is being checked (LOADING)"
-                                    if loading else
-                                    "no model loaded: set model_path or announce one")
+                response.message = "no model loaded: set model_path or announce one"
             elif self.controller.enabled:
                 response.success, response.message = True, "already enabled"
             else:
