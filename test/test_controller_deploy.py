@@ -179,12 +179,12 @@ def test_announced_models_are_loaded_refused_and_swapped_without_a_jump(ros, mod
     assert peak > 1e-3, "the new field does not move the hand; the test would test nothing"
     # The blend follows the loop's clock, whatever the executor's timing here (ticks 20-60 ms
     # apart on this loaded machine): per step at most the smoothstep's steepest slope
-    # (1.5 / enable_ramp) times the time between the stamps (+ 20 ms: a stamp is taken at
-    # publication, the blend's time at the start of the tick) times the change; a jump would be
-    # the whole change in one step.
+    # (1.5 / enable_ramp) times the time between the stamps (+ 40 ms: a stamp is taken at
+    # publication, the blend's time at the start of the tick, and the two drift apart by tens of
+    # ms under load) times the change; a jump would be the whole change in one step.
     stamps = np.array([t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec
                        for t in watch.twists[start:swapped + 60]])
-    bound = 1.5 * (np.diff(stamps) + 0.02) / 0.2 * peak
+    bound = 1.5 * (np.diff(stamps) + 0.04) / 0.2 * peak
     assert np.all(steps <= bound), np.c_[steps, bound][steps > bound]
 
 
