@@ -16,11 +16,15 @@ import numpy as np
 
 from .demos import extract_demonstrations_with_report, report_lines
 from .learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, bag_topic, check_choices
-from .learning import Demonstration, LearnerConfig, StableDS, learn, tune
+from .learning.config import LearnerConfig
+from .learning.demonstration import Demonstration
 from .learning.lyapunov import CANDIDATES
 from .learning.lyapunov_fit import Progress
 from .learning.metrics import e_traj, e_velo, reproduce
-from .learning.repair import certify_and_repair
+from .learning.stable_ds import StableDS, learn
+
+# The tuner and the certificate (with their scipy modules) are imported by the calls that use
+# them: a job that does not tune pays nothing for the tuner.
 
 
 @dataclass(frozen=True)
@@ -261,6 +265,8 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
     t0 = time.perf_counter()
     try:
         if options.tune:
+            from .learning.tune import tune
+
             model = tune(list(demos), candidate=options.candidate, config=options.config,
                          seed=options.seed, progress=log,
                          certify_seconds=options.certify_seconds if options.certify else None,
@@ -301,6 +307,8 @@ def _certify(model: StableDS, demos, options: LearnOptions, done: bool = False
     if reused:
         cert = model.report.certificate
     else:
+        from .learning.repair import certify_and_repair
+
         model, cert = certify_and_repair(list(demos), seed=options.seed,
                                          max_rounds=options.repair_rounds,
                                          max_seconds=options.certify_seconds, model=model)

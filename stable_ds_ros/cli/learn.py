@@ -21,8 +21,6 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
-
 from ..demos import plot_segmentation, report_lines
 from ..learn_job import (
     LearnError,
@@ -33,10 +31,12 @@ from ..learn_job import (
     save_model,
 )
 from ..learn_params import DEFAULTS, LEARNER_PARAMS, bag_topic, check_out
-from ..nodes import learner as learner_node
 from ..nodes._cli import split_ros_args
 
 PROG = "stable-ds-learn"
+#: The learner node's name (:data:`stable_ds_ros.nodes.learner.NODE_NAME`, checked by a test):
+#: the one-shot mode does not import the node module and its ROS interfaces.
+NODE_NAME = "stable_ds_learner"
 
 
 def read_params_file(path: str | Path) -> dict:
@@ -45,12 +45,14 @@ def read_params_file(path: str | Path) -> dict:
     Sections keyed ``/**``, ``/**/stable_ds_learner`` (as ``config/learner.yaml``),
     ``stable_ds_learner`` or ``/stable_ds_learner`` apply, in that order (later ones win).
     """
+    import yaml  # only with --params-file
+
     try:
         data = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise LearnError(f"--params-file {str(path)!r}: {exc}") from exc
     values = {}
-    name = learner_node.NODE_NAME
+    name = NODE_NAME
     for key in ("/**", "/**/" + name, name, "/" + name):
         section = (data or {}).get(key) if isinstance(data, dict) else None
         if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
@@ -175,6 +177,8 @@ def main(args: list[str] | None = None) -> int:
         if extra:
             parser.error(f"{', '.join('--' + k.replace('_', '-') for k in extra)} only apply with "
                          "--bag; the node takes --ros-args -p NAME:=VALUE")
+        from ..nodes import learner as learner_node
+
         sys.exit(learner_node.main([sys.argv[0], *argv]))
     try:
         code = run_one_shot(ns)

@@ -3,24 +3,52 @@
 Neumann, Lemme & Steil (IROS 2013): an ELM vector field (Eq. 3-4) whose read-out is stabilised
 by sampled Lyapunov constraints (Eq. 6-7, Alg. 1) of a candidate L_q, L_P (Eq. 8-10) or a
 learned L_ELM (Eq. 13-15, Alg. 2); the SEDS baseline; an ex-post stability certificate.
-"""
-from .certificate import Certificate
-from .certify import certify
-from .config import LearnerConfig
-from .demonstration import Demonstration
-from .lyapunov import ElmCandidate, MatrixCandidate, QuadraticCandidate
-from .lyapunov_fit import fit_lyapunov
-from .modelfile import ModelFileError
-from .qp import ConstraintError
-from .repair import certify_and_repair, refit_with_points
-from .report import FitReport
-from .seds import SEDSModel, fit_seds
-from .stable_ds import StableDS, fit_elm, fit_stable_ds, learn
-from .tune import TuneResult, tune
-from .verify import certificate_gate, verify_model
 
-__all__ = ["Certificate", "ConstraintError", "Demonstration", "ElmCandidate", "FitReport",
-           "LearnerConfig", "MatrixCandidate", "ModelFileError", "QuadraticCandidate",
-           "SEDSModel", "StableDS", "TuneResult", "certificate_gate", "certify",
-           "certify_and_repair", "fit_elm", "fit_lyapunov", "fit_seds", "fit_stable_ds", "learn",
-           "refit_with_points", "tune", "verify_model"]
+The names below are imported on first use (module ``__getattr__``, PEP 562): importing the
+package, or one of its modules, loads no module a caller does not use (the tuner, SEDS and the
+certificate bring scipy modules whose import costs more than a fit).
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+
+_HOME = {
+    "Certificate": "certificate", "certify": "certify", "LearnerConfig": "config",
+    "Demonstration": "demonstration", "ElmCandidate": "lyapunov",
+    "MatrixCandidate": "lyapunov", "QuadraticCandidate": "lyapunov",
+    "fit_lyapunov": "lyapunov_fit", "ModelFileError": "modelfile", "ConstraintError": "qp",
+    "certify_and_repair": "repair", "refit_with_points": "repair", "FitReport": "report",
+    "SEDSModel": "seds", "fit_seds": "seds", "StableDS": "stable_ds", "fit_elm": "stable_ds",
+    "fit_stable_ds": "stable_ds", "learn": "stable_ds", "TuneResult": "tune", "tune": "tune",
+    "certificate_gate": "verify", "verify_model": "verify",
+}
+
+__all__ = sorted(_HOME)
+
+
+class _Package(types.ModuleType):
+    """Keeps ``certify`` and ``tune`` the functions: importing the submodules of those names
+    sets the package attribute to the module, which the eager imports used to overwrite."""
+
+    def __setattr__(self, name, value):
+        if name in ("certify", "tune") and isinstance(value, types.ModuleType):
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+def __getattr__(name: str):
+    module = _HOME.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

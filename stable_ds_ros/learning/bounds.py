@@ -16,9 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import expit
 
 from . import rounding
+from .logistic import expit
 
 _A2 = float(np.log(2.0 + np.sqrt(3.0)))          # zeros of f''' (extrema of f'')
 _A3 = float(np.log(5.0 + 2.0 * np.sqrt(6.0)))    # zeros of f'''' besides 0 (extrema of f''')

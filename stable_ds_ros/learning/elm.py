@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import expit
+
+from .logistic import expit
 
 
 def fermi(a: np.ndarray) -> np.ndarray:

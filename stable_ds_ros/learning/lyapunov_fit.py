@@ -5,7 +5,6 @@ import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .config import LearnerConfig
 from .demonstration import Demonstration, check_demonstrations, stack
@@ -41,6 +40,8 @@ def fit_matrix_candidate(X: np.ndarray, V: np.ndarray, target: np.ndarray, regio
     judged by. The returned ``P`` acts on original coordinates (``S P_unit S``, ``S`` the box
     scaling).
     """
+    from scipy.optimize import minimize  # only L_P needs it (0.2-0.7 s to import)
+
     d = X.shape[1]
     scale = 2.0 / (region[1] - region[0])
     iu = np.triu_indices(d)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .demonstration import Demonstration, check_demonstrations, mean_duration, stack
 
@@ -255,11 +254,19 @@ def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float
             if path.shape[0] < 2:
                 return float("inf")
         xr = resample_path(path, demo.n_samples)
-        dist = cKDTree(demo.positions).query(xr)[0]  # exact nearest sample of the demo
+        dist = _tree(demo.positions).query(xr)[0]  # exact nearest sample of the demo
         total += float(dist.sum())
         n_total += demo.n_samples
     T = float(np.mean([demo.length for demo in demos]))
     return total / (T * n_total)
+
+
+def _tree(points: np.ndarray):
+    """A k-d tree of ``points``; scipy.spatial is imported here, by E_traj only (it brings
+    scipy.special and scipy.sparse: 0.15-0.4 s)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points)
 
 
 def flow(velocity: VectorField, starts: np.ndarray, times, region: np.ndarray) -> np.ndarray:

@@ -33,17 +33,16 @@ ConstraintError is never a solver artefact.
 from __future__ import annotations
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from scipy.linalg import solve_triangular
-from scipy.optimize import nnls
 
 from .active_set import DualActiveSet, Infeasible, NotConverged
 
 
-def _dense_csc(block: np.ndarray) -> sp.csc_matrix:
+def _dense_csc(block: np.ndarray):
     """CSC matrix that stores every entry of ``block``, zeros included, so that later value
     updates (``Ax = block.ravel(order="F")``) keep OSQP's sparsity pattern."""
+    import scipy.sparse as sp  # the OSQP backend only
+
     m, n = block.shape
     indices = np.tile(np.arange(m, dtype=np.int64), n)
     indptr = np.arange(0, m * n + 1, m, dtype=np.int64)
@@ -183,6 +182,9 @@ class SampledConstraintQP:
         self._capacity = capacity
         block, lower, upper = self._matrices()
         n = self.n_variables
+        import osqp  # the OSQP backend only: osqp and scipy.sparse cost 0.1-0.4 s to import
+        import scipy.sparse as sp
+
         self._solver = osqp.OSQP()
         self._solver.setup(P=sp.eye(n, format="csc"), q=-self._y0, A=_dense_csc(block),
                            l=lower, u=upper, eps_abs=self._eps, eps_rel=self._eps,
@@ -297,6 +299,8 @@ def least_distance(y0: np.ndarray, rows: np.ndarray, lower: np.ndarray,
     E = np.vstack([G.T, h[None, :]])
     f = np.zeros(E.shape[0])
     f[-1] = 1.0
+    from scipy.optimize import nnls  # the rare exact fallback only
+
     u, _ = nnls(E, f, maxiter=50 * E.shape[1])
     r = E @ u - f
     if not r[-1] < -1e-12:
