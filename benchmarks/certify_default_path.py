@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import print_report, report
 
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
 from stable_ds_ros.learning.region import unit_distance
@@ -40,6 +41,7 @@ def main() -> None:
     parser.add_argument("--out", default=str(Path(__file__).parent / "results"
                                               / "certify_default_path.md"))
     args = parser.parse_args()
+    machine = print_report()
     lines = ["| shape | certificate | seconds | repair rounds | L-dot >= 0 | L <= 0 |",
              "|---|---|---:|---:|---:|---:|"]
     rows = []
@@ -63,6 +65,7 @@ def main() -> None:
             f"`MPLBACKEND=Agg .venv/bin/python benchmarks/certify_default_path.py --seed "
             f"{args.seed}`, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the "
             f"end, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.\n\n"
+            f"```\n{report(machine)}\n```\n\n"
             + "\n".join(lines) + f"\n\n{summary}\n")
     print(summary)
     Path(args.out).write_text(text)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from machine import print_report, report
 from rclpy.parameter import Parameter
 
 from stable_ds_ros.learning import Demonstration, LearnerConfig, StableDS, learn
@@ -62,6 +63,7 @@ def main(argv=None) -> int:
                          "this process")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
+    machine = print_report()
 
     kin = ArmKinematics(rest=TARGET_POSTURE)
     target = kin.forward(np.array(TARGET_POSTURE))
@@ -73,7 +75,7 @@ def main(argv=None) -> int:
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs shared with other work, "
         f"Python {platform.python_version()}; model R = {model.layer.n_hidden}, "
         f"{'file ' + str(args.model) if args.model else 'fitted by learn() on synthetic reaches'}.",
-        "",
+        "", "```", report(machine), "```", "",
     ]
     for priority in args.realtime_priority:
         lines += measure(args, kin, model, priority) + [""]

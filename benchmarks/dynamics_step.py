@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import print_report, report
 
 from stable_ds_ros.robot import ArmController, ArmKinematics
 from stable_ds_ros.robot.dynamics import PHYSICS_DT, DynamicArm
@@ -111,6 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--loop-seconds", type=float, default=30.0, help="simulated closed-loop time")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
+    machine = print_report()
 
     kin = ArmKinematics(velocity_limit=50.0, null_space_gain=0.0)
     initial = dict(zip(kin.joints, CENTRAL))
@@ -137,7 +139,7 @@ def main(argv=None) -> int:
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs shared with other work, "
         f"Python {platform.python_version()}; default scheduler; 1-min load average {load} at "
         "the start.",
-        "",
+        "", "```", report(machine), "```", "",
         "| what | median [us] | p90 [us] | p99 [us] | max [us] | n |",
         "|---|---:|---:|---:|---:|---:|",
     ]

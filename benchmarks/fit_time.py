@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import print_report, report
 
 from stable_ds_ros.learning import LearnerConfig, fit_elm, learn
 from stable_ds_ros.learning.demonstration import mean_duration
@@ -133,6 +134,7 @@ def main() -> None:
                         help="fits per shape and method; the time is their median")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "fit_time.md"))
     args = parser.parse_args()
+    machine = print_report()
     config = LearnerConfig()
     shapes = all_shapes() if args.shapes == ["all"] else args.shapes
     rows = json.loads(Path(args.from_json).read_text()) if args.from_json else []
@@ -170,7 +172,8 @@ def main() -> None:
               f"{platform.machine()}, {os.cpu_count()} cores, {loads}{load:.1f} at the end, "
               f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Defaults of LearnerConfig "
               f"(R = 100, eps_RR = 1e-8, N_C = 1e5, p = {config.satisfaction}), all 7 "
-              f"demonstrations of each shape, every {args.subsample}-th sample.\n\n")
+              f"demonstrations of each shape, every {args.subsample}-th sample.\n\n"
+              f"```\n{report(machine)}\n```\n\n")
     text = header + "\n".join(lines) + "\n\n" + summary + "\n"
     if args.compare:
         text += "\n" + comparison(rows, json.loads(Path(args.compare).read_text()))

@@ -27,6 +27,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
 import json  # noqa: E402
 import multiprocessing  # noqa: E402
 import platform  # noqa: E402
@@ -36,6 +37,7 @@ import time  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import machine as shared_machine  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
@@ -341,17 +343,12 @@ def _seds_median(group: dict) -> float:
     return group["methods"].get("seds", {}).get("time_per_fit", {}).get("median", float("nan"))
 
 
+@functools.lru_cache(maxsize=1)
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores, Linux {platform.release()}, Python "
-            f"{platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")
+    """The shared machine report (:mod:`machine`: CPU, cores, SIMD, BLAS, calibration) on one
+    line, with the versions."""
+    return (f"{'; '.join(shared_machine.report().splitlines())}; Linux {platform.release()}, "
+            f"Python {platform.python_version()}, scipy {scipy.__version__}")
 
 
 def provenance() -> dict:
@@ -672,6 +669,7 @@ def run_tasks(todo: list[tuple], args):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    print(machine(), flush=True)
     protocol = Protocol()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,7 @@ from sensor_msgs.msg import JointState
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from controller_step import TARGET_POSTURE, synthetic_model  # noqa: E402
+from machine import print_report, report  # noqa: E402
 
 from stable_ds_ros.robot import ArmKinematics  # noqa: E402
 
@@ -61,6 +62,7 @@ def main(argv=None) -> int:
                          "run each)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
+    machine = print_report()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 
@@ -82,7 +84,7 @@ def main(argv=None) -> int:
         f"{os.environ.get('RMW_IMPLEMENTATION', 'default (Fast DDS)')}. "
         "Jitter = |period - 1/rate|; 'publish stamps' are the controller's header stamps (its "
         "loop), 'arrival' adds DDS delivery to another process.",
-        "",
+        "", "```", report(machine), "```", "",
     ] + tables)
     print(text)
     if not args.no_write:

@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import print_report, report
 
 from stable_ds_ros.learning import learn
 from stable_ds_ros.learning import qp as qpmod
@@ -182,6 +183,7 @@ def main() -> None:
     parser.add_argument("--solvers", nargs="+", default=list(RUNNERS), choices=list(RUNNERS))
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "qp_solvers.md"))
     args = parser.parse_args()
+    machine = print_report()
     sequences = record(args.shapes)
     results = {name: [RUNNERS[name](seq) for seq in sequences] for name in args.solvers}
     # reference per QP: the feasible point (violation <= 1e-7) with the lowest objective among
@@ -228,7 +230,7 @@ def main() -> None:
             "problem up (the others). Violation: largest `l - a^T y` or `a^T y - u` over the "
             "unit-norm rows. Objective gap: `(f(y) - f(ref)) / max(1, f(ref))`, `f = ||y - y0||^2"
             " / 2`, reference the feasible exact solution (quadprog or NNLS) with the lower "
-            "objective.\n\n" + "\n".join(lines) + "\n")
+            f"objective.\n\n```\n{report(machine)}\n```\n\n" + "\n".join(lines) + "\n")
     print(text)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text)

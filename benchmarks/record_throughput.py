@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import print_report, report
+
 RESULTS = Path(__file__).resolve().parent / "results" / "record_throughput.md"
 JOINTS = 32
 _TICK = os.sysconf("SC_CLK_TCK")
@@ -138,6 +140,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.publisher:
         return publisher(args.rate, args.duration)
+    machine = print_report()
     load = os.getloadavg()[0]
     r = measure(args.rate, args.duration, args.compression)
     lost = r["published"] - r["recorded"]
@@ -166,6 +169,7 @@ def main() -> int:
         f"{args.duration:g} --compression {args.compression}`",
         f"Machine: {os.cpu_count()} cores shared with other work, 1-min load average "
         f"{load:.2f} at the start; Python {sys.version.split()[0]}, rmw_fastrtps (wheels).", "",
+        "```", report(machine), "```", "",
         *rows, ""])
     print(section)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

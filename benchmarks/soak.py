@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import print_report, report
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "icub_kinesthetic"
@@ -75,6 +76,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
+    machine = print_report()
 
     from sensor_msgs.msg import JointState
 
@@ -145,7 +147,7 @@ def main(argv=None) -> int:
         f"{os.cpu_count()} CPUs shared with other work; 1-min load average {load:.2f} at the end. "
         "One lane of the main job (torso + right arm, L_ELM model from bags/icub_kinesthetic, "
         "controller enabled by ~/enable). RSS baseline after the first push cycle.",
-        "",
+        "", "```", report(machine), "```", "",
         "| figure | value | target |",
         "|---|---:|---|",
     ]

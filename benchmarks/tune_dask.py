@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import print_report, report
 
 from stable_ds_ros.learning import tune
 from stable_ds_ros.learning.lasa import load_lasa
@@ -33,12 +34,14 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--address", default=None, help="a running scheduler instead")
     args = parser.parse_args()
+    machine = print_report()
     from distributed import Client, LocalCluster  # the dask extra
 
     lines = ["# tune() serially and on dask", "",
              f"Command: `benchmarks/tune_dask.py {' '.join(sys.argv[1:])}`; all samples, x* the "
              f"origin, seed {args.seed}; cluster: "
              f"{args.address or f'LocalCluster(n_workers={args.workers})'}.", "",
+             "```", report(machine), "```", "",
              "| shape | serial [s] | dask [s] | same config | max abs field difference | "
              "E_traj | fits |", "|---|---|---|---|---|---|---|"]
     cluster = None if args.address else LocalCluster(n_workers=args.workers,

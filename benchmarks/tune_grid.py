@@ -24,6 +24,7 @@ import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import machine  # noqa: E402
 import numpy as np  # noqa: E402
 
 from stable_ds_ros.learning import LearnerConfig, learn  # noqa: E402
@@ -89,6 +90,7 @@ def main() -> None:
     parser.add_argument("--out", default=str(RESULTS))
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args()
+    facts = machine.print_report()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "tune_grid.json"
@@ -103,6 +105,7 @@ def main() -> None:
                       flush=True)
                 path.write_text(json.dumps(results, indent=1) + "\n")
     text = report(results, "benchmarks/tune_grid.py " + " ".join(sys.argv[1:]))
+    text += "\n\n```\n" + machine.report(facts) + "\n```"
     print(text)
     (out / "tune_grid.md").write_text(text + "\n")
 

@@ -30,7 +30,6 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import argparse  # noqa: E402
 import json  # noqa: E402
 import multiprocessing  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -141,8 +140,8 @@ def report(records: list[dict], command: str, subsample: int, target: str) -> st
              f"the best {DEFAULT_KEEP} entries "
              f"x {DEFAULT_DRAWS} seeds fitted on all demonstrations (the best one that is "
              "certified, with repair, is returned). Seconds per tune: one "
-             f"process, one BLAS thread, on {platform.processor() or platform.machine()} with "
-             f"{os.cpu_count()} cores shared with the other jobs of the run.", ""]
+             f"process, one BLAS thread, on {lasa_table.machine()}, cores shared with the other "
+             "jobs of the run.", ""]
     for seed in seeds:
         rows = sorted((r for r in ok if r["seed"] == seed), key=lambda r: r["shape"])
         if not rows:
@@ -215,6 +214,7 @@ def main() -> None:
     parser.add_argument("--first", nargs="+", default=None, metavar="SHAPE:SEED",
                         help="run these (shape, seed) tunes before the others")
     args = parser.parse_args()
+    print(lasa_table.machine(), flush=True)
     if args.first:
         args.first = [(item.split(":")[0], int(item.split(":")[1])) for item in args.first]
     out = Path(args.out)
