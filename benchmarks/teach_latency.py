@@ -1,0 +1,274 @@
+"""From the learner's ``~/learn`` call to the controller running the new proven model, by stage.
+
+Setting: the learner node (:class:`stable_ds_ros.nodes.learner.LearnerNode`) in this process,
+the controller and the simulated arm as node processes of their own (``python -m
+stable_ds_ros.nodes.controller`` / ``sim_arm``, as a deployment runs them), all under the
+namespace ``/teach``. The controller starts without a model (its status says NO_MODEL) and with
+``autostart``, so its first velocity command is one of the new model. The bundled session
+(``bags/icub_kinesthetic``) is recorded by the learner first: its markers and the joint states
+between them are published in the bag's order on the learner's topics, each batch waited for
+(the learner's own counters) before the next, so nothing is dropped and no clock is waited on.
+
+Then ``~/learn`` is called (``std_srvs/Trigger``) and the stages are timed:
+
+* learner, timed in-process around the functions the node calls: the bag of the recorded
+  windows, extraction, the fit (L and the DS, from the job's figures), the certificate search,
+  the evaluation (E_velo, E_traj reproductions), saving the model file;
+* announce: from the file written to the model path arriving on the learner's ``~/model`` topic
+  (the learner hands a finished job to its ROS side on a 0.1 s timer);
+* controller load/check: from the announcement to the first controller status that names the
+  new ``model_path`` (status at 100 Hz here; whatever the controller does to check the model,
+  on its loop or off it, ends there);
+* first command: from that status to the first ``~/velocity_command`` received.
+
+The stages are measured from outside and add up to the total up to the hand-offs between them.
+Figures on this shared machine are under load (see the load average in the machine report).
+
+    MPLBACKEND=Agg .venv/bin/python benchmarks/teach_latency.py [--repeat 3] [--timeout 120]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+
+import rclpy  # noqa: E402
+from geometry_msgs.msg import TwistStamped  # noqa: E402
+from machine import print_report  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from results_log import publish  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from stable_ds_ros.bags import BagReader  # noqa: E402
+from stable_ds_ros.nodes import learner as learner_module  # noqa: E402
+from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+BAG = ROOT / "bags" / "icub_kinesthetic"
+NS = "/teach"
+BATCH = 8  # samples in flight at once: below the learner subscription's depth of 10
+STAGES = ("write bag", "extract", "fit (L + DS)", "certificate", "evaluate", "save",
+          "announce", "controller load/check", "first command")
+
+
+class Clock:
+    """Wall-clock marks of the stages, set by wrappers and subscriptions."""
+
+    def __init__(self):
+        self.marks: dict[str, float] = {}
+        self.figures: dict = {}
+
+    def wrap(self, name, function):
+        def timed(*args, **kwargs):
+            self.marks[name + ".start"] = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self.marks[name + ".end"] = time.perf_counter()
+        return timed
+
+
+def spin_until(executor, condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not condition():
+        executor.spin_once(timeout_sec=0.005)
+    return condition()
+
+
+def session():
+    """``(samples between markers, markers)`` of the bundled bag in its order, and the first
+    posture of the arm joints."""
+    events, posture = [], None
+    inside = False
+    for topic, msg, _t in BagReader(BAG).messages():
+        if topic.endswith("demonstration"):
+            inside = msg.data.strip().lower() == "start"
+            events.append(("marker", msg))
+        elif inside:
+            events.append(("sample", msg))
+            if posture is None:
+                index = {n: i for i, n in enumerate(msg.name)}
+                posture = [float(msg.position[index[j]]) for j in DEFAULT_ARM_JOINTS]
+    return events, posture
+
+
+def start_process(name: str, module: str, log_dir: Path, *params: str) -> subprocess.Popen:
+    log = open(log_dir / f"{name}.log", "w")  # noqa: SIM115 -- the process owns it
+    argv = [sys.executable, "-m", f"stable_ds_ros.nodes.{module}", "--ros-args", "-r",
+            f"__ns:={NS}"]
+    for p in params:
+        argv += ["-p", p]
+    return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True)
+
+
+def record(executor, learner, probe, events, timeout: float) -> None:
+    """Publish the session to the learner, waiting for each batch to be counted."""
+    samples = probe.create_publisher(JointState, f"{NS}/teaching/joint_states", 10)
+    markers = probe.create_publisher(String, f"{NS}/teaching/demonstration", 10)
+    if not spin_until(executor, lambda: samples.get_subscription_count() > 0
+                      and markers.get_subscription_count() > 0, timeout):
+        raise RuntimeError("the learner's subscriptions were not discovered")
+    counters = learner.counters
+
+    def wait(key: str, count: int) -> None:
+        if not spin_until(executor, lambda: counters[key] >= count, timeout):
+            raise RuntimeError(f"the learner's {key} stayed at {counters[key]} < {count}")
+
+    sent = counters["samples_received"]
+    marked = counters["markers_received"]
+    for kind, msg in events:
+        if kind == "marker":
+            wait("samples_received", sent)
+            markers.publish(msg)
+            marked += 1
+            wait("markers_received", marked)
+            continue
+        samples.publish(msg)
+        sent += 1
+        if sent % BATCH == 0:
+            wait("samples_received", sent)
+
+
+def teach(executor, learner, probe, clock: Clock, out: Path, timeout: float) -> dict:
+    """One ``~/learn`` call to the first command of the new model; the stage durations [s]."""
+    learner.set_parameters([Parameter("out", value=str(out))])
+    path = str(out.resolve())
+    seen = {"announce": None, "loaded": None, "command": None}
+
+    def on_model(msg):
+        if msg.data == path and seen["announce"] is None:
+            seen["announce"] = time.perf_counter()
+
+    def on_status(msg):
+        if seen["loaded"] is None and json.loads(msg.data).get("model_path") == path:
+            seen["loaded"] = time.perf_counter()
+
+    def on_command(_msg):
+        if seen["loaded"] is not None and seen["command"] is None:
+            seen["command"] = time.perf_counter()
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    subs = [probe.create_subscription(String, f"{NS}/stable_ds_learner/model", on_model, latched),
+            probe.create_subscription(String, f"{NS}/stable_ds_controller/status", on_status,
+                                      100),
+            probe.create_subscription(TwistStamped, f"{NS}/stable_ds_controller/velocity_command",
+                                      on_command, 100)]
+    client = probe.create_client(Trigger, f"{NS}/stable_ds_learner/learn")
+    if not spin_until(executor, client.service_is_ready, timeout):
+        raise RuntimeError("~/learn not available")
+    clock.marks.clear()
+    t0 = time.perf_counter()
+    future = client.call_async(Trigger.Request())
+    done = spin_until(executor, lambda: seen["command"] is not None
+                      or learner.state == "ERROR", timeout)
+    for sub in subs:
+        probe.destroy_subscription(sub)
+    probe.destroy_client(client)
+    if not done or learner.state == "ERROR" or not future.done() or not future.result().success:
+        raise RuntimeError(f"no command of the new model within {timeout} s: learner "
+                           f"{learner.state} {learner.message!r}; seen {seen}")
+    m, fig = clock.marks, learner.figures
+    fit = float(fig["seconds_lyapunov"]) + float(fig["seconds_ds"])
+    cert = float(fig.get("certificate", {}).get("seconds", 0.0))
+    learn_wall = m["learn_model.end"] - m["learn_model.start"]
+    return {"write bag": m["write_bag.end"] - m["write_bag.start"],
+            "extract": m["load_demonstrations.end"] - m["load_demonstrations.start"],
+            "fit (L + DS)": fit, "certificate": cert, "evaluate": learn_wall - fit - cert,
+            "save": m["save_model.end"] - m["save_model.start"],
+            "announce": seen["announce"] - m["save_model.end"],
+            "controller load/check": seen["loaded"] - seen["announce"],
+            "first command": seen["command"] - seen["loaded"],
+            "before the job (service call, thread start)": m["write_bag.start"] - t0,
+            "total": seen["command"] - t0,
+            "E_traj": float(fig.get("e_traj", float("nan")))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3, help="~/learn calls (a new model file each)")
+    ap.add_argument("--timeout", type=float, default=120.0, help="per wait [s]")
+    args = ap.parse_args(argv)
+    machine = print_report()
+    events, posture = session()
+    work = Path(tempfile.mkdtemp(prefix="teach_latency_"))
+    clock = Clock()
+    for name in ("load_demonstrations", "learn_model", "save_model"):
+        setattr(learner_module, name, clock.wrap(name, getattr(learner_module, name)))
+    processes = [
+        start_process("controller", "controller", work, "status_rate:=100.0", "autostart:=true",
+                      f"rest_positions:={posture}"),
+        start_process("sim_arm", "sim_arm", work, f"initial_positions:={posture}")]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    rows = []
+    try:
+        learner = learner_module.LearnerNode(context=context, namespace=NS, parameter_overrides=[
+            Parameter("record_dir", value=str(work / "recorded")),
+            Parameter("topic", value="teaching/joint_states"),
+            Parameter("marker_topic", value="teaching/demonstration")])
+        learner._write_bag = clock.wrap("write_bag", learner._write_bag)
+        probe = rclpy.create_node("teach_latency_probe", context=context)
+        executor.add_node(learner)
+        executor.add_node(probe)
+        status = []
+        probe.create_subscription(String, f"{NS}/stable_ds_controller/status",
+                                  status.append, 10)
+        if not spin_until(executor, lambda: bool(status), args.timeout):
+            raise RuntimeError(f"no controller status; see {work}/controller.log")
+        t_rec = time.perf_counter()
+        record(executor, learner, probe, events, args.timeout)
+        recorded = time.perf_counter() - t_rec
+        print(f"recorded {len(learner._windows)} demonstrations "
+              f"({sum(k == 'sample' for k, _ in events)} samples) in {recorded:.1f} s",
+              flush=True)
+        for k in range(args.repeat):
+            rows.append(teach(executor, learner, probe, clock, work / f"model_{k}.npz",
+                              args.timeout))
+            print(f"run {k + 1}: total {rows[-1]['total']:.3f} s  " + ", ".join(
+                f"{s} {rows[-1][s]:.3f}" for s in STAGES), flush=True)
+    finally:
+        executor.shutdown()
+        rclpy.shutdown(context=context)
+        for proc in processes:
+            proc.terminate()
+        for proc in processes:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    keys = ["before the job (service call, thread start)", *STAGES, "total"]
+    lines = ["| stage | " + " | ".join(f"run {k + 1} [s]" for k in range(len(rows)))
+             + " | median [s] |", "|---|" + "---:|" * (len(rows) + 1)]
+    for key in keys:
+        values = [r[key] for r in rows]
+        lines.append(f"| {key} | " + " | ".join(f"{v:.3f}" for v in values)
+                     + f" | {statistics.median(values):.3f} |")
+    total = statistics.median(r["total"] for r in rows)
+    table = "\n".join([
+        f"teach_latency: ~/learn to the first command of the new proven model, bundled session "
+        f"({len(learner._windows)} demonstrations), {len(rows)} runs; E_traj "
+        f"{rows[-1]['E_traj']:.4f}; load average {machine['load_average']:.2f} at the start, "
+        f"{os.getloadavg()[0]:.2f} at the end", *lines,
+        f"median total {total:.3f} s (target <= 1.0 s: {'met' if total <= 1.0 else 'NOT met'})"])
+    publish("teach_latency", table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
