@@ -9,8 +9,9 @@ times the kernels the fits are made of, on this process's numpy, in ns per eleme
 * a float32 GEMM ``(100, 5) @ (5, 2**16)``, shaped like the ELM's blocks, and a square
   ``(256, 256) @ (256, 256)`` float32 GEMM, in ns per multiply-add, on one BLAS thread.
 
-Each figure is the least of a few repeats (the least disturbed one on a shared machine); the
-whole calibration takes about 0.1-0.3 s.
+Each figure is the least CPU time of this thread over a few repeats (time spent waiting for a
+core on a shared machine is not counted, cache and core sharing still are); the whole
+calibration takes about 0.1-0.3 s.
 
     .venv/bin/python benchmarks/machine.py
 """
@@ -76,12 +77,14 @@ def blas() -> str:
     return text + (f" ({', '.join(f'{k}={v}' for k, v in env.items())})" if env else "")
 
 
-def _least(f, *args) -> float:
+def least_time(f, *args, repeats: int = _REPEATS) -> float:
+    """Least CPU time [s] of this thread over ``repeats`` calls of ``f(*args)``: on a shared
+    machine, time the thread waited for a core is not counted (single-threaded kernels)."""
     best = float("inf")
-    for _ in range(_REPEATS):
-        t0 = time.perf_counter()
+    for _ in range(repeats):
+        t0 = time.thread_time()
         f(*args)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.thread_time() - t0)
     return best
 
 
@@ -98,12 +101,12 @@ def calibration() -> dict:
     H = np.empty((100, 1 << 16), dtype=np.float32)
     A = rng.normal(size=(256, 256)).astype(np.float32)
     S = np.empty_like(A)
-    values = {"tanh_f32_ns": 1e9 * _least(np.tanh, x32, out32) / n,
-              "tanh_f64_ns": 1e9 * _least(np.tanh, x64, out64) / n,
-              "exp_f64_ns": 1e9 * _least(np.exp, x64, out64) / n}
+    values = {"tanh_f32_ns": 1e9 * least_time(np.tanh, x32, out32) / n,
+              "tanh_f64_ns": 1e9 * least_time(np.tanh, x64, out64) / n,
+              "exp_f64_ns": 1e9 * least_time(np.exp, x64, out64) / n}
     with _one_blas_thread():  # as the fits run; a second thread only waits on a shared machine
-        values["gemm_f32_elm_ns"] = 1e9 * _least(np.matmul, W, X, H) / H.size / W.shape[1]
-        values["gemm_f32_square_ns"] = 1e9 * _least(np.matmul, A, A, S) / A.size / A.shape[1]
+        values["gemm_f32_elm_ns"] = 1e9 * least_time(np.matmul, W, X, H) / H.size / W.shape[1]
+        values["gemm_f32_square_ns"] = 1e9 * least_time(np.matmul, A, A, S) / A.size / A.shape[1]
     return values
 
 

@@ -22,7 +22,7 @@ def test_expit_within_eight_units_of_roundoff():
 def test_expit_saturates_without_overflow_and_keeps_shape():
     with np.errstate(over="raise", invalid="raise", divide="raise"):
         values = expit(np.array([[-1e308, -800.0], [800.0, np.inf]]))
-    np.testing.assert_array_equal(values, [[0.0, 0.0], [1.0, 1.0]])
+    np.testing.assert_allclose(values, [[0.0, 0.0], [1.0, 1.0]], rtol=0, atol=1e-300)
     assert expit(0.5).shape == ()
     assert expit([1.0, -1.0]).sum() == pytest.approx(1.0)
 

@@ -15,20 +15,14 @@ from .logistic import expit
 
 
 def fermi(a: np.ndarray) -> np.ndarray:
-    """Fermi activation ``f(a) = 1 / (1 + exp(-a))`` of Eq. 3 (``f' = f (1 - f)``).
+    """Fermi activation ``f(a) = 1 / (1 + exp(-a))`` of Eq. 3 (``f' = f (1 - f)``), float64.
 
-    Computed as ``(1 + tanh(a / 2)) / 2`` for arrays of more than ``1000`` entries (three
-    times faster than scipy's ``expit`` there, equal to 2e-16), by ``expit`` below (faster on
-    a single point).
+    Decision (``benchmarks/activations.py``, on the preactivations of a fit): the exp-based
+    :func:`.logistic.expit` at every size. ``(1 + tanh(a / 2)) / 2`` was three times faster
+    where numpy vectorises float64 ``tanh`` (AVX-512), and two to three times slower where it
+    does not (17-25 ns per element against 8); ``exp`` is vectorised or fast on both.
     """
-    a = np.asarray(a, dtype=float)
-    if a.size <= 1000:
-        return expit(a)
-    h = np.multiply(a, 0.5)
-    np.tanh(h, out=h)
-    h += 1.0
-    h *= 0.5
-    return h
+    return expit(a)
 
 
 def as_points(X, n_dims: int, name: str = "X") -> np.ndarray:

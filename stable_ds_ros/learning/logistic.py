@@ -8,17 +8,26 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Arguments below ``-LOWEST`` are evaluated at ``-LOWEST``: ``exp(LOWEST)`` stays finite, and
+#: the value there, 3e-308, is the true one to within 3e-308 absolute.
+LOWEST = 708.0
+
 
 def expit(a) -> np.ndarray:
     """``f(a) = 1 / (1 + exp(-a))`` (the Fermi function of Eq. 3), float64.
 
-    With ``e = exp(-|a|)`` in (0, 1]: ``f = 1 / (1 + e)`` for ``a >= 0`` and ``e / (1 + e)``
-    for ``a < 0``, so nothing overflows. Each of ``exp``, ``+``, ``/`` and ``*`` rounds once
-    (numpy's ``exp`` is within 4 ulps), the sum ``1 + e`` is in [1, 2] and the result in
-    [0, 1]: the error is below 8 units of roundoff, absolute (``test/test_logistic.py``
-    measures it against an extended-precision reference).
+    Four passes, in place: ``-a`` (clipped at ``LOWEST``), ``exp``, ``+ 1``, reciprocal. With
+    ``e = exp(-a)``: ``fl(e)`` has a relative error of at most a few ulps (numpy's ``exp``),
+    ``1 + e`` and the reciprocal round once each, so ``f`` has a relative error below about
+    5 units of roundoff; ``f <= 1`` makes that an absolute error below 5 u, well inside the
+    certificate's allowance (``test/test_logistic.py`` measures it against an
+    extended-precision reference). Measured on this repository's CPUs it is as fast as scipy's
+    ``expit`` on large arrays and 2-3 times faster than ``(1 + tanh(a / 2)) / 2`` where numpy
+    has no vectorised float64 ``tanh`` (no AVX-512); ``benchmarks/activations.py``.
     """
-    a = np.asarray(a, dtype=float)
-    e = np.exp(-np.abs(a))
-    r = 1.0 / (1.0 + e)
-    return np.where(a < 0, e * r, r)
+    e = np.array(a, dtype=float)  # a copy, also of a 0-d input, to work in
+    np.negative(e, out=e)
+    np.minimum(e, LOWEST, out=e)
+    np.exp(e, out=e)
+    e += 1.0
+    return np.reciprocal(e, out=e)
