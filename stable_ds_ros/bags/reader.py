@@ -7,8 +7,6 @@ import warnings
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from rclpy.serialization import deserialize_message
-
 from .errors import BagError
 from .mcapfile import McapFile
 from .metadata import METADATA_FILE, read_metadata, topics_from_information
@@ -196,6 +194,10 @@ class BagReader:
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, object, int]]:
         """Yield ``(topic, message, log_time_ns)`` with rclpy message objects."""
+        # imported here: a reader of raw bytes (the demonstrations, :mod:`.fastcdr`) needs
+        # no rclpy
+        from rclpy.serialization import deserialize_message
+
         classes: dict[str, type] = {}
         for topic, data, log_time in self.raw_messages(topics):
             cls = classes.get(topic)

@@ -1,12 +1,13 @@
 """Samples of one demonstration topic read from a bag: times and task-space positions."""
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..bags import BagReader, to_ns
+from ..bags import BagError, BagReader, to_ns
+from ..bags.fastcdr import decode_joint_state, decode_string
 from .timebase import TimeBase, time_base
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -79,8 +80,7 @@ class _JointPicker:
         self.where = f"{bag}: {topic}"
         self._index: dict[tuple, np.ndarray] = {}
 
-    def __call__(self, message) -> np.ndarray:
-        names = tuple(message.name)
+    def __call__(self, names: tuple, position: np.ndarray) -> np.ndarray:
         index = self._index.get(names)
         if index is None:
             lookup = {name: i for i, name in enumerate(names)}
@@ -89,7 +89,6 @@ class _JointPicker:
                 raise ValueError(f"{self.where}: JointState lacks joint(s) {missing}; the "
                                  f"message has {list(names)}")
             index = self._index[names] = np.array([lookup[j] for j in self.joints])
-        position = np.asarray(message.position, dtype=float)
         if position.shape[0] != len(names):
             raise ValueError(f"{self.where}: JointState has {len(names)} names but "
                              f"{position.shape[0]} positions")
@@ -117,30 +116,18 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
     reader = bag if isinstance(bag, BagReader) else BagReader(bag)
     type_name = reader.check_topic(topic, expected)
     report = StreamReport(bag=str(reader.path), topic=topic, type=type_name)
-    if type_name == JOINT_STATE:
-        if not joints:
-            raise ValueError("joints must name the joints to read from JointState messages")
-        extract: Callable = _JointPicker(joints, str(reader.path), topic)
-    elif type_name == POSE:
-        def extract(m):
-            p = m.pose.position
-            return np.array((p.x, p.y, p.z))
-    else:
-        def extract(m):
-            p = m.point
-            return np.array((p.x, p.y, p.z))
+    if type_name == JOINT_STATE and not joints:
+        raise ValueError("joints must name the joints to read from JointState messages")
     topics = [topic]
     if marker_topic is not None and marker_topic in reader.topics:
         reader.check_topic(marker_topic, MARKER)
         topics.append(marker_topic)
     stamps, logs, rows = [], [], []
-    for name, message, log_time in reader.messages(topics):
+    for name, stamp, row, log_time in _samples(reader, topics, type_name, joints):
         if name != topic:
-            report.markers.append((log_time * 1e-9, str(message.data)))
+            report.markers.append((log_time * 1e-9, row))
             continue
         report.n_messages += 1
-        row = np.asarray(extract(message), dtype=float)
-        stamp = to_ns(message.header.stamp)
         if stamp == 0:
             stamp = log_time
             report.log_time_fallbacks += 1
@@ -163,6 +150,33 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
     times = times[finite] - times[finite][0]
     log_times = np.asarray(logs, dtype=np.int64)[finite] * 1e-9
     return Stream(times=times, log_times=log_times, positions=rows[finite], report=report)
+
+
+def _samples(reader: BagReader, topics: list, type_name: str, joints):
+    """``(topic, stamp_ns, row, log_time_ns)`` of the demonstration topic ``topics[0]``, and
+    ``(topic, None, text, log_time_ns)`` of a marker topic. JointState and the markers are
+    decoded from their CDR bytes (:mod:`stable_ds_ros.bags.fastcdr`: ten times faster than
+    rclpy's message objects), poses and points through rclpy."""
+    topic = topics[0]
+    if type_name == JOINT_STATE:
+        pick = _JointPicker(joints, str(reader.path), topic)
+        for name, data, log_time in reader.raw_messages(topics):
+            try:
+                if name != topic:
+                    yield name, None, decode_string(data), log_time
+                    continue
+                stamp, names, position = decode_joint_state(data)
+            except BagError as exc:
+                raise BagError(f"{reader.path}: a message on {name} at log time {log_time} ns: "
+                               f"{exc}") from exc
+            yield name, stamp, pick(names, position), log_time
+        return
+    for name, message, log_time in reader.messages(topics):
+        if name != topic:
+            yield name, None, str(message.data), log_time
+            continue
+        p = message.pose.position if type_name == POSE else message.point
+        yield name, to_ns(message.header.stamp), np.array((p.x, p.y, p.z)), log_time
 
 
 def check_bag_paths(bags) -> list:

@@ -4,10 +4,6 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
-
 
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """``(own, ros)``: the program's own words, and the ``--ros-args ... [--]`` sections.
@@ -75,6 +71,12 @@ def run_node(factory: Callable, args: Sequence[str] | None = None, *, prog: str,
     int
         Exit status: 0, or 1 after one of ``errors``.
     """
+    # rclpy is imported here: ``stable-ds-learn --bag`` uses this module's argument splitting
+    # and never starts a node
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
     rclpy.init(args=None if args is None else list(args),
                signal_handler_options=(SignalHandlerOptions.ALL if signal_handlers
                                        else SignalHandlerOptions.NO))
