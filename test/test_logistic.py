@@ -29,7 +29,8 @@ def test_expit_saturates_without_overflow_and_keeps_shape():
 
 @pytest.mark.parametrize("module, absent", [
     ("stable_ds_ros.cli.learn", ("scipy.signal", "scipy.special", "scipy.optimize", "osqp",
-                                 "stable_ds_ros.learning.tune", "stable_ds_ros.nodes.learner")),
+                                 "stable_ds_ros.learning.tune", "stable_ds_ros.nodes.learner",
+                                 "rclpy", "stable_ds_ros.bags.writer", "scipy.spatial")),
     ("stable_ds_ros.learning", ("stable_ds_ros.learning.certify", "scipy.special")),
 ])
 def test_importing_loads_only_what_the_path_needs(module, absent):
