@@ -25,6 +25,7 @@ The stages are measured from outside and add up to the total up to the hand-offs
 Figures on this shared machine are under load (see the load average in the machine report).
 
     MPLBACKEND=Agg .venv/bin/python benchmarks/teach_latency.py [--repeat 3] [--timeout 120]
+        [--certificate-max-seconds 10]
 """
 from __future__ import annotations
 
@@ -202,6 +203,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="~/learn calls (a new model file each)")
     ap.add_argument("--timeout", type=float, default=120.0, help="per wait [s]")
+    ap.add_argument("--certificate-max-seconds", type=float, default=10.0,
+                    help="the controller's budget to prove a model again (its default: 10 s; "
+                         "a loaded machine may need more, or the controller refuses the model)")
     args = ap.parse_args(argv)
     machine = print_report()
     events, posture = session()
@@ -211,7 +215,8 @@ def main(argv=None) -> int:
         setattr(learner_module, name, clock.wrap(name, getattr(learner_module, name)))
     processes = [
         start_process("controller", "controller", work, "status_rate:=100.0", "autostart:=true",
-                      f"rest_positions:={posture}"),
+                      f"rest_positions:={posture}",
+                      f"certificate_max_seconds:={args.certificate_max_seconds}"),
         start_process("sim_arm", "sim_arm", work, f"initial_positions:={posture}")]
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -262,7 +267,8 @@ def main(argv=None) -> int:
     total = statistics.median(r["total"] for r in rows)
     table = "\n".join([
         f"teach_latency: ~/learn to the first command of the new proven model, bundled session "
-        f"({len(learner._windows)} demonstrations), {len(rows)} runs; E_traj "
+        f"({len(learner._windows)} demonstrations), {len(rows)} runs, controller "
+        f"certificate_max_seconds {args.certificate_max_seconds:g}; E_traj "
         f"{rows[-1]['E_traj']:.4f}; load average {machine['load_average']:.2f} at the start, "
         f"{os.getloadavg()[0]:.2f} at the end", *lines,
         f"median total {total:.3f} s (target <= 1.0 s: {'met' if total <= 1.0 else 'NOT met'})"])

@@ -254,19 +254,38 @@ def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float
             if path.shape[0] < 2:
                 return float("inf")
         xr = resample_path(path, demo.n_samples)
-        dist = _tree(demo.positions).query(xr)[0]  # exact nearest sample of the demo
+        dist = nearest_distance(demo.positions, xr)  # exact nearest sample of the demo
         total += float(dist.sum())
         n_total += demo.n_samples
     T = float(np.mean([demo.length for demo in demos]))
     return total / (T * n_total)
 
 
-def _tree(points: np.ndarray):
-    """A k-d tree of ``points``; scipy.spatial is imported here, by E_traj only (it brings
-    scipy.special and scipy.sparse: 0.15-0.4 s)."""
-    from scipy.spatial import cKDTree
+#: Up to this many (query, sample) pairs :func:`nearest_distance` compares all pairs in numpy;
+#: beyond, a k-d tree (whose scipy.spatial import, with scipy.special and scipy.sparse, costs
+#: 0.15-0.7 s: more than all pairs of the bundled session's three demonstrations).
+BRUTE_FORCE_PAIRS = 500_000
 
-    return cKDTree(points)
+
+def nearest_distance(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """Euclidean distance from each of ``queries`` (m, d) to its nearest of ``points`` (n, d).
+
+    Exact either way: all pairs (``sqrt(sum((q - p)^2))``) in blocks of queries while
+    ``n m <= BRUTE_FORCE_PAIRS``, else scipy's ``cKDTree``.
+    """
+    points, queries = np.asarray(points, dtype=float), np.asarray(queries, dtype=float)
+    n, m = points.shape[0], queries.shape[0]
+    if n * m > BRUTE_FORCE_PAIRS:
+        from scipy.spatial import cKDTree
+
+        return cKDTree(points).query(queries)[0]
+    out = np.empty(m)
+    rows = max(1, 65_536 // max(n, 1))  # a block of (rows, n, d) differences stays small
+    for start in range(0, m, rows):
+        diff = queries[start:start + rows, None, :] - points[None, :, :]
+        np.square(diff, out=diff)
+        out[start:start + rows] = diff.sum(axis=2).min(axis=1)
+    return np.sqrt(out, out=out)
 
 
 def flow(velocity: VectorField, starts: np.ndarray, times, region: np.ndarray) -> np.ndarray:
