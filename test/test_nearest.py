@@ -20,4 +20,4 @@ def test_a_query_on_a_sample_is_at_distance_zero_and_ties_do_not_matter():
     points = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     queries = np.array([[1.0, 0.0], [0.5, 0.5], [-3.0, 4.0]])
     np.testing.assert_allclose(metrics.nearest_distance(points, queries),
-                               [0.0, np.sqrt(0.5), 5.0], rtol=1e-15)
+                               [0.0, np.sqrt(0.5), 3.0 * np.sqrt(2.0)], rtol=1e-15)
