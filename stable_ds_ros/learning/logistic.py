@@ -25,8 +25,10 @@ def expit(a) -> np.ndarray:
     ``expit`` on large arrays and 2-3 times faster than ``(1 + tanh(a / 2)) / 2`` where numpy
     has no vectorised float64 ``tanh`` (no AVX-512); ``benchmarks/activations.py``.
     """
-    e = np.array(a, dtype=float)  # a copy, also of a 0-d input, to work in
-    np.negative(e, out=e)
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 0:  # numpy returns scalars for 0-d arrays, and they take no out=
+        return expit(a.reshape(1)).reshape(())
+    e = np.negative(a)
     np.minimum(e, LOWEST, out=e)
     np.exp(e, out=e)
     e += 1.0
