@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import print_report, report
+
 from stable_ds_ros.nodes.domain import isolate
 
 RESULTS = Path(__file__).resolve().parent / "results" / "record_throughput.md"
@@ -139,6 +141,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.publisher:
         return publisher(args.rate, args.duration)
+    machine = print_report()
     load = os.getloadavg()[0]
     r = measure(args.rate, args.duration, args.compression)
     lost = r["published"] - r["recorded"]
@@ -167,6 +170,7 @@ def main() -> int:
         f"{args.duration:g} --compression {args.compression}`",
         f"Machine: {os.cpu_count()} cores shared with other work, 1-min load average "
         f"{load:.2f} at the start; Python {sys.version.split()[0]}, rmw_fastrtps (wheels).", "",
+        "```", report(machine), "```", "",
         *rows, ""])
     print(section)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
