@@ -69,6 +69,27 @@ def fermi_intervals(lo: np.ndarray, hi: np.ndarray, order: int
     return out
 
 
+#: ``max |f''|`` (``sqrt(3)/18``), ``max |f^(3)|`` (``1/8``), ``max |f^(4)|``, rounded up.
+_PEAK2, _PEAK3, _PEAK4 = 0.0962251, 0.125, 0.12769
+
+
+def fermi_peaks_near(s_mid: np.ndarray, wide: np.ndarray, k: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Upper bounds of ``max |f^(k)|`` and ``max |f^(k+1)|`` (k = 2 or 3) on ``[a - w, a + w]``
+    from ``s_mid = f'(a)`` alone: cheaper than :func:`fermi_intervals` (no ``expit``), looser.
+
+    With ``s = f (1 - f) <= 1/4``: ``|f''| = s |1 - 2 f| <= s``, ``|f^(3)| = s |1 - 6 s| <= s``,
+    ``|f^(4)| = s |1 - 2 f| |1 - 12 s| <= 2 s``, and ``s(a + e) <= s(a) e^|e|`` (``s = 1 / (4
+    cosh^2(a / 2))``), with ``e^w <= 1 + w + w^2`` for ``w <= 1``; each also at most its global
+    maximum. ``s_mid`` may be the computed value: it is raised by the evaluation error of
+    :func:`.rounding.fermi_error`, the product by ``gamma(4)``.
+    """
+    grow = np.where(wide <= 1.0, 1.0 + wide + wide * wide, np.inf)
+    near = (s_mid + rounding.fermi_error()) * grow * (1.0 + rounding.gamma(4))
+    peaks = (np.minimum(near, _PEAK2), np.minimum(near, _PEAK3), np.minimum(2.0 * near, _PEAK4))
+    return peaks[k - 2], peaks[k - 1]
+
+
 def icontract(spec: str, a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
     """Enclosure of ``einsum(spec, x, y)`` for all ``x in a``, ``y in b`` (midpoint-radius).
 

@@ -89,6 +89,10 @@ class Certificate:
         :class:`~.bounds.SigmoidField`).
     seal : str
         SHA-256 of the rest of :meth:`to_dict`; set by :meth:`sealed`.
+    witness : Witness or None
+        The boxes the proof ended with (:mod:`.witness`), for a checker; kept in a model file
+        as arrays next to the certificate, not in its JSON (nor its seal: a checker confirms
+        it against the model itself).
     """
 
     proven: bool
@@ -110,6 +114,7 @@ class Certificate:
     undecided_positive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     digests: dict = field(default_factory=dict)
     seal: str = ""
+    witness: object = None
 
     @property
     def boxes_per_second(self) -> float:
@@ -217,6 +222,8 @@ class Certificate:
         if len(self.nonpositive):
             lines.append(f"  {len(self.nonpositive)} point(s) with L <= 0, first "
                          f"{np.asarray(self.nonpositive[0]).tolist()}")
+        if self.witness is not None:
+            lines.append(f"  witness: {self.witness.n_boxes} boxes")
         if self.reason:
             lines.append(f"  reason: {self.reason}")
         return "\n".join(lines)

@@ -38,7 +38,9 @@ from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure
 from .certificate import Certificate, binding_digests
 from .region import check_region
 from .rounding import box_slack, gamma
-from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model, taylor_lie_upper
+from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model, taylor_lie_bounds
+from .witness import BALL, FIRST, POSITIVE, SECOND
+from .witness_record import keep_witness
 
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
 CHUNK = 4096
@@ -60,6 +62,8 @@ class _Search:
     complete: bool = True
     #: Undecided boxes (centre, half) as chunks: where the bound is closest to zero.
     open_boxes: list = field(default_factory=list)
+    #: The boxes it ended with, (centre, half, tag) chunks: the witness (:mod:`.witness`).
+    leaves: list = field(default_factory=list)
 
 
 def _initial_grid(region: np.ndarray, per_dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -75,8 +79,9 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
                       max_points, refute_half=2.0 ** -6, tiny_half=1e-8) -> _Search:
     """Prove ``F < 0`` on ``region`` minus the ball of ``radius`` (unit box) around ``target``.
 
-    ``bound(centre, half) -> (centre_value_mid, upper)`` encloses F; ``direct(X)`` evaluates F
-    with the model's own code and confirms counterexamples (``F >= 0``).
+    ``bound(centre, half) -> (centre_value_mid, upper, tag)`` encloses F (``tag``: which bound,
+    for the witness); ``direct(X)`` evaluates F with the model's own code and confirms
+    counterexamples (``F >= 0``).
     """
     d = region.shape[1]
     s = 2.0 / (region[1] - region[0])
@@ -102,14 +107,16 @@ def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes
         offset = np.abs(centre - target) * s
         inside = np.linalg.norm(offset + (half + slack) * s, axis=1) <= radius * (1 - 1e-9)
         out.ball += volume[inside].sum()
+        out.leaves.append((centre[inside], half[inside], np.full(int(inside.sum()), BALL)))
         keep = ~inside
         centre, half, uhalf, volume = centre[keep], half[keep], uhalf[keep], volume[keep]
         if not centre.shape[0]:
             continue
         out.boxes += centre.shape[0]
-        value, upper = bound(centre, half + slack)
+        value, upper, tag = bound(centre, half + slack)
         proven = upper < 0
         out.proven += volume[proven].sum()
+        out.leaves.append((centre[proven], half[proven], tag[proven]))
         rest = ~proven
         suspect = rest & (value >= 0) & (np.linalg.norm((centre - target) * s, axis=1) > radius)
         if np.any(suspect):
@@ -157,9 +164,10 @@ def _open_centres(search: _Search, d: int, count: int) -> np.ndarray:
 
 
 def _decrease_bound(vf: SigmoidField, lyap: SigmoidScalar):
-    """``bound(centre, half) -> (phi(centre), upper bound of phi on the box)``."""
+    """``bound(centre, half) -> (phi(centre), upper bound of phi on the box, which bound)``."""
     def bound(centre, half):
-        return taylor_lie_upper(vf, lyap, centre, half)
+        value, first, second = taylor_lie_bounds(vf, lyap, centre, half)
+        return value, np.minimum(first, second), np.where(first < 0, FIRST, SECOND)
     return bound
 
 
@@ -167,7 +175,7 @@ def _positive_bound(lyap: SigmoidScalar):
     """Bounds of ``-L`` (so that ``-L < 0`` means ``L > 0``)."""
     def bound(centre, half):
         value, lower = affine_lyapunov_lower(lyap, centre, half)
-        return -value, -lower
+        return -value, -lower, np.full(value.shape[0], POSITIVE)
     return bound
 
 
@@ -233,8 +241,10 @@ def _local_counterexamples(vf, lyap, target, s, radius, direct) -> list:
 
 
 def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
-                      tol: float = 1e-3) -> tuple[float, int]:
-    """Rigorous lower bound of ``min L`` on the faces of the box ``region``; (bound, boxes)."""
+                      tol: float = 1e-3, leaves: list | None = None) -> tuple[float, int]:
+    """Rigorous lower bound of ``min L`` on the faces of the box ``region``; (bound, boxes).
+    The boxes it ended with go to ``leaves`` as (centre, half) chunks."""
+    leaves = [] if leaves is None else leaves
     d = region.shape[1]
     bound = _positive_bound(lyap)  # bounds of -L: lower L = -upper
     per_dim = 16 if d <= 3 else 4
@@ -257,16 +267,18 @@ def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
     best, retired, boxes = np.inf, np.inf, 0
     while centre.shape[0]:
         boxes += centre.shape[0]
-        value, upper = bound(centre, half + slack)
+        value, upper, _ = bound(centre, half + slack)
         lower = -upper
         best = min(best, float(np.min(lyap.value(centre))))
         if time.perf_counter() > deadline:
             retired = min(retired, float(lower.min()))
+            leaves.append((centre, half))
             break
         target_gap = best - tol * abs(best)
         done = lower >= target_gap
         if np.any(done):
             retired = min(retired, float(lower[done].min()))
+            leaves.append((centre[done], half[done]))
         rest = ~done
         c, h = centre[rest], half[rest].copy()
         if not c.shape[0]:
@@ -276,10 +288,11 @@ def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
         h[rows, axis] *= 0.5
         step = np.zeros_like(h)
         step[rows, axis] = h[rows, axis]
-        centre, half = np.vstack([c - step, c + step]), np.vstack([h, h])
-        if centre.shape[0] > 200_000:
+        if 2 * c.shape[0] > 200_000:
             retired = min(retired, float(lower[rest].min()))
+            leaves.append((c, half[rest]))
             break
+        centre, half = np.vstack([c - step, c + step]), np.vstack([h, h])
     return min(retired, best), boxes
 
 
@@ -287,7 +300,7 @@ def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
 
 def certify(model, lyapunov=None, region=None, exclude_radius: float | None = None,
             max_seconds: float = 60.0, max_boxes: int = 20_000_000,
-            max_counterexamples: int = 1000, seed: int = 0) -> Certificate:
+            max_counterexamples: int = 1000, seed: int = 0, witness: bool = True) -> Certificate:
     """Prove ``L-dot(x) = grad L(x)^T v(x) < 0`` and ``L(x) > 0`` on Omega minus x*.
 
     Parameters
@@ -313,6 +326,9 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
         every pocket is represented), then the violating points of a 3^d grid in each.
     seed : int
         Seeds the Monte Carlo estimate of the attraction fraction.
+    witness : bool
+        Keep the boxes a proof ended with as its witness (:mod:`.witness`), checked once
+        (:func:`.witness_record.keep_witness`), when ``region`` is the model's.
 
     Returns
     -------
@@ -379,10 +395,14 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
     positive = min((pos.proven + (pos.ball if local["positive_ok"] else 0.0)) / total, 1.0)
     decrease_proven = local["decrease_ok"] and dec.complete and not cex
     positive_proven = local["positive_ok"] and pos.complete and not pos.points
-    level, attraction, boxes = None, None, dec.boxes + pos.boxes
+    level, attraction, boxes, faces, kept = None, None, dec.boxes + pos.boxes, [], None
     if decrease_proven and positive_proven:
-        level, nb = _boundary_minimum(lyap, region, deadline)
+        level, nb = _boundary_minimum(lyap, region, deadline, leaves=faces)
         boxes += nb
+        if witness and level > 0 and np.array_equal(region, getattr(model, "region", None)):
+            kept = keep_witness(model, candidate, region, (radius, radius_pos), level,
+                                (dec.leaves, pos.leaves, faces))
+            level = level if kept is None else kept.level
         rng = np.random.default_rng(seed)
         U = rng.uniform(region[0], region[1], size=(20_000, d))
         attraction = float(np.mean(np.asarray(value(U)) < level))
@@ -418,4 +438,4 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
                        seconds=time.perf_counter() - t0, positive_fraction=float(positive),
                        level=level, attraction_fraction=attraction, local=local_info,
                        reason=reason, undecided=undecided, undecided_positive=undecided_pos,
-                       digests=digests).sealed()
+                       digests=digests, witness=kept).sealed()

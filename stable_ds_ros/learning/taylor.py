@@ -19,6 +19,7 @@ from .bounds import (
     SigmoidScalar,
     fermi_derivatives,
     fermi_intervals,
+    fermi_peaks_near,
 )
 
 
@@ -44,7 +45,8 @@ def _add_affine(c0, C1, e0, e1, D, right, slope, g):
             e0 + g * (np.abs(D) @ absr + np.abs(c0)), e1 + g * np.abs(slope)[None])
 
 
-def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift: int):
+def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift: int,
+             coarse: bool = False):
     """Second-order Taylor model of ``D^shift (C f(W x + b))`` over boxes (shift 0 or 1).
 
     Returns value (n, m), Jacobian (n, m, d), Hessian (n, m, d, d) at the centre as computed,
@@ -52,19 +54,23 @@ def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift:
     second-order one (``1/6 sum |coef| max|f^(shift+3)| (|W_r| rho)^3``), both (n, m), and the
     error bounds of the computed value, Jacobian and Hessian against the exact ones (the
     preactivation's rounding through ``FERMI_SLOPE``, the evaluation error of ``f^(k)`` and
-    ``gamma`` of the sums); ``m`` flattens the output and the ``shift`` indices.
+    ``gamma`` of the sums); ``m`` flattens the output and the ``shift`` indices. With
+    ``coarse`` the peaks of ``f^(k)`` come from :func:`.bounds.fermi_peaks_near` (cheaper, looser).
     """
     n, d = centre.shape[0], layer.W.shape[1]
     a_mid, a_err, a_rad = layer.preactivations(centre, radius)
     values = fermi_derivatives(a_mid, shift + 2)
     wide = a_rad + a_err
-    peaks = fermi_intervals(rounding.down(a_mid - wide), rounding.up(a_mid + wide),
-                            min(shift + 3, 3))
-    peak2 = np.abs(peaks[shift + 2][0]) + peaks[shift + 2][1]
-    if shift + 3 <= 3:
-        peak3 = np.abs(peaks[shift + 3][0]) + peaks[shift + 3][1]
+    if coarse:
+        peak2, peak3 = fermi_peaks_near(values[1], wide, shift + 2)
     else:
-        peak3 = FOURTH_DERIVATIVE_MAX
+        peaks = fermi_intervals(rounding.down(a_mid - wide), rounding.up(a_mid + wide),
+                                min(shift + 3, 3))
+        peak2 = np.abs(peaks[shift + 2][0]) + peaks[shift + 2][1]
+        if shift + 3 <= 3:
+            peak3 = np.abs(peaks[shift + 3][0]) + peaks[shift + 3][1]
+        else:
+            peak3 = FOURTH_DERIVATIVE_MAX
     m = int(np.prod(layer.shapes[shift]))
     g = layer.gamma
     value = (values[shift] @ layer.coeff[shift]).reshape(n, m)
@@ -81,14 +87,14 @@ def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift:
             (errs[0].reshape(n, m), errs[1].reshape(n, m, d), errs[2].reshape(n, m, d, d)))
 
 
-def _field_models(field: SigmoidField, lyap: SigmoidScalar, centre, radius):
+def _field_models(field: SigmoidField, lyap: SigmoidScalar, centre, radius, coarse=False):
     """Taylor models of ``v`` and ``grad L`` about the box centres, affine parts added:
     ``(v0, V1, V2, rv1, rv2, errors of v)`` and the same for ``grad L``."""
     D = centre - field.target
     g = rounding.gamma(2 * centre.shape[1] + 8)
-    v0, V1, V2, rv1, rv2, (e0, e1, e2) = _taylor2(field._layer, centre, radius, 0)
+    v0, V1, V2, rv1, rv2, (e0, e1, e2) = _taylor2(field._layer, centre, radius, 0, coarse)
     v0, V1, e0, e1 = _add_affine(v0, V1, e0, e1, D, field.A.T, field.A, g)
-    g0, G1, G2, rg1, rg2, (f0, f1, f2) = _taylor2(lyap._layer, centre, radius, 1)
+    g0, G1, G2, rg1, rg2, (f0, f1, f2) = _taylor2(lyap._layer, centre, radius, 1, coarse)
     g0, G1, f0, f1 = _add_affine(g0, G1, f0, f1, D, lyap.P, lyap.P, g)
     return (v0, V1, V2, rv1, rv2, (e0, e1, e2)), (g0, G1, G2, rg1, rg2, (f0, f1, f2))
 
@@ -142,8 +148,19 @@ def taylor_lie_upper(field: SigmoidField, lyap: SigmoidScalar, centre: np.ndarra
     returned (the first wins on large boxes, the second on small ones), each with its rounding
     (:mod:`.rounding`).
     """
+    value, first, second = taylor_lie_bounds(field, lyap, centre, radius)
+    return value, np.minimum(first, second)
+
+
+def taylor_lie_bounds(field: SigmoidField, lyap: SigmoidScalar, centre: np.ndarray,
+                      radius: np.ndarray, coarse: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Value at the centre and the first- and second-order upper bounds of ``phi`` over the
+    boxes (:func:`taylor_lie_upper`, which takes the smaller), shape (n,) each, each rounded
+    outward: a witness (:mod:`.witness`) names the one that proves its box. ``coarse``: the
+    remainders from :func:`.bounds.fermi_peaks_near` (cheaper, looser)."""
     (v0, V1, V2, rv1, rv2, ev), (g0, G1, G2, rg1, rg2, eg) = _field_models(field, lyap, centre,
-                                                                          radius)
+                                                                          radius, coarse)
     cv1, cv2 = _coefficient_error(ev, radius)
     cg1, cg2 = _coefficient_error(eg, radius)
     ev1, ev2, eg1, eg2 = rv1 + cv1, rv2 + cv2, rg1 + cg1, rg2 + cg2
@@ -151,23 +168,26 @@ def taylor_lie_upper(field: SigmoidField, lyap: SigmoidScalar, centre: np.ndarra
     _, mod1, mod2 = _lie_bounds(np.abs(g0), np.abs(G1), np.abs(G2), eg1, eg2, np.abs(v0),
                                 np.abs(V1), np.abs(V2), ev1, ev2, radius)
     gc = rounding.combine_gamma(centre.shape[1])
-    upper = np.minimum(first + gc * mod1, second + gc * mod2)
-    return value, rounding.up(upper)
+    return value, rounding.up(first + gc * mod1), rounding.up(second + gc * mod2)
 
 
-def affine_lyapunov_lower(lyap: SigmoidScalar, centre: np.ndarray,
-                          radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def affine_lyapunov_lower(lyap: SigmoidScalar, centre: np.ndarray, radius: np.ndarray,
+                          coarse: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Value at the centre and lower bound over the box of L, shape (n,): second-order Taylor
     expansion at the centre with the third-order remainder bounded per neuron,
     ``|R3| <= 1/6 sum_r |w_r| max|f'''| (|W_r| rho)^3``, and the errors of the computed
-    coefficients and of their combination (:mod:`.rounding`)."""
+    coefficients and of their combination (:mod:`.rounding`); ``coarse`` as in
+    :func:`taylor_lie_bounds`."""
     layer = lyap._layer
     n, d = centre.shape
     a_mid, a_err, a_rad = layer.preactivations(centre, radius)
     f, s, s2 = fermi_derivatives(a_mid, 2)
     wide = a_rad + a_err
-    peak = fermi_intervals(rounding.down(a_mid - wide), rounding.up(a_mid + wide), 3)[3]
-    peak = np.abs(peak[0]) + peak[1]
+    if coarse:
+        peak = fermi_peaks_near(s, wide, 3)[0]
+    else:
+        peak = fermi_intervals(rounding.down(a_mid - wide), rounding.up(a_mid + wide), 3)[3]
+        peak = np.abs(peak[0]) + peak[1]
     g = layer.gamma
     D = centre - lyap.target
     DP = D @ lyap.P

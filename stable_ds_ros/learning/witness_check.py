@@ -1,0 +1,341 @@
+"""Checking a certificate's witness (:mod:`.witness`): every stored box bounded once, no search.
+
+:func:`check_witness` accepts a witness for a field and a candidate only if
+
+1. **coverage**: the boxes of each partition tile their box exactly (:func:`tiling_error`);
+2. **the boxes**: every box's stored tag holds on it, all boxes of a kind bounded in one
+   vectorised pass through the interval bounds of :mod:`.taylor` -- ``L-dot < 0`` by the
+   named Taylor bound, ``L > 0`` by :func:`.taylor.affine_lyapunov_lower`, ``L >= level`` on
+   the faces with ``level > 0``; a :data:`~.witness.BALL` box lies in its local ball;
+3. **the local balls**: the curvature argument at x* (:func:`local_argument`) holds on both
+   radii, leaving a residual ball smaller than each.
+
+It makes no refinement decision and shares no code with the search (:mod:`.certify`) beyond
+those bounds. Soundness as the search's (:mod:`.rounding`): each box is rebuilt from its
+integers in float64 and enlarged by a bound of that rebuilding's rounding
+(:func:`rebuild_boxes`), so the bounds hold on the exact dyadic boxes, which cover Omega.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import rounding
+from .bounds import SigmoidField, SigmoidScalar
+from .taylor import (
+    affine_lyapunov_lower,
+    local_lie_model,
+    local_lyapunov_model,
+    taylor_lie_bounds,
+)
+from .witness import BALL, COARSE, FIRST, LEVEL, MAX_DEPTH, POSITIVE, SECOND, TAG_NAMES, Witness
+
+
+@dataclass(frozen=True)
+class WitnessCheck:
+    """Outcome of :func:`check_witness`.
+
+    Attributes
+    ----------
+    ok : bool
+    reason : str
+        Why the witness is refused ("" when accepted).
+    level : float
+        The boundary level of L the witness proves (its ``level``) when accepted.
+    residual_radius : float
+        Largest residual radius of the two local arguments (unit box), when accepted.
+    boxes : int
+        Boxes bounded.
+    seconds : float
+    """
+
+    ok: bool
+    reason: str
+    level: float = float("nan")
+    residual_radius: float = float("nan")
+    boxes: int = 0
+    seconds: float = 0.0
+
+
+def _levels(axes: np.ndarray, depth: np.ndarray, n_dims: int) -> np.ndarray:
+    """``l_i`` (n, n_dims): how often each axis is halved in ``axes[:depth]``."""
+    counts = np.zeros((axes.shape[0] + 1, n_dims), dtype=np.int64)
+    if axes.shape[0]:
+        counts[1:] = np.cumsum(np.eye(n_dims, dtype=np.int64)[axes], axis=0)
+    return counts[depth]
+
+
+def tiling_error(part, n_dims: int) -> str:
+    """"" if the boxes of ``part`` tile the unit box exactly, else what is wrong.
+
+    Each box is a node of the k-d tree of ``part.axes``; its path (the side of each split) is
+    read from its index bits. The boxes tile the box iff the paths form a complete prefix
+    code: **Kraft's sum** ``sum 2**-depth = 1`` (exact, in integers) says the volumes add up
+    to the whole (a box of depth ``t`` has volume ``2**-t``), and **no path is a prefix of
+    another** (checked between neighbours in sorted order, where a prefix would show) says
+    that any two boxes lie on opposite sides of some split: their interiors are disjoint.
+    Closed boxes with disjoint interiors and the whole volume cover the box (what they miss
+    would be open, so of positive volume).
+    """
+    axes, depth, index = part.axes, part.depth, part.index
+    n, T = index.shape[0], axes.shape[0]
+    if n == 0:
+        return "no boxes"
+    if index.shape[1] != n_dims:
+        return f"boxes have {index.shape[1]} coordinates, the box has {n_dims}"
+    if T > MAX_DEPTH or np.any((axes < 0) | (axes >= n_dims)):
+        return f"split axes must be {T} <= {MAX_DEPTH} values in [0, {n_dims})"
+    if np.any((depth < 0) | (depth > T)):
+        return f"box depths must lie in [0, {T}]"
+    levels = _levels(axes, depth, n_dims)
+    if np.any((index < 0) | (index >= np.left_shift(np.int64(1), levels))):
+        return "a box index lies outside the box"
+    path = np.zeros(n, dtype=np.int64)
+    seen = np.zeros((n, n_dims), dtype=np.int64)
+    for j in range(T):  # over split levels (<= 62), each vectorised over the boxes
+        a = axes[j]
+        active = depth > j
+        seen[:, a] += active
+        bit = (index[:, a] >> np.maximum(levels[:, a] - seen[:, a], 0)) & 1
+        path = (path << 1) | np.where(active, bit, 0)
+    counts = np.bincount(depth, minlength=T + 1)
+    kraft = sum(int(c) << (T - t) for t, c in enumerate(counts) if c)
+    if kraft != 1 << T:
+        return (f"the boxes' volumes sum to {kraft / 2.0 ** T:.17g} of the box, not 1 "
+                "(a box missing or too small)" if kraft < 1 << T else
+                f"the boxes' volumes sum to {kraft / 2.0 ** T:.17g} of the box, more than 1")
+    order = np.lexsort((depth, path))
+    p, t = path[order], depth[order]
+    shift = T - t[:-1]
+    clash = (p[1:] >> shift) == (p[:-1] >> shift)
+    if np.any(clash):
+        k = int(np.flatnonzero(clash)[0])
+        return f"boxes {int(order[k])} and {int(order[k + 1])} overlap"
+    return ""
+
+
+def rebuild_boxes(part, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and enlarged half widths (n, d) of the boxes of ``part`` over ``[lower, upper]``.
+
+    ``centre = lower + (index + 1/2) 2**-l (upper - lower)``: ``(index + 1/2) 2**-l`` is exact,
+    the difference, the product and the sum are rounded once each, so the computed centre is
+    within ``3 u (|lower| + |upper - lower|)`` of the exact one and the half width within
+    ``u |upper - lower|``; the half widths are enlarged by twice that (:mod:`.rounding`).
+    """
+    extent = upper - lower
+    levels = _levels(part.axes, part.depth, lower.shape[0])
+    unit = np.ldexp(part.index.astype(float) + 0.5, -levels)
+    centre = lower + unit * extent
+    slack = 8.0 * rounding.UNIT * (np.maximum(np.abs(lower), np.abs(upper)) + np.abs(extent))
+    half = np.ldexp(extent * np.ones_like(unit), -levels - 1) + slack + 1e-300
+    return centre, half
+
+
+def _residual(value: float, slope: float, mu: float) -> float:
+    """Largest root ``t`` of ``value + slope t - mu t^2`` (0 if there is none above 0)."""
+    disc = slope * slope + 4.0 * mu * value
+    return 0.0 if disc < 0 else max((slope + float(np.sqrt(disc))) / (2.0 * mu), 0.0)
+
+
+def local_argument(field: SigmoidField, lyap: SigmoidScalar, scale: np.ndarray,
+                   radius: float, part: str) -> tuple[bool, float, float]:
+    """The curvature argument at x* on the ball of ``radius`` (unit box); ``(ok, margin,
+    residual)``.
+
+    ``part="decrease"``: with the model of :func:`.taylor.local_lie_model`,
+    ``phi <= phi0 + slope t - mu t^2`` for ``t = |y| <= radius``, ``mu = -lambda_max(Q) -
+    Q_error - K radius``; ``part="positive"``: :func:`.taylor.local_lyapunov_model`,
+    ``-L <= -L0 + slope t - mu t^2``, ``mu = (lambda_min(H) - H_error) / 2 - K radius``. Each
+    margin loses ``gamma(16)`` of its terms and the residual root gains it (rounding). ``ok``:
+    ``mu > 0`` and the residual root below ``radius``.
+    """
+    g = rounding.gamma(16)
+    if part == "decrease":
+        m = local_lie_model(field, lyap, scale, radius)
+        lam = float(np.linalg.eigvalsh(m["Q"]).max())
+        terms = (-lam, -m["Q_error"], -m["K"] * radius)
+        value = m["phi0"]
+    else:
+        m = local_lyapunov_model(lyap, scale, radius)
+        lam = float(np.linalg.eigvalsh(m["H"]).min())
+        terms = (0.5 * lam, -0.5 * m["H_error"], -m["K"] * radius)
+        value = -m["L0"]
+    mu = sum(terms) - g * sum(abs(t) for t in terms)
+    if not mu > 0:
+        return False, float(mu), float("inf")
+    residual = _residual(value, m["slope"], mu) * (1.0 + g)
+    return bool(residual < radius), float(mu), float(residual)
+
+
+def _in_ball(centre, half, target, scale, radius) -> np.ndarray:
+    """Whether each box lies in the ball of ``radius`` (unit box) around x*: its farthest
+    point's unit distance, computed with a relative error of a few ulps, below
+    ``radius (1 - 1e-9)``."""
+    far = (np.abs(centre - target) + half) * scale
+    return np.sqrt(np.einsum("ni,ni->n", far, far)) <= radius * (1.0 - 1e-9)
+
+
+def _first_failure(held: np.ndarray, centre: np.ndarray, what: str) -> str:
+    bad = np.flatnonzero(~held)
+    return (f"{bad.size} box(es) where {what} does not hold, first centred at "
+            f"{np.round(centre[bad[0]], 6).tolist()}")
+
+
+def _by_cost(bound, centre, half, tag):
+    """``bound(centre, half, coarse)`` of every box, the boxes tagged :data:`COARSE` in one
+    pass with ``coarse=True``, the others in one with ``coarse=False``; a tuple of (n,)
+    arrays."""
+    cheap = (tag & COARSE) != 0
+    out = None
+    for flag in (True, False):
+        sel = cheap if flag else ~cheap
+        if not np.any(sel):
+            continue
+        parts = bound(centre[sel], half[sel], flag)
+        if out is None:
+            out = tuple(np.empty(centre.shape[0]) for _ in parts)
+        for o, p in zip(out, parts):
+            o[sel] = p
+    return out
+
+
+def _check_decrease(field, lyap, witness, scale) -> tuple[str, int]:
+    part, target = witness.decrease, np.asarray(field.target, dtype=float)
+    centre, half = rebuild_boxes(part, witness.region[0], witness.region[1])
+    ball = part.tag == BALL
+    inside = _in_ball(centre[ball], half[ball], target, scale, witness.decrease_radius)
+    if not np.all(inside):
+        return _first_failure(inside, centre[ball], "the claim 'inside the local ball'"), 0
+    rest = ~ball
+    tag = part.tag[rest]
+    base = tag & ~COARSE
+    if np.any((base != FIRST) & (base != SECOND)):
+        return "a box carries a tag that is not an L-dot bound", 0
+    if not np.any(rest):
+        return "", 0
+    _, first, second = _by_cost(lambda c, h, k: taylor_lie_bounds(field, lyap, c, h, k),
+                                centre[rest], half[rest], tag)
+    held = np.where(base == FIRST, first < 0, second < 0)
+    if not np.all(held):
+        return _first_failure(held, centre[rest], "the named L-dot bound < 0"), int(rest.sum())
+    return "", int(rest.sum())
+
+
+def _check_lower(lyap, centre, half, tag, want: int, threshold: float, ball=None):
+    """Boxes tagged ``want`` need ``L > threshold`` (``>=`` for LEVEL); BALL boxes ``ball``."""
+    inside = tag == BALL
+    if ball is not None and not np.all(ball(centre[inside], half[inside])):
+        return "a box claimed inside the local ball is not", 0
+    if ball is None and np.any(inside):
+        return "a face box claims the local ball", 0
+    rest = ~inside
+    if np.any((tag[rest] & ~COARSE) != want):
+        return f"a box carries a tag other than {TAG_NAMES[want]!r}", 0
+    if not np.any(rest):
+        return "", 0
+    _, lower = _by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre[rest],
+                        half[rest], tag[rest])
+    held = lower >= threshold if want == LEVEL else lower > threshold
+    if not np.all(held):
+        return _first_failure(held, centre[rest], TAG_NAMES[want]), int(rest.sum())
+    return "", int(rest.sum())
+
+
+def _face_boxes(witness: Witness) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    region = witness.region
+    d = region.shape[1]
+    centres, halves, tags = [], [], []
+    for k, part in enumerate(witness.faces):
+        axis, side = divmod(k, 2)
+        others = [j for j in range(d) if j != axis]
+        problem = tiling_error(part, d - 1)
+        if problem:
+            return None, None, None, f"face {k} (axis {axis}, side {side}): {problem}"
+        c, h = rebuild_boxes(part, region[0, others], region[1, others])
+        centre = np.empty((part.n_boxes, d))
+        half = np.zeros((part.n_boxes, d))
+        centre[:, others], half[:, others] = c, h
+        centre[:, axis] = region[side, axis]
+        half[:, axis] = 1e-300
+        centres.append(centre)
+        halves.append(half)
+        tags.append(part.tag)
+    return np.vstack(centres), np.vstack(halves), np.concatenate(tags), ""
+
+
+def check_witness(model, witness: Witness, lyapunov=None) -> WitnessCheck:
+    """Check ``witness`` for the field of ``model`` and its candidate (or ``lyapunov``).
+
+    Parameters
+    ----------
+    model : StableDS or SigmoidField
+        The field, with its ``region`` (Omega) and ``target``.
+    witness : Witness
+    lyapunov : candidate, optional
+        Default: the model's own candidate.
+
+    Returns
+    -------
+    WitnessCheck
+        Refused with a reason on the first failing condition of the module docstring.
+    """
+    t0 = time.perf_counter()
+
+    def refuse(reason: str, boxes: int = 0) -> WitnessCheck:
+        return WitnessCheck(False, reason, boxes=boxes, seconds=time.perf_counter() - t0)
+
+    if not isinstance(witness, Witness):
+        raise TypeError(f"witness must be a Witness, got {type(witness).__name__}")
+    field = SigmoidField.from_model(model)
+    candidate = getattr(model, "candidate", None) if lyapunov is None else lyapunov
+    if candidate is None:
+        return refuse("the model has no Lyapunov candidate")
+    lyap = SigmoidScalar.from_candidate(candidate)
+    region = np.asarray(witness.region, dtype=float)
+    own = getattr(model, "region", None)
+    if own is None or not np.array_equal(np.asarray(own, dtype=float), region):
+        return refuse("the witness is for another region than the model's Omega")
+    if region.shape != (2, field.n_dims) or not np.all(region[1] > region[0]):
+        return refuse(f"the witness region {region.tolist()} is not a {field.n_dims}-D box")
+    for name in ("decrease_radius", "positive_radius"):
+        r = getattr(witness, name)
+        if not 0 < r < 1:
+            return refuse(f"witness {name} must lie in (0, 1), got {r!r}")
+    d = field.n_dims
+    for name, part in (("decrease", witness.decrease), ("positive", witness.positive)):
+        problem = tiling_error(part, d)
+        if problem:
+            return refuse(f"the {name} boxes do not tile Omega: {problem}")
+    if len(witness.faces) != 2 * d:
+        return refuse(f"the witness needs {2 * d} face partitions, has {len(witness.faces)}")
+    face_centre, face_half, face_tag, problem = _face_boxes(witness)
+    if problem:
+        return refuse(f"the face boxes do not tile the boundary of Omega: {problem}")
+    if not witness.level > 0:
+        return refuse(f"the witness level {witness.level!r} is not positive")
+    scale = 2.0 / (region[1] - region[0])
+    residual = 0.0
+    for part, r in (("decrease", witness.decrease_radius), ("positive", witness.positive_radius)):
+        ok, margin, res = local_argument(field, lyap, scale, r, part)
+        if not ok:
+            return refuse(f"the local {part} argument fails on radius {r:g} (margin "
+                          f"{margin:.3g}, residual {res:.3g})")
+        residual = max(residual, res)
+    problem, boxes = _check_decrease(field, lyap, witness, scale)
+    if problem:
+        return refuse(f"L-dot < 0: {problem}", boxes)
+    target = np.asarray(field.target, dtype=float)
+    centre, half = rebuild_boxes(witness.positive, region[0], region[1])
+    problem, n = _check_lower(lyap, centre, half, witness.positive.tag, POSITIVE, 0.0,
+                              lambda c, h: _in_ball(c, h, target, scale, witness.positive_radius))
+    boxes += n
+    if problem:
+        return refuse(f"L > 0: {problem}", boxes)
+    problem, n = _check_lower(lyap, face_centre, face_half, face_tag, LEVEL, witness.level)
+    boxes += n
+    if problem:
+        return refuse(f"L >= {witness.level:.6g} on the boundary: {problem}", boxes)
+    return WitnessCheck(True, "", float(witness.level), float(residual), boxes,
+                        time.perf_counter() - t0)

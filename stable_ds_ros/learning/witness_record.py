@@ -1,0 +1,174 @@
+"""Turning the boxes a proof's search ended with into its witness (:mod:`.witness`).
+
+The search (:mod:`.certify`) bisects float boxes; :func:`record_witness` reads each final box
+back as a dyadic box of the k-d tree over the partitioned box (its level per axis from its
+half width, its index from its centre) and the tree's split axes from the levels of the boxes
+(at each depth all boxes have the same; any order of the splits between two depths that hold
+boxes gives the same tiling). A witness is then checked once
+(:func:`.witness_check.check_witness`) before it is kept: one the checker would refuse (a box
+whose bound is within rounding of zero, say) is dropped, and the model is then proven again
+on loading instead. Boxes whose bound also holds in its cheaper form (``coarse=True`` of
+:mod:`.taylor`) are tagged :data:`~.witness.COARSE`, so the checker takes that form there.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .bounds import SigmoidField, SigmoidScalar
+from .taylor import affine_lyapunov_lower, taylor_lie_bounds
+from .witness import BALL, COARSE, FIRST, LEVEL, MAX_DEPTH, SECOND, Partition, Witness
+from .witness_check import check_witness, rebuild_boxes
+
+
+class NotDyadic(ValueError):
+    """The search's boxes do not form a k-d tree this format can hold."""
+
+
+def _split_axes(depth: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """Split axes (T,) consistent with every box's level vector at its depth."""
+    n_dims = levels.shape[1]
+    rows = np.unique(np.column_stack([depth, levels]), axis=0)
+    if np.unique(rows[:, 0]).shape[0] != rows.shape[0]:
+        raise NotDyadic("boxes of one depth differ in shape")
+    known = {int(r[0]): r[1:] for r in rows}  # at most MAX_DEPTH + 1 depths
+    axes, previous = [], np.zeros(n_dims, dtype=np.int64)
+    for t in sorted(known):
+        step = known[t] - previous
+        if np.any(step < 0) or int(step.sum()) != t - len(axes):
+            raise NotDyadic(f"levels at depth {t} do not follow from the shallower boxes")
+        for axis in range(n_dims):
+            axes.extend([axis] * int(step[axis]))
+        previous = known[t]
+    return np.array(axes, dtype=np.int64)
+
+
+def dyadic_partition(centre: np.ndarray, half: np.ndarray, tag: np.ndarray,
+                     lower: np.ndarray, upper: np.ndarray) -> Partition:
+    """The :class:`~.witness.Partition` of float boxes (n, k) over ``[lower, upper]``."""
+    extent = upper - lower
+    ratio = extent / (2.0 * half)
+    levels = np.rint(np.log2(ratio)).astype(np.int64)
+    if np.any(levels < 0) or not np.allclose(np.ldexp(1.0, levels), ratio, rtol=1e-6):
+        raise NotDyadic("a box's side is not a power-of-two part of the region")
+    depth = levels.sum(axis=1)
+    if depth.size and int(depth.max()) > MAX_DEPTH:
+        raise NotDyadic(f"boxes deeper than {MAX_DEPTH} splits")
+    index = np.floor((centre - lower) / extent * np.ldexp(1.0, levels)).astype(np.int64)
+    return Partition(_split_axes(depth, levels), depth, tag, index)
+
+
+def _stack(chunks: list, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if not chunks:
+        return np.zeros((0, d)), np.zeros((0, d)), np.zeros(0, dtype=np.int64)
+    return (np.vstack([c for c, _, _ in chunks]), np.vstack([h for _, h, _ in chunks]),
+            np.concatenate([t for _, _, t in chunks]).astype(np.int64))
+
+
+def record_witness(region: np.ndarray, decrease_radius: float, positive_radius: float,
+                   level: float, decrease: list, positive: list, faces: list) -> Witness:
+    """The witness of a finished proof.
+
+    Parameters
+    ----------
+    region : ndarray, shape (2, d)
+    decrease_radius, positive_radius, level : float
+    decrease, positive : list of (centre, half, tag)
+        The final boxes of the two searches over Omega, in chunks.
+    faces : list of (face, centre, half, tag)
+        The final boxes of the boundary search; ``face = 2 axis + side``, ``half[:, axis]``
+        zero.
+
+    Raises
+    ------
+    NotDyadic
+        The boxes do not form k-d trees of at most ``MAX_DEPTH`` splits.
+    """
+    d = region.shape[1]
+    parts = [dyadic_partition(*_stack(chunks, d), region[0], region[1])
+             for chunks in (decrease, positive)]
+    face_parts = []
+    for k in range(2 * d):
+        axis = k // 2
+        others = [j for j in range(d) if j != axis]
+        centre, half, tag = _stack([(c, h, t) for f, c, h, t in faces if f == k], d)
+        if not centre.shape[0]:
+            raise NotDyadic(f"no boxes on face {k}")
+        if others:
+            face_parts.append(dyadic_partition(centre[:, others], half[:, others], tag,
+                                               region[0, others], region[1, others]))
+        else:
+            face_parts.append(Partition(np.zeros(0, np.int64), np.zeros(1, np.int64), tag[:1],
+                                        np.zeros((1, 0), np.int64)))
+    return Witness(np.asarray(region, dtype=float), float(decrease_radius),
+                   float(positive_radius), float(level), parts[0], parts[1], tuple(face_parts))
+
+
+def keep_witness(model, candidate, region: np.ndarray, radii: tuple, level: float,
+                 leaves: tuple) -> Witness | None:
+    """The witness of a proof if the checker accepts it, else None.
+
+    ``radii`` are the two local radii, ``leaves`` the final boxes of the decrease, positive
+    and boundary searches ((centre, half, tag) chunks; the boundary's (centre, half)). The
+    witness claims ``level (1 - 1e-9)``: the checker rebuilds each box from its integers, and
+    its bounds may differ from the search's by rounding.
+    """
+    d = region.shape[1]
+    faces = []
+    for centre, half in leaves[2]:
+        if not centre.shape[0]:
+            continue
+        axis = np.argmin(half, axis=1) if d > 1 else np.zeros(centre.shape[0], dtype=int)
+        rows = np.arange(centre.shape[0])
+        side = (centre[rows, axis] == region[1, axis]).astype(int)
+        face = 2 * axis + side
+        for k in np.unique(face):
+            sel = face == k
+            faces.append((int(k), centre[sel], half[sel], np.full(int(sel.sum()), LEVEL)))
+    claimed = level - 1e-9 * abs(level)
+    try:
+        witness = record_witness(region, radii[0], radii[1], claimed, leaves[0], leaves[1],
+                                 faces)
+    except NotDyadic:
+        return None
+    witness = coarsen(witness, SigmoidField.from_model(model),
+                      SigmoidScalar.from_candidate(candidate))
+    return witness if check_witness(model, witness, candidate).ok else None
+
+
+def _retag(part: Partition, held: np.ndarray, new_tag: np.ndarray) -> Partition:
+    tag = part.tag.copy()
+    rest = np.flatnonzero(part.tag != BALL)
+    tag[rest[held]] = new_tag[held]
+    return replace(part, tag=tag)
+
+
+def coarsen(witness: Witness, field: SigmoidField, lyap: SigmoidScalar) -> Witness:
+    """``witness`` with :data:`~.witness.COARSE` added to every box whose bound holds in the
+    cheaper form (the second-order L-dot bound preferred)."""
+    lower, upper = witness.region
+    part = witness.decrease
+    centre, half = rebuild_boxes(part, lower, upper)
+    rest = part.tag != BALL
+    _, first, second = taylor_lie_bounds(field, lyap, centre[rest], half[rest], coarse=True)
+    decrease = _retag(part, (first < 0) | (second < 0),
+                      np.where(second < 0, SECOND, FIRST) + COARSE)
+    part = witness.positive
+    centre, half = rebuild_boxes(part, lower, upper)
+    rest = part.tag != BALL
+    _, low = affine_lyapunov_lower(lyap, centre[rest], half[rest], coarse=True)
+    positive = _retag(part, low > 0, part.tag[rest] | COARSE)
+    faces = []
+    d = lower.shape[0]
+    for k, part in enumerate(witness.faces):
+        axis, side = divmod(k, 2)
+        others = [j for j in range(d) if j != axis]
+        c, h = rebuild_boxes(part, lower[others], upper[others])
+        centre = np.empty((part.n_boxes, d))
+        half = np.full((part.n_boxes, d), 1e-300)
+        centre[:, others], half[:, others] = c, h
+        centre[:, axis] = witness.region[side, axis]
+        _, low = affine_lyapunov_lower(lyap, centre, half, coarse=True)
+        faces.append(_retag(part, low >= witness.level, part.tag | COARSE))
+    return replace(witness, decrease=decrease, positive=positive, faces=tuple(faces))
