@@ -1,8 +1,11 @@
 """``stable-ds-certify``: prove (or refute) that a learned model is stable on its region Omega.
 
-Prints the certificate; exit status 0 if proven, 1 if refused (counterexamples, or the budget
-ran out), 2 on bad input (missing or inconsistent model file, malformed region).
-``--write`` stores the certificate in the model file (``info["certificate"]``).
+A file whose certificate carries a witness (:mod:`stable_ds_ros.learning.witness`) is checked
+against it (no search) unless ``--prove``, ``--region`` or ``--exclude-radius`` ask for a proof.
+Prints the certificate (or the check); exit status 0 if proven, 1 if refused (counterexamples,
+the budget ran out, or the witness does not hold), 2 on bad input (missing or inconsistent
+model file, malformed region). ``--write`` stores the certificate and its witness in the
+model file.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import numpy as np
 from ..learning.certify import certify
 from ..learning.modelfile import ModelFileError
 from ..learning.stable_ds import StableDS
+from ..learning.verify import check_model_witness
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -32,7 +36,9 @@ def _parser() -> argparse.ArgumentParser:
                              "(default: the model's config)")
     parser.add_argument("--json", action="store_true", help="print the certificate as JSON")
     parser.add_argument("--write", action="store_true",
-                        help="store the certificate in the model file's info")
+                        help="store the certificate (and its witness) in the model file")
+    parser.add_argument("--prove", action="store_true",
+                        help="prove from scratch even if the file carries a witness")
     return parser
 
 
@@ -51,6 +57,17 @@ def main(argv: list[str] | None = None) -> int:
                   f"of a {d}-D box), got {len(args.region)}", file=sys.stderr)
             return 2
         region = np.reshape(args.region, (2, d))
+    witness = getattr(model.report.certificate, "witness", None)
+    if witness is not None and not (args.prove or args.write or region is not None
+                                    or args.exclude_radius is not None):
+        ok, reason = check_model_witness(model)
+        if args.json:
+            print(json.dumps({**model.report.certificate.to_dict(), "witness_checked": ok,
+                              "witness_result": reason}, indent=1))
+        else:
+            print(model.report.certificate.summary())
+            print(f"witness {'ACCEPTED' if ok else 'REFUSED'}: {reason}")
+        return 0 if ok else 1
     try:
         cert = certify(model, region=region, exclude_radius=args.exclude_radius,
                        max_seconds=args.max_seconds)

@@ -20,6 +20,7 @@ from .modelfile import ModelFileError, _jsonable, load_model_file, save_model_fi
 from .readout import stable_readout
 from .report import FitReport
 from .threads import one_blas_thread
+from .witness import Witness
 
 
 class StableDS:
@@ -145,7 +146,8 @@ class StableDS:
         """Write the model as ``.npz`` + JSON metadata (see :mod:`.modelfile`), atomically.
 
         ``meta`` is what a job adds about the model (e.g. its figures), stored as ``job``
-        and read back by :meth:`load_meta`; the model itself is not changed.
+        and read back by :meth:`load_meta`; the model itself is not changed. The witness of
+        the report's certificate, if any, is stored as its ``witness_*`` arrays.
         """
         arrays = self.layer.to_arrays("ds_")
         arrays.update(ds_readout=self.readout, target=self.target, region=self.region)
@@ -156,6 +158,9 @@ class StableDS:
             arrays.update(self.candidate.to_arrays())
             header["candidate"] = {"kind": self.candidate.kind,
                                    "info": _jsonable(self.candidate.info)}
+        witness = getattr(self.report.certificate, "witness", None)
+        if witness is not None:
+            arrays.update(witness.to_arrays())
         return save_model_file(path, "stable_ds", arrays, header)
 
     @classmethod
@@ -169,7 +174,8 @@ class StableDS:
         (:meth:`.certificate.Certificate.check_binding`): one that does not match (arrays or
         metadata edited, or the certificate itself) or records no digest (older files) is
         replaced by a copy that is not proven, status ``"mismatch"`` or ``"unbound"``, with the
-        reason, and a warning is issued.
+        reason, and a warning is issued. The certificate gets the file's witness
+        (:mod:`.witness`; files without one load with none).
         """
         arrays, meta = load_model_file(path, kind="stable_ds")
         try:
@@ -191,6 +197,10 @@ class StableDS:
                                                          meta["candidate"].get("info", {}))
             report = FitReport.from_dict(meta["report"] if "report" in meta
                                          else meta.get("info", {}))
+            witness = Witness.from_arrays(arrays)
+            if witness is not None and report.certificate is not None:
+                report = report.with_changes(certificate=replace(report.certificate,
+                                                                 witness=witness))
             model = cls(layer, readout, float(meta["speed_scale"]), target, region, candidate,
                         config, report)
         except (KeyError, TypeError, ValueError) as exc:
@@ -237,8 +247,11 @@ def _translated_report(report: FitReport, shift: np.ndarray) -> FitReport:
     changes = {}
     cert = report.certificate
     if cert is not None:
+        witness = cert.witness
+        if witness is not None:
+            witness = replace(witness, region=np.asarray(witness.region, dtype=float) + shift)
         changes["certificate"] = replace(
-            cert, region=np.asarray(cert.region, dtype=float) + shift,
+            cert, witness=witness, region=np.asarray(cert.region, dtype=float) + shift,
             counterexamples=np.asarray(cert.counterexamples, dtype=float) + shift,
             nonpositive=np.asarray(cert.nonpositive, dtype=float) + shift,
             local=dict(cert.local))
