@@ -72,7 +72,8 @@ def test_altered_arrays_are_not_proven_and_refused(certified, tmp_path):
     assert "the file said proven" in cert.reason
     ok, reason = verify_model(model, max_seconds=20)
     assert not ok and "refuted" in reason
-    with pytest.raises(ValueError, match="not proven stable.*refuted"):
+    # Its witness is not even checked: the file was altered after its proof.
+    with pytest.raises(ValueError, match="not proven stable.*mismatch"):
         certificate_gate(model, max_seconds=20)
     # Without re-verification the stored (mismatched) certificate decides: still refused.
     with pytest.raises(ValueError, match="mismatch"):

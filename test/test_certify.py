@@ -61,8 +61,8 @@ def test_every_box_bound_encloses_dense_samples(angle_elm, kind):
     decrease, positive = _decrease_bound(field, lyap), _positive_bound(lyap)
     centre, half = _boxes(region, 60, rng)
     enclosure = lie_derivative_enclosure(field, lyap, centre, half, order=0)[0]
-    _, upper = decrease(centre, half)
-    _, minus_lower = positive(centre, half)
+    _, upper = decrease(centre, half)[:2]  # the third: which bound (for the witness)
+    _, minus_lower = positive(centre, half)[:2]
     for k in range(centre.shape[0]):
         X = _dense(centre[k], half[k], rng)
         phi = np.einsum("ni,ni->n", candidate.gradient(X), angle_elm.velocity(X))
@@ -85,8 +85,8 @@ def test_3d_box_bounds_enclose_dense_samples():
     decrease, positive = _decrease_bound(field, lyap), _positive_bound(lyap)
     centre = rng.uniform(-1, 1, size=(40, 3))
     half = 10.0 ** rng.uniform(-3, -0.5, size=(40, 1)) * rng.uniform(0.2, 1.0, (40, 3))
-    _, upper = decrease(centre, half)
-    _, minus_lower = positive(centre, half)
+    _, upper = decrease(centre, half)[:2]  # the third: which bound (for the witness)
+    _, minus_lower = positive(centre, half)[:2]
     for k in range(centre.shape[0]):
         X = _dense(centre[k], half[k], rng)
         phi = np.einsum("ni,ni->n", lyap.gradient(X), field.velocity(X))

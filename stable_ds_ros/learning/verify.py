@@ -79,10 +79,12 @@ def certificate_gate(model, verify: bool = True, max_seconds: float = 10.0,
                      allow_uncertified: bool = False) -> dict:
     """Decide whether a loaded model may be used; the decision as a status dict.
 
-    With ``verify`` the model's witness is checked (:func:`check_model_witness`), or, for a
-    model without one, the model is proven again (:func:`verify_model`); else its stored
-    certificate is taken (:func:`stored_certificate`). A model that is not proven is refused
-    unless ``allow_uncertified``.
+    With ``verify`` the model's witness is checked (:func:`check_model_witness`; a file
+    altered after its proof, status ``mismatch``, is refused), or, for a model without one
+    (or an older file whose certificate records no digest), the model is proven again
+    (:func:`verify_model`); without ``verify`` its stored certificate is taken
+    (:func:`stored_certificate`). A model that is not proven is refused unless
+    ``allow_uncertified``.
 
     Returns
     -------
@@ -94,11 +96,11 @@ def certificate_gate(model, verify: bool = True, max_seconds: float = 10.0,
     ValueError
         The model is not proven and ``allow_uncertified`` is false; the message is the reason.
     """
+    cert = getattr(getattr(model, "report", None), "certificate", None)
     if not verify:
         proven, reason = stored_certificate(model)
         reason = f"not re-verified (verify_certificate false); {reason}"
-    elif getattr(getattr(getattr(model, "report", None), "certificate", None), "witness",
-                 None) is not None:
+    elif getattr(cert, "witness", None) is not None and cert.status != UNBOUND:
         proven, reason = check_model_witness(model)
     else:
         proven, reason = verify_model(model, max_seconds)
