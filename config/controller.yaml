@@ -10,7 +10,7 @@
     model_topic: stable_ds_learner/model   # announced model paths (transient local); "" disables
     autostart: false              # true: command as soon as model + joint state; false: ~/enable
     enable_ramp: 0.2              # commands ramp in over this after enabling / a model swap [s]
-    verify_certificate: true      # prove the model's stability again on loading
+    verify_certificate: true      # check the model's witness (no witness: prove again) on loading
     certificate_max_seconds: 10.0 # budget of that proof [s]
     allow_uncertified: false      # true: use a model that is not proven (status says so)
     rate: 100.0                   # control loop [Hz]

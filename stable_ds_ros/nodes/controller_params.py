@@ -18,8 +18,9 @@ def load_model(path: str, verify_certificate: bool = True, certificate_max_secon
     """Load and check a StableDS model file and its stability proof; ``(model, certificate)``.
 
     Raises ValueError naming the file on any problem, including a model that is not proven
-    (:func:`~stable_ds_ros.learning.verify.certificate_gate`: proven again within
-    ``certificate_max_seconds`` when ``verify_certificate``) unless ``allow_uncertified``.
+    (:func:`~stable_ds_ros.learning.verify.certificate_gate`: with ``verify_certificate`` its
+    witness checked, or proven again within ``certificate_max_seconds`` if it has none) unless
+    ``allow_uncertified``.
     ``certificate`` is what the status and the diagnostics show: ``status`` ("proven" or
     "uncertified"), ``proven``, ``verified``, ``result`` (the reason), and the stored
     certificate's ``stored_status`` and ``certified_fraction``.
@@ -48,10 +49,11 @@ def parameter_spec() -> dict:
             "StableDS .npz model file (metres, base frame); setting it reloads the model, a bad "
             "file is refused and the old model keeps running")),
         "verify_certificate": (True, describe(
-            "prove a model's stability again when it is loaded (its file's certificate is not "
-            "trusted); a model that is not proven is refused", **ro)),
+            "check a model's stability proof when it is loaded: its file's witness, or a proof "
+            "from scratch for a file without one (the certificate's word is not trusted); a "
+            "model that is not proven is refused", **ro)),
         "certificate_max_seconds": (10.0, describe(
-            "time budget of that proof [s]", **ro, float_range=(0.1, 600.0))),
+            "time budget of a proof from scratch [s]", **ro, float_range=(0.1, 600.0))),
         "allow_uncertified": (False, describe(
             "use a model that is not proven stable anyway (the status says so)", **ro)),
         "model_topic": ("stable_ds_learner/model", describe(
