@@ -7,7 +7,8 @@ options) and a few LASA shapes (``certify_and_repair`` with L_ELM), each model f
 * with its witness, as the controller does (``nodes.controller_params.load_model`` for the
   3-D bag model; ``StableDS.load`` + ``certificate_gate`` for the 2-D shapes, which the arm
   controller does not take): the witness is checked, no search;
-* without it (the ``witness_*`` arrays stripped, as an older file): the model is proven again;
+* without it (the ``witness_*`` arrays stripped, as an older file): the model is proven again
+  (budget ``BUDGET``, not the controller's default 10 s, which a loaded machine can exceed);
 
 and an altered copy (one read-out weight changed by 2 %) must be refused. Prints the CPU
 (``lscpu``), the load, a table (medians of wall and CPU seconds; under load the CPU seconds are
@@ -62,12 +63,16 @@ def cpu_lines() -> list[str]:
             "clock; the CPU seconds are less affected)"]
 
 
+#: Budget of a proof from scratch; the controller's default (10 s) is too short under load.
+BUDGET = 120.0
+
+
 def _loader(dims: int):
     if dims == 3:
-        return lambda path: load_model(str(path))[1]["result"]
+        return lambda path: load_model(str(path), certificate_max_seconds=BUDGET)[1]["result"]
 
     def gate(path):
-        return certificate_gate(StableDS.load(path), max_seconds=60.0)["result"]
+        return certificate_gate(StableDS.load(path), max_seconds=BUDGET)["result"]
     return gate
 
 

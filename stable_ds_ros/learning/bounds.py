@@ -84,10 +84,16 @@ def fermi_peaks_near(s_mid: np.ndarray, wide: np.ndarray, k: int
     maximum. ``s_mid`` may be the computed value: it is raised by the evaluation error of
     :func:`.rounding.fermi_error`, the product by ``gamma(4)``.
     """
-    grow = np.where(wide <= 1.0, 1.0 + wide + wide * wide, np.inf)
-    near = (s_mid + rounding.fermi_error()) * grow * (1.0 + rounding.gamma(4))
-    peaks = (np.minimum(near, _PEAK2), np.minimum(near, _PEAK3), np.minimum(2.0 * near, _PEAK4))
-    return peaks[k - 2], peaks[k - 1]
+    near = wide * wide
+    near += wide
+    near += 1.0
+    np.putmask(near, wide > 1.0, np.inf)
+    near *= s_mid + rounding.fermi_error()
+    near *= 1.0 + rounding.gamma(4)
+    if k == 2:
+        return np.minimum(near, _PEAK2), np.minimum(near, _PEAK3, out=near)
+    return np.minimum(near, _PEAK3), np.multiply(np.minimum(near, 0.5 * _PEAK4, out=near), 2.0,
+                                                 out=near)
 
 
 def icontract(spec: str, a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:

@@ -78,11 +78,16 @@ def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift:
     hess = (values[shift + 2] @ layer.coeff[shift + 2]).reshape(n, m, d, d)
     absc = layer.abs_coeff[shift]
     grow = 1.0 + 2.0 * g
-    rem1 = ((0.5 * peak2 * a_rad ** 2) @ absc).reshape(n, m) * grow
-    rem2 = ((peak3 * a_rad ** 3 / 6.0) @ absc).reshape(n, m) * grow
+    r2 = a_rad * a_rad
+    rem1 = ((peak2 * r2) @ absc).reshape(n, m) * (0.5 * grow)
+    rem2 = ((peak3 * (r2 * a_rad)) @ absc).reshape(n, m) * (grow / 6.0)
     fe = rounding.FERMI_SLOPE * a_err + rounding.fermi_error()
-    errs = [((fe + g * np.abs(values[shift + j])) @ layer.abs_coeff[shift + j]) * grow
-            for j in range(3)]
+    if coarse:  # |f^(k)| <= 1: one bound of the evaluation errors for the three orders
+        fe += g
+        errs = [(fe @ layer.abs_coeff[shift + j]) * grow for j in range(3)]
+    else:
+        errs = [((fe + g * np.abs(values[shift + j])) @ layer.abs_coeff[shift + j]) * grow
+                for j in range(3)]
     return (value, jac, hess, rem1, rem2,
             (errs[0].reshape(n, m), errs[1].reshape(n, m, d), errs[2].reshape(n, m, d, d)))
 
