@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stable_ds_ros.cli.certify import main as certify_main
 from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 from stable_ds_ros.learning import StableDS, certificate_gate, certify_and_repair
 from stable_ds_ros.learning.bounds import (
@@ -237,6 +238,20 @@ def test_tampered_witness_arrays_are_refused_and_old_files_are_proven_again(prov
     info = certificate_gate(loaded, max_seconds=30)
     assert loaded.report.certificate.witness is None
     assert info["proven"] and "proven again" in info["result"]
+
+
+def test_cli_checks_the_witness_and_proves_on_request(proven, tmp_path, capsys):
+    model, _ = proven["Sshape"]
+    path = model.save(tmp_path / "m.npz")
+    assert certify_main([str(path)]) == 0
+    assert "witness ACCEPTED" in capsys.readouterr().out
+    cut = _rewrite(path, tmp_path / "cut.npz", lambda a: dict(
+        a, witness_decrease_boxes=a["witness_decrease_boxes"][1:]))
+    assert certify_main([str(cut)]) == 1
+    assert "witness REFUSED" in capsys.readouterr().out
+    # The model itself is fine: a proof from scratch says so.
+    assert certify_main([str(cut), "--prove", "--max-seconds", "60"]) == 0
+    assert "PROVEN" in capsys.readouterr().out
 
 
 def _random_partition(rng, n_dims, splits):

@@ -59,8 +59,8 @@ def check_model_witness(model) -> tuple[bool, str]:
         return False, f"stored certificate {cert.status}: {cert.reason}"
     try:
         check = check_witness(model, witness)
-    except (TypeError, ValueError) as exc:
-        return False, f"the witness cannot be checked: {exc}"
+    except (TypeError, ValueError, IndexError) as exc:
+        return False, f"the witness cannot be checked: {exc!r}"
     if not check.ok:
         return False, f"witness refused: {check.reason}"
     claims = {"region": np.array_equal(cert.region, witness.region),

@@ -4,9 +4,10 @@
 
 1. **coverage**: the boxes of each partition tile their box exactly (:func:`tiling_error`);
 2. **the boxes**: every box's stored tag holds on it, all boxes of a kind bounded in one
-   vectorised pass through the interval bounds of :mod:`.taylor` -- ``L-dot < 0`` by the
-   named Taylor bound, ``L > 0`` by :func:`.taylor.affine_lyapunov_lower`, ``L >= level`` on
-   the faces with ``level > 0``; a :data:`~.witness.BALL` box lies in its local ball;
+   vectorised pass (in cache-sized blocks) through the interval bounds of :mod:`.taylor` --
+   ``L-dot < 0`` by the named Taylor bound, ``L > 0`` by
+   :func:`.taylor.affine_lyapunov_lower`, ``L >= level`` on the faces with ``level > 0``; a
+   :data:`~.witness.BALL` box lies in its local ball;
 3. **the local balls**: the curvature argument at x* (:func:`local_argument`) holds on both
    radii, leaving a residual ball smaller than each.
 
@@ -183,21 +184,26 @@ def _first_failure(held: np.ndarray, centre: np.ndarray, what: str) -> str:
             f"{np.round(centre[bad[0]], 6).tolist()}")
 
 
+#: Boxes bounded per block: the (block, R) arrays of a layer stay in cache (bag model, one
+#: BLAS thread: 0.096 s CPU in blocks of 512, 0.135 s in one block of 8133).
+BLOCK = 512
+
+
 def _by_cost(bound, centre, half, tag):
-    """``bound(centre, half, coarse)`` of every box, the boxes tagged :data:`COARSE` in one
-    pass with ``coarse=True``, the others in one with ``coarse=False``; a tuple of (n,)
-    arrays."""
+    """``bound(centre, half, coarse)`` of every box: the boxes tagged :data:`COARSE` in one
+    pass with ``coarse=True``, the others in one with ``coarse=False`` (each in blocks of
+    :data:`BLOCK`); a tuple of (n,) arrays."""
     cheap = (tag & COARSE) != 0
     out = None
     for flag in (True, False):
-        sel = cheap if flag else ~cheap
-        if not np.any(sel):
-            continue
-        parts = bound(centre[sel], half[sel], flag)
-        if out is None:
-            out = tuple(np.empty(centre.shape[0]) for _ in parts)
-        for o, p in zip(out, parts):
-            o[sel] = p
+        rows = np.flatnonzero(cheap if flag else ~cheap)
+        for start in range(0, rows.size, BLOCK):
+            sel = rows[start:start + BLOCK]
+            parts = bound(centre[sel], half[sel], flag)
+            if out is None:
+                out = tuple(np.empty(centre.shape[0]) for _ in parts)
+            for o, p in zip(out, parts):
+                o[sel] = p
     return out
 
 
