@@ -189,7 +189,7 @@ def _first_failure(held: np.ndarray, centre: np.ndarray, what: str) -> str:
 BLOCK = 512
 
 
-def _by_cost(bound, centre, half, tag):
+def by_cost(bound, centre, half, tag):
     """``bound(centre, half, coarse)`` of every box: the boxes tagged :data:`COARSE` in one
     pass with ``coarse=True``, the others in one with ``coarse=False`` (each in blocks of
     :data:`BLOCK`); a tuple of (n,) arrays."""
@@ -221,7 +221,7 @@ def _check_decrease(field, lyap, witness, scale) -> tuple[str, int]:
         return "a box carries a tag that is not an L-dot bound", 0
     if not np.any(rest):
         return "", 0
-    _, first, second = _by_cost(lambda c, h, k: taylor_lie_bounds(field, lyap, c, h, k),
+    _, first, second = by_cost(lambda c, h, k: taylor_lie_bounds(field, lyap, c, h, k),
                                 centre[rest], half[rest], tag)
     held = np.where(base == FIRST, first < 0, second < 0)
     if not np.all(held):
@@ -241,7 +241,7 @@ def _check_lower(lyap, centre, half, tag, want: int, threshold: float, ball=None
         return f"a box carries a tag other than {TAG_NAMES[want]!r}", 0
     if not np.any(rest):
         return "", 0
-    _, lower = _by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre[rest],
+    _, lower = by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre[rest],
                         half[rest], tag[rest])
     held = lower >= threshold if want == LEVEL else lower > threshold
     if not np.all(held):
@@ -249,7 +249,9 @@ def _check_lower(lyap, centre, half, tag, want: int, threshold: float, ball=None
     return "", int(rest.sum())
 
 
-def _face_boxes(witness: Witness) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+def face_boxes(witness: Witness) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """Centres, enlarged half widths (the face's own axis ~0) and tags of the boxes of all
+    faces, in face order, and "" -- or Nones and what is wrong with a face's tiling."""
     region = witness.region
     d = region.shape[1]
     centres, halves, tags = [], [], []
@@ -316,7 +318,7 @@ def check_witness(model, witness: Witness, lyapunov=None) -> WitnessCheck:
             return refuse(f"the {name} boxes do not tile Omega: {problem}")
     if len(witness.faces) != 2 * d:
         return refuse(f"the witness needs {2 * d} face partitions, has {len(witness.faces)}")
-    face_centre, face_half, face_tag, problem = _face_boxes(witness)
+    face_centre, face_half, face_tag, problem = face_boxes(witness)
     if problem:
         return refuse(f"the face boxes do not tile the boundary of Omega: {problem}")
     if not witness.level > 0:

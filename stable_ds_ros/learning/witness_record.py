@@ -19,7 +19,7 @@ import numpy as np
 from .bounds import SigmoidField, SigmoidScalar
 from .taylor import affine_lyapunov_lower, taylor_lie_bounds
 from .witness import BALL, COARSE, FIRST, LEVEL, MAX_DEPTH, SECOND, Partition, Witness
-from .witness_check import check_witness, rebuild_boxes
+from .witness_check import by_cost, check_witness, face_boxes, rebuild_boxes
 
 
 class NotDyadic(ValueError):
@@ -29,18 +29,20 @@ class NotDyadic(ValueError):
 def _split_axes(depth: np.ndarray, levels: np.ndarray) -> np.ndarray:
     """Split axes (T,) consistent with every box's level vector at its depth."""
     n_dims = levels.shape[1]
-    rows = np.unique(np.column_stack([depth, levels]), axis=0)
-    if np.unique(rows[:, 0]).shape[0] != rows.shape[0]:
+    order = np.argsort(depth, kind="stable")
+    depth, levels = depth[order], levels[order]
+    start = np.flatnonzero(np.r_[True, depth[1:] != depth[:-1]])
+    group = np.cumsum(np.r_[True, depth[1:] != depth[:-1]]) - 1
+    if not np.array_equal(levels, levels[start][group]):
         raise NotDyadic("boxes of one depth differ in shape")
-    known = {int(r[0]): r[1:] for r in rows}  # at most MAX_DEPTH + 1 depths
     axes, previous = [], np.zeros(n_dims, dtype=np.int64)
-    for t in sorted(known):
-        step = known[t] - previous
+    for t, lv in zip(depth[start].tolist(), levels[start]):  # at most MAX_DEPTH + 1 depths
+        step = lv - previous
         if np.any(step < 0) or int(step.sum()) != t - len(axes):
             raise NotDyadic(f"levels at depth {t} do not follow from the shallower boxes")
         for axis in range(n_dims):
             axes.extend([axis] * int(step[axis]))
-        previous = known[t]
+        previous = lv
     return np.array(axes, dtype=np.int64)
 
 
@@ -151,24 +153,25 @@ def coarsen(witness: Witness, field: SigmoidField, lyap: SigmoidScalar) -> Witne
     part = witness.decrease
     centre, half = rebuild_boxes(part, lower, upper)
     rest = part.tag != BALL
-    _, first, second = taylor_lie_bounds(field, lyap, centre[rest], half[rest], coarse=True)
+    every = np.full(int(rest.sum()), COARSE)
+    _, first, second = by_cost(lambda c, h, k: taylor_lie_bounds(field, lyap, c, h, k),
+                               centre[rest], half[rest], every)
     decrease = _retag(part, (first < 0) | (second < 0),
                       np.where(second < 0, SECOND, FIRST) + COARSE)
     part = witness.positive
     centre, half = rebuild_boxes(part, lower, upper)
     rest = part.tag != BALL
-    _, low = affine_lyapunov_lower(lyap, centre[rest], half[rest], coarse=True)
+    _, low = by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre[rest],
+                     half[rest], np.full(int(rest.sum()), COARSE))
     positive = _retag(part, low > 0, part.tag[rest] | COARSE)
-    faces = []
-    d = lower.shape[0]
-    for k, part in enumerate(witness.faces):
-        axis, side = divmod(k, 2)
-        others = [j for j in range(d) if j != axis]
-        c, h = rebuild_boxes(part, lower[others], upper[others])
-        centre = np.empty((part.n_boxes, d))
-        half = np.full((part.n_boxes, d), 1e-300)
-        centre[:, others], half[:, others] = c, h
-        centre[:, axis] = witness.region[side, axis]
-        _, low = affine_lyapunov_lower(lyap, centre, half, coarse=True)
-        faces.append(_retag(part, low >= witness.level, part.tag | COARSE))
+    centre, half, _, problem = face_boxes(witness)
+    if problem:
+        raise NotDyadic(problem)
+    _, low = by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre, half,
+                     np.full(centre.shape[0], COARSE))
+    faces, start = [], 0
+    for part in witness.faces:
+        held = low[start:start + part.n_boxes] >= witness.level
+        faces.append(_retag(part, held, part.tag | COARSE))
+        start += part.n_boxes
     return replace(witness, decrease=decrease, positive=positive, faces=tuple(faces))
