@@ -90,6 +90,14 @@ def test_bundled_bag_model_carries_a_witness_the_controller_accepts(bag_model, t
     assert np.all(model.lyapunov_derivative(U) < 0) and np.all(model.lyapunov(U) > 0)
 
 
+def test_a_moved_goal_keeps_a_witness_that_holds(proven):
+    model, cert = proven["Sshape"]
+    moved = model.translated(model.target + np.array([7.0, -3.0]))
+    check = check_witness(moved, moved.report.certificate.witness)
+    assert check.ok, check.reason
+    assert not check_witness(moved, cert.witness).ok  # the unmoved one is for another Omega
+
+
 def test_a_removed_box_is_refused(proven):
     model, cert = proven["Angle"]
     part = cert.witness.decrease
