@@ -301,6 +301,8 @@ def check_witness(model, witness: Witness, lyapunov=None) -> WitnessCheck:
     if candidate is None:
         return refuse("the model has no Lyapunov candidate")
     lyap = SigmoidScalar.from_candidate(candidate)
+    if not np.array_equal(np.asarray(lyap.target), np.asarray(field.target)):
+        return refuse("the candidate's x* is not the field's")
     region = np.asarray(witness.region, dtype=float)
     own = getattr(model, "region", None)
     if own is None or not np.array_equal(np.asarray(own, dtype=float), region):
