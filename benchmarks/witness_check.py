@@ -11,8 +11,9 @@ options) and a few LASA shapes (``certify_and_repair`` with L_ELM), each model f
   (budget ``BUDGET``, not the controller's default 10 s, which a loaded machine can exceed);
 
 and an altered copy (one read-out weight changed by 2 %) must be refused. Prints the CPU
-(``lscpu``), the load, a table (medians of wall and CPU seconds; under load the CPU seconds are
-the steadier figure) and writes it to ``benchmarks/results/witness_check.md``.
+(``lscpu``), the load, a short calibration (tanh, exp, GEMM), a table (medians of wall and
+CPU seconds; under load the CPU seconds are the steadier figure) and writes it to
+``benchmarks/results/witness_check.md``.
 
     OPENBLAS_NUM_THREADS=1 MPLBACKEND=Agg .venv/bin/python benchmarks/witness_check.py
 """
@@ -65,6 +66,24 @@ def cpu_lines() -> list[str]:
 
 #: Budget of a proof from scratch; the controller's default (10 s) is too short under load.
 BUDGET = 120.0
+
+
+def calibration() -> str:
+    """A short calibration beside the figures: tanh and exp per element, a GEMM per flop
+    (min of 5, one thread); a slower figure here than on a quiet machine scales the rest."""
+    x = np.linspace(-4.0, 4.0, 1 << 20)
+    a = np.random.default_rng(0).normal(size=(256, 256))
+
+    def best(function, count):
+        times = []
+        for _ in range(5):
+            t = time.perf_counter()
+            function()
+            times.append(time.perf_counter() - t)
+        return 1e9 * min(times) / count
+    return (f"calibration: tanh {best(lambda: np.tanh(x), x.size):.2f} ns/element, exp "
+            f"{best(lambda: np.exp(x), x.size):.2f} ns/element, GEMM 256^3 "
+            f"{best(lambda: a @ a, 2 * 256 ** 3):.3f} ns/flop")
 
 
 def _loader(dims: int):
@@ -133,7 +152,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
-    header = cpu_lines()
+    header = cpu_lines() + [calibration()]
     print("\n".join(header), flush=True)
     lines = ["| model | witness boxes | check: wall s | CPU s | prove again: wall s | CPU s "
              "| speed-up (CPU) | altered copy |", "|---|---:|---:|---:|---:|---:|---:|---|"]
