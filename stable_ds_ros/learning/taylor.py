@@ -55,16 +55,10 @@ def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift:
     error bounds of the computed value, Jacobian and Hessian against the exact ones (the
     preactivation's rounding through ``FERMI_SLOPE``, the evaluation error of ``f^(k)`` and
     ``gamma`` of the sums); ``m`` flattens the output and the ``shift`` indices. With
-    ``coarse`` the peaks of ``f^(k)`` come from :func:`.bounds.fermi_peaks_near` (cheaper, looser)
-    and the preactivation's error is bounded once for all the boxes, at the largest ``|c|``.
+    ``coarse`` the peaks of ``f^(k)`` come from :func:`.bounds.fermi_peaks_near` (cheaper, looser).
     """
     n, d = centre.shape[0], layer.W.shape[1]
-    if coarse:
-        a_mid = centre @ layer.W.T + layer.b
-        a_rad = (radius @ layer.absW.T) * (1.0 + layer.gamma)
-        a_err = layer.preactivation_error(np.abs(centre).max(axis=0, keepdims=True))  # (1, R)
-    else:
-        a_mid, a_err, a_rad = layer.preactivations(centre, radius)
+    a_mid, a_err, a_rad = layer.preactivations(centre, radius)
     values = fermi_derivatives(a_mid, shift + 2)
     wide = a_rad + a_err
     if coarse:
@@ -88,10 +82,9 @@ def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift:
     rem1 = ((peak2 * r2) @ absc).reshape(n, m) * (0.5 * grow)
     rem2 = ((peak3 * (r2 * a_rad)) @ absc).reshape(n, m) * (grow / 6.0)
     fe = rounding.FERMI_SLOPE * a_err + rounding.fermi_error()
-    if coarse:  # |f^(k)| <= 1 and one a_err: one error bound per coefficient for all boxes
+    if coarse:  # |f^(k)| <= 1: one bound of the evaluation errors for the three orders
         fe += g
-        errs = [np.broadcast_to((fe @ layer.abs_coeff[shift + j]) * grow,
-                                (n, layer.abs_coeff[shift + j].shape[1])) for j in range(3)]
+        errs = [(fe @ layer.abs_coeff[shift + j]) * grow for j in range(3)]
     else:
         errs = [((fe + g * np.abs(values[shift + j])) @ layer.abs_coeff[shift + j]) * grow
                 for j in range(3)]
