@@ -217,14 +217,14 @@ def test_an_altered_model_file_is_refused_with_the_reason_logged(ros, proven_fil
     assert node.controller is not None
     assert node.model_certificate["proven"] and node.model_certificate["verified"]
     assert node.model_certificate["stored_status"] == "proven"
-    assert "proven again" in node.model_certificate["result"]
+    assert "witness checked" in node.model_certificate["result"]  # its proof, no search
     log = _Log()
     monkeypatch.setattr(node, "get_logger", lambda: log)
     running = node.controller.model
     with pytest.warns(UserWarning, match="differs from the one proven: ds_readout"):
         result = node.set_parameters([Parameter("model_path", value=str(altered))])[0]
     assert not result.successful
-    assert "not proven stable" in result.reason and "refuted" in result.reason
+    assert "not proven stable" in result.reason and "mismatch" in result.reason
     assert any(level == "error" and "not proven stable" in line and str(altered) in line
                for level, line in log.lines), log.lines
     assert node.controller.model is running and node.model_path == str(good)
