@@ -32,9 +32,22 @@ def fermi_derivatives(a: np.ndarray, order: int) -> list[np.ndarray]:
     With ``s = f (1 - f)``: ``f' = s``, ``f'' = s (1 - 2 f)``, ``f''' = s (1 - 6 s)``.
     """
     f = expit(a)
-    s = f * (1.0 - f)
-    out = [f, s, s * (1.0 - 2.0 * f), s * (1.0 - 6.0 * s)]
-    return out[:order + 1]
+    out = [f]
+    if order >= 1:  # in place, the same operations as written above
+        s = 1.0 - f
+        s *= f
+        out.append(s)
+    if order >= 2:
+        f2 = f * -2.0
+        f2 += 1.0
+        f2 *= s
+        out.append(f2)
+    if order >= 3:
+        f3 = s * -6.0
+        f3 += 1.0
+        f3 *= s
+        out.append(f3)
+    return out
 
 
 _CRITICAL_VALUES = {k: tuple(float(fermi_derivatives(np.array(c), k)[k]) for c in CRITICAL[k])
@@ -155,6 +168,13 @@ class SigmoidLayer:
             self.abs_coeff.append(np.abs(flat))
             K = K[..., None] * self.W.reshape((R,) + (1,) * (K.ndim - 1) + (d,))
 
+    def stacked_abs_coeff(self, first: int, count: int) -> np.ndarray:
+        """``abs_coeff[first:first + count]`` side by side, (R, sum of widths); cached."""
+        cache = self.__dict__.setdefault("_stacked", {})
+        if (first, count) not in cache:
+            cache[first, count] = np.hstack(self.abs_coeff[first:first + count])
+        return cache[first, count]
+
     @property
     def gamma(self) -> float:
         """``rounding.layer_gamma`` of this layer (read at call time, like ``rounding.UNIT``)."""
@@ -163,13 +183,18 @@ class SigmoidLayer:
     def preactivation_error(self, centre: np.ndarray) -> np.ndarray:
         """Bound (n, R) of ``|fl(W c + b) - a(c)|``, ``a`` the exact preactivation of the
         unfolded layer."""
-        return self.gamma * (np.abs(centre) @ self.absW.T + self.bias_size)
+        error = np.abs(centre) @ self.absW.T
+        error += self.bias_size
+        error *= self.gamma
+        return error
 
     def preactivations(self, centre: np.ndarray, radius: np.ndarray):
         """``(a_mid, a_err, a_rad)``: the computed preactivation at the centres, its error and
         an upper bound of the true ``|W_r| rho`` (n, R) each."""
-        a_mid = centre @ self.W.T + self.b
-        a_rad = (radius @ self.absW.T) * (1.0 + self.gamma)
+        a_mid = centre @ self.W.T
+        a_mid += self.b
+        a_rad = radius @ self.absW.T
+        a_rad *= 1.0 + self.gamma
         return a_mid, self.preactivation_error(centre), a_rad
 
     def enclose(self, centre: np.ndarray, radius: np.ndarray, order: int) -> list[tuple]:

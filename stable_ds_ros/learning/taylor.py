@@ -84,7 +84,8 @@ def _taylor2(layer: SigmoidLayer, centre: np.ndarray, radius: np.ndarray, shift:
     fe = rounding.FERMI_SLOPE * a_err + rounding.fermi_error()
     if coarse:  # |f^(k)| <= 1: one bound of the evaluation errors for the three orders
         fe += g
-        errs = [(fe @ layer.abs_coeff[shift + j]) * grow for j in range(3)]
+        widths = np.cumsum([layer.abs_coeff[shift + j].shape[1] for j in range(2)])
+        errs = np.split((fe @ layer.stacked_abs_coeff(shift, 3)) * grow, widths, axis=1)
     else:
         errs = [((fe + g * np.abs(values[shift + j])) @ layer.abs_coeff[shift + j]) * grow
                 for j in range(3)]
