@@ -178,77 +178,6 @@ def _in_ball(centre, half, target, scale, radius) -> np.ndarray:
     return np.sqrt(np.einsum("ni,ni->n", far, far)) <= radius * (1.0 - 1e-9)
 
 
-def _first_failure(held: np.ndarray, centre: np.ndarray, what: str) -> str:
-    bad = np.flatnonzero(~held)
-    return (f"{bad.size} box(es) where {what} does not hold, first centred at "
-            f"{np.round(centre[bad[0]], 6).tolist()}")
-
-
-#: Boxes bounded per block: the (block, R) arrays of a layer stay in cache (bag model, one
-#: BLAS thread: 0.096 s CPU in blocks of 512, 0.135 s in one block of 8133).
-BLOCK = 512
-
-
-def by_cost(bound, centre, half, tag):
-    """``bound(centre, half, coarse)`` of every box: the boxes tagged :data:`COARSE` in one
-    pass with ``coarse=True``, the others in one with ``coarse=False`` (each in blocks of
-    :data:`BLOCK`); a tuple of (n,) arrays."""
-    cheap = (tag & COARSE) != 0
-    out = None
-    for flag in (True, False):
-        rows = np.flatnonzero(cheap if flag else ~cheap)
-        for start in range(0, rows.size, BLOCK):
-            sel = rows[start:start + BLOCK]
-            parts = bound(centre[sel], half[sel], flag)
-            if out is None:
-                out = tuple(np.empty(centre.shape[0]) for _ in parts)
-            for o, p in zip(out, parts):
-                o[sel] = p
-    return out
-
-
-def _check_decrease(field, lyap, witness, scale) -> tuple[str, int]:
-    part, target = witness.decrease, np.asarray(field.target, dtype=float)
-    centre, half = rebuild_boxes(part, witness.region[0], witness.region[1])
-    ball = part.tag == BALL
-    inside = _in_ball(centre[ball], half[ball], target, scale, witness.decrease_radius)
-    if not np.all(inside):
-        return _first_failure(inside, centre[ball], "the claim 'inside the local ball'"), 0
-    rest = ~ball
-    tag = part.tag[rest]
-    base = tag & ~COARSE
-    if np.any((base != FIRST) & (base != SECOND)):
-        return "a box carries a tag that is not an L-dot bound", 0
-    if not np.any(rest):
-        return "", 0
-    _, first, second = by_cost(lambda c, h, k: taylor_lie_bounds(field, lyap, c, h, k),
-                                centre[rest], half[rest], tag)
-    held = np.where(base == FIRST, first < 0, second < 0)
-    if not np.all(held):
-        return _first_failure(held, centre[rest], "the named L-dot bound < 0"), int(rest.sum())
-    return "", int(rest.sum())
-
-
-def _check_lower(lyap, centre, half, tag, want: int, threshold: float, ball=None):
-    """Boxes tagged ``want`` need ``L > threshold`` (``>=`` for LEVEL); BALL boxes ``ball``."""
-    inside = tag == BALL
-    if ball is not None and not np.all(ball(centre[inside], half[inside])):
-        return "a box claimed inside the local ball is not", 0
-    if ball is None and np.any(inside):
-        return "a face box claims the local ball", 0
-    rest = ~inside
-    if np.any((tag[rest] & ~COARSE) != want):
-        return f"a box carries a tag other than {TAG_NAMES[want]!r}", 0
-    if not np.any(rest):
-        return "", 0
-    _, lower = by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre[rest],
-                        half[rest], tag[rest])
-    held = lower >= threshold if want == LEVEL else lower > threshold
-    if not np.all(held):
-        return _first_failure(held, centre[rest], TAG_NAMES[want]), int(rest.sum())
-    return "", int(rest.sum())
-
-
 def face_boxes(witness: Witness) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """Centres, enlarged half widths (the face's own axis ~0) and tags of the boxes of all
     faces, in face order, and "" -- or Nones and what is wrong with a face's tiling."""
@@ -273,6 +202,160 @@ def face_boxes(witness: Witness) -> tuple[np.ndarray, np.ndarray, np.ndarray, st
     return np.vstack(centres), np.vstack(halves), np.concatenate(tags), ""
 
 
+def _first_failure(held: np.ndarray, centre: np.ndarray, what: str) -> str:
+    bad = np.flatnonzero(~held)
+    return (f"{bad.size} box(es) where {what} does not hold, first centred at "
+            f"{np.round(centre[bad[0]], 6).tolist()}")
+
+
+#: Boxes bounded per block: the (block, R) arrays of a layer stay in cache (bag model, one
+#: BLAS thread: 0.096 s CPU in blocks of 512, 0.135 s in one block of 8133).
+BLOCK = 512
+
+
+def window_bounds(bound, centre, half, cheap, forms=(True, False), n_parts: int = 2) -> tuple:
+    """``bound(centre, half, coarse)`` of every box, a tuple of (n,) arrays.
+
+    In windows of :data:`BLOCK` consecutive boxes: the coarse form on the whole window if any
+    of its boxes is ``cheap`` (kept for those), the exact form on the window's other boxes.
+    ``forms`` limits the passes (a witness's recorder predicts the checker's floats with
+    them: the same inputs in the same windows); rows not computed are NaN. ``bound``
+    returns ``n_parts`` arrays.
+    """
+    out = tuple(np.full(centre.shape[0], np.nan) for _ in range(n_parts))
+    for start in range(0, centre.shape[0], BLOCK):
+        w = slice(start, start + BLOCK)
+        inside = cheap[w]
+        for coarse in forms:
+            rows = np.flatnonzero(inside if coarse else ~inside)
+            if not rows.size:
+                continue
+            if coarse:
+                parts = [p[rows] for p in bound(centre[w], half[w], True)]
+            else:
+                parts = bound(centre[w][rows], half[w][rows], False)
+            for o, p in zip(out, parts):
+                o[start + rows] = p
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class BoxGroup:
+    """Boxes of one claim to bound: ``what`` ("decrease", "positive" or "level"), their
+    centres and enlarged half widths, tags, ``rows`` in their partition (the faces': in face
+    order) and the threshold of ``L`` (0 or the level)."""
+
+    what: str
+    centre: np.ndarray
+    half: np.ndarray
+    tag: np.ndarray
+    rows: np.ndarray
+    threshold: float = 0.0
+
+
+def group_held(group: BoxGroup, field, lyap, cheap=None, forms=(True, False)) -> np.ndarray:
+    """Whether each box's tagged bound holds (:func:`window_bounds`; ``cheap`` default: the
+    boxes tagged :data:`COARSE`). For ``"decrease"`` with ``forms`` a single form, the result
+    for each order is also returned: ``(held, first < 0, second < 0)``."""
+    cheap = (group.tag & COARSE) != 0 if cheap is None else cheap
+    if group.what == "decrease":
+        _, first, second = window_bounds(
+            lambda c, h, k: taylor_lie_bounds(field, lyap, c, h, k), group.centre, group.half,
+            cheap, forms, 3)
+        base = group.tag & ~COARSE
+        held = np.where(base == FIRST, first < 0, second < 0)
+        return (held, first < 0, second < 0) if len(forms) == 1 else held
+    _, lower = window_bounds(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k),
+                             group.centre, group.half, cheap, forms)
+    return lower >= group.threshold if group.what == "level" else lower > group.threshold
+
+
+def _group(what, tags, centre, half, ball_ok, want, threshold=0.0):
+    """(problem, BoxGroup) of a partition's boxes: BALL boxes must pass ``ball_ok``, the
+    others carry a tag of the bounds in ``want``."""
+    ball = tags == BALL
+    if np.any(ball):
+        if ball_ok is None:
+            return "a face box claims the local ball", None
+        inside = ball_ok(centre[ball], half[ball])
+        if not np.all(inside):
+            return _first_failure(inside, centre[ball], "the claim 'inside the local ball'"), None
+    rest = np.flatnonzero(~ball)
+    tag = tags[rest]
+    if np.any(~np.isin(tag & ~COARSE, want)):
+        return f"a box carries a tag other than {[TAG_NAMES[w] for w in want]}", None
+    return "", BoxGroup(what, centre[rest], half[rest], tag, rest, threshold)
+
+
+def check_structure(model, witness: Witness, lyapunov=None) -> tuple[str, dict]:
+    """Every condition of :func:`check_witness` but the bounds of the boxes: ``(problem,
+    context)``, ``problem`` "" when they hold; ``context`` holds ``field``, ``lyap``,
+    ``residual`` and the ``groups`` (:class:`BoxGroup`) whose bounds remain to check."""
+    if not isinstance(witness, Witness):
+        raise TypeError(f"witness must be a Witness, got {type(witness).__name__}")
+    field = SigmoidField.from_model(model)
+    candidate = getattr(model, "candidate", None) if lyapunov is None else lyapunov
+    if candidate is None:
+        return "the model has no Lyapunov candidate", {}
+    lyap = SigmoidScalar.from_candidate(candidate)
+    if not np.array_equal(np.asarray(lyap.target), np.asarray(field.target)):
+        return "the candidate's x* is not the field's", {}
+    region = np.asarray(witness.region, dtype=float)
+    own = getattr(model, "region", None)
+    if own is None or not np.array_equal(np.asarray(own, dtype=float), region):
+        return "the witness is for another region than the model's Omega", {}
+    d = field.n_dims
+    if region.shape != (2, d) or not np.all(region[1] > region[0]):
+        return f"the witness region {region.tolist()} is not a {d}-D box", {}
+    for name in ("decrease_radius", "positive_radius"):
+        r = getattr(witness, name)
+        if not 0 < r < 1:
+            return f"witness {name} must lie in (0, 1), got {r!r}", {}
+    for name, part in (("decrease", witness.decrease), ("positive", witness.positive)):
+        problem = tiling_error(part, d)
+        if problem:
+            return f"the {name} boxes do not tile Omega: {problem}", {}
+    if len(witness.faces) != 2 * d:
+        return f"the witness needs {2 * d} face partitions, has {len(witness.faces)}", {}
+    face_centre, face_half, face_tag, problem = face_boxes(witness)
+    if problem:
+        return f"the face boxes do not tile the boundary of Omega: {problem}", {}
+    if not witness.level > 0:
+        return f"the witness level {witness.level!r} is not positive", {}
+    scale = 2.0 / (region[1] - region[0])
+    residual = 0.0
+    for part, r in (("decrease", witness.decrease_radius), ("positive", witness.positive_radius)):
+        ok, margin, res = local_argument(field, lyap, scale, r, part)
+        if not ok:
+            return (f"the local {part} argument fails on radius {r:g} (margin {margin:.3g}, "
+                    f"residual {res:.3g})"), {}
+        residual = max(residual, res)
+    target = np.asarray(field.target, dtype=float)
+    groups = []
+    for what, part, r, want in (("decrease", witness.decrease, witness.decrease_radius,
+                                 (FIRST, SECOND)),
+                                ("positive", witness.positive, witness.positive_radius,
+                                 (POSITIVE,))):
+        centre, half = rebuild_boxes(part, region[0], region[1])
+        problem, group = _group(what, part.tag, centre, half,
+                                lambda c, h, r=r: _in_ball(c, h, target, scale, r), want)
+        if problem:
+            return f"{CLAIMS[what]}: {problem}", {}
+        groups.append(group)
+    problem, group = _group("level", face_tag, face_centre, face_half, None, (LEVEL,),
+                            witness.level)
+    if problem:
+        return f"{CLAIMS['level']}: {problem}", {}
+    groups.append(group)
+    return "", {"field": field, "lyap": lyap, "residual": residual, "groups": groups}
+
+
+#: What each group of boxes claims, for the reasons.
+CLAIMS = {"decrease": "L-dot < 0", "positive": "L > 0", "level": "L >= level on the boundary"}
+_WHAT = {"decrease": "the named L-dot bound < 0", "positive": TAG_NAMES[POSITIVE],
+         "level": TAG_NAMES[LEVEL]}
+
+
 def check_witness(model, witness: Witness, lyapunov=None) -> WitnessCheck:
     """Check ``witness`` for the field of ``model`` and its candidate (or ``lyapunov``).
 
@@ -290,62 +373,21 @@ def check_witness(model, witness: Witness, lyapunov=None) -> WitnessCheck:
         Refused with a reason on the first failing condition of the module docstring.
     """
     t0 = time.perf_counter()
-
-    def refuse(reason: str, boxes: int = 0) -> WitnessCheck:
-        return WitnessCheck(False, reason, boxes=boxes, seconds=time.perf_counter() - t0)
-
-    if not isinstance(witness, Witness):
-        raise TypeError(f"witness must be a Witness, got {type(witness).__name__}")
-    field = SigmoidField.from_model(model)
-    candidate = getattr(model, "candidate", None) if lyapunov is None else lyapunov
-    if candidate is None:
-        return refuse("the model has no Lyapunov candidate")
-    lyap = SigmoidScalar.from_candidate(candidate)
-    if not np.array_equal(np.asarray(lyap.target), np.asarray(field.target)):
-        return refuse("the candidate's x* is not the field's")
-    region = np.asarray(witness.region, dtype=float)
-    own = getattr(model, "region", None)
-    if own is None or not np.array_equal(np.asarray(own, dtype=float), region):
-        return refuse("the witness is for another region than the model's Omega")
-    if region.shape != (2, field.n_dims) or not np.all(region[1] > region[0]):
-        return refuse(f"the witness region {region.tolist()} is not a {field.n_dims}-D box")
-    for name in ("decrease_radius", "positive_radius"):
-        r = getattr(witness, name)
-        if not 0 < r < 1:
-            return refuse(f"witness {name} must lie in (0, 1), got {r!r}")
-    d = field.n_dims
-    for name, part in (("decrease", witness.decrease), ("positive", witness.positive)):
-        problem = tiling_error(part, d)
-        if problem:
-            return refuse(f"the {name} boxes do not tile Omega: {problem}")
-    if len(witness.faces) != 2 * d:
-        return refuse(f"the witness needs {2 * d} face partitions, has {len(witness.faces)}")
-    face_centre, face_half, face_tag, problem = face_boxes(witness)
+    problem, context = check_structure(model, witness, lyapunov)
     if problem:
-        return refuse(f"the face boxes do not tile the boundary of Omega: {problem}")
-    if not witness.level > 0:
-        return refuse(f"the witness level {witness.level!r} is not positive")
-    scale = 2.0 / (region[1] - region[0])
-    residual = 0.0
-    for part, r in (("decrease", witness.decrease_radius), ("positive", witness.positive_radius)):
-        ok, margin, res = local_argument(field, lyap, scale, r, part)
-        if not ok:
-            return refuse(f"the local {part} argument fails on radius {r:g} (margin "
-                          f"{margin:.3g}, residual {res:.3g})")
-        residual = max(residual, res)
-    problem, boxes = _check_decrease(field, lyap, witness, scale)
-    if problem:
-        return refuse(f"L-dot < 0: {problem}", boxes)
-    target = np.asarray(field.target, dtype=float)
-    centre, half = rebuild_boxes(witness.positive, region[0], region[1])
-    problem, n = _check_lower(lyap, centre, half, witness.positive.tag, POSITIVE, 0.0,
-                              lambda c, h: _in_ball(c, h, target, scale, witness.positive_radius))
-    boxes += n
-    if problem:
-        return refuse(f"L > 0: {problem}", boxes)
-    problem, n = _check_lower(lyap, face_centre, face_half, face_tag, LEVEL, witness.level)
-    boxes += n
-    if problem:
-        return refuse(f"L >= {witness.level:.6g} on the boundary: {problem}", boxes)
-    return WitnessCheck(True, "", float(witness.level), float(residual), boxes,
+        return WitnessCheck(False, problem, seconds=time.perf_counter() - t0)
+    boxes = 0
+    for group in context["groups"]:
+        boxes += group.rows.shape[0]
+        if not group.rows.shape[0]:
+            continue
+        held = group_held(group, context["field"], context["lyap"])
+        if not np.all(held):
+            reason = _first_failure(held, group.centre, _WHAT[group.what])
+            if group.what == "level":
+                reason = f"L >= {witness.level:.6g} on the boundary: {reason}"
+            else:
+                reason = f"{CLAIMS[group.what]}: {reason}"
+            return WitnessCheck(False, reason, boxes=boxes, seconds=time.perf_counter() - t0)
+    return WitnessCheck(True, "", float(witness.level), float(context["residual"]), boxes,
                         time.perf_counter() - t0)

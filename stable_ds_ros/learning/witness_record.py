@@ -16,10 +16,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .bounds import SigmoidField, SigmoidScalar
-from .taylor import affine_lyapunov_lower, taylor_lie_bounds
-from .witness import BALL, COARSE, FIRST, LEVEL, MAX_DEPTH, SECOND, Partition, Witness
-from .witness_check import by_cost, check_witness, face_boxes, rebuild_boxes
+from .witness import COARSE, FIRST, LEVEL, MAX_DEPTH, SECOND, Partition, Witness
+from .witness_check import check_structure, group_held
 
 
 class NotDyadic(ValueError):
@@ -109,12 +107,16 @@ def record_witness(region: np.ndarray, decrease_radius: float, positive_radius: 
 
 def keep_witness(model, candidate, region: np.ndarray, radii: tuple, level: float,
                  leaves: tuple) -> Witness | None:
-    """The witness of a proof if the checker accepts it, else None.
+    """The witness of a proof if the checker will accept it, else None.
 
     ``radii`` are the two local radii, ``leaves`` the final boxes of the decrease, positive
     and boundary searches ((centre, half, tag) chunks; the boundary's (centre, half)). The
     witness claims ``level (1 - 1e-9)``: the checker rebuilds each box from its integers, and
-    its bounds may differ from the search's by rounding.
+    its bounds may differ from the search's by rounding. Every box the cheaper bound proves is
+    tagged :data:`~.witness.COARSE`; the checker's conditions but the bounds are checked
+    (:func:`.witness_check.check_structure`), and the bounds are evaluated as the checker
+    will (:func:`.witness_check.group_held`: the same boxes in the same windows, hence the
+    same floats), so the witness is checked once, not twice.
     """
     d = region.shape[1]
     faces = []
@@ -134,44 +136,45 @@ def keep_witness(model, candidate, region: np.ndarray, radii: tuple, level: floa
                                  faces)
     except NotDyadic:
         return None
-    witness = coarsen(witness, SigmoidField.from_model(model),
-                      SigmoidScalar.from_candidate(candidate))
-    return witness if check_witness(model, witness, candidate).ok else None
-
-
-def _retag(part: Partition, held: np.ndarray, new_tag: np.ndarray) -> Partition:
-    tag = part.tag.copy()
-    rest = np.flatnonzero(part.tag != BALL)
-    tag[rest[held]] = new_tag[held]
-    return replace(part, tag=tag)
-
-
-def coarsen(witness: Witness, field: SigmoidField, lyap: SigmoidScalar) -> Witness:
-    """``witness`` with :data:`~.witness.COARSE` added to every box whose bound holds in the
-    cheaper form (the second-order L-dot bound preferred)."""
-    lower, upper = witness.region
-    part = witness.decrease
-    centre, half = rebuild_boxes(part, lower, upper)
-    rest = part.tag != BALL
-    every = np.full(int(rest.sum()), COARSE)
-    _, first, second = by_cost(lambda c, h, k: taylor_lie_bounds(field, lyap, c, h, k),
-                               centre[rest], half[rest], every)
-    decrease = _retag(part, (first < 0) | (second < 0),
-                      np.where(second < 0, SECOND, FIRST) + COARSE)
-    part = witness.positive
-    centre, half = rebuild_boxes(part, lower, upper)
-    rest = part.tag != BALL
-    _, low = by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre[rest],
-                     half[rest], np.full(int(rest.sum()), COARSE))
-    positive = _retag(part, low > 0, part.tag[rest] | COARSE)
-    centre, half, _, problem = face_boxes(witness)
+    problem, context = check_structure(model, witness, candidate)
     if problem:
-        raise NotDyadic(problem)
-    _, low = by_cost(lambda c, h, k: affine_lyapunov_lower(lyap, c, h, k), centre, half,
-                     np.full(centre.shape[0], COARSE))
+        return None
+    tags = {}
+    for group in context["groups"]:
+        if not group.rows.shape[0]:
+            tags[group.what] = group.tag
+            continue
+        every = np.ones(group.rows.shape[0], dtype=bool)
+        if group.what == "decrease":
+            _, first, second = group_held(group, context["field"], context["lyap"], every,
+                                          (True,))
+            cheap = first | second
+            tag = np.where(cheap, np.where(second, SECOND, FIRST) + COARSE, group.tag)
+        else:
+            cheap = group_held(group, context["field"], context["lyap"], every, (True,))
+            tag = np.where(cheap, group.tag | COARSE, group.tag)
+        exact = replace(group, tag=tag)
+        held = group_held(exact, context["field"], context["lyap"], cheap, (False,))
+        held = held[0] if group.what == "decrease" else held
+        if not np.all(held[~cheap]):
+            return None
+        tags[group.what] = tag
+    return _retagged(witness, context["groups"], tags)
+
+
+def _retagged(witness: Witness, groups, tags: dict) -> Witness:
+    """``witness`` with the tags of each group's boxes replaced."""
+    by_name = {g.what: g for g in groups}
+    parts = {}
+    for name in ("decrease", "positive"):
+        part = getattr(witness, name)
+        tag = part.tag.copy()
+        tag[by_name[name].rows] = tags[name]
+        parts[name] = replace(part, tag=tag)
+    level = tags["level"]
     faces, start = [], 0
     for part in witness.faces:
-        held = low[start:start + part.n_boxes] >= witness.level
-        faces.append(_retag(part, held, part.tag | COARSE))
+        faces.append(replace(part, tag=np.asarray(level[start:start + part.n_boxes])))
         start += part.n_boxes
-    return replace(witness, decrease=decrease, positive=positive, faces=tuple(faces))
+    return replace(witness, decrease=parts["decrease"], positive=parts["positive"],
+                   faces=tuple(faces))
