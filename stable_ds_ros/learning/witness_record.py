@@ -4,11 +4,11 @@ The search (:mod:`.certify`) bisects float boxes; :func:`record_witness` reads e
 back as a dyadic box of the k-d tree over the partitioned box (its level per axis from its
 half width, its index from its centre) and the tree's split axes from the levels of the boxes
 (at each depth all boxes have the same; any order of the splits between two depths that hold
-boxes gives the same tiling). A witness is then checked once
-(:func:`.witness_check.check_witness`) before it is kept: one the checker would refuse (a box
-whose bound is within rounding of zero, say) is dropped, and the model is then proven again
-on loading instead. Boxes whose bound also holds in its cheaper form (``coarse=True`` of
-:mod:`.taylor`) are tagged :data:`~.witness.COARSE`, so the checker takes that form there.
+boxes gives the same tiling). Boxes whose bound also holds in its cheaper form
+(``coarse=True`` of :mod:`.taylor`) are tagged :data:`~.witness.COARSE`, so the checker takes
+that form there. A witness is kept only if the checker will accept it (:func:`keep_witness`):
+one it would refuse (a box whose bound is within rounding of zero after the rebuild, say) is
+dropped, and the model is then proven again on loading instead.
 """
 from __future__ import annotations
 
