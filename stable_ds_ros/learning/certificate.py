@@ -6,7 +6,9 @@ candidate it proved and of the metadata the proof depends on (speed scale, candi
 :func:`binding_digests`, and a ``seal``, the SHA-256 of its own JSON form (its claims and those
 digests). :meth:`Certificate.check_binding` recomputes both. Decision: these are integrity
 checks against corruption and edits, not signatures (anyone can recompute a SHA-256), which is
-why the controller proves a loaded model again by default (:func:`.verify.verify_model`).
+why the controller checks a loaded model's witness (:func:`.verify.check_model_witness`; the
+proof itself, :mod:`.witness`) or, for a file without one, proves it again
+(:func:`.verify.verify_model`).
 """
 from __future__ import annotations
 
