@@ -208,6 +208,10 @@ def _first_failure(held: np.ndarray, centre: np.ndarray, what: str) -> str:
             f"{np.round(centre[bad[0]], 6).tolist()}")
 
 
+#: Largest witness checked (a search's default budget is 20e6 boxes bounded, of which about
+#: half end as boxes; the bundled bag's model has 11348): a bigger one is refused unread.
+MAX_BOXES = 10_000_000
+
 #: Boxes bounded per block: the (block, R) arrays of a layer stay in cache (bag model, one
 #: BLAS thread: 0.096 s CPU in blocks of 512, 0.135 s in one block of 8133).
 BLOCK = 512
@@ -293,6 +297,8 @@ def check_structure(model, witness: Witness, lyapunov=None) -> tuple[str, dict]:
     ``residual`` and the ``groups`` (:class:`BoxGroup`) whose bounds remain to check."""
     if not isinstance(witness, Witness):
         raise TypeError(f"witness must be a Witness, got {type(witness).__name__}")
+    if witness.n_boxes > MAX_BOXES:
+        return f"the witness holds {witness.n_boxes} boxes, more than {MAX_BOXES}", {}
     field = SigmoidField.from_model(model)
     candidate = getattr(model, "candidate", None) if lyapunov is None else lyapunov
     if candidate is None:
