@@ -218,28 +218,28 @@ BLOCK = 512
 
 
 def window_bounds(bound, centre, half, cheap, forms=(True, False), n_parts: int = 2) -> tuple:
-    """``bound(centre, half, coarse)`` of every box, a tuple of (n,) arrays.
+    """``bound(centre, half, coarse)`` of every box, a tuple of ``n_parts`` (n,) arrays.
 
-    In windows of :data:`BLOCK` consecutive boxes: the coarse form on the whole window if any
-    of its boxes is ``cheap`` (kept for those), the exact form on the window's other boxes.
-    ``forms`` limits the passes (a witness's recorder predicts the checker's floats with
-    them: the same inputs in the same windows); rows not computed are NaN. ``bound``
-    returns ``n_parts`` arrays.
+    The coarse form on each whole window of :data:`BLOCK` consecutive boxes that holds a
+    ``cheap`` one (kept for those), the exact form on the other boxes together, in blocks of
+    :data:`BLOCK`. ``forms`` limits the passes (a witness's recorder predicts the checker's
+    floats with them: the same inputs in the same blocks); rows not computed are NaN.
     """
     out = tuple(np.full(centre.shape[0], np.nan) for _ in range(n_parts))
-    for start in range(0, centre.shape[0], BLOCK):
-        w = slice(start, start + BLOCK)
-        inside = cheap[w]
-        for coarse in forms:
-            rows = np.flatnonzero(inside if coarse else ~inside)
-            if not rows.size:
-                continue
-            if coarse:
-                parts = [p[rows] for p in bound(centre[w], half[w], True)]
-            else:
-                parts = bound(centre[w][rows], half[w][rows], False)
-            for o, p in zip(out, parts):
-                o[start + rows] = p
+    for coarse in forms:
+        if coarse:
+            for start in range(0, centre.shape[0], BLOCK):
+                w = slice(start, start + BLOCK)
+                rows = np.flatnonzero(cheap[w])
+                if rows.size:
+                    for o, p in zip(out, bound(centre[w], half[w], True)):
+                        o[start + rows] = p[rows]
+        else:
+            rows = np.flatnonzero(~cheap)
+            for start in range(0, rows.size, BLOCK):
+                sel = rows[start:start + BLOCK]
+                for o, p in zip(out, bound(centre[sel], half[sel], False)):
+                    o[sel] = p
     return out
 
 
