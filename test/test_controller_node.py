@@ -255,7 +255,7 @@ def test_an_altered_model_file_is_refused_with_the_reason_logged(ros, proven_fil
     assert _settled(node, spin_until) and node.controller is not None
     assert node.model_certificate["proven"] and node.model_certificate["verified"]
     assert node.model_certificate["stored_status"] == "proven"
-    assert "proven again" in node.model_certificate["result"]
+    assert "witness checked" in node.model_certificate["result"]  # its proof, no search
     log = _Log()
     monkeypatch.setattr(node, "get_logger", lambda: log)
     running = node.controller.model
@@ -263,7 +263,7 @@ def test_an_altered_model_file_is_refused_with_the_reason_logged(ros, proven_fil
         # The file passes the set's cheap checks; the worker's proof refuses it afterwards.
         assert node.set_parameters([Parameter("model_path", value=str(altered))])[0].successful
         assert _settled(node, spin_until)
-    assert "not proven stable" in node.model_refused and "refuted" in node.model_refused
+    assert "not proven stable" in node.model_refused and "mismatch" in node.model_refused
     assert any(level == "error" and "not proven stable" in line and str(altered) in line
                for level, line in log.lines), log.lines
     assert node.controller.model is running and node.model_path == str(good)

@@ -6,7 +6,9 @@ candidate it proved and of the metadata the proof depends on (speed scale, candi
 :func:`binding_digests`, and a ``seal``, the SHA-256 of its own JSON form (its claims and those
 digests). :meth:`Certificate.check_binding` recomputes both. Decision: these are integrity
 checks against corruption and edits, not signatures (anyone can recompute a SHA-256), which is
-why the controller proves a loaded model again by default (:func:`.verify.verify_model`).
+why the controller checks a loaded model's witness (:func:`.verify.check_model_witness`; the
+proof itself, :mod:`.witness`) or, for a file without one, proves it again
+(:func:`.verify.verify_model`).
 """
 from __future__ import annotations
 
@@ -89,6 +91,10 @@ class Certificate:
         :class:`~.bounds.SigmoidField`).
     seal : str
         SHA-256 of the rest of :meth:`to_dict`; set by :meth:`sealed`.
+    witness : Witness or None
+        The boxes the proof ended with (:mod:`.witness`), for a checker; kept in a model file
+        as arrays next to the certificate, not in its JSON (nor its seal: a checker confirms
+        it against the model itself).
     """
 
     proven: bool
@@ -110,6 +116,7 @@ class Certificate:
     undecided_positive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     digests: dict = field(default_factory=dict)
     seal: str = ""
+    witness: object = None
 
     @property
     def boxes_per_second(self) -> float:
@@ -217,6 +224,8 @@ class Certificate:
         if len(self.nonpositive):
             lines.append(f"  {len(self.nonpositive)} point(s) with L <= 0, first "
                          f"{np.asarray(self.nonpositive[0]).tolist()}")
+        if self.witness is not None:
+            lines.append(f"  witness: {self.witness.n_boxes} boxes")
         if self.reason:
             lines.append(f"  reason: {self.reason}")
         return "\n".join(lines)
