@@ -14,14 +14,19 @@
     certificate_max_seconds: 10.0 # budget of that proof [s]
     allow_uncertified: false      # true: use a model that is not proven (status says so)
     rate: 100.0                   # control loop [Hz]
-    joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
-             r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]
-    urdf_path: ""                 # empty: iCub of example-robot-data
-    rest_positions: [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]   # null-space posture [rad]
+    # The robot (shared table, stable_ds_ros/robot_params.py; docs/robot.md). None of the three
+    # URDF sources given: the bundled iCub's right arm (r_hand in root_link).
+    robot_description: ""         # URDF XML (as robot_state_publisher's robot_description)
+    robot_description_topic: ""   # e.g. robot_description (reliable, transient local); waits
+    urdf_path: ""                 # URDF file
+    joints: [""]                  # chain in command order; [""]: iCub arm / base_frame..ee_frame
+    ee_frame: ""                  # hand frame; "": r_hand (another robot must name it)
+    base_frame: ""                # task-space frame; "": root_link / the URDF's root link
+    rest_positions: [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]   # null-space posture [rad] (the
+                                  # iCub's home; unchanged on another chain: mid-range)
     null_space_gain: 0.5
-    ee_frame: r_hand
-    base_frame: root_link
-    joint_velocity_limit: 1.0     # [rad/s]; the URDF's are placeholders
+    joint_velocity_limit: 1.0     # [rad/s] iCub (its URDF's are placeholders), unstated joints
+    joint_velocity_scale: 0.5     # other arms: this fraction of the URDF's speed limits
     max_speed: 0.15               # hand speed clamp [m/s]
     max_goal_shift: 0.1           # ~/goal farther than this from the learned x* is refused [m]
     outside_speed: 0.03           # straight-line approach speed outside Omega [m/s]

@@ -40,3 +40,11 @@
     bias_range: 3.0
     lyapunov_input_range: 3.0     # L_ELM input weights and biases; 6-10 lowers M on hard shapes
     alpha: 0.1                    # smallest eigenvalue of P (L_P)
+    # The robot (shared table, stable_ds_ros/robot_params.py; docs/robot.md). None of the three
+    # URDF sources given: the bundled iCub's right arm (r_hand in root_link).
+    robot_description: ""         # URDF XML (as robot_state_publisher's robot_description)
+    robot_description_topic: ""   # e.g. robot_description (reliable, transient local)
+    urdf_path: ""                 # URDF file
+    joints: [""]                  # chain in command order; [""]: iCub arm / base_frame..ee_frame
+    ee_frame: ""                  # hand frame; "": r_hand (another robot must name it)
+    base_frame: ""                # task-space frame; "": root_link / the URDF's root link

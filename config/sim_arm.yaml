@@ -8,7 +8,8 @@
     rate: 100.0                   # simulation and joint_states [Hz]
     dynamics: true                # rigid-body arm (joint PD loop, 1 kHz); false: first-order lag
     # PD gains per joint of `joints` (a single number, e.g. -p joint_stiffness:=0.0, applies to
-    # all); these are the right arm's JOINT_DEFAULTS, which any other chain gets when unchanged.
+    # all); these are the right arm's JOINT_DEFAULTS; unchanged, another arm gets its gains
+    # from its own inertia and joint_bandwidth.
     joint_stiffness: [100.0, 100.0, 60.0, 60.0, 5.0, 5.0, 5.0]   # K [N m/rad]
     joint_damping: [5.0, 5.0, 2.5, 2.5, 0.2, 0.2, 0.2]          # D [N m s/rad]
     gravity_compensation: true    # motor adds the model's gravity torque g(q)
@@ -18,9 +19,13 @@
     max_velocity: 3.0             # motor speed cap of the lag model [rad/s]
     initial_joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
                      r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]
-    initial_positions: [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]
-    joints: [r_shoulder_pitch, r_shoulder_roll, r_shoulder_yaw, r_elbow,
-             r_wrist_prosup, r_wrist_pitch, r_wrist_yaw]
-    urdf_path: ""
-    ee_frame: r_hand
-    base_frame: root_link
+    initial_positions: [-0.5, 0.5, 0.0, 0.8, 0.0, 0.0, 0.0]   # (ignored on another robot)
+    joint_bandwidth: 40.0         # another arm: K = M_ii w^2, D = 2 M_ii w [rad/s]
+    # The robot (shared table, stable_ds_ros/robot_params.py; docs/robot.md). None of the three
+    # URDF sources given: the bundled iCub's right arm (r_hand in root_link).
+    robot_description: ""         # URDF XML (as robot_state_publisher's robot_description)
+    robot_description_topic: ""   # e.g. robot_description (reliable, transient local); waits
+    urdf_path: ""                 # URDF file
+    joints: [""]                  # chain in command order; [""]: iCub arm / base_frame..ee_frame
+    ee_frame: ""                  # hand frame; "": r_hand (another robot must name it)
+    base_frame: ""                # task-space frame; "": root_link / the URDF's root link

@@ -15,12 +15,15 @@ from pathlib import Path
 import numpy as np
 
 from .demos import extract_demonstrations_with_report, report_lines
+from .demos.samples import JOINT_STATE
 from .learn_params import CONFIG_FIELDS, DEFAULTS, ICUB_CONFIG, bag_topic, check_choices
 from .learning import Demonstration, LearnerConfig, StableDS, learn, tune
 from .learning.lyapunov import CANDIDATES
 from .learning.lyapunov_fit import Progress
 from .learning.metrics import e_traj, e_velo, reproduce
 from .learning.repair import certify_and_repair
+from .robot.description import RobotDescription
+from .robot.identity import chain_identity, frame_identity
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,9 @@ class LearnOptions:
         Choose the hyperparameters and the random draws by
         :func:`stable_ds_ros.learning.tune` around ``config`` (seeded by ``seed``) instead of
         fitting ``config`` once; the chosen model is certified like any other.
+    robot : RobotDescription
+        The arm whose joint states a bag holds (default the bundled iCub's right arm); the
+        model records its chain (:func:`stable_ds_ros.robot.identity.chain_identity`).
     """
 
     candidate: str = DEFAULTS["candidate"]
@@ -83,6 +89,7 @@ class LearnOptions:
     certify_seconds: float = DEFAULTS["certify_seconds"]
     repair_rounds: int = DEFAULTS["repair_rounds"]
     tune: bool = DEFAULTS["tune"]
+    robot: RobotDescription = field(default_factory=RobotDescription)
 
     def __post_init__(self):
         if self.candidate not in CANDIDATES:
@@ -108,6 +115,8 @@ class LearnOptions:
             raise ValueError(f"repair_rounds must be an int >= 0, got {self.repair_rounds!r}")
         if not isinstance(self.tune, bool):
             raise TypeError(f"tune must be a bool, got {self.tune!r}")
+        if not isinstance(self.robot, RobotDescription):
+            raise TypeError(f"robot must be a RobotDescription, got {type(self.robot).__name__}")
 
     def with_config(self, **changes) -> LearnOptions:
         """A copy whose LearnerConfig has ``changes`` applied."""
@@ -130,7 +139,8 @@ class LearnOptions:
             max_end_spread=float(values["max_end_spread"]), config=config,
             certify=bool(values["certify"]), allow_uncertified=bool(values["allow_uncertified"]),
             certify_seconds=float(values["certify_seconds"]),
-            repair_rounds=int(values["repair_rounds"]), tune=bool(values["tune"]))
+            repair_rounds=int(values["repair_rounds"]), tune=bool(values["tune"]),
+            robot=RobotDescription.from_values(values))
 
 
 @dataclass
@@ -191,9 +201,10 @@ def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions,
     -------
     demos : list of Demonstration
     figures : dict
-        ``n_demos``, ``samples``, ``end_spread`` (before alignment), ``seconds_extract`` and
+        ``n_demos``, ``samples``, ``end_spread`` (before alignment), ``seconds_extract``,
         ``extraction``: the report as text lines (:func:`~stable_ds_ros.demos.report_lines`;
-        lines only, so they can be saved with the model).
+        lines only, so they can be saved with the model) and ``robot``: what the model records
+        of its robot (:mod:`stable_ds_ros.robot.identity`; :func:`save_model` stores it).
     report : ExtractionReport
         Only with ``with_report``.
 
@@ -208,15 +219,20 @@ def load_demonstrations(bags: Sequence | str | Path, options: LearnOptions,
     try:
         topic = bag_topic(options.topic, "topic")
         marker_topic = bag_topic(options.marker_topic, "marker_topic")
+        kinematics = (options.robot.kinematics() if options.source in ("joint_states", "auto")
+                      else None)
         demos, report = extract_demonstrations_with_report(
-            bags, options.source, topic, split=options.split,
+            bags, options.source, topic, split=options.split, kinematics=kinematics,
             marker_topic=marker_topic, min_samples=options.min_samples)
-    except (ValueError, TypeError) as exc:  # BagError is a ValueError
+    except (ValueError, TypeError, FileNotFoundError) as exc:  # BagError is a ValueError
         raise LearnError(_one_line(exc)) from exc
+    joint_space = kinematics is not None and any(s.type == JOINT_STATE for s in report.streams)
     figures = {"n_demos": len(demos), "samples": list(report.samples),
                "end_spread": float(report.end_spread),
                "seconds_extract": time.perf_counter() - t0,
-               "extraction": report_lines(report)}
+               "extraction": report_lines(report),
+               "robot": chain_identity(kinematics) if joint_space
+               else frame_identity(next((s.frame for s in report.streams if s.frame), ""))}
     try:
         check_count_and_end_spread(demos, figures["end_spread"], options, report.too_short)
     except LearnError as exc:
@@ -325,9 +341,10 @@ def save_model(result: LearnResult, out: str | Path) -> Path:
     out = Path(out)
     if out.suffix != ".npz":
         raise LearnError(f"model path must end with .npz, got {str(out)!r}")
-    figures = {k: v for k, v in result.figures.items() if k != "certificate"}
+    figures = {k: v for k, v in result.figures.items() if k not in ("certificate", "robot")}
     out.parent.mkdir(parents=True, exist_ok=True)
-    result.path = Path(result.model.save(out, meta={"figures": figures}))
+    result.path = Path(result.model.save(out, meta={"figures": figures,
+                                                    "robot": result.figures.get("robot")}))
     return result.path
 
 

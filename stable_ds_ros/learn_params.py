@@ -3,7 +3,8 @@
 One :class:`Param` per option (name, default, description, range, choices, read-only). The
 learner node declares its ROS parameters from :data:`LEARNER_PARAMS`, the one-shot CLI
 (``stable-ds-learn --bag``) builds its flags from it, :class:`stable_ds_ros.learn_job.LearnOptions`
-takes its defaults from it and ``config/learner.yaml`` is checked against it by a test.
+takes its defaults from it and ``config/learner.yaml`` is checked against it by a test. The
+robot's rows (URDF, chain, frames) are the shared :data:`stable_ds_ros.robot_params.ROBOT_PARAMS`.
 
 Topic names are relative (``joint_states``, ``demonstration``) or private (``~/model``): the
 live node resolves them in its namespace, so it runs in ``/r1`` as it does in ``/``. The
@@ -17,54 +18,20 @@ No node code: the node, the CLI and :mod:`stable_ds_ros.learn_job` import it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 from .demos.samples import SOURCE_TYPES
 from .demos.segments import SPLITS
 from .learning import LearnerConfig
 from .learning.lyapunov import CANDIDATES
+from .param_table import Param
+from .robot_params import ROBOT_PARAMS
 
 #: eps_RR of the paper's iCub experiment (Sec. V) for both networks.
 ICUB_CONFIG = LearnerConfig(ridge=1e-5, lyapunov_ridge=1e-5)
 
 #: What the demonstration topic of a node can carry (one message type each).
 SOURCES = tuple(name for name in SOURCE_TYPES if name != "auto")
-
-
-@dataclass(frozen=True)
-class Param:
-    """One learner option.
-
-    Attributes
-    ----------
-    name : str
-        Parameter name (node), field name (LearnOptions / LearnerConfig); the CLI flag is
-        ``--`` + name with ``-`` for ``_``.
-    default : bool, int, float, str or list of str
-        Default value; its type is the parameter's type.
-    description : str
-        One line for ``ros2 param describe`` and ``--help``.
-    range : (low, high), optional
-        Closed range of a number.
-    choices : tuple of str, optional
-        Admissible values of a string.
-    read_only : bool
-        Fixed once the node runs (topics, folders).
-    one_shot : bool
-        Also a flag of the one-shot CLI (False: only meaningful for the live node).
-    config : bool
-        A :class:`~stable_ds_ros.learning.LearnerConfig` field.
-    """
-
-    name: str
-    default: object
-    description: str
-    range: tuple | None = None
-    choices: tuple | None = None
-    read_only: bool = False
-    one_shot: bool = True
-    config: bool = False
 
 
 def _config(name: str, description: str, low, high) -> Param:
@@ -131,6 +98,7 @@ LEARNER_PARAMS: tuple[Param, ...] = (
     _config("lyapunov_input_range", "L_ELM input weights and biases uniform in [-range, range]; "
             "6-10 lowers M where demonstrations move away from x*; > 0", 0.0, 1e6),
     _config("alpha", "smallest eigenvalue of P for L_P; in (0, 1]", 0.0, 1.0),
+    *ROBOT_PARAMS,
 )
 
 #: ``{name: Param}`` of :data:`LEARNER_PARAMS`.

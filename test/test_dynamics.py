@@ -286,9 +286,8 @@ def test_bad_parameter_types_and_steps_are_refused(kin):
     with pytest.raises(ValueError, match="dt"):
         DynamicArm(kin).step(-0.01)
     neck = ArmKinematics(joints=["neck_pitch", "neck_roll"], ee_frame="head")
-    no_default = r"joint_stiffness: no default for joints \[.neck_pitch., .neck_roll.\]"
-    with pytest.raises(ValueError, match=no_default):
-        DynamicArm(neck)
+    with pytest.raises(ValueError, match="bandwidth"):
+        DynamicArm(neck, bandwidth=0.0)  # no table for the neck: its gains come from inertia
     with pytest.raises(ValueError, match="base_frame"):
         DynamicArm(ArmKinematics(joints=["torso_pitch", "r_shoulder_pitch"], base_frame="chest"))
 

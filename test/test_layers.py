@@ -15,8 +15,11 @@ ALLOWED = {
     "robot": set(),
     "bags": set(),
     "demos": {"bags", "learning", "robot"},
-    "learn_params": {"demos", "learning"},
-    "learn_job": {"bags", "demos", "learn_params", "learning"},
+    "param_table": set(),
+    "robot_params": {"param_table"},
+    "learn_params": {"demos", "learning", "param_table", "robot_params"},
+    "learn_job": {"bags", "demos", "learn_params", "learning", "param_table", "robot",
+                  "robot_params"},
 }
 #: Outside packages a layer must not import.
 FORBIDDEN = {"learning": {"rclpy"}, "robot": {"rclpy"}, "demos": {"rclpy"}}

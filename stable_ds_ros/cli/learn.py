@@ -104,6 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
                                help=f"{param.description} (default {param.default})")
             group.add_argument("--no-" + flag[2:], dest=param.name, action="store_false")
             continue
+        if isinstance(param.default, list):  # e.g. --joints J1 J2 ...
+            parser.add_argument(flag, dest=param.name, nargs="+", default=None,
+                                metavar=param.name[:-1].upper() if param.name.endswith("s")
+                                else param.name.upper(),
+                                help=f"{param.description} (default {param.default})")
+            continue
         parser.add_argument(flag, dest=param.name, type=type(param.default), default=None,
                             choices=param.choices,
                             metavar=None if param.choices else param.name.upper(),

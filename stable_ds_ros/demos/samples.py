@@ -33,7 +33,8 @@ class StreamReport:
 
     ``out_of_order`` and ``repeated`` count header stamps smaller than / equal to the one
     before; ``duplicates_dropped`` counts messages identical to the one before (same stamp and
-    positions), recorded twice; ``time_base`` says how the sample times were made.
+    positions), recorded twice; ``time_base`` says how the sample times were made; ``frame``
+    is the ``header.frame_id`` of the first pose or point ("" for joint states).
     """
 
     bag: str
@@ -47,6 +48,7 @@ class StreamReport:
     repeated: int = 0
     markers: list = field(default_factory=list)
     time_base: TimeBase | None = None
+    frame: str = ""
 
 
 @dataclass
@@ -139,6 +141,8 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
             report.markers.append((log_time * 1e-9, str(message.data)))
             continue
         report.n_messages += 1
+        if report.n_messages == 1 and type_name != JOINT_STATE:
+            report.frame = str(message.header.frame_id)
         row = np.asarray(extract(message), dtype=float)
         stamp = to_ns(message.header.stamp)
         if stamp == 0:

@@ -34,13 +34,14 @@ from ..robot.control import (
     PathPredictor,
     State,
 )
-from ..robot.kinematics import ArmKinematics
+from ..robot.description import velocity_limits
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
 from ._params import declare_all
 from .controller_commands import CommandPublishers, step_status
-from .controller_params import build_markers, format_point, load_model, parameter_spec
+from .controller_params import build_markers, chain_for, format_point, load_model, parameter_spec
 from .diagnostics import WARN, Diagnostics, Report
+from .robot_source import RobotSource
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
@@ -73,15 +74,12 @@ class ControllerNode(Node):
         refused = p["realtime_priority"] > 0 and set_realtime_priority(p["realtime_priority"])
         if refused:
             self.get_logger().warning(f"realtime_priority not applied: {refused}")
-        self.kinematics = ArmKinematics(
-            urdf_path=p["urdf_path"] or None,
-            joints=list(p["joints"]),
-            ee_frame=p["ee_frame"],
-            base_frame=p["base_frame"],
-            velocity_limit=p["joint_velocity_limit"],
-            rest=list(p["rest_positions"]),
-            null_space_gain=p["null_space_gain"],
-        )
+        self.robot = RobotSource(self, p, self._setup)
+
+    def _setup(self, robot) -> None:
+        """Everything that needs the robot: at once, or when robot_description_topic brings it."""
+        p = self._p
+        self.kinematics = chain_for(robot, p)
         self.config = ControllerConfig(
             rate=p["rate"], hold_orientation=p["hold_orientation"],
             **{name: p[name] for name in _CONFIG_PARAMS},
@@ -155,7 +153,8 @@ class ControllerNode(Node):
         """:func:`load_model` with this node's certificate parameters; logs the result."""
         p = self._p
         model, certificate = load_model(path, p["verify_certificate"],
-                                        p["certificate_max_seconds"], p["allow_uncertified"])
+                                        p["certificate_max_seconds"], p["allow_uncertified"],
+                                        kinematics=self.kinematics)
         message = f"model {path}: certificate {certificate['result']}"
         if certificate["proven"]:
             self.get_logger().info(message)
@@ -220,7 +219,8 @@ class ControllerNode(Node):
             elif param.name in _CONFIG_PARAMS:
                 changes[param.name] = param.value
             elif param.name == "joint_velocity_limit":
-                self.kinematics.velocity_limit = param.value
+                self.kinematics.velocity_limit = velocity_limits(
+                    self.kinematics, param.value, self._p["joint_velocity_scale"])
         self._pending_model = None
         if changes:
             fields = {name: getattr(self.config, name)

@@ -8,16 +8,38 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..learning import StableDS, certificate_gate
 from ..robot.control import check_model
+from ..robot.description import RobotDescription, rest_posture, velocity_limits
 from ..robot.goal import INSIDE_CERTIFIED, INSIDE_OMEGA, OUTSIDE
-from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE
-from ._params import describe
+from ..robot.identity import check_model_robot
+from ..robot.kinematics import HOME_POSTURE, ArmKinematics
+from ..robot_params import ROBOT_PARAMS
+from ._params import describe, spec_from_table
+
+
+def chain_for(robot: RobotDescription, p: dict) -> ArmKinematics:
+    """The controller's chain: ``robot`` with the controller's parameters ``p`` (speed limits
+    from the URDF where it states them, :func:`~stable_ds_ros.robot.description.velocity_limits`;
+    rest posture from the chain unless ``rest_positions`` is set,
+    :func:`~stable_ds_ros.robot.description.rest_posture`)."""
+    kin = robot.kinematics(null_space_gain=p["null_space_gain"])
+    kin.velocity_limit = velocity_limits(kin, p["joint_velocity_limit"],
+                                         p["joint_velocity_scale"])
+    rest = rest_posture(kin, p["rest_positions"], HOME_POSTURE)
+    if rest is not None:
+        if rest.shape != (kin.n,):
+            raise ValueError(f"rest_positions must have {kin.n} values (one per joint of "
+                             f"{list(kin.joints)}), got {rest.size}")
+        kin.rest = kin.clip(rest)
+    return kin
 
 
 def load_model(path: str, verify_certificate: bool = True, certificate_max_seconds: float = 10.0,
-               allow_uncertified: bool = False):
+               allow_uncertified: bool = False, kinematics: ArmKinematics | None = None):
     """Load and check a StableDS model file and its stability proof; ``(model, certificate)``.
 
-    Raises ValueError naming the file on any problem, including a model that is not proven
+    Raises ValueError naming the file on any problem, including a model learned for another
+    chain or frame than ``kinematics`` (:func:`~stable_ds_ros.robot.identity.check_model_robot`;
+    a file that records none was learned on the iCub's right arm) and a model that is not proven
     (:func:`~stable_ds_ros.learning.verify.certificate_gate`: proven again within
     ``certificate_max_seconds`` when ``verify_certificate``) unless ``allow_uncertified``.
     ``certificate`` is what the status and the diagnostics show: ``status`` ("proven" or
@@ -28,6 +50,8 @@ def load_model(path: str, verify_certificate: bool = True, certificate_max_secon
         raise ValueError("model_path is empty")
     try:
         model = check_model(StableDS.load(path))
+        if kinematics is not None:
+            check_model_robot(StableDS.load_meta(path).get("robot"), kinematics)
         gate = certificate_gate(model, verify_certificate, certificate_max_seconds,
                                 allow_uncertified)
     except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
@@ -41,9 +65,10 @@ def load_model(path: str, verify_certificate: bool = True, certificate_max_secon
 
 
 def parameter_spec() -> dict:
-    """``{name: (default, ParameterDescriptor)}`` of every controller parameter."""
+    """``{name: (default, ParameterDescriptor)}`` of every controller parameter (the robot's
+    rows from :data:`~stable_ds_ros.robot_params.ROBOT_PARAMS`)."""
     ro = {"read_only": True}
-    return {
+    return {**spec_from_table(ROBOT_PARAMS),
         "model_path": ("", describe(
             "StableDS .npz model file (metres, base frame); setting it reloads the model, a bad "
             "file is refused and the old model keeps running")),
@@ -64,17 +89,18 @@ def parameter_spec() -> dict:
             "after enabling (and after a model swap) the command ramps in over this time [s]",
             float_range=(0.0, 10.0))),
         "rate": (100.0, describe("control loop rate [Hz]", float_range=(1.0, 1000.0), **ro)),
-        "joints": (list(DEFAULT_ARM_JOINTS),
-                   describe("joints of the kinematic chain, in command order", **ro)),
-        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data", **ro)),
         "rest_positions": (list(HOME_POSTURE), describe(
-            "posture the null-space term pulls toward, one value per joint [rad]", **ro)),
+            "posture the null-space term pulls toward, one value per joint [rad]; this default "
+            "(the iCub's home) on another chain means the chain's own: mid-range of the limits",
+            **ro)),
         "null_space_gain": (0.5, describe("gain of the null-space pull toward rest_positions "
                                           "[1/s]", float_range=(0.0, 100.0), **ro)),
-        "ee_frame": ("r_hand", describe("end-effector frame", **ro)),
-        "base_frame": ("root_link", describe("frame of the model, commands and markers", **ro)),
-        "joint_velocity_limit": (1.0, describe("joint speed limit [rad/s]",
-                                               float_range=(0.01, 10.0))),
+        "joint_velocity_limit": (1.0, describe(
+            "joint speed limit [rad/s] of the iCub (its URDF's are placeholders) and of joints "
+            "whose URDF states none", float_range=(0.01, 10.0))),
+        "joint_velocity_scale": (0.5, describe(
+            "joint speed limits are this fraction of the URDF's, where it states real ones",
+            float_range=(0.01, 1.0), **ro)),
         "max_speed": (0.15, describe("hand speed clamp [m/s]", float_range=(0.001, 2.0))),
         "max_goal_shift": (0.1, describe(
             "farthest goal on ~/goal from the learned target x* [m]; farther goals are refused "

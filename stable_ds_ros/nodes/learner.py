@@ -39,7 +39,8 @@ from ..learn_params import LEARNER_PARAMS, SOURCES, check_out
 from ..learning.modelfile import _jsonable
 from ._cli import run_node
 from ._params import RemoteParameter, declare_all, spec_from_table
-from .diagnostics import ERROR, OK, Diagnostics, Report
+from .diagnostics import ERROR, OK, WARN, Diagnostics, Report
+from .robot_source import DESCRIPTION_QOS
 
 NODE_NAME = "stable_ds_learner"
 
@@ -85,6 +86,12 @@ class LearnerNode(Node):
         self.create_service(Trigger, "~/learn", self._srv_learn)
         self.create_service(Trigger, "~/clear", self._srv_clear)
         self._controller = RemoteParameter(self, "model_path")
+        self._robot_xml = ""  # the URDF received on robot_description_topic
+        self._robot_sub = None
+        if v["robot_description_topic"]:
+            self._robot_sub = self.create_subscription(
+                String, v["robot_description_topic"], self._on_robot_description,
+                DESCRIPTION_QOS)
         self.create_timer(0.1, self._on_timer)
         self.diagnostics = Diagnostics(self, self._diagnose)
         self._publish_status()
@@ -198,8 +205,12 @@ class LearnerNode(Node):
                 return False, "already learning"
             if self._current is not None:
                 return False, "still recording; stop the demonstration first"
+            if self._robot_sub is not None and not self._robot_xml:
+                return False, f"waiting for robot_description on {self._robot_sub.topic_name}"
             try:
                 options = LearnOptions.from_parameters(self._values)
+                if self._robot_xml:
+                    options = replace(options, robot=options.robot.with_xml(self._robot_xml))
             except (ValueError, TypeError) as exc:
                 return False, str(exc)
             out = check_out(self._values["out"])
@@ -212,6 +223,13 @@ class LearnerNode(Node):
         self.get_logger().info(why)
         self._publish_status()
         return True, why
+
+    def _on_robot_description(self, msg: String) -> None:
+        """The URDF of the arm whose joint states are learned from (the latest one counts)."""
+        with self._lock:
+            self._robot_xml = msg.data
+        self.get_logger().info(f"URDF received on {self._robot_sub.topic_name} "
+                               f"({len(msg.data)} characters)")
 
     def _on_progress(self, stage: str, iteration: int, n_constraints: int,
                      satisfaction: float) -> None:
@@ -339,6 +357,10 @@ class LearnerNode(Node):
                       "topic": self._sample_sub.topic_name,
                       "marker_topic": self._marker_sub.topic_name, **self.counters}
             message = self.message
+            waiting = self._robot_sub is not None and not self._robot_xml
+        if waiting and self.state != "ERROR":
+            return Report(WARN, f"{message}; waiting for robot_description on "
+                                f"{self._robot_sub.topic_name}", values)
         return Report(ERROR if self.state == "ERROR" else OK, message, values)
 
 def main(args: list[str] | None = None) -> int:

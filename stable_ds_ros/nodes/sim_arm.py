@@ -1,4 +1,7 @@
-"""Simulated arm node (stable_ds_sim_arm): a rigid-body iCub arm (or a lag model), joint_states out.
+"""Simulated arm node (stable_ds_sim_arm): a rigid-body arm (or a lag model), joint_states out.
+
+The arm is the iCub's right arm unless the robot parameters
+(:data:`~stable_ds_ros.robot_params.ROBOT_PARAMS`) name another URDF.
 
 Thin ROS shell around :class:`stable_ds_ros.robot.dynamics.DynamicArm` (``dynamics`` true, the
 default: Pinocchio forward dynamics under a joint PD loop with gravity compensation, 1 kHz
@@ -24,11 +27,13 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from ..robot.dynamics import JOINT_DEFAULTS, MAX_FORCE, MAX_TORQUE, DynamicArm
-from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE, ArmKinematics
+from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE
 from ..robot.sim import SimulatedArm
+from ..robot_params import ROBOT_PARAMS
 from ._cli import answer_help, run_node
-from ._params import declare_all, describe
+from ._params import declare_all, describe, spec_from_table
 from .diagnostics import OK, STALE, Diagnostics, Report
+from .robot_source import RobotSource
 
 NODE_NAME = "stable_ds_sim_arm"
 
@@ -75,17 +80,16 @@ def _parameter_spec() -> dict:
                                          float_range=(0.001, 10.0))),
         "max_velocity": (3.0, describe("lag model: joint speed cap of the simulated motors "
                                        "[rad/s]", float_range=(0.01, 100.0))),
-        "initial_joints": (list(DEFAULT_ARM_JOINTS), describe("joints given an initial position",
-                                                              read_only=True)),
+        "initial_joints": (list(DEFAULT_ARM_JOINTS), describe(
+            "joints given an initial position (this default, the iCub's arm, is ignored on "
+            "another robot: its chain starts at its rest posture)", read_only=True)),
         "initial_positions": (list(HOME_POSTURE), describe(
             "initial positions of initial_joints [rad]", read_only=True)),
-        "joints": (list(DEFAULT_ARM_JOINTS), describe(
-            "the chain: simulated by the dynamics, moved by ~/push", read_only=True)),
-        "urdf_path": ("", describe("URDF file; empty: the iCub of example-robot-data",
-                                   read_only=True)),
-        "ee_frame": ("r_hand", describe("hand frame: displaced by ~/push, where ~/push_force "
-                                        "acts", read_only=True)),
-        "base_frame": ("root_link", describe("frame of ~/push and ~/push_force", read_only=True)),
+        "joint_bandwidth": (40.0, describe(
+            "dynamics, a chain other than the iCub's: PD gains K = M_ii w^2, D = 2 M_ii w from "
+            "the joint-space mass matrix M at the initial posture and this w [rad/s]",
+            float_range=(1.0, 500.0), read_only=True)),
+        **spec_from_table(ROBOT_PARAMS),
     }
 
 
@@ -123,6 +127,8 @@ def _resolve_gain(name: str, param: Parameter, joints) -> np.ndarray:
     value = list(param.value) if param.type_ in _ARRAY_TYPES else param.value
     if (param.type_ in _ARRAY_TYPES and list(joints) != list(DEFAULT_ARM_JOINTS)
             and [float(v) for v in value] == default_gains(name)):
+        if any(j not in JOINT_DEFAULTS for j in joints):
+            return None  # another arm: DynamicArm takes its gains from the arm's inertia
         return np.array(default_gains(name, joints))  # the declared default, for this chain
     return gain_values(name, value, joints)
 
@@ -133,17 +139,24 @@ class SimArmNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        p = declare_all(self, _parameter_spec())
+        self._p = p = declare_all(self, _parameter_spec())
         joints, positions = list(p["initial_joints"]), list(p["initial_positions"])
         if len(joints) != len(positions):
             raise ValueError(f"initial_joints ({len(joints)}) and initial_positions "
                              f"({len(positions)}) must have equal length")
+        self.robot = RobotSource(self, p, self._setup)
+
+    def _setup(self, robot) -> None:
+        """Everything that needs the robot: at once, or when robot_description_topic brings it."""
+        p = self._p
+        joints, positions = list(p["initial_joints"]), list(p["initial_positions"])
         # Pushes are solved to convergence in one go: no speed limit, no posture pull.
-        kinematics = ArmKinematics(urdf_path=p["urdf_path"] or None, joints=list(p["joints"]),
-                                   ee_frame=p["ee_frame"], base_frame=p["base_frame"],
-                                   velocity_limit=100.0, null_space_gain=0.0)
+        kinematics = robot.kinematics(velocity_limit=100.0, null_space_gain=0.0)
         self.chain = list(kinematics.joints)
         initial = dict(zip(joints, positions))
+        if not kinematics.is_icub and (joints, positions) == (list(DEFAULT_ARM_JOINTS),
+                                                              list(HOME_POSTURE)):
+            initial = {}  # the iCub's default on another robot: start at its rest posture
         self.dynamics = bool(p["dynamics"])
         if self.dynamics:
             gains = {name: _resolve_gain(name, self.get_parameter(name), self.chain)
@@ -151,7 +164,8 @@ class SimArmNode(Node):
             self.arm = DynamicArm(kinematics, initial=initial, **gains,
                                   gravity_compensation=bool(p["gravity_compensation"]),
                                   time_constant=p["time_constant"],
-                                  max_velocity=p["max_velocity"])
+                                  max_velocity=p["max_velocity"],
+                                  bandwidth=p["joint_bandwidth"])
         else:
             self.arm = SimulatedArm(kinematics, time_constant=p["time_constant"],
                                     initial=initial, max_velocity=p["max_velocity"])

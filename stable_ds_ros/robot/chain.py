@@ -1,10 +1,14 @@
 """The arm chain in a URDF: default joints, the home posture, loading and checking the model.
 
 Plain pinocchio; :class:`~stable_ds_ros.robot.kinematics.ArmKinematics` builds its reduced
-model from these.
+model from these. A URDF comes as a file or as XML text (the ``robot_description`` of ROS).
+Continuous joints (unbounded revolute) are read as revolute joints without limits, so every
+joint of the chain has one angle (Pinocchio would give each two coordinates, cos and sin): the
+angle goes in and out as joint states carry it, and :data:`UNBOUNDED` stands for "no limit".
 """
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -41,17 +45,111 @@ HOME_POSTURE: tuple[float, ...] = tuple(HOME_POSITIONS.get(n, 0.0) for n in DEFA
 """The home posture of :data:`DEFAULT_ARM_JOINTS`, in their order [rad]."""
 
 
-def load_urdf(path: Path) -> pin.Model:
-    """The full Pinocchio model of a URDF file (no meshes), or raise naming the file."""
+UNBOUNDED = 1.0e6
+"""Limit [rad] written for a continuous joint; the chain treats it as no limit at all."""
+
+
+def unbounded_revolute(xml: str, label: str = "robot_description") -> tuple[str, frozenset]:
+    """``xml`` with every continuous joint made a revolute joint with limits +-:data:`UNBOUNDED`.
+
+    Returns the new XML text and the names of the joints changed. Raises ValueError naming
+    ``label`` if the text is not a URDF (XML with a ``<robot>`` root).
+    """
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        raise ValueError(f"{label}: expected URDF XML, could not parse it: {exc}") from exc
+    if root.tag != "robot":
+        raise ValueError(f"{label}: expected a URDF with a <robot> root element, got "
+                         f"<{root.tag}>")
+    changed = []
+    for joint in root.iter("joint"):
+        if joint.get("type") != "continuous":
+            continue
+        joint.set("type", "revolute")
+        limit = joint.find("limit")
+        if limit is None:
+            limit = ET.SubElement(joint, "limit")
+        limit.set("lower", repr(-UNBOUNDED))
+        limit.set("upper", repr(UNBOUNDED))
+        limit.set("effort", limit.get("effort", "0"))
+        limit.set("velocity", limit.get("velocity", "0"))
+        changed.append(joint.get("name"))
+    if not changed:
+        return xml, frozenset()
+    return ET.tostring(root, encoding="unicode"), frozenset(changed)
+
+
+def read_urdf(path: Path) -> str:
+    """The text of URDF file ``path``, or raise FileNotFoundError naming it."""
     if not path.is_file():
         raise FileNotFoundError(f"urdf_path: expected an existing URDF file, got {str(path)!r}")
+    return path.read_text(encoding="utf-8")
+
+
+def load_urdf(path: Path | None = None, xml: str | None = None
+              ) -> tuple[pin.Model, frozenset, str]:
+    """The full Pinocchio model of a URDF file or XML text (no meshes).
+
+    Returns
+    -------
+    model : pinocchio.Model
+    continuous : frozenset of str
+        Joints that are continuous in the URDF (revolute without limits in ``model``).
+    xml : str
+        The URDF text the model was built from (continuous joints rewritten).
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValueError
+        Neither or both of ``path`` and ``xml``, or text that is not a URDF.
+    """
+    if (path is None) == (xml is None):
+        raise ValueError("load_urdf: expected exactly one of a URDF path and URDF XML")
+    label = "robot_description" if xml is not None else f"urdf_path {str(path)!r}"
+    text = read_urdf(path) if xml is None else xml
+    if not isinstance(text, str) or not text.strip():
+        raise ValueError(f"{label}: expected URDF XML, got {text!r:.60}")
+    text, continuous = unbounded_revolute(text, label)
     try:
-        return pin.buildModelFromUrdf(str(path))
+        return pin.buildModelFromXML(text), continuous, text
     except (RuntimeError, ValueError) as exc:
-        raise ValueError(f"urdf_path: could not parse {str(path)!r} as URDF: {exc}") from exc
+        raise ValueError(f"{label}: could not build a model from the URDF: {exc}") from exc
 
 
-def check_chain(full: pin.Model, path: Path, joints: Sequence[str], ee_frame: str,
+def chain_between(full: pin.Model, base_frame: str, ee_frame: str) -> tuple[str, ...]:
+    """Names of the joints that move ``ee_frame`` relative to ``base_frame``, base first.
+
+    Raises ValueError when a frame is missing or the base is not an ancestor of the hand.
+    """
+    for label, frame in (("ee_frame", ee_frame), ("base_frame", base_frame)):
+        if not full.existFrame(frame):
+            raise ValueError(f"{label}: {frame!r} is not a frame of {full.name!r}")
+    base = full.frames[full.getFrameId(base_frame)].parentJoint
+    joint = full.frames[full.getFrameId(ee_frame)].parentJoint
+    path = []
+    while joint != base:
+        if joint == 0:
+            raise ValueError(f"joints: base_frame {base_frame!r} is not on the path from the "
+                             f"world to ee_frame {ee_frame!r}; name the joints")
+        path.append(full.names[joint])
+        joint = full.parents[joint]
+    if not path:
+        raise ValueError(f"joints: no joint moves {ee_frame!r} relative to {base_frame!r}")
+    return tuple(reversed(path))
+
+
+def root_link(full: pin.Model) -> str:
+    """The first body frame of ``full`` (the URDF's root link)."""
+    for frame in full.frames:
+        if frame.type == pin.FrameType.BODY:
+            return frame.name
+    raise ValueError(f"{full.name!r} has no link")
+
+
+def check_chain(full: pin.Model, path: Path | str, joints: Sequence[str], ee_frame: str,
                  base_frame: str) -> tuple[str, ...]:
     """``joints`` as a tuple of distinct 1-DoF joints of ``full``; both frames exist."""
     joints = tuple(joints)
@@ -60,14 +158,16 @@ def check_chain(full: pin.Model, path: Path, joints: Sequence[str], ee_frame: st
     if len(set(joints)) != len(joints):
         raise ValueError(f"joints: expected distinct names, got {list(joints)}")
     names = list(full.names)
+    where = getattr(path, "name", path)
     for name in joints:
         if name not in names:
-            raise ValueError(f"joints: {name!r} is not a joint of {path.name}")
+            raise ValueError(f"joints: {name!r} is not a joint of {where}")
         if full.joints[full.getJointId(name)].nq != 1:
-            raise ValueError(f"joints: {name!r} is not a 1-DoF joint")
+            raise ValueError(f"joints: {name!r} is not a 1-DoF joint (revolute, continuous or "
+                             f"prismatic)")
     for label, frame in (("ee_frame", ee_frame), ("base_frame", base_frame)):
         if not full.existFrame(frame):
-            raise ValueError(f"{label}: {frame!r} is not a frame of {path.name}")
+            raise ValueError(f"{label}: {frame!r} is not a frame of {where}")
     return joints
 
 
@@ -97,3 +197,12 @@ def locked_configuration(full: pin.Model, locked: Mapping[str, float] | None) ->
     if unknown:
         raise ValueError(f"locked: unknown joints {unknown}")
     return q_ref
+
+
+def unwrap_turns(q: np.ndarray, reference: np.ndarray, unbounded: np.ndarray) -> np.ndarray:
+    """``q`` (n,) with each ``unbounded`` joint moved by whole turns to lie within pi of
+    ``reference`` (n,): a continuous joint reported in (-pi, pi] does not jump by 2 pi."""
+    if not unbounded.any():
+        return q
+    turns = np.round((np.asarray(reference, dtype=float) - q) / (2 * np.pi))
+    return np.where(unbounded, q + 2 * np.pi * turns, q)

@@ -276,7 +276,9 @@ class ArmController:
         if not np.isfinite(q).all():
             bad = [j for j, x in zip(self.kinematics.joints, q) if not math.isfinite(x)]
             return self._reject(f"non-finite joint positions for {bad}")
-        self.q_meas = q
+        # A continuous joint reported in (-pi, pi] is taken the whole turns near the reference.
+        self.q_meas = self.kinematics.unwrap(q, self.q_ref if self.q_ref is not None
+                                             else self.q_meas)
         self.state_time = float(stamp)
         if wall is not None:
             self.state_wall_time = float(wall)

@@ -170,3 +170,29 @@ def held_by_position_limit(qdot: np.ndarray, saturated: np.ndarray, lo: np.ndarr
     on_hi = (hi < vmax) & (qdot >= hi - _EXCESS_TOL)
     on_lo = (lo > -vmax) & (qdot <= lo + _EXCESS_TOL)
     return bool(np.any(saturated & (on_hi | on_lo)))
+
+
+def check_vector(name: str, value, size: int) -> np.ndarray:
+    """Return ``value`` as a finite float vector of length ``size`` or raise naming ``name``."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def check_positive(name: str, value: float) -> float:
+    """``value`` as a finite float > 0, or raise ValueError naming ``name``."""
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value}")
+    return value
+
+
+def check_nonneg(name: str, value: float) -> float:
+    """``value`` as a finite float >= 0, or raise ValueError naming ``name``."""
+    value = float(value)
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    return value

@@ -43,8 +43,7 @@ MAX_FORCE = 200.0
 MAX_TORQUE = 20.0
 """Largest external torque [N m] :meth:`DynamicArm.apply_wrench` takes."""
 
-MAX_WRENCH_DURATION = 10.0
-"""Longest wrench application [s]."""
+MAX_WRENCH_DURATION = 10.0  #: Longest wrench application [s].
 
 # Per-joint defaults: armature A [kg m^2], stiffness K [N m/rad], damping D [N m s/rad],
 # viscous friction b [N m s/rad], Coulomb friction f_c [N m]. Reasons in docs/dynamics.md: A is an
@@ -67,9 +66,30 @@ JOINT_DEFAULTS: dict[str, tuple[float, float, float, float, float]] = {
 _FIELDS = ("armature", "joint_stiffness", "joint_damping", "viscous_damping", "coulomb_friction")
 
 
-def _per_joint(name: str, value, joints: Sequence[str], field: int | None) -> np.ndarray:
-    """``value`` (scalar, (n,) or None = :data:`JOINT_DEFAULTS`) as a finite array >= 0."""
+def inertial_defaults(mass_diagonal: np.ndarray, bandwidth: float) -> dict[str, np.ndarray]:
+    r"""Joint parameters of a chain without a table of its own, from its inertia.
+
+    With :math:`m_i` the diagonal of the joint-space mass matrix at the initial posture and
+    :math:`\omega` the ``bandwidth`` [rad/s]: armature :math:`A = 0.1\,m`, stiffness
+    :math:`K = (m + A)\,\omega^2`, damping :math:`D = 2 (m + A)\,\omega` (critical),
+    viscous friction :math:`b = 0.05\,D` and Coulomb friction :math:`f_c = 0.01\,D \cdot
+    1\,\mathrm{rad/s}` (the proportions of :data:`JOINT_DEFAULTS`, docs/dynamics.md).
+    """
+    if not (isinstance(bandwidth, (int, float)) and math.isfinite(bandwidth) and bandwidth > 0):
+        raise ValueError(f"bandwidth must be a finite number > 0 [rad/s], got {bandwidth!r}")
+    armature = 0.1 * mass_diagonal
+    damping = 2.0 * (inertia := mass_diagonal + armature) * bandwidth
+    return {"armature": armature, "joint_stiffness": inertia * bandwidth ** 2,
+            "joint_damping": damping, "viscous_damping": 0.05 * damping,
+            "coulomb_friction": 0.01 * damping}
+
+
+def _per_joint(name: str, value, joints: Sequence[str], field: int | None,
+               fallback: dict | None = None) -> np.ndarray:
+    """``value`` (scalar, (n,); None: ``fallback[name]`` or JOINT_DEFAULTS) as finite >= 0."""
     n = len(joints)
+    if value is None and fallback is not None and name in fallback:
+        value = fallback[name]
     if value is None:
         missing = [j for j in joints if j not in JOINT_DEFAULTS]
         if field is None or missing:
@@ -109,7 +129,10 @@ class DynamicArm(SimulatedArm):
         Start positions [rad], as for :class:`SimulatedArm`.
     joint_stiffness, joint_damping : float or array_like (n,), optional
         PD gains :math:`K` [N m/rad] and :math:`D` [N m s/rad] on the commanded position and
-        velocity; default :data:`JOINT_DEFAULTS`.
+        velocity; default :data:`JOINT_DEFAULTS`, or for a chain not in it (any arm but the
+        iCub) :func:`inertial_defaults` (also armature and friction).
+    bandwidth : float
+        :math:`\\omega` [rad/s] of :func:`inertial_defaults`.
     gravity_compensation : bool
         Add the model's gravity torque :math:`g(q)` to the motor torque.
     viscous_damping, coulomb_friction : float or array_like (n,), optional
@@ -136,7 +159,8 @@ class DynamicArm(SimulatedArm):
                  joint_stiffness=None, joint_damping=None, gravity_compensation: bool = True,
                  viscous_damping=None, coulomb_friction=None, friction_velocity: float = 0.01,
                  armature=None, torque_limit=None, gravity: bool = True,
-                 time_constant: float = 0.05, max_velocity: float = 3.0) -> None:
+                 time_constant: float = 0.05, max_velocity: float = 3.0,
+                 bandwidth: float = 40.0) -> None:
         super().__init__(kinematics, time_constant=time_constant, initial=initial,
                          max_velocity=max_velocity)
         for label, flag in (("gravity_compensation", gravity_compensation), ("gravity", gravity)):
@@ -151,6 +175,11 @@ class DynamicArm(SimulatedArm):
         self._lower_model = self.model.lowerPositionLimit.copy()
         self._upper_model = self.model.upperPositionLimit.copy()
         self._params: dict[str, np.ndarray] = {}
+        self._fallback = None
+        if any(j not in JOINT_DEFAULTS for j in kinematics.joints):
+            q0 = self._state()[0]
+            mass = pin.crba(self.model, self.data, q0).diagonal()[self._perm]
+            self._fallback = inertial_defaults(mass, bandwidth)
         self.configure(joint_stiffness=joint_stiffness, joint_damping=joint_damping,
                        viscous_damping=viscous_damping, coulomb_friction=coulomb_friction,
                        armature=armature, torque_limit=torque_limit,
@@ -189,12 +218,14 @@ class DynamicArm(SimulatedArm):
             if value is None and not defaults:
                 continue
             if name == "torque_limit":
-                limit = self.model.effortLimit[self._perm] if value is None else value
+                stated = self.model.effortLimit[self._perm]  # 0 or inf: the URDF states none
+                limit = np.where((stated > 0) & (stated < 1e4), stated, 1e4) if value is None \
+                    else value
                 arr = _per_joint(name, limit, joints, None)
                 if not (arr > 0).all():
                     raise ValueError(f"torque_limit must be > 0, got {arr.tolist()}")
             else:
-                arr = _per_joint(name, value, joints, _FIELDS.index(name))
+                arr = _per_joint(name, value, joints, _FIELDS.index(name), self._fallback)
             new[name] = arr[self._inv]
         if friction_velocity is not None and not (
                 isinstance(friction_velocity, (int, float)) and math.isfinite(friction_velocity)
@@ -231,7 +262,7 @@ class DynamicArm(SimulatedArm):
     @staticmethod
     def _reduced_model(kinematics: ArmKinematics) -> tuple[pin.Model, np.ndarray]:
         """URDF model with the chain free and every other joint at the kinematics' positions."""
-        full = pin.buildModelFromUrdf(str(kinematics.urdf_path))
+        full = kinematics.full_model
         q_ref = pin.neutral(full)
         for name, value in kinematics.model_positions.items():
             q_ref[full.joints[full.getJointId(name)].idx_q] = value

@@ -1,5 +1,6 @@
-"""Kinematics of one iCub arm chain with Pinocchio: the model, its frames, differential IK.
+"""Kinematics of one arm chain with Pinocchio: the model, its frames, differential IK.
 
+Any serial chain of a URDF (file or XML text); the bundled iCub's right arm by default.
 One reduced Pinocchio model (the chosen joints; every other joint locked at a given configuration)
 and one data object are built once and reused by every call, so a control step allocates little.
 The least-squares solve itself lives in :mod:`stable_ds_ros.robot.dls`.
@@ -17,10 +18,12 @@ from .chain import (
     HOME_POSITIONS,
     HOME_POSTURE,
     TORSO_JOINTS,
+    chain_between,
     check_chain,
     load_urdf,
     locked_configuration,
     one_dof_joints,
+    unwrap_turns,
 )
 from .dls import (
     IKResult,
@@ -30,19 +33,13 @@ from .dls import (
     saturate_in_null_space,
     squared_damping,
 )
+from .dls import check_nonneg as _nonneg
+from .dls import check_positive as _positive
+from .dls import check_vector as _vector
 from .urdf import icub_urdf_path
 
 __all__ = ["DEFAULT_ARM_JOINTS", "HOME_POSITIONS", "HOME_POSTURE", "TORSO_JOINTS",
            "ArmKinematics", "IKResult"]
-
-def _vector(name: str, value, size: int) -> np.ndarray:
-    """Return ``value`` as a finite float vector of length ``size`` or raise naming ``name``."""
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (size,):
-        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite, got {arr}")
-    return arr
 
 
 class ArmKinematics:
@@ -51,10 +48,11 @@ class ArmKinematics:
     Parameters
     ----------
     urdf_path : str or pathlib.Path, optional
-        URDF file; the iCub of ``example-robot-data`` if None. Meshes are never loaded.
+        URDF file (meshes never loaded); the iCub of ``example-robot-data`` if no URDF is given.
     joints : sequence of str, optional
-        Actuated joints of the chain, in the order used for every ``q``; default
-        :data:`DEFAULT_ARM_JOINTS`.
+        Actuated joints of the chain (revolute, continuous or prismatic), in the order used for
+        every ``q``; default :data:`DEFAULT_ARM_JOINTS` on the iCub, else the joints between
+        ``base_frame`` and ``ee_frame``.
     ee_frame : str
         End-effector frame (the hand).
     base_frame : str
@@ -63,9 +61,9 @@ class ArmKinematics:
         Positions [rad] of joints outside the chain; others use :data:`HOME_POSITIONS` or 0,
         clipped into their limits.
     velocity_limit : float or array_like, shape (n,)
-        Joint speed limits [rad/s] (the iCub URDF's are placeholders).
+        Joint speed limits [rad/s] (see :func:`.description.velocity_limits` for the URDF's).
     rest : array_like, shape (n,), optional
-        Posture the null-space term pulls toward; default the home posture of the chain.
+        Posture the null-space term pulls toward; default :meth:`home`.
     null_space_gain : float
         Gain [1/s] of the null-space pull toward ``rest``.
     manipulability_threshold : float
@@ -74,11 +72,13 @@ class ArmKinematics:
         :math:`\\lambda_{max}` [m/rad]; damping reached at :math:`w = 0`.
     orientation_gain : float
         Gain [1/s] of the orientation error feedback when an orientation is held.
+    urdf_xml : str, optional
+        URDF text (a ``robot_description``) instead of ``urdf_path``.
 
     Raises
     ------
     ValueError
-        Unknown joint or frame names, a joint that is not a 1-DoF joint, bad limits or gains.
+        Unknown joint or frame names, a joint that is not 1-DoF, a bad URDF, limits or gains.
     FileNotFoundError
         If ``urdf_path`` does not exist.
     """
@@ -97,29 +97,36 @@ class ArmKinematics:
         manipulability_threshold: float = 3e-4,
         max_damping: float = 0.03,
         orientation_gain: float = 2.0,
+        urdf_xml: str | None = None,
     ) -> None:
-        path = Path(urdf_path) if urdf_path is not None else icub_urdf_path()
-        full = load_urdf(path)
-        joints = check_chain(full, path, DEFAULT_ARM_JOINTS if joints is None else joints,
-                              ee_frame, base_frame)
+        if urdf_xml is not None and urdf_path is not None:
+            raise ValueError("give one of urdf_path and urdf_xml (robot_description), not both")
+        path = None if urdf_xml is not None else Path(urdf_path or icub_urdf_path())
+        full, continuous, self.urdf_xml = load_urdf(path, urdf_xml)
+        self.is_icub = full.name == "iCub"  # its home posture is a table of its own
+        path = path or Path(f"robot_description ({full.name})")
+        if joints is None or not [j for j in joints if j]:
+            joints = DEFAULT_ARM_JOINTS if self.is_icub else chain_between(full, base_frame,
+                                                                           ee_frame)
+        joints = check_chain(full, path, joints, ee_frame, base_frame)
         q_ref = locked_configuration(full, locked)
         self._describe_full_model(full, q_ref)
         self._build_chain(full, joints, q_ref, path)
+        self.unbounded = np.array([j in continuous for j in joints])  # continuous joints
+        self.lower[self.unbounded] = -np.inf
+        self.upper[self.unbounded] = np.inf
         self._locate_frames(ee_frame, base_frame)
         self.velocity_limit = velocity_limit
-        home = np.array([HOME_POSITIONS.get(n, 0.0) for n in joints])
-        self.rest = self.clip(home if rest is None else _vector("rest", rest, self.n))
-        self.null_space_gain = _nonneg("null_space_gain", null_space_gain)
         self.manipulability_threshold = _positive("manipulability_threshold",
                                                   manipulability_threshold)
+        self.rest = self.clip(self.home() if rest is None else _vector("rest", rest, self.n))
+        self.null_space_gain = _nonneg("null_space_gain", null_space_gain)
         self.max_damping = _nonneg("max_damping", max_damping)
         self.orientation_gain = _nonneg("orientation_gain", orientation_gain)
 
     def _describe_full_model(self, full: pin.Model, q_ref: np.ndarray) -> None:
-        """Names, positions and limits of the whole robot's 1-DoF joints at ``q_ref``.
-
-        Used to publish or complete joint states of the whole robot.
-        """
+        """Names, positions and limits of the whole robot's 1-DoF joints at ``q_ref``."""
+        self.full_model = full
         index = one_dof_joints(full)
         self.model_joint_names: tuple[str, ...] = tuple(index)
         self.model_positions: dict[str, float] = {n: float(q_ref[i]) for n, i in index.items()}
@@ -179,12 +186,31 @@ class ArmKinematics:
                              f"{arr.shape}")
         if not (np.isfinite(arr).all() and (arr > 0).all()):
             raise ValueError(f"velocity_limit must be finite and > 0, got {arr}")
-        self._vmax = arr
-        self._inv_vmax = 1.0 / arr
+        self._vmax, self._inv_vmax = arr, 1.0 / arr
 
     def home(self) -> np.ndarray:
-        """Return the home posture of the chain, shape (n,), inside the limits."""
-        return self.clip(np.array([HOME_POSITIONS.get(n, 0.0) for n in self.joints]))
+        """Return the home posture of the chain, shape (n,), inside the limits.
+
+        The iCub: :data:`HOME_POSITIONS` (else 0). Another chain: mid-range (0 without limits),
+        each joint 0.5 rad further (clipped) if the hand is singular there (a stretched arm).
+        """
+        if self.is_icub:
+            return self.clip(np.array([HOME_POSITIONS.get(n, 0.0) for n in self.joints]))
+        lo, hi = (np.where(self.unbounded, 0.0, b) for b in (self.lower, self.upper))
+        mid = 0.5 * (lo + hi)
+        if self.manipulability(mid) < self.manipulability_threshold:
+            mid = self.clip(mid + 0.5)
+        return mid
+
+    @property
+    def urdf_velocity_limits(self) -> np.ndarray:
+        """Speed limits the URDF states [rad/s, m/s], (n,); NaN for none (0, or >= 100)."""
+        v = self.model.velocityLimit[self._perm].astype(float)
+        return np.where((v > 0) & (v < 100.0), v, np.nan)
+
+    def unwrap(self, q: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
+        """``q`` (n,) with unbounded joints moved by whole turns to within pi of ``reference``."""
+        return q if reference is None else unwrap_turns(q, reference, self.unbounded)
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         """Return ``q`` (n,) clipped into the position limits."""
@@ -193,7 +219,7 @@ class ArmKinematics:
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:
         """True if every ``q`` (n,) lies in ``[lower - tol, upper + tol]``."""
         q = np.asarray(q, dtype=float)
-        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+        return bool(np.all((q >= self.lower - tol) & (q <= self.upper + tol)))
 
     def select(self, names: Sequence[str], positions: Sequence[float]) -> np.ndarray:
         """Pick the chain's joints out of a joint-state style (names, positions) pair.
@@ -422,17 +448,3 @@ class ArmKinematics:
     ) -> np.ndarray:
         """One differential IK step: ``q_next`` (n,) inside the limits; see :meth:`ik_velocity`."""
         return self.ik_velocity(q, v_task, dt, orientation=orientation).q_next
-
-
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value}")
-    return value
-
-
-def _nonneg(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be finite and >= 0, got {value}")
-    return value
