@@ -62,8 +62,9 @@ def _min_jerk(tau: np.ndarray) -> np.ndarray:
     return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
 
 
-def _demo_path(rng: np.random.Generator, cfg: TeachingConfig) -> CubicSpline:
-    points = TOWER_PATH.copy()
+def _demo_path(rng: np.random.Generator, cfg: TeachingConfig, waypoints: np.ndarray
+               ) -> CubicSpline:
+    points = waypoints.copy()
     points[0] += rng.normal(0.0, cfg.start_noise, 3)
     points[1:-1] += rng.normal(0.0, cfg.waypoint_noise, (len(points) - 2, 3))
     end = rng.normal(0.0, cfg.end_noise, 3)
@@ -96,8 +97,13 @@ def _duration_for(path, samples: int, wobble: float, cfg: TeachingConfig) -> flo
     return 0.5 * (lo + hi)
 
 
-def teaching_session(seed: int = 0, cfg: TeachingConfig = TeachingConfig(), kinematics=None):
+def teaching_session(seed: int = 0, cfg: TeachingConfig = TeachingConfig(), kinematics=None,
+                     waypoints: np.ndarray = TOWER_PATH):
     """Joint trajectory and markers of a whole teaching session.
+
+    ``waypoints`` (k, 3) [m, base frame] is the tower path (default :data:`TOWER_PATH`, where
+    it stands in front of the iCub); another arm takes it where its hand can go
+    (:mod:`stable_ds_ros.demos.arm_teaching`).
 
     Returns
     -------
@@ -114,7 +120,8 @@ def teaching_session(seed: int = 0, cfg: TeachingConfig = TeachingConfig(), kine
     rng = np.random.default_rng(seed)
     dt = 1.0 / cfg.rate
     q = kinematics.home()
-    paths = [_demo_path(rng, cfg) for _ in range(cfg.n_demos)]
+    waypoints = np.asarray(waypoints, dtype=float)
+    paths = [_demo_path(rng, cfg, waypoints) for _ in range(cfg.n_demos)]
     for _ in range(3000):  # settle on the first start before recording begins
         q = kinematics.ik_step(q, 3.0 * (paths[0](0.0) - kinematics.forward(q)), dt)
     segments, markers, t = [], [], 0.0
@@ -137,7 +144,7 @@ def teaching_session(seed: int = 0, cfg: TeachingConfig = TeachingConfig(), kine
         hold(cfg.rest)
         markers.append((t - cfg.rest + cfg.marker_margin, "stop"))
         if i + 1 < len(paths):  # the tutor brings the arm back over the tower
-            back = CubicSpline([0.0, 0.5, 1.0], [end, TOWER_PATH[2] + [0.03, 0.0, 0.06],
+            back = CubicSpline([0.0, 0.5, 1.0], [end, waypoints[2] + [0.03, 0.0, 0.06],
                                                  paths[i + 1](0.0)], bc_type="clamped")
             tau = np.linspace(0.0, 1.0, int(round(cfg.return_time * cfg.rate)) + 1)
             segments.append(back(_min_jerk(tau)))
