@@ -49,3 +49,17 @@ def icub_model_path(tmp_path_factory):
     demos, figures = load_demonstrations(bag, options)
     result = learn_model(demos, options, figures=figures, evaluate=False)
     return str(save_model(result, tmp_path_factory.mktemp("icub") / "icub_elm.npz").resolve())
+
+
+@pytest.fixture(scope="session")
+def arm_models(tmp_path_factory):
+    """Panda and UR5 models learned from their teaching bags (every URDF joint, shuffled), once
+    a run: ``{name: (model path, bag, hand at the bag's end posture)}``."""
+    from arms import learn, teach
+
+    folder = tmp_path_factory.mktemp("arms")
+    models = {}
+    for name in ("panda", "ur5"):
+        bag, end, _ = teach(name, folder)
+        models[name] = (str(learn(name, bag, folder / f"{name}.npz")), bag, end)
+    return models
