@@ -1,4 +1,4 @@
-"""A model knows its robot: the chain or frame it records, and the controller's refusal of another's.
+"""A model knows its robot: the chain or frame it records; the controller refuses another's.
 
 ROS-free checks of :func:`stable_ds_ros.robot.identity.check_model_robot` and of the
 controller's loader, then an iCub-configured controller node given a Panda model: refused with
