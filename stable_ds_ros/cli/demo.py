@@ -1,5 +1,9 @@
 """``stable-ds-demo`` (``make demo``): the paper's iCub experiment end to end.
 
+``--robot panda`` (or ``ur5``) runs the same job on that arm (``config/NAME.yaml``): its
+teaching bag is generated first (:mod:`stable_ds_ros.demos.arm_teaching`), then learned from,
+proven, pushed and given new goals the same way.
+
 1. Learn L_q, L_P and L_ELM models from the bundled teaching bag ``bags/icub_kinesthetic``
    (eps_RR = 1e-5 as in Sec. V), with M, E_velo, E_traj, times and the ex-post certificate.
 2. Start controllers and rigid-body simulated arms as separate ROS processes in an isolated DDS
@@ -37,6 +41,7 @@ from ..learn_job import (
 )
 from ..learning.lyapunov import CANDIDATES
 from ..learning.modelfile import _jsonable
+from .demo_setup import ROBOTS, robot_description
 
 BAG = Path("bags") / "icub_kinesthetic"
 
@@ -69,7 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Learn L_q, L_P, L_ELM from the bundled iCub bag, push the rigid-body "
                     "simulated arms 75 times by force over DDS, move the goal, write a report.")
     parser.add_argument("--out", default="report", help="report folder (default report)")
-    parser.add_argument("--bag", default=None, help="teaching bag (default: the bundled one)")
+    parser.add_argument("--robot", default="icub", choices=ROBOTS,
+                        help="the arm (default icub: the bundled bag; another arm's teaching "
+                             "bag is generated into OUT/teaching_bag)")
+    parser.add_argument("--bag", default=None, help="teaching bag (default: the bundled one, "
+                                                    "or the generated one of --robot)")
     parser.add_argument("--pushes", type=int, default=75, help="pushes by force (default 75)")
     parser.add_argument("--force-range", type=float, nargs=2, default=(10.0, 60.0),
                         metavar=("LOW", "HIGH"), help="push force magnitudes [N] (10 60)")
@@ -102,10 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _learn_all(bag: Path, args, say) -> dict:
+def _learn_all(bag: Path, args, say, robot=None) -> dict:
     options = LearnOptions(seed=args.seed, certify=args.certify_seconds > 0,
                            allow_uncertified=True,
                            certify_seconds=max(args.certify_seconds, 1.0))
+    if robot is not None:
+        options = replace(options, robot=robot)
     if args.n_candidates:
         options = options.with_config(n_candidates=args.n_candidates)
     demos, base = load_demonstrations(bag, options)
@@ -120,6 +131,21 @@ def _learn_all(bag: Path, args, say) -> dict:
             say("  " + line)
         results[name] = result
     return results
+
+
+def _teaching_bag(robot, path: Path, seed: int, say) -> Path:
+    """Write the teaching session of ``robot`` to ``path`` (replacing an earlier one)."""
+    import shutil
+
+    from ..demos.arm_teaching import write_arm_teaching_bag
+
+    if path.exists():
+        shutil.rmtree(path)
+    kin = robot.kinematics(null_space_gain=0.2, velocity_limit=2.0)
+    bag, end = write_arm_teaching_bag(path, kin, seed)
+    say(f"teaching bag of {kin.full_model.name} ({list(kin.joints)}) written to {bag}; the "
+        f"hand ends at {np.round(kin.forward(end), 4).tolist()} m in {kin.base_frame}")
+    return bag
 
 
 def _stats(values) -> dict:
@@ -201,9 +227,14 @@ def run(args) -> dict:
     def say(line):
         print(line, flush=True)
 
-    bag = Path(args.bag) if args.bag else find_bag()
+    robot = robot_description(args.robot)
+    chain = CHAIN
+    if args.robot != "icub":
+        chain = robot.kinematics().joints
+    bag = Path(args.bag) if args.bag else find_bag() if args.robot == "icub" else \
+        _teaching_bag(robot, out / "teaching_bag", args.seed, say)
     t0 = time.perf_counter()
-    results = _learn_all(bag, args, say)
+    results = _learn_all(bag, args, say, robot)
     learning_seconds = time.perf_counter() - t0
     arm = results[args.arm_candidate]
     model = arm.model
@@ -215,14 +246,17 @@ def run(args) -> dict:
     model_starts = rng.uniform(lo, hi, size=(75, model.n_dims))
     _, model_final = plot_rollouts(model, model_starts, demos, out / "rollouts_model.png")
 
-    posture = posture_from_bag(bag, CHAIN)
+    posture = posture_from_bag(bag, chain)
     env = isolated_environment(args.domain_id)
     say(f"starting {args.lanes} controller + rigid-body simulated arm pairs (ROS_DOMAIN_ID="
         f"{env['ROS_DOMAIN_ID']}, discovery LOCALHOST), model {arm.path}")
     t1 = time.perf_counter()
-    with ArmSystem(arm.path, posture, out / "logs", env, n_lanes=args.lanes,
-                   controller={"max_goal_shift": float(args.max_goal_shift)},
-                   sim_arm={"push_duration": float(args.push_duration)}) as system:
+    controller = {"max_goal_shift": float(args.max_goal_shift)}
+    if args.robot != "icub":  # proving it again on loading may take long on a loaded machine
+        controller["certificate_max_seconds"] = max(float(args.certify_seconds), 10.0)
+    with ArmSystem(arm.path, posture, out / "logs", env, n_lanes=args.lanes, joints=chain,
+                   controller=controller, sim_arm={"push_duration": float(args.push_duration)},
+                   robot=robot) as system:
         system.enable(timeout=60.0)  # the controllers start disabled
         system.wait_ready(model.target, 0.02, timeout=60.0)
         startup = time.perf_counter() - t1
@@ -232,6 +266,7 @@ def run(args) -> dict:
     pushes, moves, trials = found["pushes"], found["goals"], found["trials"]
     accepted = [m for m in moves if m.accepted]
     summary = {
+        "robot": args.robot,
         "bag": str(bag),
         "demonstrations": arm.figures["n_demos"],
         "samples": arm.figures["samples"],
@@ -240,7 +275,7 @@ def run(args) -> dict:
         "arm_candidate": args.arm_candidate,
         "omega": [[float(c) for c in lo], [float(c) for c in hi]],
         "target": [float(c) for c in model.target],
-        "chain": list(CHAIN),
+        "chain": list(chain),
         "posture": [float(c) for c in posture],
         "lanes": args.lanes,
         "ros_domain_id": int(env["ROS_DOMAIN_ID"]),
@@ -300,7 +335,8 @@ def _fmt(value, scale=1.0, digits=2) -> str:
 
 def summary_markdown(s: dict) -> str:
     """The summary as markdown (what ``make demo`` prints at the end)."""
-    lines = ["# stable_ds_ros demo: iCub teaching bag, pushes by force, goal moves", "",
+    lines = [f"# stable_ds_ros demo: {s.get('robot', 'icub')} teaching bag, pushes by force, "
+             "goal moves", "",
              f"Bag `{s['bag']}`: {s['demonstrations']} demonstrations of {s['samples']} samples.",
              "", "| candidate | M | E_velo | E_traj | iterations (DS) | constraint samples (DS) | "
              "learn [s] | certificate |", "|---|---|---|---|---|---|---|---|"]

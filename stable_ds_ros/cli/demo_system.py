@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +25,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..robot.kinematics import ArmKinematics
+from ..robot.description import RobotDescription
 from .demo_setup import CHAIN, isolated_environment, lane_params, posture_from_bag
 
 
@@ -121,16 +121,19 @@ class ArmSystem:
         The controlled chain (default torso + right arm).
     controller, sim_arm : dict, optional
         Extra parameters of the controllers and the simulated arms.
+    robot : RobotDescription, optional
+        The arm (default the bundled iCub); ``joints`` replaces its chain.
     """
 
     def __init__(self, model_path, posture, workdir, env: dict, n_lanes: int = 1,
                  joints: Sequence[str] = CHAIN, controller: dict | None = None,
-                 sim_arm: dict | None = None):
+                 sim_arm: dict | None = None, robot: RobotDescription | None = None):
         if n_lanes < 1:
             raise ValueError(f"n_lanes must be >= 1, got {n_lanes}")
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
-        self.kinematics = ArmKinematics(joints=list(joints))
+        robot = replace(robot or RobotDescription(), joints=tuple(joints))
+        self.kinematics = robot.kinematics()
         self.env = env
         self.lanes = [Lane(f"/lane{i}") for i in range(n_lanes)]
         self._logs = []
@@ -142,7 +145,7 @@ class ArmSystem:
             for lane in self.lanes:
                 params = self.workdir / f"{lane.namespace[1:]}_params.yaml"
                 params.write_text(lane_params(lane.namespace, model_path, joints, posture,
-                                              controller, sim_arm))
+                                              controller, sim_arm, robot))
                 for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"),
                                      ("controller", "stable_ds_ros.nodes.controller")):
                     lane.processes[name] = self.spawn(
@@ -269,7 +272,7 @@ class ArmSystem:
 
     def push(self, lane: Lane, displacement) -> None:
         msg = Vector3Stamped()
-        msg.header.frame_id = "root_link"
+        msg.header.frame_id = self.kinematics.base_frame
         msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in displacement)
         self._push_pubs[lane.namespace].publish(msg)
 

@@ -53,7 +53,8 @@ def _gain_descriptor(name: str):
     desc = describe(
         f"PD gain {_GAIN_UNITS[name]} of the joint loop (dynamics only): one number for every "
         f"joint (-p {name}:=0.0, or a 1-element array), or one per joint of `joints`; the "
-        f"default is the per-joint table JOINT_DEFAULTS (docs/dynamics.md), for any chain",
+        f"default is the per-joint table JOINT_DEFAULTS (docs/dynamics.md) of an iCub chain; "
+        f"another arm's gains come from its inertia (joint_bandwidth)",
         float_range=(0.0, 1.0e4))
     desc.dynamic_typing = True  # a double, an integer or an array of either (validated here)
     return desc

@@ -18,6 +18,7 @@ import numpy as np
 
 from .chain import load_urdf, root_link
 from .kinematics import ArmKinematics
+from .urdf import resolve_package_uri
 
 #: Hand and base frame of the bundled iCub's right arm.
 ICUB_FRAMES = ("r_hand", "root_link")
@@ -33,7 +34,7 @@ def urdf_text(value: str, label: str = "robot_description") -> str:
         raise ValueError(f"{label}: expected URDF XML or a URDF file, got an empty string")
     if text.startswith("<"):
         return text
-    path = Path(text).expanduser()
+    path = resolve_package_uri(text)
     if not path.is_file():
         raise FileNotFoundError(f"{label}: expected URDF XML (starting with '<') or an existing "
                                 f"URDF file, got {text!r:.80}")
@@ -49,7 +50,8 @@ class RobotDescription:
     robot_description : str
         URDF XML ("" : none).
     urdf_path : str
-        URDF file ("" : none). Neither given: the bundled iCub.
+        URDF file, or a ``package://`` URI (:func:`~stable_ds_ros.robot.urdf.resolve_package_uri`;
+        "" : none). Neither given: the bundled iCub.
     joints : tuple of str
         The chain in command order; empty: the iCub's right arm, or the joints between
         ``base_frame`` and ``ee_frame``.
@@ -113,7 +115,7 @@ class RobotDescription:
     def _source(self) -> tuple[Path | None, str | None]:
         if self.robot_description:
             return None, urdf_text(self.robot_description)
-        return Path(self.urdf_path).expanduser(), None
+        return resolve_package_uri(self.urdf_path), None
 
     def kinematics(self, **kwargs) -> ArmKinematics:
         """:class:`ArmKinematics` of this chain; ``kwargs`` go to it (gains, ``rest``, ...)."""

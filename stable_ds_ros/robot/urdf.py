@@ -1,4 +1,4 @@
-"""Where the bundled iCub URDF lives.
+"""Where the bundled iCub URDF lives, and ``package://`` URIs of URDF files.
 
 The ``example-robot-data`` wheel installs its robots as data under
 ``<site-packages>/cmeel.prefix/share/example-robot-data/robots/`` and ships no Python module, so the
@@ -28,6 +28,26 @@ def _candidates() -> list[Path]:
         found.append(Path(sysconfig.get_paths()[key]) / ICUB_RELATIVE)
     found.extend(Path(entry) / ICUB_RELATIVE for entry in sys.path if entry)
     return found
+
+
+def resolve_package_uri(path: str | Path) -> Path:
+    """``path``, or the file a ``package://PACKAGE/REST`` URI names.
+
+    ``package://example-robot-data/robots/...`` is the share folder of the example-robot-data
+    wheel (where :func:`icub_urdf_path` is); other packages are looked up in the ament index
+    when it is installed. Raises FileNotFoundError naming a package that is not found.
+    """
+    text = str(path)
+    if not text.startswith("package://"):
+        return Path(text).expanduser()
+    package, _, rest = text[len("package://"):].partition("/")
+    if package == "example-robot-data":
+        return icub_urdf_path().parents[3] / rest
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory(package)) / rest
+    except (ImportError, LookupError, ValueError) as exc:
+        raise FileNotFoundError(f"{text!r}: package {package!r} not found ({exc})") from exc
 
 
 def icub_urdf_path() -> Path:
