@@ -5,7 +5,8 @@
 robot is ready at once; otherwise the node subscribes to that topic (``std_msgs/String``,
 reliable and transient local, as ``robot_state_publisher`` publishes it) and waits: until the
 first URDF arrives the diagnostics say so (WARN, naming the topic), and a URDF that does not
-give the chain is reported there and waited past.
+give the chain is reported there and waited past. The topic, when set, takes the place of a
+``robot_description`` or ``urdf_path`` also given (a warning says so).
 """
 from __future__ import annotations
 
@@ -49,9 +50,9 @@ class RobotSource:
             self.ready = True
             on_ready(self.description)
             return
-        if self.description.given:
-            raise ValueError(f"robot_description_topic {self.topic!r} and a URDF "
-                             f"(robot_description or urdf_path) both given: expected one")
+        if self.description.given:  # the topic was asked for by name: it wins
+            node.get_logger().warning(f"robot_description_topic {self.topic!r} set: the URDF of "
+                                      f"robot_description / urdf_path is not used")
         self.subscription = node.create_subscription(String, self.topic, self._on_message,
                                                      DESCRIPTION_QOS)
         self._diagnostics = Diagnostics(node, self._report)
