@@ -96,7 +96,8 @@ class LearnerNode(Node):
         self.diagnostics = Diagnostics(self, self._diagnose)
         self._publish_status()
         bags = [b for b in v["bags"] if b]
-        if bags:
+        self._pending_bags = bags if self._robot_sub is not None else []  # until the URDF
+        if bags and self._robot_sub is None:
             self._start_learning(lambda: bags, f"learning from {bags}", recorded=False)
         self.get_logger().info(
             f"recording {self._sample_sub.topic_name} ({v['source']}) between markers on "
@@ -230,6 +231,9 @@ class LearnerNode(Node):
             self._robot_xml = msg.data
         self.get_logger().info(f"URDF received on {self._robot_sub.topic_name} "
                                f"({len(msg.data)} characters)")
+        bags, self._pending_bags = self._pending_bags, []
+        if bags:
+            self._start_learning(lambda: bags, f"learning from {bags}", recorded=False)
 
     def _on_progress(self, stage: str, iteration: int, n_constraints: int,
                      satisfaction: float) -> None:

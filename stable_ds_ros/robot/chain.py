@@ -119,6 +119,15 @@ def load_urdf(path: Path | None = None, xml: str | None = None
         raise ValueError(f"{label}: could not build a model from the URDF: {exc}") from exc
 
 
+def frame_id(model: pin.Model, name: str) -> int:
+    """Id of frame ``name`` in ``model``; the link's where a joint has the same name."""
+    for kind in (pin.FrameType.BODY, pin.FrameType.OP_FRAME, pin.FrameType.FIXED_JOINT,
+                 pin.FrameType.JOINT, pin.FrameType.SENSOR):
+        if model.existFrame(name, kind):
+            return model.getFrameId(name, kind)
+    raise ValueError(f"{name!r} is not a frame of {model.name!r}")
+
+
 def chain_between(full: pin.Model, base_frame: str, ee_frame: str) -> tuple[str, ...]:
     """Names of the joints that move ``ee_frame`` relative to ``base_frame``, base first.
 
@@ -127,8 +136,8 @@ def chain_between(full: pin.Model, base_frame: str, ee_frame: str) -> tuple[str,
     for label, frame in (("ee_frame", ee_frame), ("base_frame", base_frame)):
         if not full.existFrame(frame):
             raise ValueError(f"{label}: {frame!r} is not a frame of {full.name!r}")
-    base = full.frames[full.getFrameId(base_frame)].parentJoint
-    joint = full.frames[full.getFrameId(ee_frame)].parentJoint
+    base = full.frames[frame_id(full, base_frame)].parentJoint
+    joint = full.frames[frame_id(full, ee_frame)].parentJoint
     path = []
     while joint != base:
         if joint == 0:

@@ -31,6 +31,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .chain import frame_id
+from .inertial import arm_defaults
 from .kinematics import ArmKinematics
 from .sim import SimulatedArm
 
@@ -64,24 +66,6 @@ JOINT_DEFAULTS: dict[str, tuple[float, float, float, float, float]] = {
 """(armature, joint_stiffness, joint_damping, viscous_damping, coulomb_friction) per joint."""
 
 _FIELDS = ("armature", "joint_stiffness", "joint_damping", "viscous_damping", "coulomb_friction")
-
-
-def inertial_defaults(mass_diagonal: np.ndarray, bandwidth: float) -> dict[str, np.ndarray]:
-    r"""Joint parameters of a chain without a table of its own, from its inertia.
-
-    With :math:`m_i` the diagonal of the joint-space mass matrix at the initial posture and
-    :math:`\omega` the ``bandwidth`` [rad/s]: armature :math:`A = 0.1\,m`, stiffness
-    :math:`K = (m + A)\,\omega^2`, damping :math:`D = 2 (m + A)\,\omega` (critical),
-    viscous friction :math:`b = 0.05\,D` and Coulomb friction :math:`f_c = 0.01\,D \cdot
-    1\,\mathrm{rad/s}` (the proportions of :data:`JOINT_DEFAULTS`, docs/dynamics.md).
-    """
-    if not (isinstance(bandwidth, (int, float)) and math.isfinite(bandwidth) and bandwidth > 0):
-        raise ValueError(f"bandwidth must be a finite number > 0 [rad/s], got {bandwidth!r}")
-    armature = 0.1 * mass_diagonal
-    damping = 2.0 * (inertia := mass_diagonal + armature) * bandwidth
-    return {"armature": armature, "joint_stiffness": inertia * bandwidth ** 2,
-            "joint_damping": damping, "viscous_damping": 0.05 * damping,
-            "coulomb_friction": 0.01 * damping}
 
 
 def _per_joint(name: str, value, joints: Sequence[str], field: int | None,
@@ -130,9 +114,9 @@ class DynamicArm(SimulatedArm):
     joint_stiffness, joint_damping : float or array_like (n,), optional
         PD gains :math:`K` [N m/rad] and :math:`D` [N m s/rad] on the commanded position and
         velocity; default :data:`JOINT_DEFAULTS`, or for a chain not in it (any arm but the
-        iCub) :func:`inertial_defaults` (also armature and friction).
+        iCub) :func:`.inertial.arm_defaults` (also armature, friction and torque limits).
     bandwidth : float
-        :math:`\\omega` [rad/s] of :func:`inertial_defaults`.
+        :math:`\\omega` [rad/s] of :func:`.inertial.inertial_defaults`.
     gravity_compensation : bool
         Add the model's gravity torque :math:`g(q)` to the motor torque.
     viscous_damping, coulomb_friction : float or array_like (n,), optional
@@ -177,9 +161,7 @@ class DynamicArm(SimulatedArm):
         self._params: dict[str, np.ndarray] = {}
         self._fallback = None
         if any(j not in JOINT_DEFAULTS for j in kinematics.joints):
-            q0 = self._state()[0]
-            mass = pin.crba(self.model, self.data, q0).diagonal()[self._perm]
-            self._fallback = inertial_defaults(mass, bandwidth)
+            self._fallback = arm_defaults(self.model, self._state()[0], self._perm, bandwidth)
         self.configure(joint_stiffness=joint_stiffness, joint_damping=joint_damping,
                        viscous_damping=viscous_damping, coulomb_friction=coulomb_friction,
                        armature=armature, torque_limit=torque_limit,
@@ -187,8 +169,8 @@ class DynamicArm(SimulatedArm):
         self.gravity_compensation = bool(gravity_compensation)
         self.target_velocities = np.zeros(len(self.names))
         self.efforts = np.zeros(len(self.names))
-        self._ee = self.model.getFrameId(kinematics.ee_frame)
-        base = self.model.getFrameId(kinematics.base_frame)
+        self._ee = frame_id(self.model, kinematics.ee_frame)
+        base = frame_id(self.model, kinematics.base_frame)
         if self.model.frames[base].parentJoint != 0:
             raise ValueError(f"base_frame {kinematics.base_frame!r} moves with the chain; "
                              f"DynamicArm needs a base fixed to the world")
@@ -218,10 +200,9 @@ class DynamicArm(SimulatedArm):
             if value is None and not defaults:
                 continue
             if name == "torque_limit":
-                stated = self.model.effortLimit[self._perm]  # 0 or inf: the URDF states none
-                limit = np.where((stated > 0) & (stated < 1e4), stated, 1e4) if value is None \
-                    else value
-                arr = _per_joint(name, limit, joints, None)
+                if value is None and self._fallback is None:
+                    value = self.model.effortLimit[self._perm]
+                arr = _per_joint(name, value, joints, None, self._fallback)
                 if not (arr > 0).all():
                     raise ValueError(f"torque_limit must be > 0, got {arr.tolist()}")
             else:

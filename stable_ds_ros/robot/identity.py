@@ -14,6 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .chain import frame_id
 from .kinematics import ArmKinematics
 
 CHAIN = "chain"
@@ -35,7 +36,7 @@ def chain_digest(kinematics: ArmKinematics) -> str:
         parts.append((model.joints[i].shortname(), int(model.parents[i]),
                       placement.rotation, placement.translation))
     for name in (kinematics.ee_frame, kinematics.base_frame):
-        frame = model.frames[model.getFrameId(name)]
+        frame = model.frames[frame_id(model, name)]
         parts.append(("frame", int(frame.parentJoint), frame.placement.rotation,
                       frame.placement.translation))
     text = ";".join(f"{kind},{parent},{_numbers(R)},{_numbers(t)}" for kind, parent, R, t in parts)

@@ -20,6 +20,7 @@ from .chain import (
     TORSO_JOINTS,
     chain_between,
     check_chain,
+    frame_id,
     load_urdf,
     locked_configuration,
     one_dof_joints,
@@ -159,8 +160,8 @@ class ArmKinematics:
         """Frame ids of hand and base; the base placement when it is fixed to the world."""
         self.ee_frame = ee_frame
         self.base_frame = base_frame
-        self._ee_id = self.model.getFrameId(ee_frame)
-        self._base_id = self.model.getFrameId(base_frame)
+        self._ee_id = frame_id(self.model, ee_frame)
+        self._base_id = frame_id(self.model, base_frame)
         # A base fixed to the world (root_link) has a constant placement: no relative Jacobian.
         self._base_fixed = self.model.frames[self._base_id].parentJoint == 0
         pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
@@ -262,8 +263,7 @@ class ArmKinematics:
             return pin.computeFrameJacobian(
                 self.model, self.data, self._q_model, self._ee_id, pin.LOCAL_WORLD_ALIGNED
             )
-        # Moving base: velocity of the hand relative to the base frame, in world axes,
-        # v_rel = v_e - v_b - w_b x r,  w_rel = w_e - w_b.
+        # Moving base: hand relative to base, world axes: v_e - v_b - w_b x r, w_e - w_b.
         pin.computeJointJacobians(self.model, self.data, self._q_model)
         pin.updateFramePlacement(self.model, self.data, self._ee_id)
         pin.updateFramePlacement(self.model, self.data, self._base_id)
