@@ -119,6 +119,12 @@ def load_urdf(path: Path | None = None, xml: str | None = None
         raise ValueError(f"{label}: could not build a model from the URDF: {exc}") from exc
 
 
+def reduced_model(full: pin.Model, lock: Sequence[int], q_ref: np.ndarray) -> pin.Model:
+    """``full`` with the joints ``lock`` fixed at ``q_ref`` (a copy when none is locked:
+    Pinocchio's reduction fails on URDFs where a joint and a link share a name)."""
+    return pin.buildReducedModel(full, list(lock), q_ref) if len(lock) else pin.Model(full)
+
+
 def frame_id(model: pin.Model, name: str) -> int:
     """Id of frame ``name`` in ``model``; the link's where a joint has the same name."""
     for kind in (pin.FrameType.BODY, pin.FrameType.OP_FRAME, pin.FrameType.FIXED_JOINT,

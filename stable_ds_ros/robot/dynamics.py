@@ -31,7 +31,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .chain import frame_id
+from .chain import frame_id, reduced_model
 from .inertial import arm_defaults
 from .kinematics import ArmKinematics
 from .sim import SimulatedArm
@@ -249,7 +249,7 @@ class DynamicArm(SimulatedArm):
             q_ref[full.joints[full.getJointId(name)].idx_q] = value
         keep = set(kinematics.joints)
         lock = [i for i in range(1, full.njoints) if full.names[i] not in keep]
-        model = pin.buildReducedModel(full, lock, q_ref)
+        model = reduced_model(full, lock, q_ref)
         names = list(model.names)
         perm = np.array([model.joints[names.index(j)].idx_q for j in kinematics.joints])
         return model, perm

@@ -24,6 +24,7 @@ from .chain import (
     load_urdf,
     locked_configuration,
     one_dof_joints,
+    reduced_model,
     unwrap_turns,
 )
 from .dls import (
@@ -139,7 +140,7 @@ class ArmKinematics:
         """The reduced model of ``joints`` (others locked at ``q_ref``), its data and limits."""
         names = list(full.names)
         lock_ids = [i for i in range(1, full.njoints) if names[i] not in joints]
-        self.model = pin.buildReducedModel(full, lock_ids, q_ref)
+        self.model = reduced_model(full, lock_ids, q_ref)
         self.data = self.model.createData()
         reduced_names = list(self.model.names)
         # Reduced-model q order follows the kinematic tree; map it to the caller's order.
@@ -162,8 +163,7 @@ class ArmKinematics:
         self.base_frame = base_frame
         self._ee_id = frame_id(self.model, ee_frame)
         self._base_id = frame_id(self.model, base_frame)
-        # A base fixed to the world (root_link) has a constant placement: no relative Jacobian.
-        self._base_fixed = self.model.frames[self._base_id].parentJoint == 0
+        self._base_fixed = self.model.frames[self._base_id].parentJoint == 0  # constant placement
         pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
         base = self.data.oMf[self._base_id]
         self._R_b = base.rotation.copy()
