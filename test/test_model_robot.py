@@ -62,6 +62,16 @@ def test_the_same_frames_on_another_chain_are_refused(arm_models):
         check_model_robot(recorded, fewer.kinematics())
 
 
+def test_a_controller_with_more_joints_takes_the_model_of_its_sub_chain(arm_models):
+    from stable_ds_ros.robot import DEFAULT_ARM_JOINTS, TORSO_JOINTS
+
+    check_model_robot(None, ArmKinematics(joints=TORSO_JOINTS + DEFAULT_ARM_JOINTS))
+    # The torso locked elsewhere moves the arm's base: not the chain the model was learned on.
+    bent = ArmKinematics(joints=DEFAULT_ARM_JOINTS, locked={"torso_pitch": 0.3})
+    with pytest.raises(ValueError, match="kinematics digest"):
+        check_model_robot(None, bent)
+
+
 def test_files_without_a_record_are_the_icub_arm(model_files):
     path = str(model_files["a"][0])
     assert _recorded(path) is None

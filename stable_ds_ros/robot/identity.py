@@ -80,8 +80,10 @@ def check_model_robot(recorded: Mapping | None, kinematics: ArmKinematics) -> No
     Raises
     ------
     ValueError
-        Another robot, hand or base frame, other joints or kinematics (chain), another frame
-        (task-space source), or a record of an unknown kind.
+        Another robot, hand or base frame, joints the controller does not drive or other
+        kinematics (chain), another frame (task-space source), or a record of an unknown kind.
+        A controller that drives more joints than the model's chain (the torso too) is
+        accepted when that chain, cut out of its robot, has the recorded digest.
     """
     recorded = icub_identity() if recorded is None else recorded
     kind = recorded.get("kind") if isinstance(recorded, Mapping) else None
@@ -99,10 +101,16 @@ def check_model_robot(recorded: Mapping | None, kinematics: ArmKinematics) -> No
             raise ValueError(f"model learned for {what} {recorded.get(key)!r} of robot "
                              f"{recorded.get('robot')!r}, this controller drives {mine[key]!r} "
                              f"of {mine['robot']!r}")
-    if sorted(recorded.get("joints", ())) != sorted(mine["joints"]):
-        raise ValueError(f"model learned for joints {list(recorded.get('joints', ()))} of "
-                         f"{recorded.get('robot')!r}, this controller drives {mine['joints']} "
-                         f"of {mine['robot']!r}")
+    joints = list(recorded.get("joints", ()))
+    if not joints or not set(joints) <= set(mine["joints"]):
+        raise ValueError(f"model learned for joints {joints} of {recorded.get('robot')!r}, "
+                         f"this controller drives {mine['joints']} of {mine['robot']!r}")
+    if set(joints) != set(mine["joints"]):
+        # More joints than the learner's (the iCub's torso with its arm): the same hand in the
+        # same frame if the learner's chain, cut out of this robot, has the recorded kinematics.
+        mine["digest"] = chain_digest(ArmKinematics(
+            urdf_xml=kinematics.urdf_xml, joints=joints, ee_frame=kinematics.ee_frame,
+            base_frame=kinematics.base_frame))
     if recorded.get("digest") != mine["digest"]:
         raise ValueError(f"model learned on another chain: kinematics digest "
                          f"{recorded.get('digest')!r} of {recorded.get('robot')!r}, this "
