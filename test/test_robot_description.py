@@ -126,3 +126,29 @@ def test_a_prismatic_joint_in_the_chain_has_a_finite_difference_jacobian():
                                for e in np.eye(kin.n)])
     assert np.allclose(J, numeric, atol=1e-6)
     assert np.linalg.norm(J[:, -1]) == pytest.approx(1.0)  # a unit slide
+
+
+def test_the_gravity_torque_bound_holds_at_random_postures_and_lifts_the_pr2s_limits():
+    import pinocchio as pin
+
+    from stable_ds_ros.robot.inertial import gravity_torque_bound
+    from stable_ds_ros.robot.urdf import resolve_package_uri
+
+    pr2 = RobotDescription(
+        urdf_path="package://example-robot-data/robots/pr2_description/urdf/pr2.urdf",
+        ee_frame="r_gripper_tool_frame", base_frame="torso_lift_link").kinematics()
+    assert resolve_package_uri("package://example-robot-data/robots").is_dir()
+    rng = np.random.default_rng(5)
+    for kin in (description("panda").kinematics(), pr2):
+        model = kin.model
+        bound = gravity_torque_bound(model, pin.neutral(model))
+        for _ in range(50):
+            lo = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -3)
+            hi = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, 3)
+            q = rng.uniform(np.maximum(lo, -3), np.minimum(hi, 3))
+            g = pin.computeGeneralizedGravity(model, model.createData(), q)
+            assert (np.abs(g) <= bound + 1e-9).all()
+    arm = DynamicArm(pr2)
+    stated = pr2.model.effortLimit[arm._perm]
+    assert stated[1] == 30.0 and arm.torque_limit[1] > 80.0  # the shoulder lift could not hold
+    assert np.allclose(arm.torque_limit[-2:], stated[-2:])    # the wrist's are enough
