@@ -34,7 +34,8 @@ class StreamReport:
 
     ``out_of_order`` and ``repeated`` count header stamps smaller than / equal to the one
     before; ``duplicates_dropped`` counts messages identical to the one before (same stamp and
-    positions), recorded twice; ``time_base`` says how the sample times were made.
+    positions), recorded twice; ``time_base`` says how the sample times were made; ``frame``
+    is the ``header.frame_id`` of the first pose or point ("" for joint states).
     """
 
     bag: str
@@ -48,6 +49,7 @@ class StreamReport:
     repeated: int = 0
     markers: list = field(default_factory=list)
     time_base: TimeBase | None = None
+    frame: str = ""
 
 
 @dataclass
@@ -123,11 +125,13 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
         reader.check_topic(marker_topic, MARKER)
         topics.append(marker_topic)
     stamps, logs, rows = [], [], []
-    for name, stamp, row, log_time in _samples(reader, topics, type_name, joints):
+    for name, stamp, row, log_time, frame in _samples(reader, topics, type_name, joints):
         if name != topic:
             report.markers.append((log_time * 1e-9, row))
             continue
         report.n_messages += 1
+        if report.n_messages == 1:
+            report.frame = frame
         if stamp == 0:
             stamp = log_time
             report.log_time_fallbacks += 1
@@ -153,8 +157,9 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
 
 
 def _samples(reader: BagReader, topics: list, type_name: str, joints):
-    """``(topic, stamp_ns, row, log_time_ns)`` of the demonstration topic ``topics[0]``, and
-    ``(topic, None, text, log_time_ns)`` of a marker topic. JointState and the markers are
+    """``(topic, stamp_ns, row, log_time_ns, frame_id)`` of the demonstration topic
+    ``topics[0]`` (frame "" for joint states), and ``(topic, None, text, log_time_ns, "")`` of
+    a marker topic. JointState and the markers are
     decoded from their CDR bytes (:mod:`stable_ds_ros.bags.fastcdr`: ten times faster than
     rclpy's message objects), poses and points through rclpy."""
     topic = topics[0]
@@ -163,20 +168,21 @@ def _samples(reader: BagReader, topics: list, type_name: str, joints):
         for name, data, log_time in reader.raw_messages(topics):
             try:
                 if name != topic:
-                    yield name, None, decode_string(data), log_time
+                    yield name, None, decode_string(data), log_time, ""
                     continue
                 stamp, names, position = decode_joint_state(data)
             except BagError as exc:
                 raise BagError(f"{reader.path}: a message on {name} at log time {log_time} ns: "
                                f"{exc}") from exc
-            yield name, stamp, pick(names, position), log_time
+            yield name, stamp, pick(names, position), log_time, ""
         return
     for name, message, log_time in reader.messages(topics):
         if name != topic:
-            yield name, None, str(message.data), log_time
+            yield name, None, str(message.data), log_time, ""
             continue
         p = message.pose.position if type_name == POSE else message.point
-        yield name, to_ns(message.header.stamp), np.array((p.x, p.y, p.z)), log_time
+        yield (name, to_ns(message.header.stamp), np.array((p.x, p.y, p.z)), log_time,
+               str(message.header.frame_id))
 
 
 def check_bag_paths(bags) -> list:

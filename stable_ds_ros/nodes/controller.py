@@ -35,13 +35,15 @@ from ..robot.control import (
     PathPredictor,
     State,
 )
+from ..robot.description import velocity_limits
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
 from ._params import declare_all
 from .controller_commands import CommandPublishers, step_status
 from .controller_handoff import ModelHandoff
-from .controller_params import build_kinematics, build_markers, format_point, parameter_spec
+from .controller_params import build_markers, chain_for, format_point, parameter_spec
 from .diagnostics import WARN, Diagnostics, Report
+from .robot_source import RobotSource
 
 NODE_NAME = "stable_ds_controller"
 NO_MODEL = "NO_MODEL"
@@ -75,26 +77,28 @@ class ControllerNode(Node):
         refused = p["realtime_priority"] > 0 and set_realtime_priority(p["realtime_priority"])
         if refused:
             self.get_logger().warning(f"realtime_priority not applied: {refused}")
-        self.kinematics = build_kinematics(p)
-        self.config = ControllerConfig(
-            rate=p["rate"], hold_orientation=p["hold_orientation"],
-            **{name: p[name] for name in _CONFIG_PARAMS},
-        )
+        self.robot = RobotSource(self, p, self._setup)
+
+    def _setup(self, robot) -> None:
+        """Everything that needs the robot: at once, or when robot_description_topic brings it."""
+        p = self._p
+        self.kinematics = chain_for(robot, p)
+        self.config = ControllerConfig(rate=p["rate"], hold_orientation=p["hold_orientation"],
+                                       **{name: p[name] for name in _CONFIG_PARAMS})
         self.controller: ArmController | None = None
         self.predictor: PathPredictor | None = None
         self._enabled = bool(p["autostart"])  # enable the first model accepted
         # Predicted-path steps per control period: one full rollout per marker period.
         steps = max(1, int(round(p["prediction_horizon"] / p["prediction_dt"])))
         self._predict_chunk = max(1, math.ceil(steps * p["marker_rate"] / p["rate"]))
-        self.model_path = ""
-        self.model_certificate = None
+        self.model_path, self.model_certificate = "", None
         self.model_refused = ""  # why the latest model offered was refused ("" after a load)
         self.counters = {"commands": 0, "models_loaded": 0, "models_refused": 0,
                          "enables": 0, "watchdog_ticks": 0, "goals_accepted": 0,
                          "goals_refused": 0}
         self.goal_refused = ""  # why the latest goal was refused ("" after an accepted one)
         # Its own chain: the worker's reach checks must not share Pinocchio data with the loop.
-        self.handoff = ModelHandoff(self, build_kinematics(p), p["max_model_bytes"])
+        self.handoff = ModelHandoff(self, chain_for(robot, p), p["max_model_bytes"])
         if p["model_path"]:
             self.handoff.request(p["model_path"], "model_path")
 
@@ -113,17 +117,13 @@ class ControllerNode(Node):
         self.create_service(SetBool, "~/enable", self._srv_enable)
         self.create_subscription(PointStamped, "~/goal", self._on_goal, 10)
 
-        self._last_status = ""
-        self._last_region = None
-        self._last_status_time = -math.inf
-        self._last_out = None
-        self._last_message = ""
+        self._last_status, self._last_region, self._last_message = "", None, ""
+        self._last_status_time, self._last_out = -math.inf, None
         self._status_period = 1.0 / p["status_rate"]
         self._joint_names = list(self.kinematics.joints)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._last_tick_wall = time.monotonic()
-        self._ticks = 0
-        self._rate_window = (time.monotonic(), 0)
+        self._last_tick_wall, self._ticks = time.monotonic(), 0
+        self._rate_window = (self._last_tick_wall, 0)
         self.loop_rate = math.nan
         self.create_timer(1.0 / self.config.rate, self._on_timer)
         self.create_timer(min(0.05, self.config.state_timeout / 2), self._on_watchdog,
@@ -135,14 +135,15 @@ class ControllerNode(Node):
             f"{self.handoff.loading or '(none)'}, "
             f"{'enabled once the model is accepted' if self._enabled else 'disabled'}")
 
-
     @property
     def enabled(self) -> bool:
         """True while the node commands the arm (never before a model is accepted)."""
         return self.controller is not None and self.controller.enabled
 
     def destroy_node(self) -> None:
-        self.handoff.stop()
+        handoff = getattr(self, "handoff", None)  # none before the robot is known
+        if handoff is not None:
+            handoff.stop()
         super().destroy_node()
 
     # ------------------------------------------------------------------ model hand-off
@@ -202,8 +203,9 @@ class ControllerNode(Node):
             elif param.name in _CONFIG_PARAMS:
                 changes[param.name] = param.value
             elif param.name == "joint_velocity_limit":
-                self.kinematics.velocity_limit = param.value
-                self.handoff.kinematics.velocity_limit = param.value
+                for kin in (self.kinematics, self.handoff.kinematics):
+                    kin.velocity_limit = velocity_limits(kin, param.value,
+                                                         self._p["joint_velocity_scale"])
             elif param.name == "max_model_bytes":
                 self.handoff.max_bytes = int(param.value)
         if changes:

@@ -106,7 +106,8 @@ class ModelHandoff:
             return outcome
         now = self.context()
         if not now.same(outcome.job.context):
-            self.worker.submit(outcome.job.path, now, (outcome.model, outcome.certificate))
+            self.worker.submit(outcome.job.path, now,
+                               (outcome.model, outcome.certificate, outcome.robot))
             return None
         return outcome
 
@@ -157,12 +158,14 @@ class ModelHandoff:
         copy = self._private / f"model_{job.number}.npz"
         try:
             if job.loaded is not None:
-                self._accept(job, job.loaded[0])
-                return Outcome(job, *job.loaded)
+                model, certificate, robot = job.loaded
+                self._accept(job, model, robot)
+                return Outcome(job, model, certificate, robot=robot)
             copy.write_bytes(read_model_file(job.path, self.max_bytes))
             try:
                 model = StableDS.load(copy)
-                self._accept(job, model)
+                robot = StableDS.load_meta(copy).get("robot")
+                self._accept(job, model, robot)
                 certificate = self.prover.prove(str(copy), *self._certificate,
                                                 cancelled=lambda: self.worker.stale(job))
             except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
@@ -175,10 +178,10 @@ class ModelHandoff:
             return Outcome(job, refused=str(exc))
         finally:
             copy.unlink(missing_ok=True)
-        return Outcome(job, model, certificate)
+        return Outcome(job, model, certificate, robot=robot)
 
-    def _accept(self, job: Job, model) -> None:
+    def _accept(self, job: Job, model, robot) -> None:
         try:
-            accept_model(model, self.kinematics, job.context)
+            accept_model(model, self.kinematics, job.context, robot)
         except (ValueError, TypeError) as exc:
             raise ValueError(f"model_path {job.path!r} refused: {exc}") from exc

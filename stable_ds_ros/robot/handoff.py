@@ -11,13 +11,14 @@ from __future__ import annotations
 import os
 import stat
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from .control import check_model
 from .goal import reach_error
+from .identity import check_model_robot
 from .kinematics import ArmKinematics
 
 #: The first bytes of a ``.npz`` (a zip archive; its first entry's local file header).
@@ -139,11 +140,14 @@ class HandoffContext:
         return self.goal is None or bool(np.array_equal(self.goal, other.goal))
 
 
-def accept_model(model, kinematics: ArmKinematics, context: HandoffContext) -> np.ndarray:
+def accept_model(model, kinematics: ArmKinematics, context: HandoffContext,
+                 robot: Mapping | None = None) -> np.ndarray:
     """Decide whether the controller may run ``model``; return its x* (3,).
 
     Every check a model must pass before it replaces the running one, in one place (the
-    certificate is :func:`load_model`'s): a usable 3-D velocity model
+    certificate is :func:`load_model`'s): learned for this chain or frame (``robot``, the
+    record the model file keeps, :func:`.identity.check_model_robot`; None: a file older than
+    those records, learned on the iCub's right arm); a usable 3-D velocity model
     (:func:`.control.check_model`); x* within reach (:func:`.goal.reach_error` from
     ``context.start`` gets within ``context.tolerance``, as for a goal); while
     ``context.enabled`` with a goal, x* within ``context.max_shift`` of it (a model farther
@@ -154,6 +158,7 @@ def accept_model(model, kinematics: ArmKinematics, context: HandoffContext) -> n
     ValueError, TypeError
         The reason, naming the model's x*, the limit and the actual value.
     """
+    check_model_robot(robot, kinematics)
     target = np.asarray(check_model(model).target, dtype=float)
     if not np.isfinite(target).all():
         raise ValueError(f"the model's x* must be finite, got {target.tolist()}")
@@ -174,7 +179,8 @@ def accept_model(model, kinematics: ArmKinematics, context: HandoffContext) -> n
 @dataclass(frozen=True)
 class Job:
     """One model to check: ``path``, the ``context`` to accept it against, a sequence number;
-    ``loaded`` ``(model, certificate)`` when only the acceptance is to be run again."""
+    ``loaded`` ``(model, certificate, robot record)`` when only the acceptance is to be run
+    again."""
 
     number: int
     path: str
@@ -190,6 +196,7 @@ class Outcome:
     model: object = None
     certificate: dict | None = None
     refused: str = ""
+    robot: Mapping | None = None  # the model file's record of its robot
 
 
 class ModelWorker:
