@@ -131,7 +131,8 @@ _DP_E = _DP_B - np.array([5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 3
 
 
 def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float = 1e-6,
-              escape: np.ndarray | None = None, max_steps: int = 100_000) -> np.ndarray:
+              escape: np.ndarray | None = None, max_steps: int = 100_000,
+              indexed: bool = False) -> np.ndarray:
     """States at ``times`` of ``x' = v(x)`` from every start, each with its own step size.
 
     Dormand-Prince 5(4) with error control per start (RMS norm of the local error against
@@ -150,6 +151,9 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
     max_steps : int
         Accepted or rejected steps per start; a start that needs more, or whose step falls
         below 1e-12 of the horizon (a non-finite field ahead), is reported as inf.
+    indexed : bool
+        Call ``velocity(x, rows)`` with the indices of the starts the rows of ``x`` belong
+        to (one field per start, e.g. several models integrated together).
 
     Returns
     -------
@@ -162,7 +166,8 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
     n, d = x.shape
     out = np.full((times.size, n, d), np.inf)
     t = np.zeros(n)
-    k1 = np.asarray(velocity(x), dtype=float)
+    field = velocity if indexed else (lambda y, rows: velocity(y))
+    k1 = np.asarray(field(x, np.arange(n)), dtype=float)
     speed = np.linalg.norm(k1, axis=1)
     scale = atol + rtol * np.linalg.norm(x, axis=1)
     h = np.minimum(times[-1], 0.01 * scale / np.maximum(speed, 1e-300) + 1e-3 * times[-1])
@@ -177,8 +182,8 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
         hi = np.minimum(hi, times[slot[idx]] - ti)
         ks = [k1[idx]]
         for row in _DP_A[1:]:
-            ks.append(np.asarray(velocity(xi + hi[:, None] * sum(a * k for a, k in zip(row, ks))),
-                                 dtype=float))
+            ks.append(np.asarray(field(xi + hi[:, None] * sum(a * k for a, k in zip(row, ks)),
+                                       idx), dtype=float))
         new = xi + hi[:, None] * sum(b * k for b, k in zip(_DP_B, ks) if b)
         err = hi[:, None] * sum(e * k for e, k in zip(_DP_E, ks) if e)
         tol = atol + rtol * np.maximum(np.abs(xi), np.abs(new))
@@ -262,25 +267,28 @@ def e_traj(velocity: VectorField, demos: Sequence[Demonstration], horizon: float
     return total / (T * n_total)
 
 
-def flow(velocity: VectorField, starts: np.ndarray, times, region: np.ndarray) -> np.ndarray:
+def flow(velocity: VectorField, starts: np.ndarray, times, region: np.ndarray,
+         indexed: bool = False) -> np.ndarray:
     """States ``(len(times), n, d)`` of ``x' = v(x)`` from ``starts``, as the convergence tests
     judge them: :func:`integrate` with rtol 1e-6 and atol 1e-6 of Omega's (``region``) extent,
     inf from where a path diverged or left Omega by more than ten times its extent.
 
     Adaptive per start because a fixed RK4 step is unstable where a learned field is fast far
-    from the data, and wasteful where it is slow.
+    from the data, and wasteful where it is slow. ``indexed``: see :func:`integrate`.
     """
     region = np.asarray(region, dtype=float)
     extent = float(np.max(region[1] - region[0]))
     escape = np.vstack([region[0] - 10 * extent, region[1] + 10 * extent])
-    return integrate(velocity, starts, times, rtol=1e-6, atol=1e-6 * extent, escape=escape)
+    return integrate(velocity, starts, times, rtol=1e-6, atol=1e-6 * extent, escape=escape,
+                     indexed=indexed)
 
 
 def convergence(velocity: VectorField, starts: np.ndarray, target: np.ndarray, horizon: float,
-                region: np.ndarray) -> np.ndarray:
+                region: np.ndarray, indexed: bool = False) -> np.ndarray:
     """Distance to ``target`` after ``horizon`` seconds from each start (:func:`flow`), inf
-    where the path diverged or left Omega."""
-    dist = np.linalg.norm(flow(velocity, starts, [horizon], region)[-1] - target, axis=1)
+    where the path diverged or left Omega. ``indexed``: see :func:`integrate`."""
+    dist = np.linalg.norm(flow(velocity, starts, [horizon], region, indexed)[-1] - target,
+                          axis=1)
     return np.where(np.isfinite(dist), dist, np.inf)
 
 

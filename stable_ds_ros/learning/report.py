@@ -85,6 +85,13 @@ class FitReport:
         object.__setattr__(self, "repair_points", _frozen_points(self.repair_points))
         object.__setattr__(self, "repair_positive", _frozen_points(self.repair_positive))
 
+    def __reduce__(self):
+        """Pickled as its fields, the read-only mappings as dicts (a tune's worker processes
+        return their models)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(lyapunov=dict(self.lyapunov), tuning=dict(self.tuning))
+        return _from_fields, (values,)
+
     @property
     def seconds(self) -> float:
         """Seconds of both learning stages (repairs not included)."""
@@ -120,3 +127,7 @@ class FitReport:
             if name in kwargs:
                 kwargs[name] = int(kwargs[name])
         return cls(**kwargs)
+
+
+def _from_fields(values: dict) -> FitReport:
+    return FitReport(**values)

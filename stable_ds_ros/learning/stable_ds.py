@@ -17,6 +17,7 @@ from .lyapunov import CANDIDATES
 from .lyapunov_fit import Progress, fit_candidate, prepare_data
 from .metrics import violation
 from .modelfile import ModelFileError, _jsonable, load_model_file, save_model_file
+from .qp import ConstraintError
 from .readout import stable_readout
 from .report import FitReport
 from .threads import one_blas_thread
@@ -336,3 +337,54 @@ def learn(demos: Sequence[Demonstration], target=None, candidate: str = "elm",
     model = _fit_readout(X, V, cand, config, seed, progress, time.perf_counter())
     return model.with_report(model.report.with_changes(
         violation=violation(cand.gradient, X, V, model.region)))
+
+
+#: Fields only the vector field's read-out stage (Alg. 1) reads: configurations that differ
+#: in nothing else share their Lyapunov candidate (Alg. 2 does not read them).
+READOUT_FIELDS = frozenset({"n_hidden", "ridge", "weight_range", "bias_range",
+                            "constraint_margin"})
+
+
+@one_blas_thread
+def learn_many(demos: Sequence[Demonstration], configs: Sequence[LearnerConfig], target=None,
+               candidate: str = "elm", seed: int = 0, region=None
+               ) -> list[StableDS | ConstraintError]:
+    """:func:`learn` for each of ``configs`` with one ``seed``, each candidate fitted once.
+
+    Configurations equal but for :data:`READOUT_FIELDS` share the candidate of the first of
+    them: a candidate is a pure function of the data, its fields and the seed, so every model
+    equals the one ``learn`` returns for its config (equal configs share the model).
+
+    Returns
+    -------
+    list
+        Per config its model, or the ConstraintError its fit raised.
+    """
+    if not configs:
+        raise ValueError("learn_many needs at least one config, got none")
+    _, X, V, target, region, _ = prepare_data(demos, target, configs[0], region)
+    candidates: dict[str, object] = {}
+    models: dict[str, StableDS | ConstraintError] = {}
+    out = []
+    for config in configs:
+        if not isinstance(config, LearnerConfig):
+            raise TypeError(f"configs must hold LearnerConfig, got {type(config).__name__}")
+        key = repr(config)
+        if key not in models:
+            shared = repr(sorted((k, v) for k, v in config.to_dict().items()
+                                 if k not in READOUT_FIELDS))
+            try:
+                if shared not in candidates:
+                    candidates[shared] = fit_candidate(X, V, target, region, candidate, config,
+                                                       seed)
+                cand = candidates[shared]
+                if isinstance(cand, ConstraintError):
+                    raise cand
+                model = _fit_readout(X, V, cand, config, seed, None, time.perf_counter())
+                models[key] = model.with_report(model.report.with_changes(
+                    violation=violation(cand.gradient, X, V, model.region)))
+            except ConstraintError as exc:
+                candidates.setdefault(shared, exc)
+                models[key] = exc
+        out.append(models[key])
+    return out

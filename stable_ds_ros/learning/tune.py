@@ -29,8 +29,15 @@ from .lyapunov import CANDIDATES
 from .lyapunov_fit import prepare_data
 from .qp import ConstraintError
 from .repair import certify_and_repair
-from .stable_ds import StableDS, learn
-from .tune_tasks import FoldResult, TuneData, TuneProgress, candidate_config, run_tasks
+from .stable_ds import StableDS
+from .tune_tasks import (
+    FoldResult,
+    TuneData,
+    TuneProgress,
+    candidate_config,
+    default_workers,
+    run_groups,
+)
 
 #: The default grid: overrides of :class:`LearnerConfig` (``{}`` = the base config itself).
 #: Chosen by measurement on LASA (``benchmarks/tune_lasa.py``, docs/learning.md "Tuning").
@@ -227,7 +234,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
          folds=None, client=None, seed: int = 0, *, config: LearnerConfig | None = None,
          seeds: int = DEFAULT_SEEDS, keep: int = DEFAULT_KEEP, draws: int = DEFAULT_DRAWS,
          region=None, certify_seconds: float | None = 60.0, repair_rounds: int = 3,
-         progress: TuneProgress | None = None) -> TuneResult:
+         progress: TuneProgress | None = None, workers: int | None = None) -> TuneResult:
     """Choose the configuration by leave-one-demonstration-out validation, then the draw.
 
     1. **Validation** (the configuration). Every grid entry is fitted with ``seeds`` draws
@@ -303,6 +310,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         candidate_config(base, entry)  # bad fields raise here, before any fit
     seeds, keep = _count("seeds", seeds), _count("keep", keep)
     draws = _count("draws", draws)
+    workers = default_workers() if workers is None else _count("workers", workers)
     if draws < seeds:
         raise ValueError(f"draws ({draws}) must be >= seeds ({seeds}): the validated draws "
                          "are among those fitted on all demonstrations")
@@ -315,74 +323,71 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     fold_list = fold_indices(len(demos), folds)
     data = TuneData(tuple(demos), target, region, candidate, base)
     say = progress or (lambda line: None)
-    on = "" if client is None else " on dask"
+    on = f" on {workers} processes" if client is None and workers > 1 else \
+        ("" if client is None else " on dask")
 
-    tasks = [(entry, s, f) for entry in entries for s in seed_list[:seeds]
-             for f in [*fold_list, None]]
+    # One task per (seed, fold): every entry fitted on the same training set, candidates
+    # shared where only the read-out differs, judged in one batch (tune_tasks).
+    k = len(fold_list) + 1
+    tasks = [(entries, s, f) for s in seed_list[:seeds] for f in [*fold_list, None]]
     say(f"tune: validation: {len(entries)} configs x {seeds} seeds x ({len(fold_list)} folds "
-        f"+ all) = {len(tasks)} fits{on}")
+        f"+ all) = {len(entries) * len(tasks)} fits in {len(tasks)} tasks{on}")
     # hash=False: a key of its own, so that a release of an earlier call's copy of the same
     # data (a tune on the same demonstrations) cannot take it away mid-run.
     shared = None if client is None else client.scatter(data, broadcast=True, hash=False)
-    results = run_tasks(data, tasks, client, shared, progress, "validation")
-    k = len(fold_list) + 1
+    groups = run_groups(data, tasks, client, shared, workers, progress, "validation")
     validated = tuple(EntryScore(MappingProxyType(dict(entry)), tuple(seed_list[:seeds]),
-                                 tuple(r for j in range(seeds)
-                                       for r in results[(i * seeds + j) * k:][:k - 1]),
-                                 tuple(results[(i * seeds + j) * k + k - 1]
-                                       for j in range(seeds)))
+                                 tuple(groups[j * k + f][i] for j in range(seeds)
+                                       for f in range(k - 1)),
+                                 tuple(groups[j * k + k - 1][i] for j in range(seeds)))
                       for i, entry in enumerate(entries))
     kept = sorted(range(len(entries)), key=lambda i: (validated[i].key, i))[:keep]
-    say("tune: validation ranks " + "; ".join(
+    say(f"tune: validation done at {time.perf_counter() - t0:.1f} s; ranks " + "; ".join(
         f"{dict(validated[i].overrides)}: held-out E_traj {validated[i].e_traj:.4g}, on all "
         f"{validated[i].fit_e_traj:.4g}, {validated[i].failures} failed" for i in kept)
         + f" (best {keep} of {len(entries)})")
 
-    tasks = [(entries[i], s, None) for i in kept for s in seed_list[seeds:]]
-    say(f"tune: draws: {keep} configs x {draws - seeds} more seeds on all {len(demos)} "
-        f"demonstrations = {len(tasks)} fits{on}")
-    results = run_tasks(data, tasks, client, shared, progress, "draw")
     more = draws - seeds
+    tasks = [([entries[i] for i in kept], s, None) for s in seed_list[seeds:]]
+    say(f"tune: draws: {keep} configs x {more} more seeds on all {len(demos)} "
+        f"demonstrations = {keep * more} fits in {len(tasks)} tasks{on}")
+    groups = run_groups(data, tasks, client, shared, workers, progress, "draw")
     scores = tuple(CandidateScore(validated[i].overrides, s,
                                   validated[i].fits[n] if n < seeds
-                                  else results[j * more + n - seeds], validated[i])
+                                  else groups[n - seeds][j], validated[i])
                    for j, i in enumerate(kept) for n, s in enumerate(seed_list))
+    say(f"tune: draws done at {time.perf_counter() - t0:.1f} s")
     # A fit on all demonstrations that raised raises again when refitted (the same pure
-    # computation): only the others are refitted.
+    # computation): only the others are candidates. Their models come with their results.
     order = [i for i in sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
-             if "ConstraintError" not in scores[i].fit.error]
+             if scores[i].fit.model is not None]
     if not order:
         raise ConstraintError(f"tune: every draw failed its fit on all demonstrations; first: "
                               f"{scores[0].fit.error}")
-    tried: list[tuple[int, StableDS]] = []  # (rank, model) of the refits that did not fail
-    last_error, refits = None, 0
+    tried: list[tuple[int, StableDS]] = []  # (rank, model) of the draws certified
     for rank, i in enumerate(order):
         best = scores[i]
-        refits += 1
-        say(f"tune: refit {dict(best.overrides)} seed {best.seed} (E_traj {best.fit.e_traj:.4g} "
-            f"on all, held-out {best.validation.e_traj:.4g}) on {len(demos)} demonstrations")
-        try:
-            with threadpool_limits(limits=1):
-                fitted = learn(demos, target=target, candidate=candidate,
-                               config=candidate_config(base, best.overrides), seed=best.seed,
-                               region=region)
-                if certify_seconds is not None:
+        fitted = best.fit.model
+        say(f"tune: draw {rank + 1} {dict(best.overrides)} seed {best.seed} (E_traj "
+            f"{best.fit.e_traj:.4g} on all, held-out {best.validation.e_traj:.4g})")
+        if certify_seconds is not None:
+            try:
+                with threadpool_limits(limits=1):
                     fitted, cert = certify_and_repair(demos, candidate, fitted.config,
                                                       best.seed, max_rounds=repair_rounds,
                                                       target=target, region=region,
                                                       max_seconds=float(certify_seconds),
                                                       model=fitted)
-                    say(f"tune: certificate {cert.status} ({cert.certified_fraction:.4%} of "
-                        f"Omega, {fitted.report.repair_rounds} repair rounds)")
-        except ConstraintError as exc:
-            last_error = exc
-            continue
+            except ConstraintError:  # a repair's refit failed: the next draw
+                continue
+            say(f"tune: certificate {cert.status} ({cert.certified_fraction:.4%} of "
+                f"Omega, {fitted.report.repair_rounds} repair rounds) at "
+                f"{time.perf_counter() - t0:.1f} s")
         tried.append((rank, fitted))
         if certify_seconds is None or cert.proven or len(tried) == MAX_CERTIFY_TRIES:
             break
     if not tried:
-        raise ConstraintError(f"tune: every draw failed its fit on all demonstrations; "
-                              f"last: {last_error}")
+        raise ConstraintError("tune: the certificate's repair failed on every draw")
     rank, model = tried[-1]
     certificate = model.report.certificate
     if certificate is not None and not certificate.proven:  # none proven: the best draw
@@ -391,14 +396,15 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     best = scores[order[rank]]
     chosen = candidate_config(base, best.overrides)
     seconds = time.perf_counter() - t0
-    n_fits = len(entries) * seeds * k + keep * more + refits
+    n_fits = len(entries) * seeds * k + keep * more
     tuning = {"overrides": dict(best.overrides), "seed": best.seed, "rank": rank,
               "validation_e_traj": best.validation.e_traj, "fit_e_traj": best.fit.e_traj,
               "failed_fits": best.validation.failures + (not best.fit.ok),
               "certificate": None if certificate is None else str(certificate.status),
               "grid": [dict(e) for e in entries], "kept": [dict(entries[i]) for i in kept],
               "seeds": seed_list[:seeds], "draws": seed_list, "folds": fold_list,
-              "fits": n_fits, "seconds": seconds}
+              "fits": n_fits, "workers": 0 if client is not None else workers,
+              "seconds": seconds}
     model = model.with_report(model.report.with_changes(tuning=tuning))
     say(f"tune: done in {seconds:.1f} s ({n_fits} fits): {dict(best.overrides)} seed "
         f"{best.seed}")

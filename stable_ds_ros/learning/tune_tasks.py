@@ -1,23 +1,32 @@
-"""One fit of a tune as a task: :func:`validate_fold`, a pure function of its arguments, and
-:func:`run_tasks`, which runs a list of them in the caller or on a ``dask.distributed`` cluster
-with the same results (:mod:`.tune` decides which fits to run and what to make of them)."""
+"""The fits of a tune as tasks: :func:`validate_group` fits every configuration of a grid with
+one seed on one training set (Lyapunov candidates shared where only the read-out differs) and
+judges all of them in one batch; :func:`run_groups` runs a list of such tasks in the caller,
+on a pool of worker processes or on a ``dask.distributed`` cluster with the same results
+(:mod:`.tune` decides which fits to run and what to make of them)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+import multiprocessing
+import os
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.special import expit
 from threadpoolctl import threadpool_limits
 
 from .config import LearnerConfig
 from .demonstration import Demonstration
 from .metrics import convergence, e_traj, reproduce
-from .qp import ConstraintError
-from .stable_ds import learn
+from .stable_ds import StableDS, learn_many
 
-#: ``progress(line)``: one human-readable line per finished task and per stage.
+#: ``progress(line)``: one human-readable line per finished fit and per stage.
 TuneProgress = Callable[[str], None]
+
+#: A task: (grid entries, seed, left-out demonstration or None for a fit on all).
+Task = tuple[Sequence[Mapping], int, "int | None"]
 
 
 @dataclass(frozen=True)
@@ -35,16 +44,21 @@ class TuneData:
 
 @dataclass(frozen=True)
 class FoldResult:
-    """Validation of one candidate on one left-out demonstration."""
+    """Validation of one candidate on one left-out demonstration (or on all of them).
+
+    ``model`` is the fitted model of a fit on all demonstrations (None for a fold or a
+    failed fit), so that the chosen draw need not be fitted again; it takes no part in
+    comparisons.
+    """
 
     e_traj: float
     reached: bool
     error: str = ""
+    model: StableDS | None = field(default=None, compare=False, repr=False)
 
     @property
     def ok(self) -> bool:
         return self.reached and math.isfinite(self.e_traj) and not self.error
-
 
 
 def candidate_config(base: LearnerConfig, overrides: Mapping) -> LearnerConfig:
@@ -52,69 +66,168 @@ def candidate_config(base: LearnerConfig, overrides: Mapping) -> LearnerConfig:
     return LearnerConfig.from_dict({**base.to_dict(), **dict(overrides)})
 
 
-def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int | None
-                  ) -> FoldResult:
-    """Fit on all demonstrations but ``fold`` and judge the reproduction of ``fold``; with
-    ``fold`` None, fit on all demonstrations and judge the reproductions of all.
+class StackedField:
+    """The velocity fields (Eq. 3) of several models in one call: row ``k`` of the points is
+    a state of the model ``owner[k]``.
 
-    A pure function of its arguments (one BLAS thread, so that a cluster worker and the caller
-    compute the same floats). The reproductions are scored by E_traj (Eq. 17) against their
-    demonstrations; they reach x* when the flow from every start ends within ``tolerance`` of
-    Omega's diagonal after ``horizon`` demonstration durations. A fit that raises
-    ConstraintError is a failed fold, not an error of the search.
+    Each row is computed from its own model's arrays alone (a batched product per row, the
+    exact Fermi function), so a row's velocity does not depend on which other rows share the
+    call: a model judged in a batch is judged as it would be alone. Layers of different sizes
+    are padded with neurons of zero read-out.
     """
-    config = candidate_config(data.base, overrides)
+
+    def __init__(self, models: Sequence[StableDS], owner: np.ndarray):
+        R, d = max(m.layer.n_hidden for m in models), models[0].n_dims
+        self.offset = np.array([m.layer.normalizer.offset for m in models])
+        self.scale = np.array([m.layer.normalizer.scale for m in models])
+        self.weights = np.zeros((len(models), d, R))
+        self.biases = np.zeros((len(models), R))
+        self.readout = np.zeros((len(models), R, d))
+        for i, m in enumerate(models):
+            r = m.layer.n_hidden
+            self.weights[i, :, :r] = m.layer.weights.T
+            self.biases[i, :r] = m.layer.biases
+            self.readout[i, :r] = m.readout.T
+        self.speed = np.array([m.speed_scale for m in models])
+        self.owner = np.asarray(owner, dtype=int)
+        self._all = self._arrays(self.owner)
+
+    def _arrays(self, owner):
+        return (self.offset[owner], self.scale[owner], self.weights[owner], self.biases[owner],
+                self.readout[owner], self.speed[owner][:, None])
+
+    def __call__(self, X: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Velocities ``(n, d)`` of ``X`` (n, d): all rows of ``owner``, or ``owner[rows]``."""
+        offset, scale, W, b, readout, speed = self._all if rows is None \
+            else self._arrays(self.owner[rows])
+        h = expit(np.matmul(((X - offset) * scale)[:, None, :], W)[:, 0] + b)
+        return np.matmul(h[:, None, :], readout)[:, 0] * speed
+
+
+def _judge(data: TuneData, models: Sequence[StableDS], judged: list[Demonstration]
+           ) -> list[tuple[float, bool]]:
+    """(E_traj of Eq. 17, reached) of every model on ``judged``, all integrated in one batch:
+    the reproductions from each demonstration's start (:func:`.metrics.reproduce`) and the
+    flows over ``data.horizon`` durations (:func:`.metrics.convergence`), which reach x* when
+    each ends within ``data.tolerance`` of Omega's diagonal."""
+    n = len(judged)
+    stacked = StackedField(models, np.repeat(np.arange(len(models)), n))
+    starts = np.tile(np.array([d.positions[0] for d in judged]), (len(models), 1))
+    duration = max(float(d.times[-1] - d.times[0]) for d in judged)
+    tol = data.tolerance * float(np.linalg.norm(data.region[1] - data.region[0]))
+    with np.errstate(all="ignore"):
+        paths = reproduce(stacked, judged * len(models))
+        dist = convergence(stacked, starts, data.target, data.horizon * duration, data.region,
+                           indexed=True)
+        errors = [e_traj(stacked, judged, reproductions=paths[i * n:(i + 1) * n])
+                  for i in range(len(models))]
+    return [(float(errors[i]), bool(np.all(dist[i * n:(i + 1) * n] <= tol)))
+            for i in range(len(models))]
+
+
+def validate_group(data: TuneData, entries: Sequence[Mapping], seed: int, fold: int | None
+                   ) -> tuple[FoldResult, ...]:
+    """Fit every grid entry with ``seed`` on all demonstrations but ``fold`` and judge the
+    reproduction of ``fold``; with ``fold`` None, fit on all demonstrations and judge the
+    reproductions of all (each such result carries its model).
+
+    A pure function of its arguments (one BLAS thread, so that a worker and the caller
+    compute the same floats). Entries equal but for the read-out share their Lyapunov
+    candidate (:func:`.stable_ds.learn_many`). The reproductions are scored by E_traj
+    (Eq. 17) against their demonstrations; they reach x* when the flow from every start ends
+    within ``tolerance`` of Omega's diagonal after ``horizon`` demonstration durations. A fit
+    that raises ConstraintError is a failed fold, not an error of the search.
+    """
+    configs = [candidate_config(data.base, entry) for entry in entries]
     train = [d for i, d in enumerate(data.demos) if i != fold]
     judged = list(data.demos) if fold is None else [data.demos[fold]]
     with threadpool_limits(limits=1):
-        try:
-            model = learn(train, target=data.target, candidate=data.candidate, config=config,
-                          seed=seed, region=data.region)
-        except ConstraintError as exc:
-            return FoldResult(math.inf, False, f"ConstraintError: {exc}")
-        with np.errstate(all="ignore"):
-            error = e_traj(model.velocity, judged, reproductions=reproduce(model.velocity,
-                                                                           judged))
-            duration = max(float(d.times[-1] - d.times[0]) for d in judged)
-            dist = convergence(model.velocity, np.array([d.positions[0] for d in judged]),
-                               data.target, data.horizon * duration, data.region)
-    tol = data.tolerance * float(np.linalg.norm(data.region[1] - data.region[0]))
-    return FoldResult(float(error), bool(np.all(dist <= tol)))
+        fitted = learn_many(train, configs, target=data.target, candidate=data.candidate,
+                            seed=seed, region=data.region)
+        models = [m for m in fitted if isinstance(m, StableDS)]
+        judgements = iter(_judge(data, models, judged) if models else [])
+    out = []
+    for model in fitted:
+        if not isinstance(model, StableDS):
+            out.append(FoldResult(math.inf, False, f"ConstraintError: {model}"))
+            continue
+        error, reached = next(judgements)
+        out.append(FoldResult(error, reached, model=model if fold is None else None))
+    return tuple(out)
 
 
-def run_tasks(data: TuneData, tasks: list[tuple[dict, int, int | None]], client, shared,
-               progress: TuneProgress | None, stage: str) -> list[FoldResult]:
-    """Results of ``validate_fold`` for every task, in task order, serially or on ``client``
-    (where ``shared`` is ``data``, scattered once for all stages under a key of its own)."""
-    def report(i, result):
-        if progress is not None:
-            overrides, seed, fold = tasks[i]
-            status = f"E_traj {result.e_traj:.4g}" + ("" if result.ok else " FAILED")
-            which = "all demonstrations" if fold is None else f"fold {fold}"
-            progress(f"tune: {stage} {i + 1}/{len(tasks)} {dict(overrides)} seed {seed} "
-                     f"{which}: {status}")
+def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int | None
+                  ) -> FoldResult:
+    """:func:`validate_group` of one grid entry."""
+    return validate_group(data, [overrides], seed, fold)[0]
 
+
+#: Worker pools by size, started on first use and kept for later tunes (a start imports the
+#: package in every worker).
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def default_workers() -> int:
+    """Worker processes of a tune by default: the cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+        else (os.cpu_count() or 1)
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    pool = _POOLS.get(workers)
+    if pool is None:
+        # fork (no import in the workers) only from a process with one thread: a fork copies
+        # no other thread, whose locks could be held.
+        method = "fork" if threading.active_count() == 1 \
+            and "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        pool = _POOLS[workers] = ProcessPoolExecutor(
+            workers, mp_context=multiprocessing.get_context(method))
+    return pool
+
+
+def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, workers: int = 1,
+               progress: TuneProgress | None = None, stage: str = "validation"
+               ) -> list[tuple[FoldResult, ...]]:
+    """Results of :func:`validate_group` for every task, in task order: in the caller
+    (``workers`` 1), on a pool of ``workers`` processes, or on ``client`` (where ``shared``
+    is ``data``, scattered once for all stages under a key of its own)."""
+    total = sum(len(entries) for entries, _, _ in tasks)
+    done = [0]
+
+    def report(i, results):
+        entries, seed, fold = tasks[i]
+        for entry, result in zip(entries, results):
+            done[0] += 1
+            if progress is not None:
+                status = f"E_traj {result.e_traj:.4g}" + ("" if result.ok else " FAILED")
+                which = "all demonstrations" if fold is None else f"fold {fold}"
+                progress(f"tune: {stage} {done[0]}/{total} {dict(entry)} seed {seed} {which}: "
+                         f"{status}")
+
+    results: list[tuple[FoldResult, ...] | None] = [None] * len(tasks)
+    if client is None and (workers <= 1 or len(tasks) <= 1):
+        for i, (entries, seed, fold) in enumerate(tasks):
+            results[i] = validate_group(data, entries, seed, fold)
+            report(i, results[i])
+        return results  # type: ignore[return-value]
     if client is None:
-        results = []
-        for i, (overrides, seed, fold) in enumerate(tasks):
-            results.append(validate_fold(data, overrides, seed, fold))
-            report(i, results[-1])
-        return results
-    from distributed import as_completed  # optional dependency: pip install "dask[distributed]"
-
-    # Equal tasks (a grid entry given twice) are submitted once: they would share one key,
-    # and as_completed does not promise to yield a key's future twice.
-    unique: dict[tuple, list[int]] = {}
-    for i, (overrides, seed, fold) in enumerate(tasks):
-        unique.setdefault((repr(sorted(dict(overrides).items())), seed, fold), []).append(i)
-    futures = {}
-    for positions in unique.values():
-        overrides, seed, fold = tasks[positions[0]]
-        future = client.submit(validate_fold, shared, overrides, seed, fold, pure=True)
-        futures[future.key] = (future, positions)  # distinct tasks, distinct keys
-    results: list[FoldResult | None] = [None] * len(tasks)
-    for future in as_completed([f for f, _ in futures.values()]):
-        for i in futures[future.key][1]:
+        pool = _pool(workers)
+        futures = {pool.submit(validate_group, data, [dict(e) for e in entries], seed, fold): i
+                   for i, (entries, seed, fold) in enumerate(tasks)}
+        for future in as_completed(futures):
+            i = futures[future]
             results[i] = future.result()
             report(i, results[i])
+        return results  # type: ignore[return-value]
+    from distributed import as_completed as dask_completed  # optional: dask[distributed]
+
+    futures = {}
+    for i, (entries, seed, fold) in enumerate(tasks):  # distinct (seed, fold): distinct keys
+        future = client.submit(validate_group, shared, [dict(e) for e in entries], seed, fold,
+                               pure=True)
+        futures[future.key] = (future, i)
+    for future in dask_completed([f for f, _ in futures.values()]):
+        i = futures[future.key][1]
+        results[i] = future.result()
+        report(i, results[i])
     return results  # type: ignore[return-value]
