@@ -18,8 +18,14 @@ from stable_ds_ros.learning.demonstration import stack
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import convergence, e_traj
 from stable_ds_ros.learning.region import default_region
+from stable_ds_ros.learning.stable_ds import READOUT_FIELDS, learn_many
 from stable_ds_ros.learning.tune import DEFAULT_GRID, MAX_FOLDS, derived_seeds, fold_indices
-from stable_ds_ros.learning.tune_tasks import TuneData, validate_fold
+from stable_ds_ros.learning.tune_tasks import (
+    StackedField,
+    TuneData,
+    validate_fold,
+    validate_group,
+)
 
 # Small and fast, but the real pipeline: L_ELM + Alg. 1 on three LASA demonstrations.
 BASE = LearnerConfig(n_hidden=30, lyapunov_n_hidden=30, n_candidates=3000, satisfaction=0.999)
@@ -31,7 +37,7 @@ POINTS = np.random.default_rng(7).uniform([-40, -10], [5, 45], size=(50, 2))
 
 def small_tune(demos, **kw):
     args = dict(target=np.zeros(2), grid=GRID, config=BASE, seeds=SEEDS, keep=KEEP,
-                draws=DRAWS, seed=3)
+                draws=DRAWS, seed=3, workers=1)
     return tune(demos, **{**args, **kw})
 
 
@@ -99,7 +105,7 @@ def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, seria
     assert result.config == LearnerConfig.from_dict({**BASE.to_dict(), **best.overrides})
     assert result.model.config == result.config
     assert tuning["folds"] == [0, 1, 2]
-    assert tuning["fits"] == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS) + 1
+    assert tuning["fits"] == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS)  # no refit
     # Certified like any other model, proven at the first try, so no repair changed it.
     assert tuning["certificate"] == "proven" and result.model.report.certificate.proven
     assert result.model.report.repair_rounds == 0 and tuning["rank"] == 0
@@ -108,7 +114,8 @@ def test_the_best_draw_of_the_kept_entries_is_refitted_on_all_demos(demos, seria
                   region=result.model.region)
     np.testing.assert_allclose(again.velocity(POINTS), result.model.velocity(POINTS),
                                rtol=1e-9, atol=1e-9)
-    assert best.fit.e_traj == e_traj(result.model.velocity, demos)
+    # Judged in a batch with the other entries as it is alone (to rounding).
+    assert best.fit.e_traj == pytest.approx(e_traj(result.model.velocity, demos), rel=1e-9)
     assert result.seconds > 0
 
 
@@ -129,12 +136,14 @@ def test_tuned_model_reaches_target_and_keeps_its_tuning_in_the_file(serial, tmp
 def test_progress_reports_every_fit(serial):
     _, lines = serial
     assert lines[0] == f"tune: validation: {len(GRID)} configs x {SEEDS} seeds x (3 folds + " \
-                       f"all) = {len(GRID) * SEEDS * 4} fits"
+                       f"all) = {len(GRID) * SEEDS * 4} fits in {SEEDS * 4} tasks"
     assert sum(line.startswith("tune: validation ") and " seed " in line
                for line in lines) == len(GRID) * SEEDS * 4
     assert sum(line.startswith("tune: draw ") and "all demonstrations" in line
                for line in lines) == KEEP * (DRAWS - SEEDS)
-    assert any(line.startswith("tune: validation ranks ") for line in lines)
+    assert any(line.startswith("tune: validation done at ") and "; ranks " in line
+               for line in lines)
+    assert any(line.startswith("tune: draws done at ") for line in lines)
     assert lines[-1].startswith("tune: done")
 
 
@@ -185,7 +194,7 @@ def test_a_draw_whose_certificate_is_refused_is_passed_over(demos, serial, monke
     assert tuning["rank"] == 1 and tuning["seed"] == ranked[1].seed
     assert tuning["certificate"] == "proven" and result.chosen is result.scores[
         serial[0].scores.index(ranked[1])]
-    assert tuning["fits"] == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS) + 2
+    assert tuning["fits"] == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS)
     assert sum(line.startswith("tune: certificate refuted") for line in lines) == 1
     # Nothing proven: MAX_CERTIFY_TRIES draws tried, the best one returned, refused.
     calls.clear()
@@ -216,7 +225,7 @@ def test_every_draw_failing_raises_without_refitting_them(demos):
     with pytest.raises(ConstraintError, match="every draw failed its fit on all"):
         tune(demos, target=np.zeros(2), grid=[{"max_iterations": 0}], config=BASE, seeds=1,
              keep=1, draws=2, folds=2, progress=lines.append)
-    assert not any(line.startswith("tune: refit") for line in lines)
+    assert not any(line.startswith("tune: best draw") for line in lines)
 
 
 def test_validate_fold_leaves_the_fold_out(demos):
@@ -257,6 +266,8 @@ def test_bad_grid_raises_before_any_fit(demos):
         tune(demos, config=BASE, seeds=2, draws=1)
     with pytest.raises(ValueError, match="keep must be an int >= 1"):
         tune(demos, config=BASE, keep=0)
+    with pytest.raises(ValueError, match="workers must be an int >= 1, got 0"):
+        tune(demos, config=BASE, workers=0)
     assert all(isinstance(entry, type(DEFAULT_GRID[0])) for entry in DEFAULT_GRID)
 
 
@@ -280,7 +291,85 @@ def test_dask_cluster_gives_the_serial_result(demos, serial):
         [[f.e_traj for f in e.folds] for e in first.entries]
     assert sum(line.startswith(("tune: validation ", "tune: draw ")) and "seed" in line
                for line in lines) == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS)
-    alone = tune(demos, **twice)
+    alone = tune(demos, workers=1, **twice)
     assert repr(on_dask.config) == repr(alone.config)
     assert [s.fit.e_traj for s in on_dask.scores] == [s.fit.e_traj for s in alone.scores]
     assert on_dask.entries[0].folds == on_dask.entries[1].folds == alone.entries[0].folds
+
+
+def test_two_worker_processes_give_the_serial_result(demos, serial):
+    lines = []
+    parallel = small_tune(demos, workers=2, progress=lines.append)
+    first = serial[0]
+    assert lines[0].endswith(f"in {SEEDS * 4} tasks on 2 processes")
+    assert parallel.model.report.tuning["workers"] == 2
+    assert repr(parallel.config) == repr(first.config)
+    assert parallel.model.report.tuning["seed"] == first.model.report.tuning["seed"]
+    assert [s.fit.e_traj for s in parallel.scores] == [s.fit.e_traj for s in first.scores]
+    assert [e.folds for e in parallel.entries] == [e.folds for e in first.entries]
+    np.testing.assert_array_equal(parallel.model.velocity(POINTS), first.model.velocity(POINTS))
+    # one line per fit, whichever process finished first
+    assert sum(line.startswith(("tune: validation ", "tune: draw ")) and " seed " in line
+               for line in lines) == len(GRID) * SEEDS * 4 + KEEP * (DRAWS - SEEDS)
+
+
+def test_configs_differing_in_the_readout_share_one_candidate(demos):
+    configs = [LearnerConfig.from_dict({**BASE.to_dict(), **entry}) for entry in
+               ({}, {"ridge": 1e-6}, {"weight_range": 2.0, "bias_range": 2.0},
+                {"lyapunov_input_range": 6.0}, {})]
+    models = learn_many(demos, configs, target=np.zeros(2), seed=5)
+    assert models[0].candidate is models[1].candidate is models[2].candidate
+    assert models[3].candidate is not models[0].candidate  # Alg. 2 reads lyapunov_input_range
+    assert models[4] is models[0]  # equal configs, one model
+    assert {"ridge", "weight_range", "bias_range"} <= READOUT_FIELDS
+    assert not READOUT_FIELDS & {f for f in BASE.to_dict() if f.startswith("lyapunov")}
+    for config, model in zip(configs, models):
+        alone = learn(demos, target=np.zeros(2), config=config, seed=5)
+        assert model.config == config
+        np.testing.assert_allclose(model.velocity(POINTS), alone.velocity(POINTS),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(model.lyapunov(POINTS), alone.lyapunov(POINTS),
+                                   rtol=1e-12, atol=1e-12)
+        assert model.report.violation == pytest.approx(alone.report.violation, abs=1e-12)
+    # A failing candidate fails every config that shares it, and only those.
+    failing = [replace(configs[0], max_iterations=0), replace(configs[1], max_iterations=0)]
+    out = learn_many(demos, failing + configs[:1], target=np.zeros(2), seed=5)
+    assert all(isinstance(m, ConstraintError) for m in out[:2]) and isinstance(out[2], StableDS)
+
+
+def test_a_model_judged_in_a_batch_is_judged_as_alone(demos):
+    models = learn_many(demos, [BASE, replace(BASE, n_hidden=20)], target=np.zeros(2), seed=2)
+    owner = np.repeat([0, 1], len(POINTS))
+    field = StackedField(models, owner)
+    X = np.vstack([POINTS, POINTS])
+    V = field(X)
+    for i, model in enumerate(models):  # layers of different sizes, padded
+        np.testing.assert_allclose(V[owner == i], model.velocity(POINTS), rtol=1e-10,
+                                   atol=1e-12)
+    rows = np.arange(0, len(X), 3)
+    np.testing.assert_allclose(field(X[rows], rows), V[rows], rtol=1e-12, atol=1e-15)
+    region = default_region(stack(demos)[0], BASE.region_margin)
+    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE)
+    grid = [{}, {"n_hidden": 20}, {"lyapunov_input_range": 6.0}]
+    for fold in (1, None):
+        group = validate_group(data, grid, 2, fold)
+        for entry, result in zip(grid, group):
+            alone = validate_fold(data, entry, 2, fold)
+            assert result.e_traj == pytest.approx(alone.e_traj, rel=1e-9)
+            assert result.reached == alone.reached
+            assert (result.model is None) == (fold is not None)
+    fitted = group[0].model  # a fit on all demonstrations carries its model
+    assert fitted.config == BASE and fitted.report.violation is not None
+
+
+def test_a_fitted_model_survives_a_trip_to_a_worker_process(serial):
+    import pickle
+
+    model = serial[0].model
+    back = pickle.loads(pickle.dumps(model))
+    assert dict(back.report.tuning) == dict(model.report.tuning)
+    assert dict(back.report.lyapunov) == dict(model.report.lyapunov)
+    assert back.report.certificate.proven
+    np.testing.assert_array_equal(back.velocity(POINTS), model.velocity(POINTS))
+    with pytest.raises(TypeError):
+        back.report.tuning["seed"] = 1  # still read-only

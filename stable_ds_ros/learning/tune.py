@@ -7,10 +7,13 @@ draw is also fitted on all demonstrations; the entry scores its failed fits (no 
 feasible fit) and the geometric mean of the held-out and the all-demonstration trajectory
 errors (E_traj, Eq. 17), each averaged over its draws. **Draws**: the ``keep`` best entries
 get ``draws`` draws each fitted on all demonstrations, and the one that reaches x* from every
-start and reproduces the demonstrations best is refitted. **Certificate**: it is certified
-(with repair); a refused one gives way to the next draw. Each fit is one call of
-:func:`validate_fold`, a pure function of its arguments, so the same tasks run in the caller
-or on a ``dask.distributed`` cluster with the same results.
+start and reproduces the demonstrations best is chosen (its model comes with its result).
+**Certificate**: it is certified (with repair); a refused one gives way to the next draw.
+A task fits every entry of a stage with one seed on one training set
+(:func:`.tune_tasks.validate_group`, a pure function of its arguments: Lyapunov candidates
+shared where only the read-out differs, all models judged in one batch), so the same tasks run
+in the caller, on a pool of worker processes (the default) or on a ``dask.distributed``
+cluster with the same results.
 """
 from __future__ import annotations
 
@@ -155,7 +158,7 @@ class TuneResult:
     Attributes
     ----------
     model : StableDS
-        The best draw refitted on all demonstrations; ``model.report.tuning`` says how.
+        The chosen draw's fit on all demonstrations; ``model.report.tuning`` says how.
     config : LearnerConfig
         Its configuration (``model.config``).
     scores : tuple of CandidateScore
@@ -247,12 +250,12 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     2. **Draws** (the random input layers and candidate samples). The ``keep`` best entries
        are fitted on all demonstrations with ``draws - seeds`` more seeds each; of all their
        fits on all demonstrations (the validated draws' included), the one that reaches x*
-       from every start with the lowest E_traj (:attr:`CandidateScore.key`) is refitted on
-       all demonstrations. Picking the best of many draws of validated configurations is
-       what makes the result depend little on ``seed``.
-    3. **Certificate.** Unless ``certify_seconds`` is None, the refitted draw is certified
+       from every start with the lowest E_traj (:attr:`CandidateScore.key`) is chosen, its
+       model the one scored (not fitted again). Picking the best of many draws of validated
+       configurations is what makes the result depend little on ``seed``.
+    3. **Certificate.** Unless ``certify_seconds`` is None, the chosen draw is certified
        (:func:`~.repair.certify_and_repair`, at most ``repair_rounds`` repairs); if it is not
-       proven, the next draw is refitted and certified, up to :data:`MAX_CERTIFY_TRIES`
+       proven, the next draw is certified, up to :data:`MAX_CERTIFY_TRIES`
        draws. The first proven one is returned (with its certificate in ``report``); if none
        is, the best draw is, with its refused certificate, for the caller to judge.
 
@@ -270,7 +273,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         Demonstrations left out: None = each once (at most :data:`MAX_FOLDS`, evenly
         spaced), ``k`` = ``k`` evenly spaced ones, or explicit indices.
     client : dask.distributed.Client, optional
-        Run each fit as a task there; results equal the serial run's.
+        Run each task there; results equal the serial run's.
     seed : int
         Seeds the derived draws; the same inputs and seed give the same result.
     config : LearnerConfig, optional
@@ -290,6 +293,10 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         Repairs of a refuted draw before the next draw is tried.
     progress : callable, optional
         ``progress(line)`` per finished fit and per stage.
+    workers : int, optional
+        Worker processes for the tasks when ``client`` is None: 1 runs them in the caller;
+        default :func:`.tune_tasks.default_workers` (the usable cores). Results equal the
+        serial run's (one BLAS thread per fit everywhere).
 
     Returns
     -------
@@ -368,7 +375,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     for rank, i in enumerate(order):
         best = scores[i]
         fitted = best.fit.model
-        say(f"tune: draw {rank + 1} {dict(best.overrides)} seed {best.seed} (E_traj "
+        say(f"tune: best draw {rank + 1}: {dict(best.overrides)} seed {best.seed} (E_traj "
             f"{best.fit.e_traj:.4g} on all, held-out {best.validation.e_traj:.4g})")
         if certify_seconds is not None:
             try:

@@ -1,0 +1,109 @@
+#!/usr/bin/env python3
+"""tune() of another tree (the old one) against this tree's, back to back, per shape and seed.
+
+For each (shape, seed): one process per tune (one BLAS thread per fit), the old tree's
+``tune`` and this tree's alternately, on all 7 demonstrations with every sample and x* the
+origin (the protocol of ``tune_lasa.py --subsample 1 --target zeros``). Prints and writes
+``benchmarks/results/tune_speed.md``: seconds of each, the load average before each, whether
+the validation ranking, the kept entries and the chosen (config, seed) are the same, and the
+chosen draw's E_traj on all demonstrations of both.
+
+    git archive <old commit> stable_ds_ros | tar -x -C /tmp/old
+    .venv/bin/python benchmarks/tune_speed.py --old /tmp/old [--shapes Angle] [--seeds 0 1 2]
+        [--workers 2]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+TREE = Path(__file__).resolve().parent.parent
+
+
+def one(shape: str, seed: int, workers: int | None) -> dict:
+    """Tune one shape in this process (whichever ``stable_ds_ros`` is on the path)."""
+    import time
+
+    import numpy as np
+
+    from stable_ds_ros.learning import tune
+    from stable_ds_ros.learning.demonstration import stack
+    from stable_ds_ros.learning.lasa import load_lasa
+    from stable_ds_ros.learning.region import default_region
+
+    demos = load_lasa(shape, subsample=1)
+    region = default_region(stack(demos)[0], 0.1)
+    kwargs = {} if workers is None else {"workers": workers}
+    stages = []
+    t0 = time.perf_counter()
+    result = tune(demos, target=np.zeros(2), seed=seed, region=region, **kwargs,
+                  progress=lambda line: stages.append(f"{time.perf_counter() - t0:.1f} {line}")
+                  if not line.startswith(("tune: validation ", "tune: draw ")) or " done " in line
+                  or "fits" in line else None)
+    tuning = result.model.report.tuning
+    ranking = sorted(range(len(result.entries)), key=lambda i: (result.entries[i].key, i))
+    return {"seconds": result.seconds, "ranking": ranking, "kept": tuning["kept"],
+            "overrides": tuning["overrides"], "seed": tuning["seed"],
+            "fit_e_traj": tuning["fit_e_traj"], "certificate": tuning["certificate"],
+            "scores": [e.score for e in result.entries], "stages": stages}
+
+
+def run(tree: Path, shape: str, seed: int, workers: int | None) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1",
+           "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    load = os.getloadavg()[0]
+    here = str(Path(__file__).resolve().parent)
+    code = (f"import json, sys; sys.path.insert(0, {here!r}); import tune_speed; "
+            f"print(json.dumps(tune_speed.one({shape!r}, {seed}, {workers!r})))")
+    # cwd = the tree: the working directory comes first on the path of ``python -c``
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, cwd=tree)
+    record = json.loads(out.stdout.strip().splitlines()[-1])
+    record["load"] = load
+    return record
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--old", required=True, help="a tree holding the old stable_ds_ros")
+    parser.add_argument("--shapes", nargs="+", default=["Angle"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--workers", type=int, default=None,
+                        help="this tree's tune(workers=...); default: its default")
+    parser.add_argument("--out", default=str(RESULTS / "tune_speed.md"))
+    args = parser.parse_args()
+    cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
+                if line.startswith("model name")), "unknown CPU")
+    lines = ["# tune(): old tree against this tree, back to back", "",
+             f"Command: `benchmarks/tune_speed.py {' '.join(sys.argv[1:])}`; all samples, x* "
+             f"the origin; {cpu}, {os.cpu_count()} cores shared with other jobs (1-minute "
+             "load average before each tune in the table).", "",
+             "| shape | seed | old [s] (load) | new [s] (load) | speed-up | same ranking | "
+             "same kept | same choice | chosen | E_traj old | E_traj new |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for shape in args.shapes:
+        for seed in args.seeds:
+            old = run(Path(args.old), shape, seed, None)
+            new = run(TREE, shape, seed, args.workers)
+            print(json.dumps({"shape": shape, "seed": seed, "old": old, "new": new}),
+                  flush=True)
+            same = (old["overrides"], old["seed"]) == (new["overrides"], new["seed"])
+            chosen = ", ".join(f"{k}={v}" for k, v in new["overrides"].items()) or "defaults"
+            lines.append(
+                f"| {shape} | {seed} | {old['seconds']:.1f} ({old['load']:.1f}) | "
+                f"{new['seconds']:.1f} ({new['load']:.1f}) | "
+                f"{old['seconds'] / new['seconds']:.2f} | {old['ranking'] == new['ranking']} | "
+                f"{old['kept'] == new['kept']} | {same} | {chosen}; seed {new['seed']} | "
+                f"{old['fit_e_traj']:.5f} | {new['fit_e_traj']:.5f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    Path(args.out).write_text(text)
+
+
+if __name__ == "__main__":
+    main()
