@@ -18,7 +18,7 @@ from .lyapunov_fit import Progress, fit_candidate, prepare_data
 from .metrics import violation
 from .modelfile import ModelFileError, _jsonable, load_model_file, save_model_file
 from .qp import ConstraintError
-from .readout import stable_readout
+from .readout import DirectionMemo, stable_readout
 from .report import FitReport
 from .threads import one_blas_thread
 
@@ -302,8 +302,8 @@ def fit_stable_ds(demos: Sequence[Demonstration], candidate, config: LearnerConf
     return _fit_readout(X, V, candidate, config, seed, progress, t0)
 
 
-def _fit_readout(X, V, candidate, config: LearnerConfig, seed: int, progress, t0: float
-                 ) -> StableDS:
+def _fit_readout(X, V, candidate, config: LearnerConfig, seed: int, progress, t0: float,
+                 memo: DirectionMemo | None = None) -> StableDS:
     speed = _speed(V)
     target, region = candidate.target, candidate.region
     d = X.shape[1]
@@ -311,7 +311,8 @@ def _fit_readout(X, V, candidate, config: LearnerConfig, seed: int, progress, t0
     layer = random_input_layer(region, config.n_hidden, config.weight_range, config.bias_range, rng)
     result, n_constraints, n_exact = stable_readout(
         layer, X, V, speed, candidate, config, rng,
-        progress=None if progress is None else (lambda k, n, f: progress("ds", k, n, f)))
+        progress=None if progress is None else (lambda k, n, f: progress("ds", k, n, f)),
+        memo=memo)
     report = FitReport(candidate=candidate.kind, iterations=result.iterations,
                        draws=result.draws, constraint_samples=n_constraints,
                        exact_solves=n_exact, satisfaction=result.fractions[0],
@@ -353,7 +354,9 @@ def learn_many(demos: Sequence[Demonstration], configs: Sequence[LearnerConfig],
 
     Configurations equal but for :data:`READOUT_FIELDS` share the candidate of the first of
     them: a candidate is a pure function of the data, its fields and the seed, so every model
-    equals the one ``learn`` returns for its config (equal configs share the model).
+    equals the one ``learn`` returns for its config (equal configs share the model). The
+    read-out fits of one candidate share its unit gradients at the candidate points they
+    have in common (:class:`.readout.DirectionMemo`).
 
     Returns
     -------
@@ -364,6 +367,7 @@ def learn_many(demos: Sequence[Demonstration], configs: Sequence[LearnerConfig],
         raise ValueError("learn_many needs at least one config, got none")
     _, X, V, target, region, _ = prepare_data(demos, target, configs[0], region)
     candidates: dict[str, object] = {}
+    memos: dict[str, DirectionMemo] = {}
     models: dict[str, StableDS | ConstraintError] = {}
     out = []
     for config in configs:
@@ -377,10 +381,12 @@ def learn_many(demos: Sequence[Demonstration], configs: Sequence[LearnerConfig],
                 if shared not in candidates:
                     candidates[shared] = fit_candidate(X, V, target, region, candidate, config,
                                                        seed)
+                    memos[shared] = DirectionMemo()
                 cand = candidates[shared]
                 if isinstance(cand, ConstraintError):
                     raise cand
-                model = _fit_readout(X, V, cand, config, seed, None, time.perf_counter())
+                model = _fit_readout(X, V, cand, config, seed, None, time.perf_counter(),
+                                     memos[shared])
                 models[key] = model.with_report(model.report.with_changes(
                     violation=violation(cand.gradient, X, V, model.region)))
             except ConstraintError as exc:

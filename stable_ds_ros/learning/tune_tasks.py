@@ -11,6 +11,7 @@ import os
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -210,19 +211,30 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
             results[i] = validate_group(data, entries, seed, fold)
             report(i, results[i])
         return results  # type: ignore[return-value]
+    # The fits on all demonstrations first: they train on more and judge every start, so the
+    # shorter fold tasks fill the end of the stage on both workers.
+    order = sorted(range(len(tasks)), key=lambda i: (tasks[i][2] is not None, i))
     if client is None:
         pool = _pool(workers)
-        futures = {pool.submit(validate_group, data, [dict(e) for e in entries], seed, fold): i
-                   for i, (entries, seed, fold) in enumerate(tasks)}
-        for future in as_completed(futures):
-            i = futures[future]
-            results[i] = future.result()
-            report(i, results[i])
+        futures = {pool.submit(validate_group, data, [dict(e) for e in tasks[i][0]],
+                               tasks[i][1], tasks[i][2]): i for i in order}
+        try:
+            for future in as_completed(futures):
+                i = futures[future]
+                results[i] = future.result()
+                report(i, results[i])
+        except BaseException as exc:
+            for future in futures:
+                future.cancel()
+            if isinstance(exc, BrokenProcessPool):  # a worker died: a fresh pool next time
+                _POOLS.pop(workers, None)
+            raise
         return results  # type: ignore[return-value]
     from distributed import as_completed as dask_completed  # optional: dask[distributed]
 
     futures = {}
-    for i, (entries, seed, fold) in enumerate(tasks):  # distinct (seed, fold): distinct keys
+    for i in order:  # distinct (seed, fold): distinct keys
+        entries, seed, fold = tasks[i]
         future = client.submit(validate_group, shared, [dict(e) for e in entries], seed, fold,
                                pure=True)
         futures[future.key] = (future, i)
