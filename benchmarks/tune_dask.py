@@ -2,7 +2,7 @@
 """tune() serially and on a dask cluster: seconds, the same config, the same field.
 
 For each shape (default Khamesh; all 7 demonstrations, every sample, x* the origin):
-``tune(demos, target=0, seed=seed)`` in this process, then with
+``tune(demos, target=0, seed=seed, workers=1)`` in this process, then with
 ``client=Client(LocalCluster(n_workers=N))`` (or a running scheduler, ``--address``). Prints
 and writes ``benchmarks/results/tune_dask.md``: seconds of both, whether ``repr(config)`` is
 the same, the largest difference of the two fields on 1000 points of Omega, and E_traj.
@@ -47,7 +47,7 @@ def main() -> None:
         for shape in args.shapes:
             demos = load_lasa(shape)
             t0 = time.perf_counter()
-            serial = tune(demos, target=np.zeros(2), seed=args.seed)
+            serial = tune(demos, target=np.zeros(2), seed=args.seed, workers=1)
             t1 = time.perf_counter()
             dask = tune(demos, target=np.zeros(2), seed=args.seed, client=client)
             t2 = time.perf_counter()

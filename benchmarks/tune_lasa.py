@@ -16,8 +16,11 @@ config, and the spread of E_traj over seeds (largest / smallest) where several s
 Every record is appended to ``<out>/tune_lasa.jsonl`` as it finishes (a run can be resumed:
 records already there are not recomputed); ``<out>/tune_lasa.md`` (``tune_lasa_s<k>_<target>.md``
 for another ``--subsample`` or ``--target``) is rewritten at the end.
-Each (shape, seed) is one process with one BLAS thread; ``--jobs`` runs that many at once, so
-the seconds per tune are those of one core (shared with whatever else runs on the machine).
+Each (shape, seed) is one process; its tune runs its fits on ``--workers`` processes (tune's
+default: the usable cores), one BLAS thread each; ``--jobs`` runs that many tunes at once
+(``--jobs 2 --workers 1``: one core per tune, as before 2026-12-21). The seconds per tune
+are wall-clock, shared with whatever else runs on the machine; each shape's line prints them
+with its E_traj.
 """
 from __future__ import annotations
 
@@ -33,6 +36,7 @@ import multiprocessing  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -57,10 +61,10 @@ GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, DEFAULT_KEEP, D
                  "draws by E_traj on all, certified"))
 
 
-def run_one(task: tuple[str, int, int, str]) -> dict:
-    """Defaults and tuned model of one (shape, seed, subsample, target), judged alike, the
-    tuned one certified (with repair) like any other model; never raises."""
-    shape, seed, subsample, target_mode = task
+def run_one(task: tuple[str, int, int, str, int | None]) -> dict:
+    """Defaults and tuned model of one (shape, seed, subsample, target, workers), judged
+    alike, the tuned one certified (with repair) like any other model; never raises."""
+    shape, seed, subsample, target_mode, workers = task
     protocol = lasa_table.Protocol(subsample=subsample)
     record = {"shape": shape, "seed": seed, "subsample": subsample, "target": target_mode,
               "grid": GRID_KEY}
@@ -73,7 +77,7 @@ def run_one(task: tuple[str, int, int, str]) -> dict:
         default = lasa_table.fit_method("lelm", demos, target, region, seed, protocol)
         record["default_seconds"] = time.perf_counter() - t0
         record["default"] = lasa_table.evaluate(default, demos, target, region, starts, protocol)
-        result = tune(demos, target=target, seed=seed, region=region)
+        result = tune(demos, target=target, seed=seed, region=region, workers=workers)
         record["tune_seconds"] = result.seconds
         record["tuned"] = lasa_table.evaluate(result.model, demos, target, region, starts,
                                               protocol)
@@ -89,6 +93,7 @@ def run_one(task: tuple[str, int, int, str]) -> dict:
                             "validation_e_traj": tuning["validation_e_traj"],
                             "fit_e_traj": tuning["fit_e_traj"]}
         record["fits"] = tuning["fits"]
+        record["workers"] = tuning["workers"]
         record["ok"] = True
     except Exception as exc:  # noqa: BLE001 - a failure is a result of the benchmark
         record["ok"] = False
@@ -140,8 +145,9 @@ def report(records: list[dict], command: str, subsample: int, target: str) -> st
              "left-out demonstrations (evenly spaced), plus each draw fitted on all; draws: "
              f"the best {DEFAULT_KEEP} entries "
              f"x {DEFAULT_DRAWS} seeds fitted on all demonstrations (the best one that is "
-             "certified, with repair, is returned). Seconds per tune: one "
-             f"process, one BLAS thread, on {platform.processor() or platform.machine()} with "
+             "certified, with repair, is returned). Seconds per tune: wall-clock, its fits on "
+             f"{sorted({r.get('workers', 1) for r in ok})} worker processes, one BLAS thread "
+             f"each, on {platform.processor() or platform.machine()} with "
              f"{os.cpu_count()} cores shared with the other jobs of the run.", ""]
     for seed in seeds:
         rows = sorted((r for r in ok if r["seed"] == seed), key=lambda r: r["shape"])
@@ -210,6 +216,9 @@ def main() -> None:
     parser.add_argument("--target", choices=("mean", "zeros"), default="mean",
                         help="x*: the mean end point (lasa_table's protocol) or the origin")
     parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--workers", type=int, default=None,
+                        help="worker processes of each tune (default: tune's, the usable "
+                             "cores; use 1 with --jobs 2 on 2 cores)")
     parser.add_argument("--out", default=str(RESULTS))
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("--first", nargs="+", default=None, metavar="SHAPE:SEED",
@@ -229,11 +238,13 @@ def main() -> None:
         first = [(s, seed) for s, seed in first if (s, seed) not in done]
         pairs = first + [(s, seed) for seed in args.seeds for s in shapes
                          if (s, seed) not in done and (s, seed) not in first]
-        tasks = [(s, seed, args.subsample, args.target) for s, seed in pairs]
+        tasks = [(s, seed, args.subsample, args.target, args.workers) for s, seed in pairs]
         print(f"{len(tasks)} (shape, seed) tunes, {len(done)} already recorded", flush=True)
-        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool, \
-                records_path.open("a") as sink:
-            for record in pool.imap_unordered(run_one, tasks):
+        # ProcessPoolExecutor: its workers are not daemonic, so each tune may start its own
+        with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) \
+                as pool, records_path.open("a") as sink:
+            for record in (f.result() for f in as_completed(
+                    [pool.submit(run_one, task) for task in tasks])):
                 sink.write(json.dumps(record) + "\n")
                 sink.flush()
                 if record["ok"]:

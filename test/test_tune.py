@@ -373,3 +373,25 @@ def test_a_fitted_model_survives_a_trip_to_a_worker_process(serial):
     np.testing.assert_array_equal(back.velocity(POINTS), model.velocity(POINTS))
     with pytest.raises(TypeError):
         back.report.tuning["seed"] = 1  # still read-only
+
+
+def test_direction_memo_remembers_point_sets_by_content_within_its_budget():
+    from stable_ds_ros.learning.readout import DirectionMemo
+
+    calls = []
+
+    def compute(value):
+        def run():
+            calls.append(value)
+            return np.full((2, 4), float(value), dtype=np.float32)
+        return run
+
+    memo = DirectionMemo(max_bytes=2 * 32)  # two (2, 4) float32 arrays
+    points = np.arange(8.0).reshape(4, 2)
+    first = memo.get(points, compute(1))
+    assert memo.get(points.copy(), compute(2)) is first and calls == [1]  # equal content
+    assert not first.flags.writeable and memo.hits == 1
+    memo.get(points + 1, compute(3))
+    memo.get(points + 2, compute(4))  # over budget: the oldest set is dropped
+    assert memo.bytes <= 2 * 32
+    assert memo.get(points, compute(5))[0, 0] == 5.0 and calls == [1, 3, 4, 5]

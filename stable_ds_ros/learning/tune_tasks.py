@@ -206,7 +206,9 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
                          f"{status}")
 
     results: list[tuple[FoldResult, ...] | None] = [None] * len(tasks)
-    if client is None and (workers <= 1 or len(tasks) <= 1):
+    # a daemonic process (a multiprocessing.Pool worker) may not start processes of its own
+    if client is None and (workers <= 1 or len(tasks) <= 1
+                           or multiprocessing.current_process().daemon):
         for i, (entries, seed, fold) in enumerate(tasks):
             results[i] = validate_group(data, entries, seed, fold)
             report(i, results[i])
