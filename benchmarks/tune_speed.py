@@ -5,7 +5,8 @@ For each (shape, seed): one process per tune (one BLAS thread per fit), the old 
 ``tune`` and this tree's alternately, on all 7 demonstrations with every sample and x* the
 origin (the protocol of ``tune_lasa.py --subsample 1 --target zeros``). Prints and writes
 ``benchmarks/results/tune_speed.md``: seconds of each, the load average before each, whether
-the validation ranking, the kept entries and the chosen (config, seed) are the same, and the
+the CPU seconds of each (the process and its workers, imports included), whether the
+validation ranking, the kept entries and the chosen (config, seed) are the same, and the
 chosen draw's E_traj on all demonstrations of both.
 
     git archive <old commit> stable_ds_ros | tar -x -C /tmp/old
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 from pathlib import Path
@@ -57,14 +59,19 @@ def run(tree: Path, shape: str, seed: int, workers: int | None) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1",
            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     load = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     here = str(Path(__file__).resolve().parent)
     code = (f"import json, sys; sys.path.insert(0, {here!r}); import tune_speed; "
             f"print(json.dumps(tune_speed.one({shape!r}, {seed}, {workers!r})))")
     # cwd = the tree: the working directory comes first on the path of ``python -c``
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True, cwd=tree)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     record = json.loads(out.stdout.strip().splitlines()[-1])
     record["load"] = load
+    # CPU seconds of the process and its workers (imports included): the work, which a
+    # loaded machine inflates far less than the wall-clock
+    record["cpu"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return record
 
 
@@ -83,9 +90,9 @@ def main() -> None:
              f"Command: `benchmarks/tune_speed.py {' '.join(sys.argv[1:])}`; all samples, x* "
              f"the origin; {cpu}, {os.cpu_count()} cores shared with other jobs (1-minute "
              "load average before each tune in the table).", "",
-             "| shape | seed | old [s] (load) | new [s] (load) | speed-up | same ranking | "
-             "same kept | same choice | chosen | E_traj old | E_traj new |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| shape | seed | old [s] (load) | new [s] (load) | speed-up | CPU old [s] | "
+             "CPU new [s] | same ranking | same kept | same choice | chosen | E_traj old | "
+             "E_traj new |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for shape in args.shapes:
         for seed in args.seeds:
             old = run(Path(args.old), shape, seed, None)
@@ -97,7 +104,8 @@ def main() -> None:
             lines.append(
                 f"| {shape} | {seed} | {old['seconds']:.1f} ({old['load']:.1f}) | "
                 f"{new['seconds']:.1f} ({new['load']:.1f}) | "
-                f"{old['seconds'] / new['seconds']:.2f} | {old['ranking'] == new['ranking']} | "
+                f"{old['seconds'] / new['seconds']:.2f} | {old['cpu']:.1f} | {new['cpu']:.1f} | "
+                f"{old['ranking'] == new['ranking']} | "
                 f"{old['kept'] == new['kept']} | {same} | {chosen}; seed {new['seed']} | "
                 f"{old['fit_e_traj']:.5f} | {new['fit_e_traj']:.5f} |")
     text = "\n".join(lines) + "\n"
