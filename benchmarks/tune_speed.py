@@ -27,20 +27,27 @@ RESULTS = Path(__file__).resolve().parent / "results"
 TREE = Path(__file__).resolve().parent.parent
 
 
-def one(shape: str, seed: int, workers: int | None) -> dict:
-    """Tune one shape in this process (whichever ``stable_ds_ros`` is on the path)."""
+def one(shape: str, seed: int, workers: int | None, small: bool = False) -> dict:
+    """Tune one shape in this process (whichever ``stable_ds_ros`` is on the path); ``small``:
+    the configuration of ``test/test_tune.py`` instead (3 demonstrations, every 20th sample,
+    30 neurons, 3000 candidates, its grid of 3, 2 seeds, keep 2, 3 draws)."""
     import time
 
     import numpy as np
 
-    from stable_ds_ros.learning import tune
+    from stable_ds_ros.learning import LearnerConfig, tune
     from stable_ds_ros.learning.demonstration import stack
     from stable_ds_ros.learning.lasa import load_lasa
     from stable_ds_ros.learning.region import default_region
 
-    demos = load_lasa(shape, subsample=1)
+    demos = load_lasa(shape, n_demos=3 if small else None, subsample=20 if small else 1)
     region = default_region(stack(demos)[0], 0.1)
     kwargs = {} if workers is None else {"workers": workers}
+    if small:
+        kwargs.update(config=LearnerConfig(n_hidden=30, lyapunov_n_hidden=30,
+                                           n_candidates=3000, satisfaction=0.999),
+                      grid=[{}, {"ridge": 1e-6, "weight_range": 2.0, "bias_range": 2.0},
+                            {"lyapunov_input_range": 6.0}], seeds=2, keep=2, draws=3)
     stages = []
     t0 = time.perf_counter()
     result = tune(demos, target=np.zeros(2), seed=seed, region=region, **kwargs,
@@ -55,14 +62,14 @@ def one(shape: str, seed: int, workers: int | None) -> dict:
             "scores": [e.score for e in result.entries], "stages": stages}
 
 
-def run(tree: Path, shape: str, seed: int, workers: int | None) -> dict:
+def run(tree: Path, shape: str, seed: int, workers: int | None, small: bool = False) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1",
            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     load = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     here = str(Path(__file__).resolve().parent)
     code = (f"import json, sys; sys.path.insert(0, {here!r}); import tune_speed; "
-            f"print(json.dumps(tune_speed.one({shape!r}, {seed}, {workers!r})))")
+            f"print(json.dumps(tune_speed.one({shape!r}, {seed}, {workers!r}, {small!r})))")
     # cwd = the tree: the working directory comes first on the path of ``python -c``
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True, cwd=tree)
@@ -82,21 +89,25 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--workers", type=int, default=None,
                         help="this tree's tune(workers=...); default: its default")
-    parser.add_argument("--out", default=str(RESULTS / "tune_speed.md"))
+    parser.add_argument("--small", action="store_true",
+                        help="the configuration of test/test_tune.py (see one())")
+    parser.add_argument("--out", default=None,
+                        help="default: results/tune_speed.md (tune_speed_small.md for --small)")
     args = parser.parse_args()
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
                 if line.startswith("model name")), "unknown CPU")
     lines = ["# tune(): old tree against this tree, back to back", "",
-             f"Command: `benchmarks/tune_speed.py {' '.join(sys.argv[1:])}`; all samples, x* "
-             f"the origin; {cpu}, {os.cpu_count()} cores shared with other jobs (1-minute "
-             "load average before each tune in the table).", "",
+             f"Command: `benchmarks/tune_speed.py {' '.join(sys.argv[1:])}`; "
+             + ("test/test_tune.py's configuration" if args.small else "all samples")
+             + f", x* the origin; {cpu}, {os.cpu_count()} cores shared with other jobs "
+             "(1-minute load average before each tune in the table).", "",
              "| shape | seed | old [s] (load) | new [s] (load) | speed-up | CPU old [s] | "
              "CPU new [s] | same ranking | same kept | same choice | chosen | E_traj old | "
              "E_traj new |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for shape in args.shapes:
         for seed in args.seeds:
-            old = run(Path(args.old), shape, seed, None)
-            new = run(TREE, shape, seed, args.workers)
+            old = run(Path(args.old), shape, seed, None, args.small)
+            new = run(TREE, shape, seed, args.workers, args.small)
             print(json.dumps({"shape": shape, "seed": seed, "old": old, "new": new}),
                   flush=True)
             same = (old["overrides"], old["seed"]) == (new["overrides"], new["seed"])
@@ -110,7 +121,8 @@ def main() -> None:
                 f"{old['fit_e_traj']:.5f} | {new['fit_e_traj']:.5f} |")
     text = "\n".join(lines) + "\n"
     print(text)
-    Path(args.out).write_text(text)
+    out = args.out or RESULTS / ("tune_speed_small.md" if args.small else "tune_speed.md")
+    Path(out).write_text(text)
 
 
 if __name__ == "__main__":
