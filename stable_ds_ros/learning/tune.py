@@ -39,6 +39,7 @@ from .tune_tasks import (
     TuneProgress,
     candidate_config,
     default_workers,
+    processes,
     run_groups,
 )
 
@@ -317,7 +318,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         candidate_config(base, entry)  # bad fields raise here, before any fit
     seeds, keep = _count("seeds", seeds), _count("keep", keep)
     draws = _count("draws", draws)
-    workers = default_workers() if workers is None else _count("workers", workers)
+    workers = processes(default_workers() if workers is None else _count("workers", workers))
     if draws < seeds:
         raise ValueError(f"draws ({draws}) must be >= seeds ({seeds}): the validated draws "
                          "are among those fitted on all demonstrations")

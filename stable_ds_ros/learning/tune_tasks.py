@@ -174,6 +174,12 @@ def default_workers() -> int:
         else (os.cpu_count() or 1)
 
 
+def processes(workers: int) -> int:
+    """Processes :func:`run_groups` uses for ``workers``: 1 (the caller) in a daemonic process
+    (a multiprocessing.Pool worker may not start processes of its own)."""
+    return 1 if multiprocessing.current_process().daemon else max(1, int(workers))
+
+
 def _pool(workers: int) -> ProcessPoolExecutor:
     pool = _POOLS.get(workers)
     if pool is None:
@@ -206,9 +212,7 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
                          f"{status}")
 
     results: list[tuple[FoldResult, ...] | None] = [None] * len(tasks)
-    # a daemonic process (a multiprocessing.Pool worker) may not start processes of its own
-    if client is None and (workers <= 1 or len(tasks) <= 1
-                           or multiprocessing.current_process().daemon):
+    if client is None and (processes(workers) == 1 or len(tasks) <= 1):
         for i, (entries, seed, fold) in enumerate(tasks):
             results[i] = validate_group(data, entries, seed, fold)
             report(i, results[i])
