@@ -395,3 +395,21 @@ def test_direction_memo_remembers_point_sets_by_content_within_its_budget():
     memo.get(points + 2, compute(4))  # over budget: the oldest set is dropped
     assert memo.bytes <= 2 * 32
     assert memo.get(points, compute(5))[0, 0] == 5.0 and calls == [1, 3, 4, 5]
+
+
+def test_indexed_integration_gives_each_start_its_own_field():
+    from stable_ds_ros.learning.metrics import integrate
+
+    rates = np.array([1.0, 3.0])  # x' = -rate x, one rate per start
+
+    def field(x, rows):
+        return -rates[rows][:, None] * x
+
+    starts = np.array([[1.0, -2.0], [0.5, 4.0]])
+    together = integrate(field, starts, [0.5, 1.0], rtol=1e-9, atol=1e-12, indexed=True)
+    for i in range(2):
+        alone = integrate(lambda x, r=rates[i]: -r * x, starts[i:i + 1], [0.5, 1.0], rtol=1e-9,
+                          atol=1e-12)
+        np.testing.assert_allclose(together[:, i], alone[:, 0], rtol=1e-12)
+        np.testing.assert_allclose(together[:, i], np.exp(-rates[i] * np.array([[0.5], [1.0]]))
+                                   * starts[i], rtol=1e-7)
