@@ -1,6 +1,7 @@
 """Run the DDS tests N times, optionally with K cores kept busy, and count failures per test.
 
-Every run is a fresh ``pytest -m dds`` process (its own DDS domain, claimed by conftest.py),
+Every run is a fresh ``pytest -m dds`` process, on ``--workers`` xdist workers as ``make test``
+runs them (each worker on a DDS domain of its own, claimed by conftest.py),
 so a flake that needs a particular start-up order or load shows up as a count here. The
 burners are plain busy loops, one process per core asked for, stopped by their PIDs at the
 end. Prints a table and appends it to ``benchmarks/results/flake_hunt.txt``.
@@ -29,12 +30,13 @@ def burners(k: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(k)]
 
 
-def one_run(extra: list[str]) -> tuple[list[str], str, float]:
+def one_run(extra: list[str], workers: int) -> tuple[list[str], str, float]:
     """One ``pytest -m dds`` run: the failed test ids, its summary line and its seconds."""
     start = time.monotonic()
+    parallel = ["-n", str(workers), "--dist", "loadfile"] if workers > 1 else []
     proc = subprocess.run([sys.executable, "-m", "pytest", "-m", "dds", "-q", "-rfE",
-                           "-p", "no:cacheprovider", *extra], cwd=ROOT, capture_output=True,
-                          text=True)
+                           "-p", "no:cacheprovider", *parallel, *extra], cwd=ROOT,
+                          capture_output=True, text=True)
     out = proc.stdout + proc.stderr
     summary = _SUMMARY.search(out)
     failed = _FAILED.findall(out)
@@ -48,11 +50,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10, help="pytest runs (default 10)")
     ap.add_argument("--burn", type=int, default=0, help="cores kept busy meanwhile (default 0)")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="pytest-xdist workers per run, as make test (default 2; 1: none)")
     ap.add_argument("-k", default=None, help="pytest -k expression (default: every DDS test)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
-    if args.runs < 1 or args.burn < 0:
-        ap.error("--runs must be >= 1 and --burn >= 0")
+    if args.runs < 1 or args.burn < 0 or args.workers < 1:
+        ap.error("--runs and --workers must be >= 1, --burn >= 0")
     extra = ["-k", args.k] if args.k else []
     print(machine_line(), flush=True)
     hot = burners(args.burn)
@@ -60,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = []
     try:
         for run in range(1, args.runs + 1):
-            failed, summary, seconds = one_run(extra)
+            failed, summary, seconds = one_run(extra, args.workers)
             failures.update(failed)
             line = f"run {run}/{args.runs}: {summary} ({seconds:.0f} s)"
             lines.append(line + "".join(f"\n  failed: {f}" for f in failed))
@@ -72,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = [f"{n} of {args.runs} runs: {name}" for name, n in failures.most_common()]
     total = sum(failures.values())
     text = "\n".join([
-        f"benchmarks/flake_hunt.py --runs {args.runs} --burn {args.burn}"
+        f"benchmarks/flake_hunt.py --runs {args.runs} --burn {args.burn} --workers {args.workers}"
         f"{' -k ' + repr(args.k) if args.k else ''}; {machine_line()}", *lines,
         "failures per test:", *(rows or ["(none)"]),
         f"{total} failures in {args.runs} runs of the DDS tests with {args.burn} busy cores"])
