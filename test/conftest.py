@@ -54,6 +54,21 @@ def icub_model_path(tmp_path_factory):
     return str(save_model(result, tmp_path_factory.mktemp("icub") / "icub_elm.npz").resolve())
 
 
+@pytest.fixture(scope="session")
+def teaching_session(tmp_path_factory):
+    """``teaching_session(seed, cfg) -> (bags, truth)``: the teaching session of ``sessions.py``,
+    written once a test run and shared by every test that asks for it, also by the other
+    pytest-xdist workers of the run (their base temporary folders share a parent)."""
+    from sessions import shared_session
+
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent
+    root = root / "teaching_sessions"
+    root.mkdir(exist_ok=True)
+    return lambda seed, cfg: shared_session(root, seed, cfg)
+
+
 def _uses_dds(module) -> bool:
     """True for a test module that talks over DDS: it holds something of rclpy or of the
     node-process helpers (``rostools``)."""

@@ -13,17 +13,28 @@ one carries a NaN; an unrelated topic is recorded too; the session may be split 
 
 ``write_session(out, seed, cfg)`` returns the bag paths and, per bag, the truth: the time
 windows [s from the bag's first sample] of the demonstrations, their arc lengths, and those
-of the return motions.
+of the return motions. ``shared_session(root, seed, cfg)`` writes a session once under ``root``
+and hands the same bags and truth to every later caller (the ``teaching_session`` fixture of
+conftest.py: once a test run, for all modules and xdist workers).
 """
 from __future__ import annotations
 
+import fcntl
+import hashlib
+import os
+import pickle
+import shutil
+import struct
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 
 import numpy as np
+from rclpy.serialization import serialize_message
 from scipy.interpolate import CubicSpline
 
 from stable_ds_ros.bags import BagWriter, to_time
+from stable_ds_ros.bags.cdr import canonical_cdr
 from stable_ds_ros.demos.icub_teaching import TOWER_PATH
 
 T0 = 1_700_000_000.0
@@ -224,24 +235,40 @@ def session_path(seed: int, cfg: SessionConfig = SessionConfig(), reachable=None
     return np.concatenate(chunks), events
 
 
+def _settle(kinematics, point, q, gain, dt, tolerance, steps):
+    """Differential IK from ``q`` toward ``point`` until the hand is within ``tolerance`` m of
+    it (at most ``steps`` steps); returns the joints and the hand's distance to ``point``."""
+    for _ in range(steps):
+        error = point - kinematics.forward(q)
+        if np.linalg.norm(error) < tolerance:
+            break
+        q = kinematics.ik_step(q, gain * error, dt)
+    else:
+        error = point - kinematics.forward(q)
+    return q, float(np.linalg.norm(error))
+
+
 def _joints(positions, rate, kinematics):
+    """Joints tracking the hand ``positions`` by differential IK, and the hand positions they
+    give (forward kinematics of the joints returned)."""
     dt = 1.0 / rate
-    q = kinematics.home()
-    for _ in range(3000):  # settle on the first point before recording begins
-        q = kinematics.ik_step(q, 3.0 * (positions[0] - kinematics.forward(q)), dt)
+    # settle on the first point before recording begins
+    q, _ = _settle(kinematics, positions[0], kinematics.home(), 3.0, dt, 1e-6, 3000)
     out = np.empty((len(positions), kinematics.n))
+    hand = np.empty((len(positions), 3))
+    at = kinematics.forward(q)
     for k, p in enumerate(positions):
-        q = kinematics.ik_step(q, (p - kinematics.forward(q)) / dt, dt)
-        out[k] = q
-    return out
+        q = kinematics.ik_step(q, (p - at) / dt, dt)
+        at = kinematics.forward(q)
+        out[k], hand[k] = q, at
+    return out, hand
 
 
 def _reaches(kinematics, point, tolerance=1e-3):
-    """The arm's IK settles on ``point`` (within ``tolerance`` m) from its home posture."""
-    q = kinematics.home()
-    for _ in range(300):
-        q = kinematics.ik_step(q, 8.0 * (point - kinematics.forward(q)), 0.01)
-    return bool(np.linalg.norm(kinematics.forward(q) - point) < tolerance)
+    """The arm's IK settles on ``point`` (within ``tolerance`` m in 300 steps) from its home
+    posture."""
+    _, error = _settle(kinematics, point, kinematics.home(), 8.0, 0.01, tolerance, 300)
+    return bool(error < tolerance)
 
 
 def _stamps(rng, cfg, n):
@@ -260,6 +287,50 @@ def _stamps(rng, cfg, n):
     return true, stamps, log
 
 
+JOINT_STATE, POINT_STAMPED = "sensor_msgs/msg/JointState", "geometry_msgs/msg/PointStamped"
+
+
+def _cdr_rows(make, stamp_ns, values):
+    """The CDR bytes ``BagWriter.write`` writes for one message per row, shape (n, size) uint8.
+
+    ``make(stamp, row)`` builds the rclpy message of a stamp and a row of ``values`` (n, m):
+    the row's doubles lie in it one after the other, after the header. It is serialized once;
+    each row is those bytes with its own stamp and doubles in place (checked on the first and
+    last row against serializing the message itself).
+    """
+    n, m = values.shape
+    marker = np.pi + np.arange(m) / 7.0  # doubles found once in the bytes
+    data = canonical_cdr(*_serialized(make(to_time(0x1234_5678_9ABC_DEF0), marker)))
+    order = "<" if data[1] & 1 else ">"
+    at = data.find(marker.astype(order + "f8").tobytes())
+    if data[4:12] != struct.pack(order + "iI", *divmod(0x1234_5678_9ABC_DEF0, 10 ** 9)) or at < 0:
+        raise AssertionError("the message's CDR layout is not header first, doubles together")
+    rows = np.tile(np.frombuffer(data, np.uint8), (n, 1))
+    stamp = np.empty(n, [("sec", order + "i4"), ("nanosec", order + "u4")])
+    stamp["sec"], stamp["nanosec"] = np.divmod(stamp_ns, 10 ** 9)
+    rows[:, 4:12] = stamp.view(np.uint8).reshape(n, 8)
+    rows[:, at:at + 8 * m] = np.ascontiguousarray(values, order + "f8").view(np.uint8).reshape(
+        n, 8 * m)
+    for k in {0, n - 1} if n else ():
+        if rows[k].tobytes() != canonical_cdr(*_serialized(make(to_time(int(stamp_ns[k])),
+                                                                values[k]))):
+            raise AssertionError(f"row {k}: not the bytes of its message")
+    return rows
+
+
+def _gaze_samples(log, n):
+    """The samples before which the head's gaze (30 Hz of log time) is recorded: the j-th gaze
+    message with the first sample logged at j / 30 s or later, one a sample at most."""
+    j = np.arange(int(np.floor(log[-1] * 30.0)) + 1)
+    first = np.searchsorted(log, j / 30.0)
+    at = j + np.maximum.accumulate(first - j)
+    return at[at < n]
+
+
+def _serialized(message):
+    return serialize_message(message), type(message)
+
+
 def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kinematics=None):
     """Write the session of ``seed`` under ``out`` (one bag per entry of ``cfg.split``).
 
@@ -268,15 +339,16 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
     bags : list of Path
     truth : list of BagTruth
     """
-    from geometry_msgs.msg import PointStamped
+    from geometry_msgs.msg import Point, PointStamped
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
 
     if kinematics is None:
         from stable_ds_ros.robot.kinematics import ArmKinematics
         kinematics = ArmKinematics(null_space_gain=0.2, velocity_limit=2.0)
     rng = np.random.default_rng([seed, 7])
     positions, events = session_path(seed, cfg, lambda p: _reaches(kinematics, p))
-    q = _joints(positions, cfg.rate, kinematics)
+    q, hands = _joints(positions, cfg.rate, kinematics)
     split = cfg.split or (cfg.n_demos,)
     if sum(split) != cfg.n_demos:
         raise ValueError(f"split {split} does not add up to n_demos={cfg.n_demos}")
@@ -307,7 +379,7 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
             if kind in ("demo", "return") and a >= k0 and e <= k1:
                 window = (true[a - k0], true[e - 1 - k0])
                 if kind == "demo":
-                    hand = np.array([kinematics.forward(qk) for qk in q[a:e]])
+                    hand = hands[a:e]
                     speed = np.linalg.norm(np.gradient(hand, 1.0 / cfg.rate, axis=0), axis=1)
                     truth.demos.append(window)
                     truth.demo_arcs.append(_arc(hand))  # what the hand did
@@ -322,31 +394,60 @@ def write_session(out, seed: int = 0, cfg: SessionConfig = SessionConfig(), kine
                 truth.aborted.append((true[a - k0], true[e - 1 - k0]))
         nan_at = int(rng.integers(n // 4, 3 * n // 4)) if cfg.nan_sample else -1
         twice = set(rng.choice(np.arange(10, n - 10), cfg.recorded_twice, replace=False).tolist())
+        rows = np.tile([full[nm] for nm in names], (n, 1))
+        held = [c for c, i in enumerate(index) if i is not None]
+        rows[:, held] = (q[k0:k1] + rng.normal(0.0, cfg.encoder_noise, (n, q.shape[1])))[
+            :, [index[c] for c in held]]
+        if nan_at >= 0:
+            rows[nan_at, index.index(0)] = np.nan
+        stamp_ns = np.round((T0 + stamps) * 1e9).astype(np.int64)
+        log_ns = np.round((T0 + log) * 1e9).astype(np.int64)
+        joint_states = _cdr_rows(
+            lambda stamp, row, names=names: JointState(header=Header(stamp=stamp), name=names,
+                                                       position=row.tolist()), stamp_ns, rows)
+        gaze_at = _gaze_samples(log, n) if cfg.extra_topic else np.arange(0)
+        gaze = _cdr_rows(
+            lambda stamp, row: PointStamped(header=Header(stamp=stamp), point=Point(
+                x=row[0], y=row[1], z=row[2])), log_ns[gaze_at],
+            np.c_[rng.normal(size=len(gaze_at)), np.zeros((len(gaze_at), 2))])
+        gaze_of = dict(zip(gaze_at.tolist(), gaze))
         path = Path(out) / f"session_{seed}_{b}"
         with BagWriter(path) as bag:
-            bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+            bag.add_topic("/joint_states", JOINT_STATE)
             if cfg.extra_topic:
-                bag.add_topic("/head/gaze", "geometry_msgs/msg/PointStamped")
-            gaze_next = 0.0
-            for k in range(n):
-                row = q[k0 + k] + rng.normal(0.0, cfg.encoder_noise, q.shape[1])
-                msg = JointState()
-                msg.header.stamp = to_time(int(round((T0 + stamps[k]) * 1e9)))
-                msg.name = names
-                msg.position = [float(row[i]) if i is not None else full[nm]
-                                for nm, i in zip(names, index)]
-                if k == nan_at:
-                    msg.position[index.index(0)] = float("nan")
-                log_ns = int(round((T0 + log[k]) * 1e9))
-                if cfg.extra_topic and log[k] >= gaze_next:
-                    gaze = PointStamped()
-                    gaze.header.stamp = to_time(log_ns)
-                    gaze.point.x = float(rng.normal())
-                    bag.write("/head/gaze", gaze, log_ns)
-                    gaze_next += 1.0 / 30.0
-                bag.write("/joint_states", msg, log_ns)
+                bag.add_topic("/head/gaze", POINT_STAMPED)
+            for k, (data, ns) in enumerate(zip(joint_states, log_ns.tolist())):
+                if k in gaze_of:
+                    bag.write_serialized("/head/gaze", POINT_STAMPED, gaze_of[k].tobytes(), ns)
+                bag.write_serialized("/joint_states", JOINT_STATE, data.tobytes(), ns)
                 if k in twice:
-                    bag.write("/joint_states", msg, log_ns + 1000)
+                    bag.write_serialized("/joint_states", JOINT_STATE, data.tobytes(), ns + 1000)
         paths.append(path)
         truths.append(truth)
     return paths, truths
+
+
+@cache
+def _kinematics():
+    from stable_ds_ros.robot.kinematics import ArmKinematics
+    return ArmKinematics(null_space_gain=0.2, velocity_limit=2.0)
+
+
+def shared_session(root, seed: int, cfg: SessionConfig = SessionConfig()):
+    """:func:`write_session` of ``(seed, cfg)`` (the default kinematics) under ``root``, written
+    by the first caller and read back by the others, also by other processes (a lock file:
+    one writes, the others wait). Returns the bags and the truth as ``write_session`` does."""
+    key = hashlib.sha256(repr((seed, cfg)).encode()).hexdigest()[:16]
+    folder = Path(root) / f"session_{seed}_{key}"
+    with open(Path(root) / f"session_{seed}_{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if not (folder / "truth.pickle").exists():
+            partial = folder.with_name(folder.name + ".partial")
+            shutil.rmtree(partial, ignore_errors=True)
+            bags, truth = write_session(partial, seed, cfg, _kinematics())
+            with open(partial / "truth.pickle", "wb") as f:
+                pickle.dump(([bag.name for bag in bags], truth), f)
+            os.replace(partial, folder)
+        with open(folder / "truth.pickle", "rb") as f:
+            names, truth = pickle.load(f)
+    return [folder / name for name in names], truth

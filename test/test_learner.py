@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from sessions import SessionConfig, write_session
+from sessions import SessionConfig
 
 from stable_ds_ros.cli.learn import build_parser, main, read_params_file
 from stable_ds_ros.learn_job import LearnError, LearnOptions, learn_model, load_demonstrations
@@ -272,9 +272,9 @@ def test_load_demonstrations_passes_the_report_on():
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory):
+def session(teaching_session):
     """A continuous session of 2 + 1 demonstrations in two bags, with return motions."""
-    return write_session(tmp_path_factory.mktemp("session"), 1, SessionConfig(split=(2, 1)))
+    return teaching_session(1, SessionConfig(split=(2, 1)))
 
 
 def test_session_report_names_demonstrations_and_drops_and_plot_is_written(session, tmp_path):
@@ -308,13 +308,13 @@ def test_session_report_names_demonstrations_and_drops_and_plot_is_written(sessi
 
 
 @pytest.fixture(scope="module")
-def via_session(tmp_path_factory):
+def via_session(teaching_session):
     """2 + 1 demonstrations in two bags, each first away from the target to a via point where
     it stops for about 0.5 s, then to the target; return motions past the via point."""
     cfg = SessionConfig(split=(2, 1), path_scale=0.7, via_angle=(0.0, 60.0),
                         via_distance=(0.04, 0.07), pause=(0.4, 0.6), rest=(1.0, 3.0),
                         return_via=True)
-    return write_session(tmp_path_factory.mktemp("via"), 21, cfg)
+    return teaching_session(21, cfg)
 
 
 def test_a_via_point_away_from_the_target_keeps_its_demonstrations_whole(via_session, capsys,

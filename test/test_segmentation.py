@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from bagtools import T0_NS, ToyKinematics, joint_state, smooth_move, write_joint_bag
-from sessions import SessionConfig, write_session
+from sessions import SessionConfig
 from std_msgs.msg import String
 
 from stable_ds_ros.bags import BagWriter
@@ -56,9 +56,9 @@ def kinematics():
 
 
 @pytest.fixture(scope="module", params=sorted(VARIANTS))
-def session(request, tmp_path_factory, kinematics):
+def session(request, teaching_session, kinematics):
     seed, cfg = VARIANTS[request.param]
-    bags, truth = write_session(tmp_path_factory.mktemp("session"), seed, cfg, kinematics)
+    bags, truth = teaching_session(seed, cfg)
     demos, report = extract_demonstrations_with_report(bags, kinematics=kinematics)
     return seed, cfg, bags, truth, demos, report
 
