@@ -6,10 +6,11 @@ lets it rest at the target, guides it back by hand to a new start, rests, demons
 The via point is on the tower path, or (``via_angle``) off it in any direction from the start:
 behind it (away from the target, as when reaching over an obstacle first), sideways, toward the
 target; the return motions may pass near it (``return_via``).
-The hand path goes through the arm's differential IK into joint positions of all 32 iCub joints
-(published in a shuffled order, encoder noise) at 200 Hz. Header stamps are taken at publish
-time: they jitter, come in bursts, repeat and run backwards; a few messages are recorded twice,
-one carries a NaN; an unrelated topic is recorded too; the session may be split over bags.
+The hand path goes through the arm's differential IK (at 50 Hz, a cubic spline in between) into
+joint positions of all 32 iCub joints (published in a shuffled order, encoder noise) at 200 Hz.
+Header stamps are taken at publish time: they jitter, come in bursts, repeat and run backwards;
+a few messages are recorded twice, one carries a NaN; an unrelated topic is recorded too; the
+session may be split over bags.
 
 ``write_session(out, seed, cfg)`` returns the bag paths and, per bag, the truth: the time
 windows [s from the bag's first sample] of the demonstrations, their arc lengths, and those
@@ -248,20 +249,21 @@ def _settle(kinematics, point, q, gain, dt, tolerance, steps):
     return q, float(np.linalg.norm(error))
 
 
-def _joints(positions, rate, kinematics):
-    """Joints tracking the hand ``positions`` by differential IK, and the hand positions they
-    give (forward kinematics of the joints returned)."""
-    dt = 1.0 / rate
-    # settle on the first point before recording begins
-    q, _ = _settle(kinematics, positions[0], kinematics.home(), 3.0, dt, 1e-6, 3000)
-    out = np.empty((len(positions), kinematics.n))
-    hand = np.empty((len(positions), 3))
-    at = kinematics.forward(q)
-    for k, p in enumerate(positions):
-        q = kinematics.ik_step(q, (p - at) / dt, dt)
-        at = kinematics.forward(q)
-        out[k], hand[k] = q, at
-    return out, hand
+def _joints(positions, rate, kinematics, ik_rate=50.0):
+    """Joints tracking the hand ``positions`` (at ``rate``) by differential IK at about
+    ``ik_rate`` (every few samples, the last one included), a cubic spline through them at the
+    samples (inside the limits), and the hand positions they give (forward kinematics)."""
+    q, _ = _settle(kinematics, positions[0], kinematics.home(), 3.0, 1.0 / rate, 1e-6, 3000)
+    n = len(positions)
+    knots = np.unique(np.r_[0:n:max(1, int(round(rate / ik_rate))), n - 1])
+    solved = np.empty((len(knots), kinematics.n))
+    at, before = kinematics.forward(q), 0
+    for k, sample in enumerate(knots):
+        dt = max(sample - before, 1) / rate
+        q = kinematics.ik_step(q, (positions[sample] - at) / dt, dt)
+        at, before, solved[k] = kinematics.forward(q), sample, q
+    out = kinematics.clip(CubicSpline(knots, solved)(np.arange(n))) if n > 1 else solved
+    return out, np.array([kinematics.forward(qk) for qk in out])
 
 
 def _reaches(kinematics, point, tolerance=1e-3):
