@@ -109,6 +109,8 @@ def test_an_icub_controller_given_a_panda_model_sends_no_joint_command(arm_model
             lambda m: diagnostics.update({s.name: s for s in m.status}), 10)
         ctrl = add(ControllerNode(context=context, parameter_overrides=[
             Parameter("model_path", value=panda), Parameter("autostart", value=True)]))
+        # The hand-off checks the file off the loop; the chain check refuses it there.
+        assert spin_until(lambda: ctrl.handoff.idle, 60.0), "waited 60 s for the model check"
         assert ctrl.controller is None
         assert "panda_hand_tcp" in ctrl.model_refused and "iCub" in ctrl.model_refused
         add(SimArmNode(context=context))
@@ -116,7 +118,11 @@ def test_an_icub_controller_given_a_panda_model_sends_no_joint_command(arm_model
         assert spin_until(lambda: "/stable_ds_controller" in diagnostics, 10.0)
         status = diagnostics["/stable_ds_controller"]
         assert "model refused" in status.message and "panda" in status.message
-        result = ctrl.set_parameters([Parameter("model_path", value=panda)])[0]
-        assert not result.successful and "panda_hand_tcp" in result.reason
+        refused = ctrl.counters["models_refused"]
+        # The set passes the cheap file checks; the worker then refuses the model for its chain.
+        assert ctrl.set_parameters([Parameter("model_path", value=panda)])[0].successful
+        assert spin_until(lambda: ctrl.handoff.idle and ctrl.counters["models_refused"] > refused,
+                          60.0), "waited 60 s for the set model to be refused"
+        assert "panda_hand_tcp" in ctrl.model_refused
         assert spin_until(lambda: len(states) >= 100, 30.0)
         assert commands == []
