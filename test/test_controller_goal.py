@@ -17,6 +17,7 @@ from stable_ds_ros.robot.goal import (
     Guarantee,
     reach_error,
 )
+from stable_ds_ros.robot.prediction import PathPredictor
 
 
 def straight_demos(target, gain=1.5):
@@ -169,7 +170,10 @@ def test_predicted_path_outside_omega_is_the_straight_approach(model, kin):
     ctrl.set_goal(goal)
     start = goal + np.array([0.0, -0.1, 0.0])
     assert ctrl.guarantee.classify(ctrl.model, start) == OUTSIDE
-    path = ctrl.predict_path(start, horizon=0.5, dt=0.05)
+    predictor = PathPredictor(ctrl, horizon=0.5, dt=0.05)
+    predictor.restart(start)
+    predictor.advance(predictor.steps)
+    path = predictor.path
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
     np.testing.assert_allclose(steps, 0.03 * 0.05, rtol=1e-9)
     np.testing.assert_allclose(path[:, [0, 2]], np.repeat(start[None, [0, 2]], len(path), 0),

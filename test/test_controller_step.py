@@ -16,6 +16,7 @@ from stable_ds_ros.robot.control import (
     ControllerConfig,
     check_model,
 )
+from stable_ds_ros.robot.prediction import PathPredictor
 from stable_ds_ros.robot.sim import SimulatedArm
 
 
@@ -188,12 +189,20 @@ def test_set_model_refuses_bad_models_and_keeps_the_old(kin):
     assert ctrl.model is good
 
 
+def _rollout(ctrl, x0, horizon, dt):
+    """The whole predicted path from ``x0`` in one call."""
+    predictor = PathPredictor(ctrl, horizon, dt)
+    predictor.restart(x0)
+    predictor.advance(predictor.steps)
+    return predictor.path
+
+
 def test_lyapunov_and_predicted_path(kin):
     target = kin.forward(kin.home())
     ctrl = ArmController(kin, LinearDS(target))
     x0 = target + 0.05
     assert ctrl.lyapunov(x0) == pytest.approx(3 * 0.05**2)
-    path = ctrl.predict_path(x0, horizon=5.0, dt=0.02)
+    path = _rollout(ctrl, x0, horizon=5.0, dt=0.02)
     assert np.linalg.norm(path[-1] - target) <= ctrl.config.goal_tolerance
     assert np.all(np.diff(np.linalg.norm(path - target, axis=1)) < 0)
 
@@ -231,12 +240,10 @@ def test_sim_arm_lag_limits_and_offsets(kin):
 
 
 def test_path_predictor_in_chunks_equals_one_rollout(kin):
-    from stable_ds_ros.robot.control import PathPredictor
-
     target = kin.forward(kin.home())
     ctrl = ArmController(kin, LinearDS(target, gain=0.5))
     x0 = target + np.array([0.05, -0.02, 0.03])
-    whole = ctrl.predict_path(x0, horizon=2.0, dt=0.05)
+    whole = _rollout(ctrl, x0, horizon=2.0, dt=0.05)
     predictor = PathPredictor(ctrl, horizon=2.0, dt=0.05)
     predictor.restart(x0)
     chunks = 0
@@ -244,7 +251,7 @@ def test_path_predictor_in_chunks_equals_one_rollout(kin):
         chunks += 1
         assert predictor.path is None  # nothing published until a rollout is complete
     assert chunks == 40 // 3 and predictor.idle
-    # predict_path runs the same predictor's steps in one call: the same floats, in order.
+    # One call of advance runs the same steps: the same floats, in order.
     np.testing.assert_array_equal(predictor.path, whole)
     assert len(whole) == 41
 
@@ -296,7 +303,7 @@ def test_model_raising_gives_zero_velocity_and_a_message(kin):
     out = ctrl.step(0.0)
     assert out.status == MODEL_ERROR and "outside the fitted region" in out.message
     assert not out.velocity.any() and kin.within_limits(out.q_target)
-    assert len(ctrl.predict_path(target, 1.0, 0.1)) == 1
+    assert len(_rollout(ctrl, target, 1.0, 0.1)) == 1
 
 
 def test_model_learned_from_the_icub_bag_drives_the_arm_to_its_target(kin, push_kin):

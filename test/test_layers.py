@@ -3,6 +3,7 @@
 Read with ast, so the test sees every import of every module, also those inside functions.
 """
 import ast
+import graphlib
 from pathlib import Path
 
 import pytest
@@ -63,3 +64,58 @@ def test_a_layer_imports_only_the_layers_below_it(layer):
 def test_the_check_sees_relative_imports():
     # robot/control.py imports ArmKinematics relatively: the parser must resolve it.
     assert "stable_ds_ros.robot.kinematics" in _imports(PACKAGE / "robot" / "control.py")
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _lazy_homes(path: Path) -> dict[str, str]:
+    """A lazy package's ``_HOME`` (name -> submodule), read from its ``__init__.py``."""
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "_HOME"
+                                                for t in node.targets):
+            return ast.literal_eval(node.value)
+    return {}
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the package modules it imports (anywhere in it, type-only imports too).
+
+    ``from pkg import name`` counts as an import of ``pkg.name`` when that is a module, or of
+    the module a lazy package's ``_HOME`` loads ``name`` from; else of ``pkg`` itself.
+    """
+    paths = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    homes = {name: _lazy_homes(p) for name, p in paths.items() if p.name == "__init__.py"}
+    graph = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges = set()
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                edges |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                    base = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    base = node.module or ""
+                for alias in node.names:
+                    sub = f"{base}.{alias.name}"
+                    lazy = homes.get(base, {}).get(alias.name)
+                    edges.add(sub if sub in paths else f"{base}.{lazy}" if lazy else base)
+        graph[name] = {e for e in edges if e in paths and e != name}
+    return graph
+
+
+def test_the_import_graph_has_no_cycle():
+    graph = _import_graph()
+    assert "stable_ds_ros.robot.kinematics" in graph["stable_ds_ros.robot.control"]
+    assert "stable_ds_ros.demos.extract" in graph["stable_ds_ros.learn_job"]  # via the lazy name
+    try:
+        order = list(graphlib.TopologicalSorter(graph).static_order())
+    except graphlib.CycleError as exc:
+        pytest.fail(f"import cycle: {' -> '.join(exc.args[1])}")
+    assert len(order) == len(graph)
+

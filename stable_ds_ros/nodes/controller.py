@@ -32,9 +32,9 @@ from ..robot.control import (
     HALT_STALE_STATE,
     ArmController,
     ControllerConfig,
-    PathPredictor,
     State,
 )
+from ..robot.prediction import PathPredictor
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
 from ._params import declare_all

@@ -24,7 +24,6 @@ from .goal import (
 )
 from .kinematics import ArmKinematics
 from .lateness import StateLateness
-from .prediction import PathPredictor
 from .states import (  # noqa: F401 -- re-exported: the step's statuses live with it for users
     CONVERGED,
     DISABLED,
@@ -429,13 +428,3 @@ class ArmController:
         if not np.isfinite(v).all():
             return None
         return x + dt * self._clamp(v)
-
-    def predict_path(self, x0: np.ndarray, horizon: float, dt: float) -> np.ndarray:
-        """Euler rollout of the clamped law from ``x0`` (3,); returns (k+1, 3), k = horizon/dt.
-
-        Stops early once within the goal tolerance.
-        """
-        predictor = PathPredictor(self, horizon, dt)
-        predictor.restart(x0)
-        predictor.advance(predictor.steps)
-        return predictor.path

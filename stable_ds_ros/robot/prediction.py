@@ -1,12 +1,18 @@
 """Predicted hand path of the controller's field, a few Euler steps per control period."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .control import ArmController
+
+class SteppedField(Protocol):
+    """What the predictor needs of a controller (``ArmController`` satisfies it)."""
+
+    target: np.ndarray
+    config: object  # with ``goal_tolerance`` [m]
+
+    def euler_step(self, x: np.ndarray, dt: float) -> np.ndarray | None: ...
 
 
 class PathPredictor:
@@ -14,13 +20,14 @@ class PathPredictor:
 
     Parameters
     ----------
-    controller : ArmController
-        Anything with ``euler_step(x, dt)``, ``target`` and ``config.goal_tolerance``.
+    controller : SteppedField
+        Anything with ``euler_step(x, dt)``, ``target`` and ``config.goal_tolerance``
+        (an :class:`~stable_ds_ros.robot.control.ArmController`).
     horizon, dt : float
         Path length and step [s]; ``steps = round(horizon / dt)``.
     """
 
-    def __init__(self, controller: ArmController, horizon: float, dt: float) -> None:
+    def __init__(self, controller: SteppedField, horizon: float, dt: float) -> None:
         if not (horizon > 0 and dt > 0):
             raise ValueError(f"horizon and dt must be > 0, got {horizon} and {dt}")
         self.controller = controller
