@@ -128,7 +128,7 @@ def measure(args, kin: ArmKinematics, model, priority: int) -> list[str]:
             ctrl.update_state(names, positions, now)
             out = ctrl.step(now)
             step_ns[k] = clock() - t0
-            statuses[out.status] = statuses.get(out.status, 0) + 1
+            statuses[out.status.name] = statuses.get(out.status.name, 0) + 1
             sim.command(kin.joints, out.q_target)
             sim.step(dt)
             now += dt

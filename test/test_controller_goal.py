@@ -9,7 +9,7 @@ from test_controller_step import LinearDS, _run
 from stable_ds_ros.learning import Demonstration, LearnerConfig, learn
 from stable_ds_ros.learning.certify import certify
 from stable_ds_ros.robot import ArmKinematics, SimulatedArm
-from stable_ds_ros.robot.control import CONVERGED, DISABLED, ArmController, ControllerConfig
+from stable_ds_ros.robot.control import ArmController, ControllerConfig, State
 from stable_ds_ros.robot.goal import (
     INSIDE_CERTIFIED,
     INSIDE_OMEGA,
@@ -65,7 +65,7 @@ def test_goal_moves_the_attractor_and_the_learned_target_restores_it(model, kin)
     assert ctrl.learned is model and ctrl.model is not model
     np.testing.assert_array_equal(model.target, learned)  # the learned model is untouched
     outs = _run(ctrl, sim, 10.0, t0=1.0)
-    assert _hand_error(sim, goal) < 0.005 and outs[-1].status == CONVERGED
+    assert _hand_error(sim, goal) < 0.005 and outs[-1].status == State.CONVERGED
     assert outs[-1].distance == pytest.approx(_hand_error(sim, goal), abs=1e-3)
     np.testing.assert_array_equal(ctrl.set_goal(learned, now=11.0), learned)
     assert ctrl.model is model  # the learned field itself, not a translation by zero
@@ -184,7 +184,7 @@ def test_disabled_steps_report_the_region_and_a_new_model_resets_the_goal(model,
     ctrl = ArmController(kin, model, enabled=False)
     sim = _sim(kin)
     out = _run(ctrl, sim, 0.05)[-1]
-    assert out.status == DISABLED and out.region == INSIDE_CERTIFIED
+    assert out.status == State.DISABLED and out.region == INSIDE_CERTIFIED
     ctrl.set_goal(model.target + np.array([0.06, 0.0, 0.0]))
     assert _run(ctrl, sim, 0.05)[-1].region == OUTSIDE
     other = model.translated(model.target + 0.01)
@@ -208,7 +208,7 @@ def test_a_goal_set_while_halted_blends_in_from_rest(model, kin):
     _run(ctrl, sim, 0.5)
     ctrl.set_goal(model.target + np.array([0.0, 0.03, 0.0]), now=0.5)
     _run(ctrl, sim, 0.1, t0=0.5)  # moving toward the new goal
-    assert ctrl.step(1.0).status == "HALT_STALE_STATE"  # no state since 0.59 s
+    assert ctrl.step(1.0).status == State.HALT_STALE_STATE  # no state since 0.59 s
     ctrl.set_goal(model.target + np.array([0.0, -0.03, 0.0]), now=1.0)
     outs = _run(ctrl, sim, 0.4, t0=1.0)
     speeds = np.array([np.linalg.norm(o.velocity) for o in outs])

@@ -1,21 +1,12 @@
 """ArmController (ROS-free step) and SimulatedArm: convergence, safety, limits, model swaps."""
 import math
+import re
 
 import numpy as np
 import pytest
 
 from stable_ds_ros.robot import ArmKinematics
-from stable_ds_ros.robot.control import (
-    CONVERGED,
-    HALT_STALE_STATE,
-    INVALID_STATE,
-    JOINT_LIMIT,
-    MODEL_ERROR,
-    WAITING_FOR_STATE,
-    ArmController,
-    ControllerConfig,
-    check_model,
-)
+from stable_ds_ros.robot.control import ArmController, ControllerConfig, State, check_model
 from stable_ds_ros.robot.prediction import PathPredictor
 from stable_ds_ros.robot.sim import SimulatedArm
 
@@ -76,7 +67,7 @@ def _run(ctrl, sim, seconds, t0=0.0):
 def test_no_command_before_a_state(kin):
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home())))
     out = ctrl.step(0.0)
-    assert out.status == WAITING_FOR_STATE and not out.command and out.q_target is None
+    assert out.status == State.WAITING_FOR_STATE and not out.command and out.q_target is None
 
 
 def test_hand_reaches_target_from_random_starts(central_kin, push_kin):
@@ -90,7 +81,7 @@ def test_hand_reaches_target_from_random_starts(central_kin, push_kin):
         ctrl.reset()
         outs = _run(ctrl, sim, 4.0)
         assert np.linalg.norm(sim.hand() - target) < 0.01
-        assert outs[-1].status == CONVERGED
+        assert outs[-1].status == State.CONVERGED
         for out in outs:
             assert kin.within_limits(out.q_target)
             assert np.linalg.norm(out.velocity) <= ctrl.config.max_speed + 1e-12
@@ -119,12 +110,12 @@ def test_stale_state_halts_with_zero_velocity(kin):
     assert moving.command and np.linalg.norm(moving.velocity) > 0
     last_target = moving.q_target.copy()
     out = ctrl.step(0.2 + 0.11)
-    assert out.status == HALT_STALE_STATE and out.command
+    assert out.status == State.HALT_STALE_STATE and out.command
     assert not out.velocity.any() and not out.qdot.any()
     np.testing.assert_array_equal(out.q_target, last_target)  # a hold copies: exact
     # Fresh state again: motion resumes.
     ctrl.update_state(sim.names, sim.positions, 0.4)
-    assert ctrl.step(0.4).status != HALT_STALE_STATE
+    assert ctrl.step(0.4).status != State.HALT_STALE_STATE
 
 
 def test_nan_state_is_ignored_and_reported(kin):
@@ -138,7 +129,7 @@ def test_nan_state_is_ignored_and_reported(kin):
     bad[sim.names.index("r_elbow")] = math.inf
     assert not ctrl.update_state(sim.names, bad, 0.1)
     out = ctrl.step(0.1)
-    assert out.status == INVALID_STATE and "r_elbow" in out.message
+    assert out.status == State.INVALID_STATE and "r_elbow" in out.message
     assert ctrl.invalid_states == 2
     np.testing.assert_array_equal(ctrl.q_meas, before)
     assert np.isfinite(out.q_target).all() and np.isfinite(out.velocity).all()
@@ -152,7 +143,7 @@ def test_nan_state_before_any_valid_one_gives_no_command(kin):
     names = list(kin.joints)
     assert not ctrl.update_state(names, [math.nan] * kin.n, 0.0)
     out = ctrl.step(0.0)
-    assert out.status == INVALID_STATE and not out.command
+    assert out.status == State.INVALID_STATE and not out.command
 
 
 def test_targets_stay_in_limits_when_the_field_pulls_out_of_reach(kin):
@@ -161,7 +152,7 @@ def test_targets_stay_in_limits_when_the_field_pulls_out_of_reach(kin):
     sim = SimulatedArm(kin)
     outs = _run(ctrl, sim, 3.0)
     assert all(kin.within_limits(o.q_target) for o in outs)
-    assert any(o.status == JOINT_LIMIT for o in outs)
+    assert any(o.status == State.JOINT_LIMIT for o in outs)
     assert all(np.linalg.norm(o.velocity) <= 0.3 + 1e-12 for o in outs)
 
 
@@ -171,7 +162,7 @@ def test_model_error_gives_zero_velocity(kin):
     ctrl.model = NaNDS(target)  # bypass the check to simulate a model failing at run time
     ctrl.update_state(list(kin.joints), kin.home(), 0.0)
     out = ctrl.step(0.0)
-    assert out.status == MODEL_ERROR and not out.velocity.any()
+    assert out.status == State.MODEL_ERROR and not out.velocity.any()
     # It holds the joints: no null-space motion either.
     assert not out.qdot.any()
     np.testing.assert_array_equal(out.q_target, ctrl.step(0.01).q_target)  # held: a copy
@@ -284,7 +275,7 @@ def test_singular_posture_is_reported_and_joint_speeds_stay_bounded(kin):
     ctrl = ArmController(kin, LinearDS(x + np.array([0.05, 0.05, -0.05]), gain=3.0))
     ctrl.update_state(list(kin.joints), q, 0.0)
     out = ctrl.step(0.0)
-    assert out.status == "SINGULARITY"
+    assert out.status == State.SINGULARITY
     assert out.manipulability < kin.manipulability_threshold
     assert np.all(np.abs(out.qdot) <= kin.velocity_limit + 1e-12)
     assert kin.within_limits(out.q_target)
@@ -301,7 +292,7 @@ def test_model_raising_gives_zero_velocity_and_a_message(kin):
     ctrl = ArmController(kin, Raising(target - np.array([0.05, 0.0, 0.0])))
     ctrl.update_state(list(kin.joints), kin.home(), 0.0)
     out = ctrl.step(0.0)
-    assert out.status == MODEL_ERROR and "outside the fitted region" in out.message
+    assert out.status == State.MODEL_ERROR and "outside the fitted region" in out.message
     assert not out.velocity.any() and kin.within_limits(out.q_target)
     assert len(_rollout(ctrl, target, 1.0, 0.1)) == 1
 
@@ -333,26 +324,31 @@ def test_model_learned_from_the_icub_bag_drives_the_arm_to_its_target(kin, push_
 
 
 def test_state_codes_are_stable_and_every_status_has_one():
-    from stable_ds_ros.robot.control import STATES, State
-
     # The documented values (docs/robot.md): monitors rely on them never changing.
     assert {s.name: int(s) for s in State} == {
         "CONVERGED": 0, "MOVING": 1, "DISABLED": 2, "NO_MODEL": 3, "WAITING_FOR_STATE": 4,
         "JOINT_LIMIT": 5, "SINGULARITY": 6, "INVALID_STATE": 7, "HALT_STALE_STATE": 8,
         "MODEL_ERROR": 9, "INTERNAL_ERROR": 10, "LOADING": 11}
-    assert set(STATES) <= {s.name for s in State}
     assert State.MOVING.level == 0 and State.HALT_STALE_STATE.level == 3
     assert State.MODEL_ERROR.level == 2 and State.NO_MODEL.level == 1
+    # docs/robot.md's table is the enum's map: one row per state, the same level.
+    from pathlib import Path
+
+    from stable_ds_ros.robot.states import LEVEL_NAMES, MEANINGS
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "robot.md").read_text()
+    rows = re.findall(r"^\| (\d+) \| `(\w+)` \| (\w+)", doc, flags=re.M)
+    assert {(int(code), name, level) for code, name, level in rows} == {
+        (int(s), s.name, LEVEL_NAMES[s.level]) for s in State}
+    assert set(MEANINGS) == set(State) and all(s.meaning for s in State)
 
 
 def test_disabled_step_commands_nothing_and_enable_ramps_in_from_the_measurement(kin):
-    from stable_ds_ros.robot.control import DISABLED
-
     target = kin.forward(kin.home()) + 0.05
     ctrl = ArmController(kin, LinearDS(target), ControllerConfig(enable_ramp=0.2), enabled=False)
     sim = SimulatedArm(kin)
     outs = _run(ctrl, sim, 0.3)
-    assert all(o.status == DISABLED and not o.command for o in outs)
+    assert all(o.status == State.DISABLED and not o.command for o in outs)
     assert outs[-1].distance == pytest.approx(np.linalg.norm(kin.forward(kin.home()) - target))
     ctrl.enable()
     outs = _run(ctrl, sim, 0.5, t0=0.3)
@@ -362,7 +358,7 @@ def test_disabled_step_commands_nothing_and_enable_ramps_in_from_the_measurement
     assert speeds[25] > 5 * speeds[3]
     hold = ctrl.disable()
     np.testing.assert_array_equal(hold, ctrl.q_meas)
-    assert ctrl.step(0.9).status == DISABLED
+    assert ctrl.step(0.9).status == State.DISABLED
 
 
 def test_model_swap_while_enabled_blends_the_fields(kin):
@@ -384,9 +380,9 @@ def test_a_stopped_node_clock_still_ages_the_state_on_the_steady_clock(kin):
                          ControllerConfig(state_timeout=0.1))
     sim = SimulatedArm(kin)
     ctrl.update_state(sim.names, sim.positions, 5.0, wall=100.0)
-    assert ctrl.step(5.0, wall=100.05).status != HALT_STALE_STATE
+    assert ctrl.step(5.0, wall=100.05).status != State.HALT_STALE_STATE
     out = ctrl.step(5.0, wall=100.2)  # sim time stands still, the wall clock does not
-    assert out.status == HALT_STALE_STATE and not out.velocity.any()
+    assert out.status == State.HALT_STALE_STATE and not out.velocity.any()
     assert ctrl.state_age == pytest.approx(0.2)
 
 
@@ -400,7 +396,7 @@ def test_a_stopped_node_clock_halts_even_while_fresh_states_arrive(kin):
     moving = ctrl.step(0.3)
     ctrl.update_state(sim.names, sim.positions, 0.3, wall=50.0)
     out = ctrl.step(0.3, wall=50.01, clock_stopped=0.15)
-    assert out.status == HALT_STALE_STATE and out.command
+    assert out.status == State.HALT_STALE_STATE and out.command
     assert not out.velocity.any() and not out.qdot.any()
     np.testing.assert_array_equal(out.q_target, moving.q_target)  # a hold copies: exact
     assert "clock" in out.message
@@ -413,7 +409,7 @@ def test_leaving_a_halt_ramps_the_command_in_from_rest(kin):
     before = _run(ctrl, sim, 0.5)
     full = np.linalg.norm(before[-1].velocity)
     assert full > 0.02
-    assert ctrl.step(0.5 + 0.15).status == HALT_STALE_STATE
+    assert ctrl.step(0.5 + 0.15).status == State.HALT_STALE_STATE
     after = _run(ctrl, sim, 0.3, t0=0.7)
     speeds = np.array([np.linalg.norm(o.velocity) for o in after])
     assert speeds[0] < 0.05 * full  # no jump back to full speed

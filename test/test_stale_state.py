@@ -13,13 +13,7 @@ import numpy as np
 import pytest
 
 from stable_ds_ros.robot import ArmKinematics
-from stable_ds_ros.robot.control import (
-    CONVERGED,
-    HALT_STALE_STATE,
-    MOVING,
-    ArmController,
-    ControllerConfig,
-)
+from stable_ds_ros.robot.control import ArmController, ControllerConfig, State
 from stable_ds_ros.robot.lateness import FLOOR_DRIFT, REANCHOR_AFTER, StateLateness
 from stable_ds_ros.robot.sim import SimulatedArm
 
@@ -93,8 +87,8 @@ def test_a_step_on_a_stale_state_never_moves_the_arm(kin, seed):
         stale = (max(now - newest, wall - newest_wall) > TIMEOUT or stopped is not None
                  or wall - measured_newest > TIMEOUT + slack + 0.005)
         if stale:
-            assert out.status == HALT_STALE_STATE, (wall, out.status, out.message)
-            assert out.status not in (CONVERGED, MOVING)
+            assert out.status == State.HALT_STALE_STATE, (wall, out.status, out.message)
+            assert out.status not in (State.CONVERGED, State.MOVING)
             assert out.command and not out.velocity.any() and not out.qdot.any()
             if held is not None:
                 np.testing.assert_array_equal(out.q_target, held)  # a hold copies: exact
@@ -103,7 +97,7 @@ def test_a_step_on_a_stale_state_never_moves_the_arm(kin, seed):
             held = out.q_target.copy() if out.command else held
         if out.command:
             sim.command(kin.joints, out.q_target)
-    assert HALT_STALE_STATE in seen and seen & {CONVERGED, MOVING}, seen
+    assert State.HALT_STALE_STATE in seen and seen & {State.CONVERGED, State.MOVING}, seen
 
 
 def test_a_state_that_arrives_after_a_halt_resumes_motion(kin):
@@ -111,10 +105,10 @@ def test_a_state_that_arrives_after_a_halt_resumes_motion(kin):
                          ControllerConfig(state_timeout=TIMEOUT))
     sim = SimulatedArm(kin)
     ctrl.update_state(sim.names, sim.positions, 0.0, wall=0.0)
-    assert ctrl.step(0.01, 0.01).status == MOVING
-    assert ctrl.step(0.2, 0.2).status == HALT_STALE_STATE
+    assert ctrl.step(0.01, 0.01).status == State.MOVING
+    assert ctrl.step(0.2, 0.2).status == State.HALT_STALE_STATE
     ctrl.update_state(sim.names, sim.positions, 0.21, wall=0.21)
-    assert ctrl.step(0.22, 0.22).status == MOVING
+    assert ctrl.step(0.22, 0.22).status == State.MOVING
 
 
 def test_lateness_ignores_a_clock_offset_and_follows_drift():
@@ -150,8 +144,8 @@ def test_a_controller_refreshed_by_a_late_state_still_halts(kin):
     sim = SimulatedArm(kin)
     for r in np.arange(0.0, 0.5, 0.01):
         ctrl.update_state(sim.names, sim.positions, r, wall=r, measured=r - 0.001)
-    assert ctrl.step(0.5, 0.5).status == MOVING
+    assert ctrl.step(0.5, 0.5).status == State.MOVING
     # The loop starved for 0.3 s; the queue delivers a state measured 0.25 s ago.
     ctrl.update_state(sim.names, sim.positions, 0.8, wall=0.8, measured=0.55)
     out = ctrl.step(0.8, 0.8)
-    assert out.status == HALT_STALE_STATE and not out.velocity.any()
+    assert out.status == State.HALT_STALE_STATE and not out.velocity.any()

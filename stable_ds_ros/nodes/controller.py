@@ -27,25 +27,17 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 from visualization_msgs.msg import MarkerArray
 
-from ..robot.control import (
-    DISABLED,
-    HALT_STALE_STATE,
-    ArmController,
-    ControllerConfig,
-    State,
-)
+from ..robot.control import ArmController, ControllerConfig, State
 from ..robot.prediction import PathPredictor
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
 from ._params import declare_all
-from .controller_commands import CommandPublishers, step_status
+from .controller_commands import CommandPublishers, status_body
 from .controller_handoff import ModelHandoff
 from .controller_params import build_kinematics, build_markers, format_point, parameter_spec
 from .diagnostics import WARN, Diagnostics, Report
 
 NODE_NAME = "stable_ds_controller"
-NO_MODEL = "NO_MODEL"
-LOADING = State.LOADING.name
 
 # Parameters that map one-to-one onto ControllerConfig fields and may change at run time.
 _CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error",
@@ -113,7 +105,7 @@ class ControllerNode(Node):
         self.create_service(SetBool, "~/enable", self._srv_enable)
         self.create_subscription(PointStamped, "~/goal", self._on_goal, 10)
 
-        self._last_status = ""
+        self._last_status: State | None = None
         self._last_region = None
         self._last_status_time = -math.inf
         self._last_out = None
@@ -161,12 +153,16 @@ class ControllerNode(Node):
             if moved:  # decision (docs/robot.md): a new model starts at its own x*
                 self.get_logger().info(f"goal reset to the new model's x* "
                                        f"{format_point(self.controller.target)}")
-        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
-                                       self._p["prediction_dt"])
+        self._new_prediction()
         self.model_path = path
         self.model_refused = ""
         self.counters["models_loaded"] += 1
         self.model_certificate = certificate
+
+    def _new_prediction(self) -> None:
+        """A fresh predicted path (of a new model or goal): the one place it is built."""
+        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
+                                       self._p["prediction_dt"])
 
     def refused(self, why: str) -> None:
         """Count a model refused for ``why`` (the status and diagnostics show it)."""
@@ -243,8 +239,7 @@ class ControllerNode(Node):
             return
         self.goal_refused = ""
         self.counters["goals_accepted"] += 1
-        self.predictor = PathPredictor(self.controller, self._p["prediction_horizon"],
-                                       self._p["prediction_dt"])
+        self._new_prediction()
         shift = float(np.linalg.norm(goal - self.controller.learned.target))
         self.get_logger().info(f"goal {format_point(goal)} accepted ({shift:.4f} m from the "
                                f"learned x*)")
@@ -322,9 +317,11 @@ class ControllerNode(Node):
     def _tick(self, now: float, wall: float, clock_stopped: float | None = None) -> None:
         if self.controller is None:
             loading = self.handoff.loading
-            self._status(now, {"state": LOADING, "message": f"checking the model {loading}"}
-                         if loading else {"state": NO_MODEL, "message": "no model loaded (set "
-                                          "model_path or announce one)"})
+            if loading:
+                self._status(now, State.LOADING, f"checking the model {loading}")
+            else:
+                self._status(now, State.NO_MODEL,
+                             "no model loaded (set model_path or announce one)")
             return
         try:
             out = self.controller.step(now, wall, clock_stopped)
@@ -334,16 +331,16 @@ class ControllerNode(Node):
         except Exception as exc:  # noqa: BLE001 -- log, command nothing, keep the node alive
             self.get_logger().error(f"control step failed: {type(exc).__name__}: {exc}",
                                     throttle_duration_sec=1.0)
-            self._status(now, {"state": "INTERNAL_ERROR", "message": str(exc)})
+            self._status(now, State.INTERNAL_ERROR, str(exc))
             return
         self._last_out = out
         if out.command:
             self.commands.publish(out.velocity, out.q_target, out.qdot)
             self.counters["commands"] += 1
-        if out.status == HALT_STALE_STATE and self._last_status != HALT_STALE_STATE:
+        if out.status == State.HALT_STALE_STATE and self._last_status != out.status:
             self.get_logger().warning(out.message)
-        self._status(now, out)
-        if out.position is not None and out.status != DISABLED:
+        self._status(now, out.status, out.message, out)
+        if out.position is not None and out.status != State.DISABLED:
             # A few rollout steps per period instead of a whole rollout in the marker callback.
             if self.predictor.idle:
                 self.predictor.restart(out.position)
@@ -356,8 +353,9 @@ class ControllerNode(Node):
         if wall - since >= 0.25:  # updates on state changes come between the timer's
             self.loop_rate = (self._ticks - ticks) / (wall - since)
             self._rate_window = (wall, self._ticks)
-        state = State[self._last_status or NO_MODEL]
-        level, message = state.level, self._last_message or state.name
+        state = State.NO_MODEL if self._last_status is None else self._last_status
+        body = status_body(self, state, self._last_message or state.name, self._last_out)
+        level, message = state.level, body["message"]
         ctrl = self.controller
         age = math.inf if ctrl is None else ctrl.state_age
         if ctrl is not None and ctrl.q_meas is not None:
@@ -369,52 +367,35 @@ class ControllerNode(Node):
             message = f"{message}; LOADING {loading}"
         if self.model_refused:
             level, message = max(level, WARN), f"{message}; model refused: {self.model_refused}"
-        cert = self.model_certificate or {}
-        out = self._last_out
-        values = {
-            "state": state.name, "code": int(state), "enabled": self.enabled,
-            "model_path": self.model_path, "model_refused": self.model_refused,
-            "loading": loading, "max_model_shift": self.config.max_model_shift,
+        cert = body["certificate"] or {}
+        values = {key: body[key] for key in ("state", "code", "enabled", "model_path",
+                                             "model_refused", "loading")}
+        values.update({
+            "max_model_shift": self.config.max_model_shift,
             "certificate": cert.get("status", "none"), "certificate_result": cert.get("result", ""),
             "certified_fraction": cert.get("certified_fraction"),
             "loop_rate": self.loop_rate, "rate": self.config.rate, "state_age": age,
-            "state_timeout": self.config.state_timeout,
-            "distance": None if out is None or math.isnan(out.distance) else out.distance,
-            "invalid_states": 0 if ctrl is None else ctrl.invalid_states,
-            "goal": None if ctrl is None else format_point(ctrl.target),
-            "learned_target": None if ctrl is None else format_point(ctrl.learned.target),
-            "region": (out.region or None) if out is not None else None,
-            "goal_refused": self.goal_refused, "max_goal_shift": self.config.max_goal_shift,
-            **self.counters,
-        }
+            "state_timeout": self.config.state_timeout, "distance": body.get("distance"),
+            "invalid_states": body["invalid_states"],
+            "goal": None if ctrl is None else format_point(body["goal"]),
+            "learned_target": None if ctrl is None else format_point(body["learned_target"]),
+            "region": body["region"], "goal_refused": self.goal_refused,
+            "max_goal_shift": self.config.max_goal_shift, **self.counters,
+        })
         return Report(level, message, values)
 
-    def _status(self, now: float, out) -> None:
-        state = out["state"] if isinstance(out, dict) else out.status
-        region = None if isinstance(out, dict) else out.region
+    def _status(self, now: float, state: State, message: str, out=None) -> None:
+        """Publish the status (at once on a change of state or region, else at status_rate)."""
+        region = None if out is None else out.region
         if (state, region) == (self._last_status, self._last_region) \
                 and now - self._last_status_time < self._status_period:
             return
         changed = state != self._last_status
         self._last_status, self._last_status_time = state, now
         self._last_region = region
-        self._last_message = out["message"] if isinstance(out, dict) else out.message
-        body = dict(out) if isinstance(out, dict) else step_status(out, self.controller)
-        body["code"] = int(State[state])
-        body["enabled"] = self.enabled
+        self._last_message = message
+        body = status_body(self, state, message, out)
         body["stamp"] = now
-        body["model_path"] = self.model_path
-        body["model_refused"] = self.model_refused
-        body["loading"] = self.handoff.loading or None
-        body["models_loaded"] = self.counters["models_loaded"]
-        body["models_refused"] = self.counters["models_refused"]
-        body["certificate"] = self.model_certificate
-        ctrl = self.controller
-        body["invalid_states"] = 0 if ctrl is None else ctrl.invalid_states
-        body.setdefault("region", None)
-        body.update(goal=None, learned_target=None, goal_refused=self.goal_refused)
-        if ctrl is not None:
-            body.update(goal=ctrl.target.tolist(), learned_target=ctrl.learned.target.tolist())
         self.pub_status.publish(String(data=json.dumps(body)))
         if changed:
             self.diagnostics.update()  # a new state reaches /diagnostics at once, too

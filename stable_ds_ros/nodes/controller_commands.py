@@ -1,6 +1,6 @@
 """What the controller publishes each step: the command topics (hand velocity, joint targets,
 the optional ros2_control forward-position and joint-trajectory commands, all published
-together) and the ``~/status`` fields of the step."""
+together) and the status body both ``~/status`` and ``/diagnostics`` report."""
 from __future__ import annotations
 
 import math
@@ -11,6 +11,8 @@ from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from ..robot.states import State
 
 
 class CommandPublishers:
@@ -71,19 +73,31 @@ class CommandPublishers:
         self.publish(np.zeros(3), q, np.zeros_like(q))
 
 
-def step_status(out, controller) -> dict:
-    """The ``~/status`` JSON fields of one control step's output (a ControlOutput)."""
-    body = {
-        "state": out.status,
-        "message": out.message,
-        "position": None if out.position is None else out.position.tolist(),
-        "distance": None if math.isnan(out.distance) else out.distance,
-        "lyapunov": None,
-        "manipulability": None if math.isnan(out.manipulability) else out.manipulability,
-        "speed": float(np.linalg.norm(out.velocity)),
-        "region": out.region or None,
-    }
-    if out.position is not None:
-        value = controller.lyapunov(out.position)
-        body["lyapunov"] = None if math.isnan(value) else value
+def status_body(node, state: State, message: str, out=None) -> dict:
+    """The controller node's status, built once for both outputs.
+
+    ``~/status`` publishes it as JSON (with its ``stamp``); ``/diagnostics`` takes its key-value
+    pairs from it. ``out`` is the step's ``ControlOutput``, None for the states without one
+    (``NO_MODEL``, ``LOADING``, ``INTERNAL_ERROR``): then the step's fields are left out.
+    """
+    ctrl = node.controller
+    body = {"state": state.name, "code": int(state), "message": message}
+    if out is not None:
+        body.update(
+            position=None if out.position is None else out.position.tolist(),
+            distance=None if math.isnan(out.distance) else out.distance, lyapunov=None,
+            manipulability=None if math.isnan(out.manipulability) else out.manipulability,
+            speed=float(np.linalg.norm(out.velocity)))
+        if out.position is not None:
+            value = ctrl.lyapunov(out.position)
+            body["lyapunov"] = None if math.isnan(value) else value
+    body.update(
+        enabled=node.enabled, model_path=node.model_path, model_refused=node.model_refused,
+        loading=node.handoff.loading or None, models_loaded=node.counters["models_loaded"],
+        models_refused=node.counters["models_refused"], certificate=node.model_certificate,
+        invalid_states=0 if ctrl is None else ctrl.invalid_states,
+        region=None if out is None else out.region or None,
+        goal=None if ctrl is None else ctrl.target.tolist(),
+        learned_target=None if ctrl is None else ctrl.learned.target.tolist(),
+        goal_refused=node.goal_refused)
     return body

@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
-#: Levels as ints (``DiagnosticStatus`` holds them as one byte each: b"\\x00" ... b"\\x03").
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
-LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+# Levels as ints, defined without ROS beside the controller's states (``DiagnosticStatus``
+# holds them as one byte each: b"\\x00" ... b"\\x03").
+from ..robot.states import ERROR, LEVEL_NAMES, OK, STALE, WARN
+
 TOPIC = "/diagnostics"
 
 

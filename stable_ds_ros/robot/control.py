@@ -24,23 +24,7 @@ from .goal import (
 )
 from .kinematics import ArmKinematics
 from .lateness import StateLateness
-from .states import (  # noqa: F401 -- re-exported: the step's statuses live with it for users
-    CONVERGED,
-    DISABLED,
-    ERROR,
-    HALT_STALE_STATE,
-    INVALID_STATE,
-    JOINT_LIMIT,
-    MODEL_ERROR,
-    MOVING,
-    OK,
-    SINGULARITY,
-    STALE,
-    STATES,
-    WAITING_FOR_STATE,
-    WARN,
-    State,
-)
+from .states import State
 
 
 def ramp_gain(elapsed: float, duration: float) -> float:
@@ -67,8 +51,8 @@ class ControlOutput:
 
     Attributes
     ----------
-    status : str
-        One of :data:`STATES`.
+    status : State
+        The step's state (its ``name`` is the status topic's ``state``).
     command : bool
         False: publish no joint command (no fresh state yet).
     position : numpy.ndarray, shape (3,) or None
@@ -88,7 +72,7 @@ class ControlOutput:
         Where the hand is, one of :data:`.goal.REGIONS` ("" before a state).
     """
 
-    status: str
+    status: State
     command: bool
     position: np.ndarray | None
     velocity: np.ndarray
@@ -308,8 +292,8 @@ class ArmController:
         """
         invalid, self._invalid_since_step = self._invalid_since_step, False
         if self.q_meas is None:
-            status = INVALID_STATE if invalid else WAITING_FOR_STATE
-            status = DISABLED if not self.enabled else status
+            status = State.INVALID_STATE if invalid else State.WAITING_FOR_STATE
+            status = State.DISABLED if not self.enabled else status
             return ControlOutput(status, False, None, self._zero_v, None, self._zero_qdot,
                                  message=self.last_invalid if invalid else "no joint state yet")
         kin = self.kinematics
@@ -319,16 +303,16 @@ class ArmController:
         self.state_age = age
         if not self.enabled:
             x = kin.forward(self.q_meas)
-            return ControlOutput(DISABLED, False, x, self._zero_v, None, self._zero_qdot,
+            return ControlOutput(State.DISABLED, False, x, self._zero_v, None, self._zero_qdot,
                                  float(np.linalg.norm(x - self.target)),
                                  message="disabled: no commands until ~/enable",
                                  region=self.guarantee.classify(self.model, x))
         if clock_stopped is not None:
-            return self._hold(HALT_STALE_STATE, None, f"the node clock has not advanced for "
+            return self._hold(State.HALT_STALE_STATE, None, f"the node clock has not advanced for "
                               f"{clock_stopped:.3f} s (timeout {self.config.state_timeout} s)")
         if age > self.config.state_timeout:
             # MoveIt Servo's command timeout, inverted: no fresh state, no motion.
-            return self._hold(HALT_STALE_STATE, None, f"joint state is {age:.3f} s old "
+            return self._hold(State.HALT_STALE_STATE, None, f"joint state is {age:.3f} s old "
                               f"(timeout {self.config.state_timeout} s)")
         q = self.q_meas
         if self.q_ref is None or np.max(np.abs(self.q_ref - q)) > self.config.max_tracking_error:
@@ -338,7 +322,7 @@ class ArmController:
             self.orientation = R
         delta = x - self.target
         distance = math.sqrt(float(delta @ delta))
-        status = MOVING
+        status = State.MOVING
         v, message, region = self._law(x)
         outside = region == OUTSIDE
         if self._outside is not None and outside != self._outside:
@@ -352,7 +336,7 @@ class ArmController:
             else:
                 v = s * v + (1.0 - s) * v_old
         if not np.isfinite(v).all():
-            return self._hold(MODEL_ERROR, x, message
+            return self._hold(State.MODEL_ERROR, x, message
                               or f"model velocity is not finite at {x.tolist()}", distance,
                               region)
         v = self._clamp(v)
@@ -366,20 +350,20 @@ class ArmController:
             res = replace(res, q_next=self.q_ref + gain * (res.q_next - self.q_ref),
                           qdot=gain * res.qdot)
         self.q_ref = res.q_next
-        if status == MOVING:
+        if status == State.MOVING:
             if invalid:
-                status, message = INVALID_STATE, self.last_invalid
+                status, message = State.INVALID_STATE, self.last_invalid
             elif distance <= self.config.goal_tolerance:
-                status = CONVERGED
+                status = State.CONVERGED
             elif res.at_joint_limit:
-                status, message = JOINT_LIMIT, "a joint is held at its position limit"
+                status, message = State.JOINT_LIMIT, State.JOINT_LIMIT.meaning
             elif res.near_singularity:
-                status = SINGULARITY
+                status = State.SINGULARITY
                 message = f"manipulability {res.manipulability:.2e} below threshold"
         return ControlOutput(status, True, x, v, res.q_next, res.qdot, distance,
                              res.manipulability, message, region)
 
-    def _hold(self, status: str, x, message: str, distance: float = math.nan,
+    def _hold(self, status: State, x, message: str, distance: float = math.nan,
               region: str = "") -> ControlOutput:
         """Hold the last target (where the arm was heading; the clipped measurement before the
         first one) with zero velocity. The next commanding step ramps in from rest and any law

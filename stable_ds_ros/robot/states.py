@@ -1,30 +1,23 @@
-"""The controller's states: status names, their stable codes and diagnostic levels. No ROS."""
+"""The controller's states: one enum with its stable codes, levels and meanings. No ROS.
+
+As moveit_servo's ``StatusCode`` with its code-to-message map: :class:`State` is the code
+(``~/status`` carries it as ``code``, ``/diagnostics`` the name as ``state``), :data:`MEANINGS`
+what each one means and its diagnostic level (docs/robot.md lists them).
+"""
 from __future__ import annotations
 
 from enum import IntEnum
 
-WAITING_FOR_STATE = "WAITING_FOR_STATE"
-MOVING = "MOVING"
-CONVERGED = "CONVERGED"
-JOINT_LIMIT = "JOINT_LIMIT"
-SINGULARITY = "SINGULARITY"
-HALT_STALE_STATE = "HALT_STALE_STATE"
-INVALID_STATE = "INVALID_STATE"
-MODEL_ERROR = "MODEL_ERROR"
-DISABLED = "DISABLED"
-STATES = (WAITING_FOR_STATE, MOVING, CONVERGED, JOINT_LIMIT, SINGULARITY, HALT_STALE_STATE,
-          INVALID_STATE, MODEL_ERROR, DISABLED)
-"""Every status the step reports."""
-
 # Diagnostic levels, the values of diagnostic_msgs/DiagnosticStatus (kept here without ROS).
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 
 
 class State(IntEnum):
-    """Every state of the controller node, with the stable ``code`` of its status.
+    """Every state of the controller node, valued by the stable code of its status.
 
-    The values never change; a new state gets the next free number. ``~/status`` carries the
-    code as ``code``, ``/diagnostics`` the name as ``state`` (docs/robot.md lists them).
+    The values never change; a new state gets the next free number (and a row in
+    :data:`MEANINGS`).
     """
 
     CONVERGED = 0
@@ -43,13 +36,26 @@ class State(IntEnum):
     @property
     def level(self) -> int:
         """Diagnostic level: OK, WARN, ERROR or STALE (a halt on stale input)."""
-        return _LEVELS[self]
+        return MEANINGS[self][0]
+
+    @property
+    def meaning(self) -> str:
+        """What the state means, one line."""
+        return MEANINGS[self][1]
 
 
-_LEVELS = {
-    State.CONVERGED: OK, State.MOVING: OK, State.DISABLED: OK,
-    State.NO_MODEL: WARN, State.LOADING: WARN, State.WAITING_FOR_STATE: WARN,
-    State.JOINT_LIMIT: WARN,
-    State.SINGULARITY: WARN, State.INVALID_STATE: WARN,
-    State.HALT_STALE_STATE: STALE, State.MODEL_ERROR: ERROR, State.INTERNAL_ERROR: ERROR,
+MEANINGS = {
+    State.CONVERGED: (OK, "hand within goal_tolerance of the target"),
+    State.MOVING: (OK, "following the field"),
+    State.DISABLED: (OK, "no command until ~/enable"),
+    State.NO_MODEL: (WARN, "no model loaded yet"),
+    State.WAITING_FOR_STATE: (WARN, "no joint state received yet"),
+    State.JOINT_LIMIT: (WARN, "a joint is held at its position limit"),
+    State.SINGULARITY: (WARN, "manipulability below threshold"),
+    State.INVALID_STATE: (WARN, "a joint state with missing joints or NaN/inf was ignored"),
+    State.HALT_STALE_STATE: (STALE, "joint state older than state_timeout: holding"),
+    State.MODEL_ERROR: (ERROR, "the model's velocity is not finite (or it raised)"),
+    State.INTERNAL_ERROR: (ERROR, "the control step raised"),
+    State.LOADING: (WARN, "no model runs yet; the first one is being checked"),
 }
+"""State -> (diagnostic level, meaning)."""
