@@ -30,13 +30,13 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-from machine import least_time, print_report  # noqa: E402
-from results_log import publish  # noqa: E402
+import numpy as np
+from machine import least_time, print_report
+from results_log import publish
 
-from stable_ds_ros.learning import LearnerConfig, learn  # noqa: E402
-from stable_ds_ros.learning.elm import BLOCK, InputLayer  # noqa: E402
-from stable_ds_ros.learning.lasa import load_lasa  # noqa: E402
+from stable_ds_ros.learning import LearnerConfig, learn
+from stable_ds_ros.learning.elm import BLOCK, InputLayer
+from stable_ds_ros.learning.lasa import load_lasa
 
 
 def capture(shape: str, calls: int):

@@ -173,7 +173,7 @@ def run_one(task: tuple) -> dict:
             record["iterations"] = model.info.get("iterations")
             record["constraint_samples"] = model.info.get("constraint_samples")
         record["ok"] = True
-    except Exception as exc:  # noqa: BLE001 - a failed fit is a result of the benchmark
+    except Exception as exc:  # a failed fit is a result of the benchmark
         record["error"] = f"{type(exc).__name__}: {exc}"
     return record
 
@@ -525,7 +525,7 @@ def make_figures(out: Path, protocol: Protocol, methods: list[str]) -> list[str]
     for col, method in enumerate(methods):
         try:
             model = fit_method(method, demos, target, region, 0, protocol)
-        except Exception as exc:  # noqa: BLE001 - a failed fit is shown, not hidden
+        except Exception as exc:  # a failed fit is shown, not hidden
             for row in range(2):
                 axes[row, col].axis("off")
             axes[0, col].text(0.5, 0.5, f"{LABELS[method]}: fit failed\n{type(exc).__name__}",

@@ -28,11 +28,11 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from controller_step import TARGET_POSTURE, synthetic_model  # noqa: E402
-from machine import print_report, report  # noqa: E402
+from controller_step import TARGET_POSTURE, synthetic_model
+from machine import print_report, report
 
 from stable_ds_ros.nodes.domain import isolate
-from stable_ds_ros.robot import ArmKinematics  # noqa: E402
+from stable_ds_ros.robot import ArmKinematics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "loop_jitter.md"
 

@@ -42,20 +42,20 @@ from pathlib import Path
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 
-import rclpy  # noqa: E402
-from geometry_msgs.msg import TwistStamped  # noqa: E402
-from machine import print_report  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from results_log import publish  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from machine import print_report
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from results_log import publish
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
-from stable_ds_ros.bags import BagReader  # noqa: E402
-from stable_ds_ros.nodes import learner as learner_module  # noqa: E402
-from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS  # noqa: E402
+from stable_ds_ros.bags import BagReader
+from stable_ds_ros.nodes import learner as learner_module
+from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "icub_kinesthetic"
@@ -107,7 +107,7 @@ def session():
 
 
 def start_process(name: str, module: str, log_dir: Path, *params: str) -> subprocess.Popen:
-    log = open(log_dir / f"{name}.log", "w")  # noqa: SIM115 -- the process owns it
+    log = open(log_dir / f"{name}.log", "w")  # the process owns it
     argv = [sys.executable, "-m", f"stable_ds_ros.nodes.{module}", "--ros-args", "-r",
             f"__ns:={NS}"]
     for p in params:

@@ -89,7 +89,7 @@ def run_one(task: tuple[str, int, int, str]) -> dict:
                             "fit_e_traj": tuning["fit_e_traj"]}
         record["fits"] = tuning["fits"]
         record["ok"] = True
-    except Exception as exc:  # noqa: BLE001 - a failure is a result of the benchmark
+    except Exception as exc:  # a failure is a result of the benchmark
         record["ok"] = False
         record["error"] = f"{type(exc).__name__}: {exc}"
     return record

@@ -61,7 +61,7 @@ class NodeProcesses(dict):
 
     def start(self, name, module, namespace, *ros_args):
         """``python -m stable_ds_ros.nodes.<module> --ros-args -r __ns:=<namespace> ...``."""
-        log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 -- closed by stop()
+        log = open(self.log_dir / f"{name}.log", "w")  # closed by stop()
         self._logs.append(log)
         self[name] = subprocess.Popen(
             [sys.executable, "-m", f"stable_ds_ros.nodes.{module}", "--ros-args",

@@ -12,7 +12,7 @@ from stable_ds_ros.learning.demonstration import Demonstration, mean_duration, s
 from stable_ds_ros.learning.seds import fit_seds
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import lasa_table  # noqa: E402  (the benchmark script: aggregation and report only)
+import lasa_table  # the benchmark script: aggregation and report only
 
 
 class LinearField:

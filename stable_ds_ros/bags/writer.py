@@ -212,6 +212,6 @@ class BagWriter:
         try:
             if not getattr(self, "_closed", True):
                 self.close()
-        except Exception:  # noqa: BLE001 - never raise from a finaliser
+        except Exception:  # never raise from a finaliser
             pass
 

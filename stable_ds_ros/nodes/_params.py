@@ -94,6 +94,6 @@ class RemoteParameter:
 def _refusal(future) -> str | None:
     try:
         result = future.result().results[0]
-    except Exception as exc:  # noqa: BLE001 -- any failure of the call is reported, not raised
+    except Exception as exc:  # any failure of the call is reported, not raised
         return f"set_parameters failed: {exc}"
     return None if result.successful else f"refused: {result.reason}"

@@ -328,7 +328,7 @@ class ControllerNode(Node):
             if out.command and not all(np.isfinite(a).all() for a in
                                        (out.velocity, out.q_target, out.qdot)):
                 raise FloatingPointError("non-finite command")  # last guard: never publish it
-        except Exception as exc:  # noqa: BLE001 -- log, command nothing, keep the node alive
+        except Exception as exc:  # log, command nothing, keep the node alive
             self.get_logger().error(f"control step failed: {type(exc).__name__}: {exc}",
                                     throttle_duration_sec=1.0)
             self._status(now, State.INTERNAL_ERROR, str(exc))

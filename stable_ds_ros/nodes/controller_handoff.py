@@ -165,7 +165,7 @@ class ModelHandoff:
                 self._accept(job, model)
                 certificate = self.prover.prove(str(copy), *self._certificate,
                                                 cancelled=lambda: self.worker.stale(job))
-            except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
+            except Exception as exc:  # any failure means: refuse this file
                 why = str(exc).replace(repr(str(copy)), repr(job.path))
                 why = why.replace(str(copy), job.path)
                 if not why.startswith("model_path"):

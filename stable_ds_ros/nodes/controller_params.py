@@ -31,7 +31,7 @@ def load_model(path: str, verify_certificate: bool = True, certificate_max_secon
         model = check_model(StableDS.load(path))
         gate = certificate_gate(model, verify_certificate, certificate_max_seconds,
                                 allow_uncertified)
-    except Exception as exc:  # noqa: BLE001 -- any failure means: refuse this file
+    except Exception as exc:  # any failure means: refuse this file
         raise ValueError(f"model_path {path!r} refused: {type(exc).__name__}: {exc}") from exc
     stored = model.report.certificate
     return model, {"status": "proven" if gate["proven"] else "uncertified",

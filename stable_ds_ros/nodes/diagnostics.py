@@ -106,7 +106,7 @@ class Diagnostics:
             report = self.task()
             if not isinstance(report, Report):
                 raise TypeError(f"diagnostic task returned {type(report).__name__}, not Report")
-        except Exception as exc:  # noqa: BLE001 -- diagnostics must never stop the node
+        except Exception as exc:  # diagnostics must never stop the node
             report = Report(ERROR, f"diagnostic task failed: {type(exc).__name__}: {exc}")
         status = status_message(self.name, report, self.hardware_id)
         array = DiagnosticArray(status=[status])

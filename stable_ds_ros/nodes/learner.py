@@ -238,7 +238,7 @@ class LearnerNode(Node):
             self._finished = ("ok", result)
         except LearnError as exc:
             self._finished = ("error", str(exc))
-        except Exception as exc:  # noqa: BLE001 -- the node must survive any failure
+        except Exception as exc:  # the node must survive any failure
             where = traceback.extract_tb(exc.__traceback__)[-1]
             self._finished = ("error", f"{type(exc).__name__}: {exc} (at "
                                        f"{Path(where.filename).name}:{where.lineno})")

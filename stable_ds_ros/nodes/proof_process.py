@@ -35,7 +35,7 @@ def _serve(conn) -> None:
             conn.send(("ok", load_model(path, *args)[1]))
         except ValueError as exc:
             conn.send(("refused", str(exc)))
-        except Exception as exc:  # noqa: BLE001 -- any failure refuses the model
+        except Exception as exc:  # any failure refuses the model
             conn.send(("refused", f"{type(exc).__name__}: {exc}"))
 
 

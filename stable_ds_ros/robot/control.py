@@ -389,7 +389,7 @@ class ArmController:
                     region)
         try:
             return np.asarray(self.model.velocity(x[None, :]), dtype=float).reshape(3), "", region
-        except Exception as exc:  # noqa: BLE001 -- a failing model must stop the arm, not the loop
+        except Exception as exc:  # a failing model must stop the arm, not the loop
             return (np.full(3, math.nan), f"model velocity failed: {type(exc).__name__}: {exc}",
                     region)
 

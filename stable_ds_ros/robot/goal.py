@@ -74,7 +74,7 @@ class Guarantee:
             return INSIDE_OMEGA
         try:
             value = float(model.lyapunov(x[None, :])[0])
-        except Exception:  # noqa: BLE001 -- a candidate failing here proves nothing
+        except Exception:  # a candidate failing here proves nothing
             return INSIDE_OMEGA
         return INSIDE_CERTIFIED if value < self.level else INSIDE_OMEGA
 

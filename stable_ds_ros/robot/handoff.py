@@ -262,7 +262,7 @@ class ModelWorker:
                 job, self._queued, self._running = self._queued, None, self._queued
             try:
                 outcome = self._check(job)
-            except Exception as exc:  # noqa: BLE001 -- a failing check refuses the model
+            except Exception as exc:  # a failing check refuses the model
                 outcome = Outcome(job, refused=f"{type(exc).__name__}: {exc}")
             with self._cond:
                 self._running = None
