@@ -1,11 +1,11 @@
 """Direct CDR decoding of the two message types a demonstration is read from.
 
-``rclpy.serialization.deserialize_message`` builds a Python message object field by field:
-about 0.3 ms per ``sensor_msgs/JointState`` here, two thirds of reading the bundled session.
-Demonstrations need the stamp, the joint names and the positions, which this module reads with
-``struct`` and ``numpy`` from the CDR bytes (XCDR1, as rosbag2 stores them: a 4-byte
-encapsulation header, then every primitive aligned to its size from the header's end), and
-``std_msgs/String`` markers. ``test/test_fastcdr.py`` checks them against rclpy.
+``rclpy.serialization.deserialize_message`` builds a Python message object field by field,
+most of the time of reading a session. Demonstrations need the stamp, the joint names and the
+positions, which this module reads with ``struct`` and ``numpy`` from the CDR bytes (XCDR1,
+as rosbag2 stores them: a 4-byte encapsulation header, then every primitive aligned to its
+size from the header's end), and ``std_msgs/String`` markers. ``test/test_fastcdr.py`` checks
+them against rclpy.
 """
 from __future__ import annotations
 

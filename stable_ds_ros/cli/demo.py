@@ -36,7 +36,7 @@ from ..learn_job import (
     save_model,
 )
 from ..learning.lyapunov import CANDIDATES
-from ..learning.modelfile import _jsonable
+from ..learning.modelfile import jsonable
 
 BAG = Path("bags") / "icub_kinesthetic"
 
@@ -273,7 +273,7 @@ def run(args) -> dict:
         "trials_seconds": found.get("trials_seconds", 0.0),
         "wall_seconds": time.perf_counter() - wall0,
     }
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary, finite=True), indent=1))
+    (out / "summary.json").write_text(json.dumps(jsonable(summary, finite=True), indent=1))
     (out / "summary.md").write_text(summary_markdown(summary))
     return summary
 

@@ -155,8 +155,8 @@ def read_stream(bag, topic: str, source: str = "auto", joints: Sequence[str] | N
 def _samples(reader: BagReader, topics: list, type_name: str, joints):
     """``(topic, stamp_ns, row, log_time_ns)`` of the demonstration topic ``topics[0]``, and
     ``(topic, None, text, log_time_ns)`` of a marker topic. JointState and the markers are
-    decoded from their CDR bytes (:mod:`stable_ds_ros.bags.fastcdr`: ten times faster than
-    rclpy's message objects), poses and points through rclpy."""
+    decoded from their CDR bytes (:mod:`stable_ds_ros.bags.fastcdr`, no rclpy message
+    objects), poses and points through rclpy."""
     topic = topics[0]
     if type_name == JOINT_STATE:
         pick = _JointPicker(joints, str(reader.path), topic)

@@ -30,7 +30,7 @@ __all__ = sorted(_HOME)
 
 class _Package(types.ModuleType):
     """Keeps ``certify`` and ``tune`` the functions: importing the submodules of those names
-    sets the package attribute to the module, which the eager imports used to overwrite."""
+    sets the package attribute to the module; the attribute stays the function."""
 
     def __setattr__(self, name, value):
         if name in ("certify", "tune") and isinstance(value, types.ModuleType):

@@ -62,8 +62,8 @@ class LearnerConfig:
         the polished one (the exact KKT point of the active set OSQP found) or, where polishing
         fails, the exact least-distance solve (:func:`.qp.least_distance`).
     qp_solver : str
-        Backend of the sampled-constraint QPs (:mod:`.qp`): ``"auto"`` (DAQP when installed,
-        else ``"dual"``), ``"daqp"``, ``"dual"`` (our incremental dual active set) or
+        Backend of the sampled-constraint QPs (:mod:`.qp`): ``"auto"`` (DAQP, a dependency),
+        ``"daqp"``, ``"dual"`` (our incremental dual active set) or
         ``"osqp"``. All return the exact least-distance optimum (``benchmarks/qp_solvers.py``).
     max_seconds : float
         Wall-clock budget of each sampling loop; exceeding it raises ConstraintError naming the

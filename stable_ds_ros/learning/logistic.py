@@ -21,9 +21,8 @@ def expit(a) -> np.ndarray:
     ``1 + e`` and the reciprocal round once each, so ``f`` has a relative error below about
     5 units of roundoff; ``f <= 1`` makes that an absolute error below 5 u, well inside the
     certificate's allowance (``test/test_logistic.py`` measures it against an
-    extended-precision reference). Measured on this repository's CPUs it is as fast as scipy's
-    ``expit`` on large arrays and 2-3 times faster than ``(1 + tanh(a / 2)) / 2`` where numpy
-    has no vectorised float64 ``tanh`` (no AVX-512); ``benchmarks/activations.py``.
+    extended-precision reference). Its speed against scipy's ``expit`` and ``tanh``:
+    ``benchmarks/activations.py``.
     """
     a = np.asarray(a, dtype=float)
     if a.ndim == 0:  # numpy returns scalars for 0-d arrays, and they take no out=

@@ -271,8 +271,7 @@ def nearest_distance(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
     """Euclidean distance from each of ``queries`` (m, d) to its nearest of ``points`` (n, d).
 
     Exact either way: all pairs (``sqrt(sum((q - p)^2))``) in blocks of queries while
-    ``n m <= BRUTE_FORCE_PAIRS``, else scipy's ``cKDTree`` (about four times faster: 1.7 ms
-    against 0.44 ms for 600 x 600 pairs in 3-D, measured side by side).
+    ``n m <= BRUTE_FORCE_PAIRS``, else scipy's ``cKDTree`` (faster on large sets, slower to import).
     """
     points, queries = np.asarray(points, dtype=float), np.asarray(queries, dtype=float)
     n, m = points.shape[0], queries.shape[0]
@@ -284,8 +283,8 @@ def nearest_distance(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
     rows = max(1, 32_768 // max(n, 1))  # a (rows, n) block of squared distances stays in cache
     for start in range(0, m, rows):
         q = queries[start:start + rows]
-        # one coordinate at a time, summed in coordinate order (as the k-d tree does): ten
-        # times faster than a (rows, n, d) array summed over its short last axis
+        # one coordinate at a time, summed in coordinate order (as the k-d tree does), not a
+        # (rows, n, d) array summed over its short last axis
         total = np.subtract.outer(q[:, 0], points[:, 0])
         total *= total
         for k in range(1, points.shape[1]):

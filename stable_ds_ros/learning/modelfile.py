@@ -31,7 +31,7 @@ class ModelFileError(ValueError):
     """A model file that cannot be read: missing, truncated, of another format or tampered."""
 
 
-def _jsonable(value, finite: bool = False):
+def jsonable(value, finite: bool = False):
     """``value`` with numpy arrays and scalars turned into lists and Python numbers.
 
     Mappings become dicts with string keys and tuples lists, recursively. With ``finite``,
@@ -39,11 +39,11 @@ def _jsonable(value, finite: bool = False):
     (``json`` writes them as ``NaN``/``Infinity`` and reads them back).
     """
     if isinstance(value, Mapping):
-        return {str(k): _jsonable(v, finite) for k, v in value.items()}
+        return {str(k): jsonable(v, finite) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v, finite) for v in value]
+        return [jsonable(v, finite) for v in value]
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist(), finite) if finite else value.tolist()
+        return jsonable(value.tolist(), finite) if finite else value.tolist()
     if isinstance(value, np.generic):
         value = value.item()
     if finite and isinstance(value, float) and not math.isfinite(value):

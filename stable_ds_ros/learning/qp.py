@@ -6,24 +6,21 @@ The objective ``||F w - y||^2 + ridge ||w||^2`` is rewritten with the Cholesky f
 solver sees an identity Hessian however ill-conditioned the hidden layer is. The equalities
 ``E w = 0`` (whitened: ``E C^{-T} z = 0``) are eliminated exactly, ``z = N y`` with ``N`` an
 orthonormal basis of their null space: whitening stretches them to norms of order 1e4 next to
-unit-norm sampled rows, and OSQP took thousands of ADMM iterations on that spread. What is
+unit-norm sampled rows, a spread that costs an ADMM solver thousands of iterations. What is
 left is a least-distance program, ``min ||y - N^T z0||^2`` under the sampled rows
 ``a^T C^{-T} N`` scaled to unit norm, which grows by one row (or a few) per iteration.
 
 Backends (``solver``; :class:`.config.LearnerConfig` ``qp_solver``):
 
-* ``"daqp"`` (the default where the package is installed, a setup.py dependency): DAQP's dual
-  active-set method, from scratch on the dense rows, warm-started with the rows active at
-  the previous optimum. On the QP sequences of real fits (``benchmarks/qp_solvers.py``,
-  ``benchmarks/results/qp_solvers.md``) it is the fastest, about 0.05 ms per solve against
-  about 2 ms for OSQP, 1 ms for quadprog and 0.3 ms for our own method, and exact (1e-15 from
-  the reference solution) once its primal tolerance is tightened to 1e-9.
+* ``"daqp"`` (``"auto"``; a setup.py dependency): DAQP's dual active-set method, from scratch
+  on the dense rows, warm-started with the rows active at the previous optimum. The fastest
+  on the QP sequences of real fits (``benchmarks/qp_solvers.py``, its results in
+  ``benchmarks/results/qp_solvers.md``), and exact once its primal tolerance is 1e-9.
 * ``"dual"``: our incremental dual active-set method (:mod:`.active_set`), kept from solve to
-  solve; pure numpy, the fallback of ``"auto"`` without DAQP, equally exact.
-* ``"osqp"``: the OSQP workspace of earlier releases (preallocated dense block whose unused
-  rows are zero with finite bounds that never bind, ``update`` + warm start, ADMM to ``eps``
-  and polishing). Kept for users who depend on OSQP; slower, and where polishing fails the
-  exact solve decides, which happened on a third of some fits' QPs.
+  solve; pure numpy, equally exact: the reference the tests and that benchmark hold DAQP to.
+* ``"osqp"``: an OSQP workspace (preallocated dense block whose unused rows are zero with
+  finite bounds that never bind, ``update`` + warm start, ADMM to ``eps`` and polishing), for
+  users who depend on OSQP; slower, and where polishing fails the exact solve decides.
 
 Whichever backend is used, a result that fails its check (infeasibility claimed, no
 convergence, a violated row) is decided by the exact least-distance solve of
@@ -57,12 +54,6 @@ DAQP_PRIMAL_TOL = 1e-9
 EXACT_TOL = 1e-7  # accepted violation of a unit-norm row (as in least_distance)
 
 
-def _has_daqp() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("daqp") is not None
-
-
 class ConstraintError(RuntimeError):
     """The sampled-constraint QP has no solution, or OSQP failed on it."""
 
@@ -84,8 +75,8 @@ class SampledConstraintQP:
     name : str
         What the QP is for, used in error messages.
     solver : str
-        ``"dual"`` (default: the incremental dual active-set method of :mod:`.active_set`) or
-        ``"osqp"`` (OSQP with warm start and polishing).
+        ``"auto"`` or ``"daqp"`` (DAQP), ``"dual"`` (the incremental dual active-set method of
+        :mod:`.active_set`) or ``"osqp"`` (OSQP with warm start and polishing).
     """
 
     def __init__(self, gram: np.ndarray, linear: np.ndarray, ridge: float,
@@ -94,7 +85,7 @@ class SampledConstraintQP:
         if solver not in SOLVERS + ("auto",):
             raise ValueError(f"solver must be 'auto' or one of {SOLVERS}, got {solver!r}")
         if solver == "auto":
-            solver = "daqp" if _has_daqp() else "dual"
+            solver = "daqp"
         self.solver = solver
         n = gram.shape[0]
         kkt = gram + ridge * np.eye(n)

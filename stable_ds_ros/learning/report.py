@@ -9,7 +9,7 @@ from types import MappingProxyType
 import numpy as np
 
 from .certificate import Certificate
-from .modelfile import _jsonable
+from .modelfile import jsonable
 
 
 def _frozen_points(points) -> np.ndarray:
@@ -100,7 +100,7 @@ class FitReport:
         out["lyapunov"] = dict(self.lyapunov)
         out["tuning"] = dict(self.tuning)
         out["certificate"] = None if self.certificate is None else self.certificate.to_dict()
-        return _jsonable(out)
+        return jsonable(out)
 
     @classmethod
     def from_dict(cls, values: Mapping) -> FitReport:

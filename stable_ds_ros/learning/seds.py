@@ -36,7 +36,7 @@ from scipy.optimize import minimize
 
 from .demonstration import Demonstration, check_demonstrations, stack
 from .gmm import fit_gmm
-from .modelfile import _jsonable, load_model_file, save_model_file
+from .modelfile import jsonable, load_model_file, save_model_file
 
 KIND = "seds"
 #: Margin ``eps`` of ``A_k + A_k^T <= -2 eps I`` (normalised units).
@@ -179,7 +179,7 @@ class SEDSModel:
         """Write the model to ``path`` (``.npz``, kind ``"seds"``); return the path."""
         arrays = dict(priors=self.priors, means=self.means, covariances=self.covariances,
                       matrices=self.matrices, target=self.target)
-        meta = dict(scale_x=self.scale_x, scale_v=self.scale_v, info=_jsonable(self.info))
+        meta = dict(scale_x=self.scale_x, scale_v=self.scale_v, info=jsonable(self.info))
         return save_model_file(path, KIND, arrays, meta)
 
     @classmethod

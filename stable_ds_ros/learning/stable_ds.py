@@ -16,7 +16,7 @@ from .elm import InputLayer, Normalizer, as_points, random_input_layer, ridge_re
 from .lyapunov import CANDIDATES
 from .lyapunov_fit import Progress, fit_candidate, prepare_data
 from .metrics import violation
-from .modelfile import ModelFileError, _jsonable, load_model_file, save_model_file
+from .modelfile import ModelFileError, jsonable, load_model_file, save_model_file
 from .readout import stable_readout
 from .report import FitReport
 from .threads import one_blas_thread
@@ -153,11 +153,11 @@ class StableDS:
         arrays.update(ds_readout=self.readout, target=self.target, region=self.region)
         header = {"speed_scale": self.speed_scale, "config": self.config.to_dict(),
                   "report": self.report.to_dict(), "candidate": None,
-                  "job": _jsonable(dict(meta or {}))}
+                  "job": jsonable(dict(meta or {}))}
         if self.candidate is not None:
             arrays.update(self.candidate.to_arrays())
             header["candidate"] = {"kind": self.candidate.kind,
-                                   "info": _jsonable(self.candidate.info)}
+                                   "info": jsonable(self.candidate.info)}
         witness = getattr(self.report.certificate, "witness", None)
         if witness is not None:
             arrays.update(witness.to_arrays())
@@ -166,9 +166,6 @@ class StableDS:
     @classmethod
     def load(cls, path) -> StableDS:
         """Read a model written by :meth:`save`; raises ModelFileError on any inconsistency.
-
-        Files written before the fit report existed (an ``info`` dict instead of ``report``)
-        load too: their figures become the report.
 
         A certificate in the report is checked against the loaded arrays
         (:meth:`.certificate.Certificate.check_binding`): one that does not match (arrays or
@@ -195,8 +192,7 @@ class StableDS:
                     raise ValueError(f"unknown candidate kind {kind!r}")
                 candidate = CANDIDATES[kind].from_arrays(arrays, target, region,
                                                          meta["candidate"].get("info", {}))
-            report = FitReport.from_dict(meta["report"] if "report" in meta
-                                         else meta.get("info", {}))
+            report = FitReport.from_dict(meta["report"])
             witness = Witness.from_arrays(arrays)
             if witness is not None and report.certificate is not None:
                 report = report.with_changes(certificate=replace(report.certificate,
@@ -218,13 +214,9 @@ class StableDS:
 
     @staticmethod
     def load_meta(path) -> dict:
-        """What a job stored with :meth:`save` (``meta``); for older files the ``figures``
-        of their ``info`` dict."""
+        """What a job stored with :meth:`save` (``meta``)."""
         _, meta = load_model_file(path, kind="stable_ds")
-        if "job" in meta:
-            return dict(meta["job"])
-        figures = meta.get("info", {}).get("figures")
-        return {} if figures is None else {"figures": figures}
+        return dict(meta.get("job", {}))
 
 
 def _shifted_layer(layer: InputLayer, shift: np.ndarray) -> InputLayer:

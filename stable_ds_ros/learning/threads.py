@@ -1,8 +1,7 @@
 """One BLAS thread for the learning stages.
 
 The fits multiply (R, d+1) @ (d+1, n) preactivations and (R,) @ (R, n) read-out slices; at these
-sizes a second BLAS thread costs more in hand-over than it computes (26 LASA shapes on 2 cores:
-median L_ELM fit 0.37 s with the default threads, 0.28 s with one; docs/learning.md). Every
+sizes a second BLAS thread costs more in hand-over than it computes (docs/learning.md). Every
 public fit runs under :func:`one_blas_thread`, so a staged fit (``fit_lyapunov`` then
 ``fit_stable_ds``) and ``learn`` compute the same floats.
 """

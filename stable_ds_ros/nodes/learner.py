@@ -36,7 +36,7 @@ from ..learn_job import (
     save_model,
 )
 from ..learn_params import LEARNER_PARAMS, SOURCES, check_out
-from ..learning.modelfile import _jsonable
+from ..learning.modelfile import jsonable
 from ._cli import run_node
 from ._params import RemoteParameter, declare_all, spec_from_table
 from .diagnostics import ERROR, OK, Diagnostics, Report
@@ -329,7 +329,7 @@ class LearnerNode(Node):
     def _publish_status(self) -> None:
         with self._lock:
             body = {**self._snapshot(), "message": self.message,
-                    "figures": _jsonable(self.figures, finite=True)}
+                    "figures": jsonable(self.figures, finite=True)}
             self._published_message = self.message
         self.pub_status.publish(String(data=json.dumps(body)))
 
