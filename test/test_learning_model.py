@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from stable_ds_ros.learning import (
-    Certificate,
     Demonstration,
     FitReport,
     LearnerConfig,
@@ -132,41 +131,16 @@ def test_model_of_another_format_version_is_refused(saved, tmp_path):
         StableDS.load(tmp_path / "v99.npz")
 
 
-def test_model_file_of_the_layout_before_the_report_loads(saved, tmp_path):
-    """Files written before the fit report kept one ``info`` dict: the fit's figures, and,
-    from a certified job, ``certificate``, ``repair_rounds``, ``repair_points`` and the
-    job's ``figures``."""
-    model = StableDS.load(saved)
+def test_model_file_without_a_fit_report_is_refused(saved, tmp_path):
+    """A file whose metadata lacks the fit report (an ``info`` dict instead, a layout of the
+    development tree that no release wrote) is refused, naming what is missing."""
     with np.load(saved, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     meta = json.loads(str(arrays.pop("__meta__")))
-    del meta["report"], meta["job"]
-    d = model.n_dims
-    cert = Certificate(proven=True, status="proven", certified_fraction=1.0,
-                       counterexamples=np.zeros((0, d)), nonpositive=np.zeros((0, d)),
-                       region=model.region, exclude_radius=0.01, residual_radius=0.0,
-                       boxes=1234, seconds=0.5, positive_fraction=1.0, level=0.1)
-    meta["info"] = {"iterations": 7, "draws": 3, "constraint_samples": 6, "exact_solves": 1,
-                    "satisfaction": 0.999995, "seconds_ds": 0.2, "seconds_lyapunov": 0.0,
-                    "seconds": 0.2, "lyapunov": {"seconds": 0.0}, "violation": 0.03,
-                    "candidate": "quadratic", "repair_points": [[1.0, 2.0]],
-                    "seconds_repair": 0.4, "repair_rounds": 1,
-                    "certificate": cert.to_dict(), "figures": {"n_demos": 4}}
+    meta["info"] = {"figures": meta.pop("report")}
     np.savez(tmp_path / "old.npz", __meta__=np.array(json.dumps(meta)), **arrays)
-    with pytest.warns(UserWarning, match="records no digest"):
-        old = StableDS.load(tmp_path / "old.npz")
-    X = sample_region(model.region, 200, np.random.default_rng(4))
-    np.testing.assert_array_equal(old.velocity(X), model.velocity(X))  # the same arrays: exact
-    report = old.report
-    assert (report.iterations, report.draws, report.constraint_samples) == (7, 3, 6)
-    assert report.violation == 0.03 and report.candidate == "quadratic"
-    assert report.repair_rounds == 1 and report.repair_points.tolist() == [[1.0, 2.0]]
-    # Its certificate records no digest of the model it proved: kept, but never read as
-    # proven (issue 15; the controller proves such a model again).
-    assert report.certificate.boxes == 1234 and report.certificate.level == 0.1
-    assert not report.certificate.proven and report.certificate.status == "unbound"
-    assert "the file said proven" in report.certificate.reason
-    assert StableDS.load_meta(tmp_path / "old.npz") == {"figures": {"n_demos": 4}}
+    with pytest.raises(ModelFileError, match=r"old.npz.* no 'report'.*found.*'info'"):
+        StableDS.load(tmp_path / "old.npz")
 
 
 def test_truncated_model_is_refused(saved, tmp_path):

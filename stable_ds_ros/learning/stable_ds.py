@@ -175,6 +175,9 @@ class StableDS:
         (:mod:`.witness`; files without one load with none).
         """
         arrays, meta = load_model_file(path, kind="stable_ds")
+        if "report" not in meta:
+            raise ModelFileError(f"model file {str(path)!r} has no 'report' in its metadata "
+                                 f"(found {sorted(meta)})")
         try:
             layer = InputLayer.from_arrays(arrays, "ds_")
             readout = np.asarray(arrays["ds_readout"], dtype=float)
