@@ -94,7 +94,7 @@ def run_one(task: tuple[str, int, int, str, int | None]) -> dict:
         record["fits"] = tuning["fits"]
         record["workers"] = tuning["workers"]
         record["ok"] = True
-    except Exception as exc:  # noqa: BLE001 - a failure is a result of the benchmark
+    except Exception as exc:  # a failure is a result of the benchmark
         record["ok"] = False
         record["error"] = f"{type(exc).__name__}: {exc}"
     return record

@@ -36,7 +36,7 @@ from ..learn_job import (
     save_model,
 )
 from ..learn_params import LEARNER_PARAMS, SOURCES, check_out
-from ..learning.modelfile import _jsonable
+from ..learning.modelfile import jsonable
 from ._cli import run_node
 from ._params import RemoteParameter, declare_all, spec_from_table
 from .diagnostics import ERROR, OK, WARN, Diagnostics, Report
@@ -260,7 +260,7 @@ class LearnerNode(Node):
             self._finished = ("ok", result)
         except LearnError as exc:
             self._finished = ("error", str(exc))
-        except Exception as exc:  # noqa: BLE001 -- the node must survive any failure
+        except Exception as exc:  # the node must survive any failure
             where = traceback.extract_tb(exc.__traceback__)[-1]
             self._finished = ("error", f"{type(exc).__name__}: {exc} (at "
                                        f"{Path(where.filename).name}:{where.lineno})")
@@ -351,7 +351,7 @@ class LearnerNode(Node):
     def _publish_status(self) -> None:
         with self._lock:
             body = {**self._snapshot(), "message": self.message,
-                    "figures": _jsonable(self.figures, finite=True)}
+                    "figures": jsonable(self.figures, finite=True)}
             self._published_message = self.message
         self.pub_status.publish(String(data=json.dumps(body)))
 
