@@ -249,8 +249,8 @@ def test_stale_joint_states_halt_with_zero_velocity(system):
     bound = stopped + 0.1 + 0.01 + 0.01  # state_timeout, a period, transport lag and clocks
     try:
         assert system.spin_until(lambda: p.status.get("stamp", 0.0) > bound + 0.1
-                                 and len(p.twists) and p.twists[-1][0] > bound + 0.1, 20.0), \
-            f"no status and twist stamped 0.1 s past the bound within 20 s; last {p.status}"
+                                 and sum(t > bound for t, _ in p.twists) >= 5, 20.0), \
+            f"no status 0.1 s and 5 twists past the bound within 20 s; last {p.status}"
         late = [s for s in p.statuses if s["stamp"] > bound]
         assert late and all(s["state"] == "HALT_STALE_STATE" for s in late), \
             [(s["stamp"] - stopped, s["state"]) for s in late]
