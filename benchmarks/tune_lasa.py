@@ -3,7 +3,7 @@
 
 For each shape and seed: L_ELM with the library defaults (``learn``) and the model of
 ``tune(demos, target, seed=seed)`` (default grid, folds and draws), both judged by the protocol of
-``benchmarks/lasa_table.py`` (101 samples per demonstration unless ``--subsample``, all 7
+``benchmarks/lasa_protocol.py`` (101 samples per demonstration unless ``--subsample``, all 7
 demonstrations, E_traj on all of them, 100 random starts in Omega over 50 durations); the tuned
 model is then certified with repair. Prints and writes a markdown table:
 E_traj per shape (tuned vs defaults, wins and losses), reach, seconds per tune, the chosen
@@ -35,11 +35,9 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from results_log import RESULTS, machine_summary  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import lasa_table  # noqa: E402
-
-from stable_ds_ros.learning import metrics, tune  # noqa: E402
+from stable_ds_ros.learning import lasa_protocol, metrics, tune  # noqa: E402
 from stable_ds_ros.learning.repair import certify_and_repair  # noqa: E402
 from stable_ds_ros.learning.tune import (  # noqa: E402
     DEFAULT_DRAWS,
@@ -49,7 +47,6 @@ from stable_ds_ros.learning.tune import (  # noqa: E402
     MAX_FOLDS,
 )
 
-RESULTS = Path(__file__).resolve().parent / "results"
 #: Records of another default grid, seeds, folds or selection are not reused.
 GRID_KEY = repr(([dict(g) for g in DEFAULT_GRID], DEFAULT_SEEDS, DEFAULT_KEEP, DEFAULT_DRAWS,
                  MAX_FOLDS, "entries by geometric mean of held-out and all E_traj over draws, "
@@ -60,21 +57,21 @@ def run_one(task: tuple[str, int, int, str]) -> dict:
     """Defaults and tuned model of one (shape, seed, subsample, target), judged alike, the
     tuned one certified (with repair) like any other model; never raises."""
     shape, seed, subsample, target_mode = task
-    protocol = lasa_table.Protocol(subsample=subsample)
+    protocol = lasa_protocol.Protocol(subsample=subsample)
     record = {"shape": shape, "seed": seed, "subsample": subsample, "target": target_mode,
               "grid": GRID_KEY}
     try:
-        demos, target, region = lasa_table.load_shape(shape, protocol)
+        demos, target, region = lasa_protocol.load_shape(shape, protocol)
         if target_mode == "zeros":
             target = np.zeros(2)
         starts = metrics.random_starts(region, protocol.n_starts, shape, seed)
         t0 = time.perf_counter()
-        default = lasa_table.fit_method("lelm", demos, target, region, seed, protocol)
+        default = lasa_protocol.fit_method("lelm", demos, target, region, seed, protocol)
         record["default_seconds"] = time.perf_counter() - t0
-        record["default"] = lasa_table.evaluate(default, demos, target, region, starts, protocol)
+        record["default"] = lasa_protocol.evaluate(default, demos, target, region, starts, protocol)
         result = tune(demos, target=target, seed=seed, region=region)
         record["tune_seconds"] = result.seconds
-        record["tuned"] = lasa_table.evaluate(result.model, demos, target, region, starts,
+        record["tuned"] = lasa_protocol.evaluate(result.model, demos, target, region, starts,
                                               protocol)
         t0 = time.perf_counter()
         certified, cert = certify_and_repair(demos, seed=seed, target=target, region=region,
@@ -127,7 +124,7 @@ def report(records: list[dict], command: str, subsample: int, target: str) -> st
     seeds = sorted({r["seed"] for r in ok})
     samples = len(range(0, 1000, subsample))
     lines = ["# tune() vs defaults on the LASA shapes (L_ELM)", "",
-             f"Command: `{command}`. Protocol of `benchmarks/lasa_table.py` (all 7 "
+             f"Command: `{command}`. Protocol of `benchmarks/lasa_protocol.py` (all 7 "
              f"demonstrations, {samples} samples each, target = "
              f"{'the origin' if target == 'zeros' else 'mean end point'}, E_traj on all 7, "
              "100 random starts in Omega over 50 durations, reached = within 1 % of Omega's "
@@ -140,7 +137,7 @@ def report(records: list[dict], command: str, subsample: int, target: str) -> st
              f"the best {DEFAULT_KEEP} entries "
              f"x {DEFAULT_DRAWS} seeds fitted on all demonstrations (the best one that is "
              "certified, with repair, is returned). Seconds per tune: one "
-             f"process, one BLAS thread, on {lasa_table.machine()}, cores shared with the other "
+             f"process, one BLAS thread, on {machine_summary()}, cores shared with the other "
              "jobs of the run.", ""]
     for seed in seeds:
         rows = sorted((r for r in ok if r["seed"] == seed), key=lambda r: r["shape"])
@@ -203,7 +200,7 @@ def main() -> None:
     parser.add_argument("--shapes", nargs="+", default=None,
                         help="default: the 26 single-pattern shapes")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
-    parser.add_argument("--subsample", type=int, default=lasa_table.Protocol().subsample,
+    parser.add_argument("--subsample", type=int, default=lasa_protocol.Protocol().subsample,
                         help="keep every k-th of the 1000 samples (1: all, as tune() is "
                              "judged by issue 16)")
     parser.add_argument("--target", choices=("mean", "zeros"), default="mean",
@@ -214,7 +211,7 @@ def main() -> None:
     parser.add_argument("--first", nargs="+", default=None, metavar="SHAPE:SEED",
                         help="run these (shape, seed) tunes before the others")
     args = parser.parse_args()
-    print(lasa_table.machine(), flush=True)
+    print(machine_summary(), flush=True)
     if args.first:
         args.first = [(item.split(":")[0], int(item.split(":")[1])) for item in args.first]
     out = Path(args.out)
@@ -222,7 +219,7 @@ def main() -> None:
     records_path = out / "tune_lasa.jsonl"
     command = "benchmarks/tune_lasa.py " + " ".join(sys.argv[1:])
     if not args.report_only:
-        shapes = args.shapes or lasa_table.single_pattern_shapes()
+        shapes = args.shapes or lasa_protocol.single_pattern_shapes()
         first = args.first or []
         done = {(r["shape"], r["seed"])
                 for r in load_records(records_path, args.subsample, args.target) if r.get("ok")}
@@ -249,7 +246,7 @@ def main() -> None:
     text = report(load_records(records_path, args.subsample, args.target), command,
                   args.subsample, args.target)
     print(text)
-    name = "tune_lasa" if (args.subsample, args.target) == (lasa_table.Protocol().subsample,
+    name = "tune_lasa" if (args.subsample, args.target) == (lasa_protocol.Protocol().subsample,
                                                             "mean") \
         else f"tune_lasa_s{args.subsample}_{args.target}"
     (out / f"{name}.md").write_text(text + "\n")

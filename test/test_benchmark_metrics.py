@@ -1,18 +1,20 @@
 """The LASA table's measures (``metrics.evaluate``) agree with the paper's formulas; the
 benchmark script aggregates and reports them."""
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from stable_ds_ros.learning import metrics
+from stable_ds_ros.learning import lasa_protocol, metrics
 from stable_ds_ros.learning.demonstration import Demonstration, mean_duration, stack
 from stable_ds_ros.learning.seds import fit_seds
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import lasa_table  # noqa: E402  (the benchmark script: aggregation and report only)
+#: The benchmark script, run as a program (tests import the library, not benchmarks).
+LASA_TABLE = Path(__file__).resolve().parents[1] / "benchmarks" / "lasa_table.py"
 
 
 class LinearField:
@@ -145,7 +147,7 @@ def test_aggregate_means_over_shapes_then_seeds():
                             "e_velo": base, "e_traj": base * seed, "reached": 1.0,
                             "reached_early": 1.0, "left_region": 0.0})
     records.append({"shape": "A", "method": "lq", "seed": 9, "ok": False, "error": "X: y"})
-    group = lasa_table.aggregate(records, ["A", "B"], "all run shapes (2)")
+    group = lasa_protocol.aggregate(records, ["A", "B"], "all run shapes (2)")
     entry = group["methods"]["lq"]
     assert entry["failed"] == 1 and entry["fits"] == 7
     # per seed means over the two shapes: e_traj = 2 * seed -> 0, 2, 4
@@ -153,29 +155,32 @@ def test_aggregate_means_over_shapes_then_seeds():
     assert entry["e_traj"]["std"] == pytest.approx(np.std([0.0, 2.0, 4.0]))
     assert entry["time_per_fit"]["median"] == pytest.approx(np.median([1, 2, 3, 3, 4, 5]))
     assert entry["reached_all"]
-    single = lasa_table.aggregate(records, ["B"], "B")["methods"]["lq"]
+    single = lasa_protocol.aggregate(records, ["B"], "B")["methods"]["lq"]
     assert single["e_traj"]["mean"] == pytest.approx(3.0)
 
 
 def test_shape_list_and_arguments():
-    shapes = lasa_table.single_pattern_shapes()
+    shapes = lasa_protocol.single_pattern_shapes()
     assert len(shapes) == 26
     assert "Angle" in shapes and "JShape_2" in shapes
     assert not any(s.startswith("Multi_Models") for s in shapes)
-    quick = lasa_table.parse_args(["--quick"])
-    assert quick.shapes == ["Angle", "JShape_2"] and quick.seed_list == [0, 1, 2]
-    full = lasa_table.parse_args([])
-    assert len(full.shapes) == 26 and full.seeds == 10
-    with pytest.raises(SystemExit):
-        lasa_table.parse_args(["--shapes", "NoSuchShape"])
-    with pytest.raises(SystemExit):
-        lasa_table.parse_args(["--seeds", "0"])
+    for bad, message in ((["--shapes", "NoSuchShape"], "unknown shape 'NoSuchShape'"),
+                         (["--seeds", "0"], "--seeds must be >= 1, got 0")):
+        run = _lasa_table(*bad)
+        assert run.returncode == 2 and message in run.stderr
+
+
+def _lasa_table(*args: str) -> subprocess.CompletedProcess:
+    """``benchmarks/lasa_table.py args`` as a program, with this tree's package first."""
+    env = {**os.environ, "PYTHONPATH": str(LASA_TABLE.parents[1]), "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, str(LASA_TABLE), *args], capture_output=True,
+                          text=True, timeout=120, env=env, check=False)
 
 
 def test_report_is_rebuilt_from_the_json(tmp_path):
     runs = []
     for seed in range(2):
-        for method in lasa_table.METHODS:
+        for method in lasa_protocol.METHODS:
             runs.append({"shape": "Angle", "method": method, "seed": seed, "ok": True,
                          "time": 0.5, "violation": None if method == "elm" else 0.01,
                          "violation_fraction": None if method == "elm" else 0.02,
@@ -186,8 +191,8 @@ def test_report_is_rebuilt_from_the_json(tmp_path):
                "protocol": {}, "wall_seconds": 3.0, "shapes": ["Angle"], "seeds": [0, 1],
                "runs": runs}
     (tmp_path / "lasa_table.json").write_text(json.dumps(payload))
-    args = lasa_table.parse_args(["--report-only", "--out", str(tmp_path), "--shapes", "Angle"])
-    assert lasa_table.rewrite_report(tmp_path, args) == 0
+    run = _lasa_table("--report-only", "--out", str(tmp_path), "--shapes", "Angle")
+    assert run.returncode == 0, run.stderr
     text = (tmp_path / "lasa_table.md").read_text()
     assert "--jobs 2" in text and "**A-shape**" in text and "Paper, Table I, A-shape" in text
     assert "| L_ELM | 0.50 ± 0.00 |" in text
