@@ -25,16 +25,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from results_log import machine_line, publish
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from results_log import machine_line, publish  # noqa: E402
-
-from stable_ds_ros.demos import extract_demonstrations  # noqa: E402
-from stable_ds_ros.learning import LearnerConfig, QuadraticCandidate, fit_elm, learn  # noqa: E402
-from stable_ds_ros.learning.certify import certify  # noqa: E402
-from stable_ds_ros.learning.lasa import REPORT_SHAPES, lasa_shapes, load_lasa  # noqa: E402
-from stable_ds_ros.learning.metrics import e_velo, rollout  # noqa: E402
-from stable_ds_ros.learning.repair import certify_and_repair  # noqa: E402
+from stable_ds_ros.demos import extract_demonstrations
+from stable_ds_ros.learning import LearnerConfig, QuadraticCandidate, fit_elm, learn
+from stable_ds_ros.learning.certify import certify
+from stable_ds_ros.learning.lasa import REPORT_SHAPES, lasa_shapes, load_lasa
+from stable_ds_ros.learning.metrics import e_velo, rollout
+from stable_ds_ros.learning.repair import certify_and_repair
 
 
 def _row(name, demos, learn_seconds, model, first, final, rounds, repair_seconds, e0, e1):

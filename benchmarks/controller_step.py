@@ -23,28 +23,15 @@ import numpy as np
 import rclpy
 from machine import print_report, report
 from rclpy.parameter import Parameter
+from results_log import RESULTS
 
-from stable_ds_ros.learning import Demonstration, LearnerConfig, StableDS, learn
+from stable_ds_ros.demos.reaching import TARGET_POSTURE, reaching_model
+from stable_ds_ros.learning import StableDS
 from stable_ds_ros.nodes.controller import ControllerNode
 from stable_ds_ros.robot import ArmController, ArmKinematics, SimulatedArm
 from stable_ds_ros.robot.realtime import set_realtime_priority
 
-TARGET_POSTURE = [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]
-RESULTS = Path(__file__).resolve().parent / "results" / "controller_step.md"
-
-
-def synthetic_model(target: np.ndarray, n_hidden: int) -> StableDS:
-    """Four minimum-jerk reaches from a 4 cm tetrahedron to ``target``, fitted with learn()."""
-    t = np.linspace(0.0, 2.0, 51)
-    s = 10 * (t / 2) ** 3 - 15 * (t / 2) ** 4 + 6 * (t / 2) ** 5
-    demos = []
-    for corner in np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) * 0.04:
-        bend = np.cross(corner, [0.0, 0.0, 1.0])
-        bend *= 0.01 / np.linalg.norm(bend)
-        path = target + corner - corner * s[:, None] + np.sin(np.pi * s)[:, None] * bend
-        demos.append(Demonstration(t, path))
-    config = LearnerConfig(n_hidden=n_hidden, n_candidates=5000)
-    return learn(demos, candidate="quadratic", config=config, seed=1)
+REPORT = RESULTS / "controller_step.md"
 
 
 def stats_us(ns: np.ndarray) -> dict:
@@ -67,7 +54,7 @@ def main(argv=None) -> int:
 
     kin = ArmKinematics(rest=TARGET_POSTURE)
     target = kin.forward(np.array(TARGET_POSTURE))
-    model = StableDS.load(args.model) if args.model else synthetic_model(target, args.n_hidden)
+    model = StableDS.load(args.model) if args.model else reaching_model(target, args.n_hidden)
     lines = [
         "# Controller step, in-process (no DDS)",
         "",
@@ -82,9 +69,9 @@ def main(argv=None) -> int:
     text = "\n".join(lines)
     print(text)
     if not args.no_write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(text)
-        print(f"wrote {RESULTS}")
+        REPORT.parent.mkdir(parents=True, exist_ok=True)
+        REPORT.write_text(text)
+        print(f"wrote {REPORT}")
     return 0
 
 

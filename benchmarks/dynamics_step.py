@@ -22,12 +22,13 @@ from pathlib import Path
 
 import numpy as np
 from machine import print_report, report
+from results_log import RESULTS
 
 from stable_ds_ros.robot import ArmController, ArmKinematics
 from stable_ds_ros.robot.dynamics import PHYSICS_DT, DynamicArm
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "dynamics_step.md"
+REPORT = RESULTS / "dynamics_step.md"
 CENTRAL = [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]
 
 
@@ -167,8 +168,8 @@ def main(argv=None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:
-        RESULTS.write_text(text)
-        print(f"wrote {RESULTS}")
+        REPORT.write_text(text)
+        print(f"wrote {REPORT}")
     return 0
 
 

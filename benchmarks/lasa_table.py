@@ -213,7 +213,7 @@ def make_figures(out: Path, protocol: Protocol, methods: list[str]) -> list[str]
     for col, method in enumerate(methods):
         try:
             model = fit_method(method, demos, target, region, 0, protocol)
-        except Exception as exc:  # noqa: BLE001 - a failed fit is shown, not hidden
+        except Exception as exc:
             for row in range(2):
                 axes[row, col].axis("off")
             axes[0, col].text(0.5, 0.5, f"{LABELS[method]}: fit failed\n{type(exc).__name__}",

@@ -24,17 +24,16 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
+from machine import print_report, report
 from rclpy.executors import SingleThreadedExecutor
+from results_log import RESULTS
 from sensor_msgs.msg import JointState
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from controller_step import TARGET_POSTURE, synthetic_model  # noqa: E402
-from machine import print_report, report  # noqa: E402
-
+from stable_ds_ros.demos.reaching import TARGET_POSTURE, reaching_model
 from stable_ds_ros.nodes.domain import isolate
-from stable_ds_ros.robot import ArmKinematics  # noqa: E402
+from stable_ds_ros.robot import ArmKinematics
 
-RESULTS = Path(__file__).resolve().parent / "results" / "loop_jitter.md"
+REPORT = RESULTS / "loop_jitter.md"
 
 
 def _floats(values) -> str:
@@ -69,7 +68,7 @@ def main(argv=None) -> int:
     kin = ArmKinematics()
     target = kin.forward(np.array(TARGET_POSTURE))
     tmp = Path(tempfile.mkdtemp(prefix="loop_jitter_"))
-    model = synthetic_model(target, 100)
+    model = reaching_model(target, 100)
     model_path = model.save(tmp / "reach.npz")
     tables = []
     for priority in args.realtime_priority:
@@ -88,9 +87,9 @@ def main(argv=None) -> int:
     ] + tables)
     print(text)
     if not args.no_write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(text)
-        print(f"wrote {RESULTS}")
+        REPORT.parent.mkdir(parents=True, exist_ok=True)
+        REPORT.write_text(text)
+        print(f"wrote {REPORT}")
     return 0
 
 

@@ -25,10 +25,11 @@ import time
 from pathlib import Path
 
 from machine import print_report, report
+from results_log import RESULTS
 
 from stable_ds_ros.nodes.domain import isolate
 
-RESULTS = Path(__file__).resolve().parent / "results" / "record_throughput.md"
+REPORT = RESULTS / "record_throughput.md"
 JOINTS = 32
 _TICK = os.sysconf("SC_CLK_TCK")
 
@@ -173,9 +174,9 @@ def main() -> int:
         "```", report(machine), "```", "",
         *rows, ""])
     print(section)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    new = not RESULTS.exists()
-    with RESULTS.open("a", encoding="utf-8") as stream:
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    new = not REPORT.exists()
+    with REPORT.open("a", encoding="utf-8") as stream:
         if new:
             stream.write("# Recorder throughput (`benchmarks/record_throughput.py`)\n\n")
         stream.write(section + "\n")

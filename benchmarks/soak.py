@@ -29,10 +29,11 @@ from pathlib import Path
 
 import numpy as np
 from machine import print_report, report
+from results_log import RESULTS
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "icub_kinesthetic"
-RESULTS = ROOT / "benchmarks" / "results" / "soak.md"
+REPORT = RESULTS / "soak.md"
 VELOCITY_LIMIT = 1.0  # the controller's joint_velocity_limit default [rad/s]
 
 
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
     ap.add_argument("--push-every", type=float, default=10.0, help="[s]")
     ap.add_argument("--tolerance", type=float, default=0.005, help="recovered within [m]")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=REPORT)
     args = ap.parse_args(argv)
     machine = print_report()
 

@@ -15,16 +15,14 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from machine import print_report, report
+from results_log import RESULTS
 
 from stable_ds_ros.learning import tune
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import e_traj
-
-RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def main() -> None:

@@ -26,14 +26,13 @@ from pathlib import Path  # noqa: E402
 
 import machine  # noqa: E402
 import numpy as np  # noqa: E402
+from results_log import RESULTS  # noqa: E402
 
 from stable_ds_ros.learning import LearnerConfig, learn  # noqa: E402
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa  # noqa: E402
 from stable_ds_ros.learning.metrics import e_traj  # noqa: E402
 from stable_ds_ros.learning.qp import ConstraintError  # noqa: E402
 from stable_ds_ros.learning.tune_tasks import candidate_config  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
 
 #: The entries measured: the default grid's and the ones it left out.
 ENTRIES = {"defaults": {}, "lir6": {"lyapunov_input_range": 6.0}, "ridge1e-6": {"ridge": 1e-6},

@@ -33,6 +33,7 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")  # one BLAS thread, as the bar measures
 
 import numpy as np  # noqa: E402
+from results_log import RESULTS  # noqa: E402
 
 from stable_ds_ros.learn_job import (  # noqa: E402
     LearnOptions,
@@ -46,7 +47,7 @@ from stable_ds_ros.learning.repair import certify_and_repair  # noqa: E402
 from stable_ds_ros.nodes.controller_params import load_model  # noqa: E402
 
 BAG = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
-RESULTS = Path(__file__).resolve().parent / "results" / "witness_check.md"
+REPORT = RESULTS / "witness_check.md"
 SHAPES = ("Angle", "Sshape", "Worm", "CShape")
 
 
@@ -150,7 +151,7 @@ def models(folder: Path) -> list[tuple[str, Path]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", default=str(RESULTS))
+    parser.add_argument("--out", default=str(REPORT))
     args = parser.parse_args()
     header = cpu_lines() + [calibration()]
     print("\n".join(header), flush=True)

@@ -144,7 +144,7 @@ def run_one(task: tuple) -> dict:
             record["iterations"] = model.info.get("iterations")
             record["constraint_samples"] = model.info.get("constraint_samples")
         record["ok"] = True
-    except Exception as exc:  # noqa: BLE001 - a failed fit is a result of the benchmark
+    except Exception as exc:
         record["error"] = f"{type(exc).__name__}: {exc}"
     return record
 
