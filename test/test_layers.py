@@ -63,3 +63,24 @@ def test_a_layer_imports_only_the_layers_below_it(layer):
 def test_the_check_sees_relative_imports():
     # robot/control.py imports ArmKinematics relatively: the parser must resolve it.
     assert "stable_ds_ros.robot.kinematics" in _imports(PACKAGE / "robot" / "control.py")
+
+
+#: The benchmark scripts every benchmark may import: where results go, what the machine is.
+SHARED_BENCHMARK_HELPERS = {"results_log", "machine"}
+
+
+def test_benchmarks_import_the_library_and_the_shared_helpers_only():
+    benchmarks = PACKAGE.parent / "benchmarks"
+    scripts = {p.stem for p in benchmarks.glob("*.py")}
+    assert SHARED_BENCHMARK_HELPERS <= scripts and len(scripts) > 2
+    for path in sorted(benchmarks.glob("*.py")):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        names = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names.add(node.module.split(".")[0])
+        other = (names & scripts) - SHARED_BENCHMARK_HELPERS - {path.stem}
+        assert not other, f"benchmarks/{path.name} imports the benchmark script(s) {other}"
+        assert "sys.path" not in path.read_text(), f"benchmarks/{path.name} edits sys.path"
