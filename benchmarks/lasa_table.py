@@ -4,7 +4,9 @@
 Methods: the unconstrained ELM (Fig. 3), SEDS (our ``fit_seds``), and the stable ELM with the
 candidates L_q, L_P and L_ELM (``learn(candidate=...)``). Shapes: ``Angle`` (A-shape),
 ``JShape_2`` (J-2-shape) and "LASA all" = every single-pattern shape. Every method gets the same
-data, the same region Omega, the same random starts and the library's metric functions.
+data, the same region Omega, the same random starts and the library's metric functions: the
+protocol is :mod:`stable_ds_ros.learning.lasa_protocol`; this script runs it (in process, a
+process pool or dask), writes the report and draws the figures.
 
 Usage::
 
@@ -36,8 +38,7 @@ from pathlib import Path  # noqa: E402
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from results_log import RESULTS, provenance  # noqa: E402
-from results_log import machine_summary as machine  # noqa: E402
+from results_log import RESULTS, machine_summary, provenance  # noqa: E402
 
 from stable_ds_ros.learning import metrics  # noqa: E402
 from stable_ds_ros.learning.config import LearnerConfig  # noqa: E402
@@ -119,7 +120,7 @@ def write_markdown(path: Path, groups, protocol: Protocol, args, records, wall: 
         f"start counts when it ends within {protocol.tolerance:.0%} of Omega's diagonal of x*.",
         "- Groups of several shapes: each seed's mean over the shapes, then mean ± std over "
         "seeds (the median time is over single fits).",
-        f"- Machine: {machine()}.",
+        f"- Machine: {machine_summary()}.",
         "",
         "## Results",
         "",
@@ -295,7 +296,7 @@ def _payload_from_runs(runs_file: Path, args) -> dict:
     planned = meta.get("seeds", seeds)
     return {"command": meta.get("command", ["benchmarks/lasa_table.py"]),
             "jobs": meta.get("jobs", args.jobs), "protocol": asdict(Protocol()),
-            "machine": machine(), "code": meta.get("code", provenance()),
+            "machine": machine_summary(), "code": meta.get("code", provenance()),
             "wall_seconds": wall, "shapes": shapes, "methods": methods, "seeds": complete,
             "runs": kept,
             "stopped_early": None if complete == planned else
@@ -353,7 +354,7 @@ def run_tasks(todo: list[tuple], args):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    print(machine(), flush=True)
+    print(machine_summary(), flush=True)
     protocol = Protocol()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -411,7 +412,7 @@ def main(argv=None) -> int:
     groups = [aggregate(records, shapes, label) for label, shapes in groups_for(args.shapes)]
     figures = [] if args.no_figures else make_figures(out, protocol, args.methods)
     payload = {"command": sys.argv, "jobs": args.jobs, "protocol": asdict(protocol),
-               "machine": machine(),
+               "machine": machine_summary(),
                "code": args.provenance,
                "wall_seconds": wall, "shapes": args.shapes, "methods": args.methods,
                "seeds": args.seed_list, "groups": groups, "runs": records}
