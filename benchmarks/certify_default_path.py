@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from machine import print_report, report
+from results_log import RESULTS
 
 from stable_ds_ros.learning.lasa import lasa_shapes, load_lasa
 from stable_ds_ros.learning.region import unit_distance
@@ -38,8 +39,7 @@ def check(model, cert, rng) -> tuple[int, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results"
-                                              / "certify_default_path.md"))
+    parser.add_argument("--out", default=str(RESULTS / "certify_default_path.md"))
     args = parser.parse_args()
     machine = print_report()
     lines = ["| shape | certificate | seconds | repair rounds | L-dot >= 0 | L <= 0 |",

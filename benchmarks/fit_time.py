@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 from machine import print_report, report
+from results_log import RESULTS
 
 from stable_ds_ros.learning import LearnerConfig, fit_elm, learn
 from stable_ds_ros.learning.demonstration import mean_duration
@@ -127,12 +128,12 @@ def main() -> None:
                         help="keep every n-th of the 1000 samples of each demonstration "
                              "(Table I: 10)")
     parser.add_argument("--compare", help="fit_time.json of an earlier run to put side by side")
-    parser.add_argument("--json", default=str(Path(__file__).parent / "results" / "fit_time.json"))
+    parser.add_argument("--json", default=str(RESULTS / "fit_time.json"))
     parser.add_argument("--from-json", help="report the rows of an earlier run instead of fitting")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--repeat", type=int, default=3,
                         help="fits per shape and method; the time is their median")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "fit_time.md"))
+    parser.add_argument("--out", default=str(RESULTS / "fit_time.md"))
     args = parser.parse_args()
     machine = print_report()
     config = LearnerConfig()

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 from machine import print_report, report
+from results_log import RESULTS
 
 from stable_ds_ros.learning import learn
 from stable_ds_ros.learning import qp as qpmod
@@ -181,7 +182,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shapes", nargs="+", default=list(SHAPES))
     parser.add_argument("--solvers", nargs="+", default=list(RUNNERS), choices=list(RUNNERS))
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "qp_solvers.md"))
+    parser.add_argument("--out", default=str(RESULTS / "qp_solvers.md"))
     args = parser.parse_args()
     machine = print_report()
     sequences = record(args.shapes)
