@@ -25,8 +25,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_log import machine_line, publish
 
 from stable_ds_ros.demos import extract_demonstrations
