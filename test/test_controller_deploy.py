@@ -159,6 +159,9 @@ def test_announced_models_are_loaded_refused_and_swapped_without_a_jump(ros, mod
     announce.publish(String(data=str(model_files["corrupt"][0])))
     assert spin_until(lambda: "refused" in watch.diag()[1].get("model_refused", ""), 5.0)
     assert ctrl.controller.model is running
+    # WARN for the refusal (a loaded machine may halt the loop on a late state for a moment:
+    # STALE then, so the level is waited for).
+    assert spin_until(lambda: watch.diag()[0] == 1, 5.0), watch.diag()
     level, values = watch.diag()
     assert level == 1 and values["model_path"] == str(model_files["a"][0])
     assert "refused" in watch.diagnostics[f"{NS}/stable_ds_controller"].message
