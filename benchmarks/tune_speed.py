@@ -23,7 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from results_log import RESULTS
+
 TREE = Path(__file__).resolve().parent.parent
 
 
@@ -67,12 +68,10 @@ def run(tree: Path, shape: str, seed: int, workers: int | None, small: bool = Fa
            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     load = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    here = str(Path(__file__).resolve().parent)
-    code = (f"import json, sys; sys.path.insert(0, {here!r}); import tune_speed; "
-            f"print(json.dumps(tune_speed.one({shape!r}, {seed}, {workers!r}, {small!r})))")
-    # cwd = the tree: the working directory comes first on the path of ``python -c``
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         check=True, cwd=tree)
+    # This script again, in its --one mode, with the tree first on PYTHONPATH.
+    task = json.dumps([shape, seed, workers, small])
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", task],
+                         env=env, capture_output=True, text=True, check=True, cwd=tree)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     record = json.loads(out.stdout.strip().splitlines()[-1])
     record["load"] = load
@@ -83,6 +82,9 @@ def run(tree: Path, shape: str, seed: int, workers: int | None, small: bool = Fa
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["--one"]:  # one tune, in the tree of PYTHONPATH (see run)
+        print(json.dumps(one(*json.loads(sys.argv[2]))))
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--old", required=True, help="a tree holding the old stable_ds_ros")
     parser.add_argument("--shapes", nargs="+", default=["Angle"])
