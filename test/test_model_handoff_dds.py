@@ -156,6 +156,12 @@ def test_announced_models_are_checked_off_the_loop_like_goals(system, models):
     assert p.spin_until(future.done, 10.0) and future.result().success, future.result()
     assert p.spin_until(lambda: p.status.get("state") == "CONVERGED"
                         and p.distance(bundled[1]) < 0.005, 60.0), p.status
+    # Still, too: CONVERGED is within 5 mm, and the field may still be closing in on x*.
+    for _ in range(30):
+        if p.farthest(p.hand.copy(), 1.0) < 0.0005:
+            break
+    else:
+        raise AssertionError("the hand did not come to rest within 30 s of converging")
     p.stamps.clear()  # from here on the loop is enabled: every period sends a command
 
     # Out of reach (0.6 m): refused by the reach check, the hand does not move.
