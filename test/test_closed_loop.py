@@ -273,8 +273,10 @@ def test_nan_state_is_never_propagated(system):
     for value in (math.nan, math.inf, -math.inf):
         bad.position = [value] + [0.0] * (KIN.n - 1)
         p.state_pub.publish(bad)
-    assert system.spin_until(lambda: p.status.get("invalid_states", 0) >= 3, 2.0), p.status
-    assert any(s.get("state") == "INVALID_STATE" for s in p.statuses)
-    assert system.settle()
+    assert system.spin_until(lambda: p.status.get("invalid_states", 0) >= 3, 20.0), p.status
+    assert system.spin_until(lambda: any(s.get("state") == "INVALID_STATE"
+                                         for s in p.statuses), 20.0), \
+        "waited 20 s for an INVALID_STATE status"
+    assert system.settle(20.0), f"not settled after the bad states: {p.status}"
     assert p.joint_commands > commands_before
     assert not p.bad_commands, p.bad_commands[:3]

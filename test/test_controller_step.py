@@ -138,6 +138,21 @@ def test_nan_state_is_ignored_and_reported(kin):
     assert "lacks joints" in ctrl.last_invalid
 
 
+def test_an_invalid_state_during_a_halt_is_reported_once_the_arm_moves_again(kin):
+    ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.03),
+                         ControllerConfig(state_timeout=0.1))
+    sim = SimulatedArm(kin)
+    _run(ctrl, sim, 0.1)
+    bad = sim.positions.copy()
+    bad[sim.names.index("r_elbow")] = math.nan
+    assert not ctrl.update_state(sim.names, bad, 0.5)
+    assert ctrl.step(0.5).status == State.HALT_STALE_STATE  # stale: the halt is what it says
+    ctrl.update_state(sim.names, sim.positions, 0.6)
+    out = ctrl.step(0.6)
+    assert out.status == State.INVALID_STATE and "r_elbow" in out.message
+    assert ctrl.step(0.61).status != State.INVALID_STATE  # reported once
+
+
 def test_nan_state_before_any_valid_one_gives_no_command(kin):
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home())))
     names = list(kin.joints)

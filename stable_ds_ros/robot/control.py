@@ -309,6 +309,8 @@ class ArmController:
                                  float(np.linalg.norm(x - self.target)),
                                  message="disabled: no commands until ~/enable",
                                  region=self.guarantee.classify(self.model, x))
+        if clock_stopped is not None or age > self.config.state_timeout:
+            self._invalid_since_step = invalid  # reported by the next step that moves
         if clock_stopped is not None:
             return self._hold(State.HALT_STALE_STATE, None, f"the node clock has not advanced for "
                               f"{clock_stopped:.3f} s (timeout {self.config.state_timeout} s)")
