@@ -272,8 +272,14 @@ def test_nan_state_is_never_propagated(system):
     bad.name = list(KIN.joints)
     for value in (math.nan, math.inf, -math.inf):
         bad.position = [value] + [0.0] * (KIN.n - 1)
-        p.state_pub.publish(bad)
-    assert system.spin_until(lambda: p.status.get("invalid_states", 0) >= 3, 20.0), p.status
+        # Until counted: the controller keeps the newest joint state only (depth 1), so the
+        # arm's next state may replace a bad one before the controller takes it.
+        wanted = p.status.get("invalid_states", 0) + 1
+        deadline = time.monotonic() + 20.0
+        while p.status.get("invalid_states", 0) < wanted:
+            assert time.monotonic() < deadline, f"bad state {value} not counted in 20 s"
+            p.state_pub.publish(bad)
+            system.spin_until(lambda w=wanted: p.status.get("invalid_states", 0) >= w, 0.2)
     assert system.spin_until(lambda: any(s.get("state") == "INVALID_STATE"
                                          for s in p.statuses), 20.0), \
         "waited 20 s for an INVALID_STATE status"

@@ -102,7 +102,9 @@ class ControllerNode(Node):
                                           p["forward_command_topic"], p["trajectory_topic"])
         self.pub_status = self.create_publisher(String, "~/status", 10)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 1)
-        self.create_subscription(JointState, "joint_states", self._on_joint_state, 10)
+        # Depth 1: the loop steps on the newest state, never on a queue of older ones (a
+        # starved loop would take those first, and they are late: robot/lateness.py).
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, 1)
         if p["model_topic"]:
             self.sub_model = self.create_subscription(String, p["model_topic"],
                                                       self._on_model_announced, LATCHED)
