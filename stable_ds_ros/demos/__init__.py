@@ -9,7 +9,7 @@ The names below are imported on first use (module ``__getattr__``, PEP 562), as 
 """
 from __future__ import annotations
 
-import importlib
+from .. import lazy_exports
 
 _HOME = {
     "DemoInfo": "report", "Drop": "report", "ExtractionReport": "report", "Trace": "report",
@@ -20,14 +20,4 @@ _HOME = {
 __all__ = sorted(_HOME)
 
 
-def __getattr__(name: str):
-    module = _HOME.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, globals())

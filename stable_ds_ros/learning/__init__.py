@@ -10,9 +10,10 @@ certificate bring scipy modules whose import costs more than a fit).
 """
 from __future__ import annotations
 
-import importlib
 import sys
 import types
+
+from .. import lazy_exports
 
 _HOME = {
     "Certificate": "certificate", "certify": "certify", "LearnerConfig": "config",
@@ -41,14 +42,4 @@ class _Package(types.ModuleType):
 sys.modules[__name__].__class__ = _Package
 
 
-def __getattr__(name: str):
-    module = _HOME.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, globals())

@@ -5,7 +5,7 @@ reading demonstrations needs the kinematics, not the controller or the simulated
 """
 from __future__ import annotations
 
-import importlib
+from .. import lazy_exports
 
 _HOME = {
     "ArmController": "control", "ControllerConfig": "control", "ControlOutput": "control",
@@ -17,14 +17,4 @@ _HOME = {
 __all__ = sorted(_HOME)
 
 
-def __getattr__(name: str):
-    module = _HOME.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, globals())
