@@ -1,6 +1,6 @@
 """Soak: controller + simulated arm at 100 Hz over DDS for minutes, a push every 10 s.
 
-One lane of the main job (``stable_ds_ros.cli.demo_system.ArmSystem``: controller and simulated
+One lane of the main job (``stable_ds_ros.experiment.system.ArmSystem``: controller and simulated
 arm as separate processes, torso + right arm, an isolated DDS domain on localhost), an L_ELM
 model learned from ``bags/icub_kinesthetic``, the controller enabled through ``~/enable``.
 Every ``--push-every`` seconds the hand is pushed to a random start in Omega (seeded); a push is
@@ -81,12 +81,8 @@ def main(argv=None) -> int:
 
     from sensor_msgs.msg import JointState
 
-    from stable_ds_ros.cli.demo_system import (
-        CHAIN,
-        ArmSystem,
-        isolated_environment,
-        posture_from_bag,
-    )
+    from stable_ds_ros.experiment.lanes import CHAIN, isolated_environment, posture_from_bag
+    from stable_ds_ros.experiment.system import ArmSystem
     from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
     work = Path(tempfile.mkdtemp(prefix="soak_"))

@@ -10,7 +10,7 @@ from pathlib import Path
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from stable_ds_ros.cli.demo_system import stop_processes
+from stable_ds_ros.experiment.processes import stop_processes
 
 
 def spin_until(executor, condition, timeout=5.0):

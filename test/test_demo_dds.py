@@ -1,10 +1,10 @@
 """Over DDS, separate processes, the domain of this test run (conftest): the bundled iCub bag.
 
 A model learned from ``bags/icub_kinesthetic`` drives two controller + rigid-body simulated arm
-pairs (the demo's lanes); a probe in this process pushes the arms (by displacement and by force)
-and reads the hands from their joint states. The learner's live mode records the bag replayed by
-``stable-ds-bag-play``, learns on ``~/learn`` and the running controller picks up the announced
-model.
+pairs (the experiment's lanes); a probe in this process pushes the arms (by displacement and by
+force) and reads the hands from their joint states. The learner's live mode records the bag
+replayed by ``stable-ds-bag-play``, learns on ``~/learn`` and the running controller picks up
+the announced model.
 """
 import json
 import os
@@ -17,8 +17,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from stable_ds_ros.cli.demo_pushes import run_pushes
-from stable_ds_ros.cli.demo_system import CHAIN, ArmSystem, posture_from_bag, stop_processes
+from stable_ds_ros.experiment.lanes import CHAIN, posture_from_bag
+from stable_ds_ros.experiment.processes import stop_processes
+from stable_ds_ros.experiment.pushes import run_pushes
+from stable_ds_ros.experiment.system import ArmSystem
 from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
 pytestmark = pytest.mark.timeout(150)

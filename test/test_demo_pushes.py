@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from stable_ds_ros.cli.demo_pushes import (
+from stable_ds_ros.experiment.pushes import (
     Push,
     field_rollout,
     goal_support,
@@ -139,7 +139,7 @@ class FakeGoalSystem:
 
 
 def test_goal_moves_accepted_refused_reached_and_recorded():
-    from stable_ds_ros.cli.demo_pushes import run_goal_moves
+    from stable_ds_ros.experiment.pushes import run_goal_moves
 
     system = FakeGoalSystem([0.0, 0.1, 0.2])
     goals = system.target + np.array([[0.03, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -0.05, 0.02]])

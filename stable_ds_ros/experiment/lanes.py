@@ -1,4 +1,4 @@
-"""What the demo's lanes are started with: the robot and its chain, the isolated DDS
+"""What the experiment's lanes are started with: the robot and its chain, the isolated DDS
 environment, the start posture from the teaching bag, and the parameter file of a controller +
 simulated arm pair."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Pushes by force and goal moves on the demo's lanes, and what is measured of them.
+"""Pushes by force and goal moves on the experiment's lanes, and what is measured of them.
 
 * :func:`run_pushes`: each lane's hand, converged (or wherever it is), gets a wrench on
   ``stable_ds_sim_arm/push_force``; the probe records the hand until it is back within the

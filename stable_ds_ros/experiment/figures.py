@@ -1,4 +1,4 @@
-"""Figures of the end-to-end demo (headless matplotlib; no ROS).
+"""Figures of the experiment of ``stable-ds-demo`` (headless matplotlib; no ROS).
 
 * :func:`plot_reproductions`: Fig. 7 (first) of the paper, demonstrations and reproductions for
   L_q, L_P and L_ELM in 3D.

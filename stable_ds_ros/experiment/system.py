@@ -1,16 +1,15 @@
 """Controller + simulated arm processes over DDS, a probe that pushes and watches, the trials.
 
-Used by ``stable-ds-demo`` and the DDS tests. Each *lane* is one controller and one simulated
-arm, started as separate processes in their own namespace (``/lane0``, ``/lane1``, ...); lanes
-run trials side by side so the 75 starts of Sec. V fit the time budget at the arm's real speed.
+Used by the experiment (``stable-ds-demo``), the DDS tests and the soak benchmark. Each *lane*
+is one controller and one simulated arm, started as separate processes in their own namespace
+(``/lane0``, ``/lane1``, ...); lanes run trials side by side so the 75 starts of Sec. V fit the
+time budget at the arm's real speed.
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -26,38 +25,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ..robot.description import RobotDescription
-from .demo_setup import CHAIN, isolated_environment, lane_params, posture_from_bag
-
-
-def _die_with_parent() -> None:
-    """In the child before exec: SIGTERM when the parent dies (Linux), so no node outlives a
-    killed demo or test run; elsewhere a no-op."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
-def stop_processes(processes: Sequence[subprocess.Popen], timeout: float = 5.0) -> None:
-    """SIGINT each process group, then SIGKILL what is still alive after ``timeout``."""
-    for proc in processes:
-        if proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGCONT)
-                os.killpg(proc.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
-    deadline = time.monotonic() + timeout
-    for proc in processes:
-        try:
-            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
+from .lanes import CHAIN, lane_params
+from .processes import die_with_parent, stop_processes
 
 
 @dataclass
@@ -116,7 +85,7 @@ class ArmSystem:
         Parameter files and process logs go here.
     env : dict
         Environment of the processes (and of this process's rclpy context): see
-        :func:`isolated_environment`.
+        :func:`~.lanes.isolated_environment`.
     joints : sequence of str
         The controlled chain (default torso + right arm).
     controller, sim_arm : dict, optional
@@ -163,7 +132,7 @@ class ArmSystem:
                     os.environ.pop(key, None)
                 else:
                     os.environ[key] = value
-            self.node = rclpy.create_node("stable_ds_demo_probe", context=self.context)
+            self.node = rclpy.create_node("stable_ds_experiment_probe", context=self.context)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
             self._push_pubs, self._force_pubs, self._goal_pubs = {}, {}, {}
@@ -192,7 +161,7 @@ class ArmSystem:
         log = open(self.workdir / f"{name}.log", "w")  # noqa: SIM115 -- closed in close()
         self._logs.append(log)
         proc = subprocess.Popen(list(argv), env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True, preexec_fn=_die_with_parent)
+                                start_new_session=True, preexec_fn=die_with_parent)
         self._all.append(proc)
         if watch:
             self._watched[name] = proc
@@ -407,5 +376,4 @@ class ArmSystem:
         return trials
 
 
-__all__ = ["ArmSystem", "CHAIN", "Lane", "Trial", "isolated_environment", "lane_params",
-           "posture_from_bag", "stop_processes"]
+__all__ = ["ArmSystem", "Lane", "Trial"]
