@@ -20,6 +20,7 @@ from std_srvs.srv import Trigger
 from stable_ds_ros.experiment.lanes import CHAIN, posture_from_bag
 from stable_ds_ros.experiment.processes import stop_processes
 from stable_ds_ros.experiment.pushes import run_pushes
+from stable_ds_ros.experiment.starts import run_starts
 from stable_ds_ros.experiment.system import ArmSystem
 from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
@@ -84,7 +85,7 @@ def test_ten_random_starts_in_omega_converge_within_1cm(system, learned):
     rng = np.random.default_rng(5)
     lo, hi = model.region
     starts = rng.uniform(lo, hi, size=(10, 3))
-    trials = system.run_trials(starts, model.target, tolerance=0.01, timeout=20.0)
+    trials = run_starts(system, starts, model.target, tolerance=0.01, timeout=20.0)
     far = [t for t in trials if t.start_distance > 0.03]
     assert len(far) >= 7, [round(t.start_distance, 3) for t in trials]
     for trial in trials:

@@ -1,19 +1,14 @@
 """The demo's push and goal measurements without ROS: forces, goals, rollouts, per-push figures."""
 import math
+import time
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from stable_ds_ros.experiment.pushes import (
-    Push,
-    field_rollout,
-    goal_support,
-    measure_push,
-    random_forces,
-    random_goals,
-    tracking_error,
-)
+from stable_ds_ros.experiment.goals import goal_support, random_goals, run_goal_moves
+from stable_ds_ros.experiment.pushes import Push, measure_push, random_forces
+from stable_ds_ros.experiment.tracking import field_rollout, tracking_error
 
 
 class Linear:
@@ -110,7 +105,8 @@ def test_goal_phase_is_skipped_with_the_reason_when_the_status_has_no_goal():
 
 class FakeGoalSystem:
     """A lane whose controller takes goals within ``max_shift`` of x* (reporting the active one
-    in its status, as issue 18's controller does) and whose hand moves 1 mm per spin to it."""
+    in its status) and whose hand moves 1 mm to it per joint state, one state per 10 ms as the
+    simulated arm publishes them (what the probe's ``spin_some`` waits for)."""
 
     def __init__(self, target, max_shift=0.1):
         self.target = np.asarray(target, dtype=float)
@@ -124,26 +120,21 @@ class FakeGoalSystem:
         if np.linalg.norm(np.asarray(goal) - self.target) <= self.max_shift:
             lane.status["goal"] = [float(c) for c in goal]
 
-    def spin_until(self, condition, timeout):
-        import time
-        for _ in range(1000):
-            if condition():
-                return True
-            goal = np.asarray(self.lane.status["goal"])
-            step = goal - self.lane.hand
-            if np.linalg.norm(step) > 1e-3:
-                step *= 1e-3 / np.linalg.norm(step)
-            self.lane.hand = self.lane.hand + step
+    def spin_some(self):
+        time.sleep(0.01)  # the arm's period: the next joint state
+        goal = np.asarray(self.lane.status["goal"])
+        step = goal - self.lane.hand
+        if np.linalg.norm(step) > 1e-3:
+            step *= 1e-3 / np.linalg.norm(step)
+        self.lane.hand = self.lane.hand + step
+        if self.lane.recording:
             self.lane.path.append((time.monotonic(), self.lane.hand.copy()))
-        return bool(condition())
 
 
 def test_goal_moves_accepted_refused_reached_and_recorded():
-    from stable_ds_ros.experiment.pushes import run_goal_moves
-
     system = FakeGoalSystem([0.0, 0.1, 0.2])
     goals = system.target + np.array([[0.03, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -0.05, 0.02]])
-    moves = run_goal_moves(system, system.lane, goals, tolerance=0.005)
+    moves = run_goal_moves(system, system.lane, goals, tolerance=0.005, accept_timeout=0.5)
     assert [m.accepted for m in moves] == [True, False, True]
     assert moves[0].reached and moves[2].reached and not moves[1].reached
     assert moves[0].final_error < 0.005 and moves[2].final_error < 0.005

@@ -99,7 +99,9 @@ def _teaching_bag(robot, path: Path, seed: int, say) -> Path:
 def _closed_loop(system, model, demos, options: ExperimentOptions, out: Path, rng, say) -> dict:
     """Pushes by force, the goal moves and (``starts``) the random starts on the lanes."""
     from .figures import plot_goal_moves, plot_pushes, plot_recoveries
-    from .pushes import goal_support, random_forces, random_goals, run_goal_moves, run_pushes
+    from .goals import goal_support, random_goals, run_goal_moves
+    from .pushes import random_forces, run_pushes
+    from .starts import run_starts
 
     found = {}
     forces = random_forces(options.pushes, *options.force_range, rng)
@@ -148,8 +150,8 @@ def _closed_loop(system, model, demos, options: ExperimentOptions, out: Path, rn
         system.send_goal(lane, model.target)
         system.wait_ready(model.target, 0.02, timeout=60.0)
         t = time.perf_counter()
-        found["trials"] = system.run_trials(starts, model.target, tolerance=options.tolerance,
-                                            timeout=20.0)
+        found["trials"] = run_starts(system, starts, model.target, tolerance=options.tolerance,
+                                     timeout=20.0)
         found["trials_seconds"] = time.perf_counter() - t
         plot_recoveries(found["trials"], demos, model.target, model.region, options.tolerance,
                         out / "recoveries.png")

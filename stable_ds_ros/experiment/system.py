@@ -1,4 +1,4 @@
-"""Controller + simulated arm processes over DDS, a probe that pushes and watches, the trials.
+"""Controller + simulated arm processes over DDS, and a probe that pushes and watches them.
 
 Used by the experiment (``stable-ds-demo``), the DDS tests and the soak benchmark. Each *lane*
 is one controller and one simulated arm, started as separate processes in their own namespace
@@ -44,32 +44,6 @@ class Lane:
 
     def topic(self, name: str) -> str:
         return f"{self.namespace}/{name}"
-
-
-@dataclass
-class Trial:
-    """One perturbation: the hand pushed to ``requested``, then left to the DS."""
-
-    index: int
-    lane: str
-    requested: np.ndarray
-    start: np.ndarray | None = None
-    final: np.ndarray | None = None
-    converged: bool = False
-    seconds: float = math.nan
-    final_error: float = math.nan
-    start_distance: float = math.nan
-    status: str = ""
-    times: np.ndarray | None = None
-    path: np.ndarray | None = None
-
-    def to_dict(self) -> dict:
-        def vec(v):
-            return None if v is None else [float(c) for c in v]
-        return {"index": self.index, "lane": self.lane, "requested": vec(self.requested),
-                "start": vec(self.start), "final": vec(self.final), "converged": self.converged,
-                "seconds": self.seconds, "final_error": self.final_error,
-                "start_distance": self.start_distance, "status": self.status}
 
 
 class ArmSystem:
@@ -294,86 +268,5 @@ class ArmSystem:
                 f"{ln.namespace}: hand {ln.hand}, status {ln.status.get('state')}"
                 for ln in self.lanes))
 
-    # ------------------------------------------------------------------ trials
-    def run_trials(self, starts: np.ndarray, target, tolerance: float = 0.005,
-                   timeout: float = 20.0, push_timeout: float = 1.0, settle: float = 1.0,
-                   settle_speed: float = 0.002, on_trial=None) -> list:
-        """Push each lane's hand to the next start and let the DS bring it back.
 
-        A trial converges when the hand comes within ``tolerance`` [m] of ``target`` before
-        ``timeout`` [s] after the push; its final error is the distance once the hand moves
-        slower than ``settle_speed`` [m/s] (at most ``settle`` s later). Lanes take the starts
-        in order, side by side.
-
-        Returns
-        -------
-        list of Trial
-            In the order of ``starts``.
-        """
-        target = np.asarray(target, dtype=float)
-        starts = np.asarray(starts, dtype=float)
-        trials: list[Trial | None] = [None] * len(starts)
-        queue = list(range(len(starts)))
-        active: dict[str, dict] = {}
-        for lane in self.lanes:
-            lane.recording = False
-        while queue or active:
-            now = time.monotonic()
-            for lane in self.lanes:
-                job = active.get(lane.namespace)
-                if job is None:
-                    if not queue or lane.hand is None:
-                        continue
-                    k = queue.pop(0)
-                    trial = Trial(k, lane.namespace, starts[k])
-                    before = lane.hand.copy()
-                    lane.path = []
-                    lane.recording = True
-                    self.push(lane, starts[k] - before)
-                    active[lane.namespace] = {"trial": trial, "phase": "push", "t0": now,
-                                              "before": before}
-                    continue
-                trial = job["trial"]
-                if job["phase"] == "push":
-                    moved = np.linalg.norm(lane.hand - job["before"])
-                    wanted = np.linalg.norm(trial.requested - job["before"])
-                    there = np.linalg.norm(lane.hand - trial.requested) < 0.005
-                    if moved >= 0.5 * wanted or there or now - job["t0"] > push_timeout:
-                        trial.start = lane.hand.copy()
-                        trial.start_distance = float(np.linalg.norm(trial.start - target))
-                        job.update(phase="run", t1=now)
-                    continue
-                distance = float(np.linalg.norm(lane.hand - target))
-                if job["phase"] == "run":
-                    if distance < tolerance:
-                        trial.converged = True
-                        trial.seconds = now - job["t1"]
-                        job.update(phase="settle", t2=now)
-                    elif now - job["t1"] > timeout:
-                        trial.seconds = now - job["t1"]
-                        job.update(phase="settle", t2=now - settle)
-                    continue
-                # Settle: the final error is taken once the hand has (nearly) stopped.
-                recent = [x for t, x in lane.path if t >= now - 0.1]
-                speed = (np.linalg.norm(recent[-1] - recent[0]) / 0.1 if len(recent) > 1
-                         else math.inf)
-                if speed < settle_speed or now - job["t2"] >= settle:
-                    lane.recording = False
-                    trial.final = lane.hand.copy()
-                    trial.final_error = distance
-                    trial.status = str(lane.status.get("state", ""))
-                    if lane.path:
-                        times, points = zip(*lane.path, strict=True)
-                        times = np.asarray(times) - job["t1"]
-                        keep = times >= 0.0  # from the first sample after the push
-                        trial.times = times[keep]
-                        trial.path = np.asarray(points)[keep]
-                    trials[trial.index] = trial
-                    del active[lane.namespace]
-                    if on_trial is not None:
-                        on_trial(trial)
-            self.spin_some()
-        return trials
-
-
-__all__ = ["ArmSystem", "Lane", "Trial"]
+__all__ = ["ArmSystem", "Lane"]
