@@ -22,6 +22,7 @@ from stable_ds_ros.experiment.processes import stop_processes
 from stable_ds_ros.experiment.pushes import run_pushes
 from stable_ds_ros.experiment.starts import run_starts
 from stable_ds_ros.experiment.system import ArmSystem
+from stable_ds_ros.experiment.trials import as_record
 from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
 pytestmark = pytest.mark.timeout(150)
@@ -92,12 +93,12 @@ def test_ten_random_starts_in_omega_converge_within_1cm(system, learned):
         # The push took the hand there (the probe sees it a few samples late under load).
         wanted = np.linalg.norm(trial.requested - model.target)
         assert np.linalg.norm(trial.start - trial.requested) < max(0.01, 0.5 * wanted), \
-            trial.to_dict()
-        assert trial.converged and trial.final_error < 0.01, trial.to_dict()
+            as_record(trial)
+        assert trial.converged and trial.final_error < 0.01, as_record(trial)
     # The closed loop follows the field: L (L_P here) ends well below where it started.
     for trial in far:
         L = model.lyapunov(trial.path)
-        assert L[-1] < 0.5 * L[0], trial.to_dict()
+        assert L[-1] < 0.5 * L[0], as_record(trial)
 
 
 def test_pushes_by_force_are_recovered_with_their_figures(system, learned):
@@ -106,7 +107,7 @@ def test_pushes_by_force_are_recovered_with_their_figures(system, learned):
                        [-25.0, 25.0, -25.0]])
     pushes = run_pushes(system, model, forces, tolerance=0.005, timeout=15.0)
     for push in pushes:
-        record = push.to_dict()
+        record = as_record(push)
         assert push.recovered and push.final_error < 0.005, record
         assert push.peak_displacement >= 0.005, record  # the wrench really moved the hand
         assert 0.0 < push.seconds_to_recover <= 15.0, record

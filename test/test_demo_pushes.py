@@ -9,6 +9,7 @@ import pytest
 from stable_ds_ros.experiment.goals import goal_support, random_goals, run_goal_moves
 from stable_ds_ros.experiment.pushes import Push, measure_push, random_forces
 from stable_ds_ros.experiment.tracking import field_rollout, tracking_error
+from stable_ds_ros.experiment.trials import as_record
 
 
 class Linear:
@@ -142,4 +143,4 @@ def test_goal_moves_accepted_refused_reached_and_recorded():
     # The path goes from the previous goal to the next one; a refused goal moves nothing.
     np.testing.assert_allclose(moves[0].path[-1], goals[0], atol=0.005)
     assert moves[1].path is None or np.linalg.norm(moves[1].path - goals[0], axis=1).max() < 0.005
-    assert moves[2].to_dict()["accepted"] and moves[1].to_dict()["goal"] == list(goals[1])
+    assert as_record(moves[2])["accepted"] and as_record(moves[1])["goal"] == list(goals[1])

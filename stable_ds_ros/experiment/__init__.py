@@ -20,6 +20,7 @@ _HOME = {
     "ArmSystem": "system", "Lane": "system",
     "die_with_parent": "processes", "stop_processes": "processes",
     "Job": "trials", "Phase": "trials", "recent_speed": "trials", "run_trials": "trials",
+    "SERIES": "trials", "as_record": "trials",
     "Push": "pushes", "measure_push": "pushes", "random_forces": "pushes", "run_pushes": "pushes",
     "GoalMove": "goals", "goal_support": "goals", "random_goals": "goals",
     "run_goal_moves": "goals", "StartTrial": "starts", "run_starts": "starts",

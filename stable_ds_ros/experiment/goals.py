@@ -7,11 +7,11 @@ reach it, final error. Skipped, with the reason, when the controller reports no 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .trials import Phase, run_trials
+from .trials import SERIES, Phase, run_trials
 
 
 def random_goals(n: int, center, radius: float, rng: np.random.Generator) -> np.ndarray:
@@ -32,15 +32,9 @@ class GoalMove:
     reached: bool = False
     seconds_to_reach: float = math.nan
     final_error: float = math.nan
-    times: np.ndarray | None = None
-    path: np.ndarray | None = None
     region: str | None = None
-
-    def to_dict(self) -> dict:
-        return {"index": self.index, "goal": [float(c) for c in self.goal],
-                "accepted": self.accepted, "reached": self.reached,
-                "seconds_to_reach": self.seconds_to_reach, "final_error": self.final_error,
-                "region": self.region}
+    times: np.ndarray | None = field(default=None, metadata=SERIES)
+    path: np.ndarray | None = field(default=None, metadata=SERIES)
 
 
 def goal_support(lane) -> str | None:

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .tracking import tracking_error
-from .trials import Phase, run_trials
+from .trials import SERIES, Phase, run_trials
 
 
 def random_forces(n: int, low: float, high: float, rng: np.random.Generator) -> np.ndarray:
@@ -28,11 +28,13 @@ def random_forces(n: int, low: float, high: float, rng: np.random.Generator) -> 
 
 @dataclass
 class Push:
-    """One push by force and the recovery after it (times from the push's onset)."""
+    """One push by force and the recovery after it (times from the push's onset);
+    ``force_norm`` follows from ``force``."""
 
     index: int
     lane: str
     force: np.ndarray
+    force_norm: float = field(init=False, default=math.nan)
     start: np.ndarray | None = None
     recovered: bool = False
     peak_displacement: float = math.nan
@@ -41,19 +43,13 @@ class Push:
     tracking_rms: float = math.nan
     final_error: float = math.nan
     max_gap: float = math.nan
-    times: np.ndarray | None = None
-    path: np.ndarray | None = None
-    ideal: np.ndarray | None = None
+    times: np.ndarray | None = field(default=None, metadata=SERIES)
+    path: np.ndarray | None = field(default=None, metadata=SERIES)
+    ideal: np.ndarray | None = field(default=None, metadata=SERIES)
 
-    def to_dict(self) -> dict:
-        def vec(v):
-            return None if v is None else [float(c) for c in v]
-        return {"index": self.index, "lane": self.lane, "force": vec(self.force),
-                "force_norm": float(np.linalg.norm(self.force)), "start": vec(self.start),
-                "recovered": self.recovered, "peak_displacement": self.peak_displacement,
-                "seconds_to_recover": self.seconds_to_recover,
-                "tracking_max": self.tracking_max, "tracking_rms": self.tracking_rms,
-                "final_error": self.final_error, "max_gap": self.max_gap}
+    def __post_init__(self):
+        self.force = np.asarray(self.force, dtype=float)
+        self.force_norm = float(np.linalg.norm(self.force))
 
 
 def measure_push(push: Push, model, times, path, push_duration: float, tolerance: float,

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .trials import Phase, run_trials
+from .trials import SERIES, Phase, run_trials
 
 
 @dataclass
@@ -24,16 +24,8 @@ class StartTrial:
     final_error: float = math.nan
     start_distance: float = math.nan
     status: str = ""
-    times: np.ndarray | None = None
-    path: np.ndarray | None = None
-
-    def to_dict(self) -> dict:
-        def vec(v):
-            return None if v is None else [float(c) for c in v]
-        return {"index": self.index, "lane": self.lane, "requested": vec(self.requested),
-                "start": vec(self.start), "final": vec(self.final), "converged": self.converged,
-                "seconds": self.seconds, "final_error": self.final_error,
-                "start_distance": self.start_distance, "status": self.status}
+    times: np.ndarray | None = field(default=None, metadata=SERIES)
+    path: np.ndarray | None = field(default=None, metadata=SERIES)
 
 
 def run_starts(system, starts: np.ndarray, target, *, tolerance: float = 0.005,

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..learning.modelfile import jsonable
+from .trials import as_record
 
 
 def _stats(values) -> dict:
@@ -65,15 +66,15 @@ def summarise(options, setup: dict, found: dict) -> dict:
         "tracking_max": _stats(p.tracking_max for p in pushes),
         "tracking_rms": _stats(p.tracking_rms for p in pushes),
         "max_gap": _stats(p.max_gap for p in pushes),
-        "pushes": [p.to_dict() for p in pushes],
+        "pushes": [as_record(p) for p in pushes],
         "goal_skipped": found["goal_skipped"],
         "max_goal_shift": options.max_goal_shift,
-        "goal_moves": [m.to_dict() for m in moves],
+        "goal_moves": [as_record(m) for m in moves],
         "goals_accepted": len(accepted),
         "goals_reached": int(sum(m.reached for m in accepted)),
         "starts": options.starts,
         "converged": int(sum(t.converged for t in trials)),
-        "trials": [t.to_dict() for t in trials],
+        "trials": [as_record(t) for t in trials],
         "learning_seconds": setup["learning_seconds"],
         "startup_seconds": setup["startup_seconds"],
         "pushes_seconds": found["pushes_seconds"],

@@ -13,10 +13,24 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
+
+from ..learning.modelfile import jsonable
+
+#: Field metadata of a record's sample series (times, paths): kept on the record, not in
+#: :func:`as_record` (the figures draw them; ``summary.json`` holds the figures of each trial).
+SERIES = {"series": True}
+
+
+def as_record(record) -> dict:
+    """A trial record (a dataclass) as JSON-ready values: every field but its sample series
+    (:data:`SERIES`), numpy values as lists and Python numbers
+    (:func:`~stable_ds_ros.learning.modelfile.jsonable`; NaN stays NaN)."""
+    return {f.name: jsonable(getattr(record, f.name)) for f in fields(record)
+            if not f.metadata.get("series")}
 
 
 def recent_speed(path: list, now: float, window: float = 0.1) -> float:
@@ -124,4 +138,4 @@ def run_trials(system, records: Sequence, phases: Sequence[Phase], *,
     return done
 
 
-__all__ = ["Job", "Phase", "recent_speed", "run_trials"]
+__all__ = ["SERIES", "Job", "Phase", "as_record", "recent_speed", "run_trials"]
