@@ -8,7 +8,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from stable_ds_ros.bags import BagReader
-from stable_ds_ros.cli import lasa_to_bag
+from stable_ds_ros.cli.lasa_to_bag import main as lasa_to_bag_main
 from stable_ds_ros.demos import extract_demonstrations, extract_demonstrations_with_report
 from stable_ds_ros.demos.icub_teaching import write_teaching_bag
 from stable_ds_ros.learning.lasa import load_lasa
@@ -104,7 +104,7 @@ def test_the_generator_reproduces_the_bundled_bag(tmp_path):
 
 
 def test_lasa_bags_hold_the_lasa_demonstrations(tmp_path):
-    assert lasa_to_bag.main(["--out", str(tmp_path), "--shapes", "Sshape", "--n-demos", "2"]) == 0
+    assert lasa_to_bag_main(["--out", str(tmp_path), "--shapes", "Sshape", "--n-demos", "2"]) == 0
     demos = extract_demonstrations(tmp_path / "Sshape", source="pose", topic="/pose",
                                    rest_speed=1e-4, align=False)
     reference = load_lasa("Sshape", n_demos=2)
@@ -119,6 +119,6 @@ def test_lasa_bags_hold_the_lasa_demonstrations(tmp_path):
 
 
 def test_lasa_to_bag_reports_an_unknown_shape(tmp_path, capsys):
-    assert lasa_to_bag.main(["--out", str(tmp_path), "--shapes", "NoSuchShape"]) == 1
+    assert lasa_to_bag_main(["--out", str(tmp_path), "--shapes", "NoSuchShape"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown LASA shape 'NoSuchShape'" in err[0]

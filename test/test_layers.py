@@ -21,6 +21,12 @@ ALLOWED = {
     "learn_params": {"demos", "learning", "param_table", "robot_params"},
     "learn_job": {"bags", "demos", "learn_params", "learning", "param_table", "robot",
                   "robot_params"},
+    # The experiment of stable-ds-demo: it learns (learn_job), starts nodes as processes and
+    # claims a DDS domain (nodes.domain), reads the bag's posture; no layer imports it but cli.
+    "experiment": {"bags", "demos", "learn_job", "learning", "nodes", "robot"},
+    # Entry points only (main, build_parser and their glue), on top of everything.
+    "cli": {"bags", "demos", "experiment", "learn_job", "learn_params", "learning", "nodes",
+            "param_table", "robot", "robot_params"},
 }
 #: Outside packages a layer must not import.
 FORBIDDEN = {"learning": {"rclpy"}, "robot": {"rclpy"}, "demos": {"rclpy"}}
@@ -62,6 +68,52 @@ def test_a_layer_imports_only_the_layers_below_it(layer):
             top = name.split(".")[0]
             assert top not in FORBIDDEN.get(layer, set()), \
                 f"{path.relative_to(PACKAGE)} imports {name}"
+
+
+#: What a test may take from the console programs of ``stable_ds_ros.cli``: their entry points.
+CLI_ENTRY_POINTS = {"main", "build_parser"}
+
+
+def _absolute_imports(path: Path) -> list[tuple[str, list[str]]]:
+    """``(module, names)`` of each absolute import in ``path`` (names empty for ``import x``)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found += [(a.name, []) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found.append((node.module, [a.name for a in node.names]))
+    return found
+
+
+def _is_cli(name: str) -> bool:
+    return name == "stable_ds_ros.cli" or name.startswith("stable_ds_ros.cli.")
+
+
+def test_the_package_and_the_benchmarks_never_import_the_cli():
+    outside = [p for p in PACKAGE.rglob("*.py") if "cli" not in p.relative_to(PACKAGE).parts]
+    benchmarks = sorted((PACKAGE.parent / "benchmarks").glob("*.py"))
+    assert outside and benchmarks
+    for path in outside:
+        cli = sorted(n for n in _imports(path) if _is_cli(n))
+        assert not cli, f"{path.relative_to(PACKAGE)} imports {cli}: cli/ holds entry points only"
+    for path in benchmarks:
+        cli = sorted(n for n, _ in _absolute_imports(path) if _is_cli(n))
+        assert not cli, f"benchmarks/{path.name} imports {cli}: import the library instead"
+
+
+def test_tests_take_only_entry_points_from_the_cli():
+    tests = sorted(PACKAGE.parent.joinpath("test").rglob("*.py"))
+    assert len(tests) > 10
+    for path in tests:
+        for module, names in _absolute_imports(path):
+            if not _is_cli(module):
+                continue
+            where = path.relative_to(PACKAGE.parent)
+            assert module != "stable_ds_ros.cli" and names, \
+                f"{where} imports the module(s) {names or module}: take main or build_parser"
+            assert set(names) <= CLI_ENTRY_POINTS, \
+                f"{where} takes {sorted(set(names) - CLI_ENTRY_POINTS)} from {module}: only " \
+                f"{sorted(CLI_ENTRY_POINTS)}"
 
 
 def test_the_check_sees_relative_imports():
