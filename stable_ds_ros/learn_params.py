@@ -146,5 +146,34 @@ def check_out(out) -> Path:
     return path
 
 
+
+def read_params_file(path: str | Path, node: str = "stable_ds_learner") -> dict:
+    """The learner's ``ros__parameters`` of a ROS 2 parameter YAML file (``--params-file``).
+
+    Sections keyed ``/**``, ``/**/NODE`` (as ``config/learner.yaml``), ``NODE`` or ``/NODE``
+    apply, in that order (later ones win); ``node`` is the learner node's name.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be read or parsed, or it sets parameters the table does not have.
+    """
+    import yaml  # only with --params-file
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"--params-file {str(path)!r}: {exc}") from exc
+    values = {}
+    name = node
+    for key in ("/**", "/**/" + name, name, "/" + name):
+        section = (data or {}).get(key) if isinstance(data, dict) else None
+        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+            values.update(section["ros__parameters"])
+    unknown = sorted(set(values) - set(DEFAULTS))
+    if unknown:
+        raise ValueError(f"--params-file {str(path)!r}: unknown parameters {unknown}")
+    return values
+
 __all__ = ["CONFIG_FIELDS", "DEFAULTS", "ICUB_CONFIG", "LEARNER_PARAMS", "PARAMS", "Param",
-           "SOURCES", "bag_topic", "check_choices", "check_out"]
+           "SOURCES", "bag_topic", "check_choices", "check_out", "read_params_file"]

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from sessions import SessionConfig
 
-from stable_ds_ros.cli.learn import build_parser, main, read_params_file
+from stable_ds_ros.cli.learn import build_parser, main
 from stable_ds_ros.learn_job import LearnError, LearnOptions, learn_model, load_demonstrations
 from stable_ds_ros.learn_params import (
     CONFIG_FIELDS,
@@ -18,6 +18,7 @@ from stable_ds_ros.learn_params import (
     ICUB_CONFIG,
     LEARNER_PARAMS,
     bag_topic,
+    read_params_file,
 )
 from stable_ds_ros.learning import LearnerConfig, StableDS
 from stable_ds_ros.learning.metrics import rollout
@@ -173,7 +174,7 @@ def test_params_file_sets_options_and_refuses_unknown_names(tmp_path, capsys):
     assert read_params_file(wildcard) == {"seed": 4, "min_samples": 70}
     bad = tmp_path / "bad.yaml"
     bad.write_text("stable_ds_learner:\n  ros__parameters:\n    n_hiden: 10\n")
-    with pytest.raises(LearnError, match=r"unknown parameters \['n_hiden'\]"):
+    with pytest.raises(ValueError, match=r"unknown parameters \['n_hiden'\]"):
         read_params_file(bad)
 
 

@@ -30,37 +30,13 @@ from ..learn_job import (
     load_demonstrations,
     save_model,
 )
-from ..learn_params import DEFAULTS, LEARNER_PARAMS, bag_topic, check_out
+from ..learn_params import DEFAULTS, LEARNER_PARAMS, bag_topic, check_out, read_params_file
 from ..nodes._cli import split_ros_args
 
 PROG = "stable-ds-learn"
 #: The learner node's name (:data:`stable_ds_ros.nodes.learner.NODE_NAME`, checked by a test):
 #: the one-shot mode does not import the node module and its ROS interfaces.
 NODE_NAME = "stable_ds_learner"
-
-
-def read_params_file(path: str | Path) -> dict:
-    """The learner's ``ros__parameters`` of a ROS 2 parameter YAML file.
-
-    Sections keyed ``/**``, ``/**/stable_ds_learner`` (as ``config/learner.yaml``),
-    ``stable_ds_learner`` or ``/stable_ds_learner`` apply, in that order (later ones win).
-    """
-    import yaml  # only with --params-file
-
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise LearnError(f"--params-file {str(path)!r}: {exc}") from exc
-    values = {}
-    name = NODE_NAME
-    for key in ("/**", "/**/" + name, name, "/" + name):
-        section = (data or {}).get(key) if isinstance(data, dict) else None
-        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-            values.update(section["ros__parameters"])
-    unknown = sorted(set(values) - set(DEFAULTS))
-    if unknown:
-        raise LearnError(f"--params-file {str(path)!r}: unknown parameters {unknown}")
-    return values
 
 
 def check_plot(path: str | Path) -> Path:
@@ -141,7 +117,7 @@ def run_one_shot(ns: argparse.Namespace) -> int:
     """Learn from ``ns.bag`` and write ``ns.out`` (and ``ns.plot``); return the exit status."""
     values = dict(DEFAULTS)
     if ns.params_file:
-        values.update(read_params_file(ns.params_file))
+        values.update(read_params_file(ns.params_file, NODE_NAME))
     values.update({k: v for k, v in vars(ns).items() if k in values and v is not None})
     options = LearnOptions.from_parameters(values)
     out = check_out(values["out"])
