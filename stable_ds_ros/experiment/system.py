@@ -256,12 +256,17 @@ class ArmSystem:
 
     def wait_ready(self, target, tolerance: float, timeout: float = 60.0) -> None:
         """Every lane's controller runs a model, is enabled, and its hand is within
-        ``tolerance`` of target."""
+        ``tolerance`` of target.
+
+        A controller still checking its first model reports ``LOADING`` (and ``enabled``
+        false): not ready, although the hand may already be at the target.
+        """
         target = np.asarray(target, dtype=float)
 
         def ready():
             return all(ln.hand is not None
-                       and ln.status.get("state") not in (None, "NO_MODEL", "DISABLED")
+                       and ln.status.get("state") not in (None, "NO_MODEL", "DISABLED", "LOADING")
+                       and ln.status.get("enabled") is not False
                        and np.linalg.norm(ln.hand - target) < tolerance for ln in self.lanes)
         if not self.spin_until(ready, timeout):
             raise RuntimeError("lanes not ready: " + "; ".join(
