@@ -1,4 +1,5 @@
-"""The demo's push and goal measurements without ROS: forces, goals, rollouts, per-push figures."""
+"""The experiment's push and goal measurements without ROS: forces, goals, rollouts, per-push
+figures, goal moves on a fake lane."""
 import math
 import time
 from types import SimpleNamespace

@@ -1,7 +1,7 @@
 """The one trial engine of the experiment: trials run side by side on the lanes, phase by phase.
 
-A trial (a push by force, a goal move, a random start) is a record and a sequence of
-:class:`Phase`\\ s. :func:`run_trials` gives each free lane the next record, records the lane's
+A trial (a push by force, a goal move, a random start) is a record and a sequence of phases
+(:class:`Phase`). :func:`run_trials` gives each free lane the next record, records the lane's
 hand from then on, and moves each lane's trial to its next phase when the phase's condition
 holds or its timeout passes; the probe spins between the checks, so no lane waits for another.
 The kinds of trial are :func:`~.pushes.run_pushes`, :func:`~.goals.run_goal_moves` and
