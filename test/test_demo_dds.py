@@ -1,10 +1,10 @@
 """Over DDS, separate processes, the domain of this test run (conftest): the bundled iCub bag.
 
 A model learned from ``bags/icub_kinesthetic`` drives two controller + rigid-body simulated arm
-pairs (the demo's lanes); a probe in this process pushes the arms (by displacement and by force)
-and reads the hands from their joint states. The learner's live mode records the bag replayed by
-``stable-ds-bag-play``, learns on ``~/learn`` and the running controller picks up the announced
-model.
+pairs (the experiment's lanes); a probe in this process pushes the arms (by displacement and by
+force) and reads the hands from their joint states. The learner's live mode records the bag
+replayed by ``stable-ds-bag-play``, learns on ``~/learn`` and the running controller picks up
+the announced model.
 """
 import json
 import os
@@ -17,8 +17,12 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from stable_ds_ros.cli.demo_pushes import run_pushes
-from stable_ds_ros.cli.demo_system import CHAIN, ArmSystem, posture_from_bag, stop_processes
+from stable_ds_ros.experiment.lanes import CHAIN, posture_from_bag
+from stable_ds_ros.experiment.processes import stop_processes
+from stable_ds_ros.experiment.pushes import run_pushes
+from stable_ds_ros.experiment.starts import run_starts
+from stable_ds_ros.experiment.system import ArmSystem
+from stable_ds_ros.experiment.trials import as_record
 from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
 pytestmark = pytest.mark.timeout(150)
@@ -82,19 +86,19 @@ def test_ten_random_starts_in_omega_converge_within_1cm(system, learned):
     rng = np.random.default_rng(5)
     lo, hi = model.region
     starts = rng.uniform(lo, hi, size=(10, 3))
-    trials = system.run_trials(starts, model.target, tolerance=0.01, timeout=20.0)
+    trials = run_starts(system, starts, model.target, tolerance=0.01, timeout=20.0)
     far = [t for t in trials if t.start_distance > 0.03]
     assert len(far) >= 7, [round(t.start_distance, 3) for t in trials]
     for trial in trials:
         # The push took the hand there (the probe sees it a few samples late under load).
         wanted = np.linalg.norm(trial.requested - model.target)
         assert np.linalg.norm(trial.start - trial.requested) < max(0.01, 0.5 * wanted), \
-            trial.to_dict()
-        assert trial.converged and trial.final_error < 0.01, trial.to_dict()
+            as_record(trial)
+        assert trial.converged and trial.final_error < 0.01, as_record(trial)
     # The closed loop follows the field: L (L_P here) ends well below where it started.
     for trial in far:
         L = model.lyapunov(trial.path)
-        assert L[-1] < 0.5 * L[0], trial.to_dict()
+        assert L[-1] < 0.5 * L[0], as_record(trial)
 
 
 def test_pushes_by_force_are_recovered_with_their_figures(system, learned):
@@ -103,7 +107,7 @@ def test_pushes_by_force_are_recovered_with_their_figures(system, learned):
                        [-25.0, 25.0, -25.0]])
     pushes = run_pushes(system, model, forces, tolerance=0.005, timeout=15.0)
     for push in pushes:
-        record = push.to_dict()
+        record = as_record(push)
         assert push.recovered and push.final_error < 0.005, record
         assert push.peak_displacement >= 0.005, record  # the wrench really moved the hand
         assert 0.0 < push.seconds_to_recover <= 15.0, record

@@ -1,16 +1,15 @@
-"""Controller + simulated arm processes over DDS, a probe that pushes and watches, the trials.
+"""Controller + simulated arm processes over DDS, and a probe that pushes and watches them.
 
-Used by ``stable-ds-demo`` and the DDS tests. Each *lane* is one controller and one simulated
-arm, started as separate processes in their own namespace (``/lane0``, ``/lane1``, ...); lanes
-run trials side by side so the 75 starts of Sec. V fit the time budget at the arm's real speed.
+Used by the experiment (``stable-ds-demo``), the DDS tests and the soak benchmark. Each *lane*
+is one controller and one simulated arm, started as separate processes in their own namespace
+(``/lane0``, ``/lane1``, ...); lanes run trials side by side so the 75 starts of Sec. V fit the
+time budget at the arm's real speed.
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -26,38 +25,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ..robot.description import RobotDescription
-from .demo_setup import CHAIN, isolated_environment, lane_params, posture_from_bag
-
-
-def _die_with_parent() -> None:
-    """In the child before exec: SIGTERM when the parent dies (Linux), so no node outlives a
-    killed demo or test run; elsewhere a no-op."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
-def stop_processes(processes: Sequence[subprocess.Popen], timeout: float = 5.0) -> None:
-    """SIGINT each process group, then SIGKILL what is still alive after ``timeout``."""
-    for proc in processes:
-        if proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGCONT)
-                os.killpg(proc.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
-    deadline = time.monotonic() + timeout
-    for proc in processes:
-        try:
-            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
+from .lanes import CHAIN, lane_params
+from .processes import die_with_parent, stop_processes
 
 
 @dataclass
@@ -77,32 +46,6 @@ class Lane:
         return f"{self.namespace}/{name}"
 
 
-@dataclass
-class Trial:
-    """One perturbation: the hand pushed to ``requested``, then left to the DS."""
-
-    index: int
-    lane: str
-    requested: np.ndarray
-    start: np.ndarray | None = None
-    final: np.ndarray | None = None
-    converged: bool = False
-    seconds: float = math.nan
-    final_error: float = math.nan
-    start_distance: float = math.nan
-    status: str = ""
-    times: np.ndarray | None = None
-    path: np.ndarray | None = None
-
-    def to_dict(self) -> dict:
-        def vec(v):
-            return None if v is None else [float(c) for c in v]
-        return {"index": self.index, "lane": self.lane, "requested": vec(self.requested),
-                "start": vec(self.start), "final": vec(self.final), "converged": self.converged,
-                "seconds": self.seconds, "final_error": self.final_error,
-                "start_distance": self.start_distance, "status": self.status}
-
-
 class ArmSystem:
     """Start ``n_lanes`` lanes, watch them from a probe node; ``close()`` stops everything.
 
@@ -116,7 +59,7 @@ class ArmSystem:
         Parameter files and process logs go here.
     env : dict
         Environment of the processes (and of this process's rclpy context): see
-        :func:`isolated_environment`.
+        :func:`~.lanes.isolated_environment`.
     joints : sequence of str
         The controlled chain (default torso + right arm).
     controller, sim_arm : dict, optional
@@ -163,7 +106,7 @@ class ArmSystem:
                     os.environ.pop(key, None)
                 else:
                     os.environ[key] = value
-            self.node = rclpy.create_node("stable_ds_demo_probe", context=self.context)
+            self.node = rclpy.create_node("stable_ds_experiment_probe", context=self.context)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
             self._push_pubs, self._force_pubs, self._goal_pubs = {}, {}, {}
@@ -192,7 +135,7 @@ class ArmSystem:
         log = open(self.workdir / f"{name}.log", "w")  # noqa: SIM115 -- closed in close()
         self._logs.append(log)
         proc = subprocess.Popen(list(argv), env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True, preexec_fn=_die_with_parent)
+                                start_new_session=True, preexec_fn=die_with_parent)
         self._all.append(proc)
         if watch:
             self._watched[name] = proc
@@ -313,99 +256,22 @@ class ArmSystem:
 
     def wait_ready(self, target, tolerance: float, timeout: float = 60.0) -> None:
         """Every lane's controller runs a model, is enabled, and its hand is within
-        ``tolerance`` of target."""
+        ``tolerance`` of target.
+
+        A controller still checking its first model reports ``LOADING`` (and ``enabled``
+        false): not ready, although the hand may already be at the target.
+        """
         target = np.asarray(target, dtype=float)
 
         def ready():
             return all(ln.hand is not None
-                       and ln.status.get("state") not in (None, "NO_MODEL", "DISABLED")
+                       and ln.status.get("state") not in (None, "NO_MODEL", "DISABLED", "LOADING")
+                       and ln.status.get("enabled") is not False
                        and np.linalg.norm(ln.hand - target) < tolerance for ln in self.lanes)
         if not self.spin_until(ready, timeout):
             raise RuntimeError("lanes not ready: " + "; ".join(
                 f"{ln.namespace}: hand {ln.hand}, status {ln.status.get('state')}"
                 for ln in self.lanes))
 
-    # ------------------------------------------------------------------ trials
-    def run_trials(self, starts: np.ndarray, target, tolerance: float = 0.005,
-                   timeout: float = 20.0, push_timeout: float = 1.0, settle: float = 1.0,
-                   settle_speed: float = 0.002, on_trial=None) -> list:
-        """Push each lane's hand to the next start and let the DS bring it back.
 
-        A trial converges when the hand comes within ``tolerance`` [m] of ``target`` before
-        ``timeout`` [s] after the push; its final error is the distance once the hand moves
-        slower than ``settle_speed`` [m/s] (at most ``settle`` s later). Lanes take the starts
-        in order, side by side.
-
-        Returns
-        -------
-        list of Trial
-            In the order of ``starts``.
-        """
-        target = np.asarray(target, dtype=float)
-        starts = np.asarray(starts, dtype=float)
-        trials: list[Trial | None] = [None] * len(starts)
-        queue = list(range(len(starts)))
-        active: dict[str, dict] = {}
-        for lane in self.lanes:
-            lane.recording = False
-        while queue or active:
-            now = time.monotonic()
-            for lane in self.lanes:
-                job = active.get(lane.namespace)
-                if job is None:
-                    if not queue or lane.hand is None:
-                        continue
-                    k = queue.pop(0)
-                    trial = Trial(k, lane.namespace, starts[k])
-                    before = lane.hand.copy()
-                    lane.path = []
-                    lane.recording = True
-                    self.push(lane, starts[k] - before)
-                    active[lane.namespace] = {"trial": trial, "phase": "push", "t0": now,
-                                              "before": before}
-                    continue
-                trial = job["trial"]
-                if job["phase"] == "push":
-                    moved = np.linalg.norm(lane.hand - job["before"])
-                    wanted = np.linalg.norm(trial.requested - job["before"])
-                    there = np.linalg.norm(lane.hand - trial.requested) < 0.005
-                    if moved >= 0.5 * wanted or there or now - job["t0"] > push_timeout:
-                        trial.start = lane.hand.copy()
-                        trial.start_distance = float(np.linalg.norm(trial.start - target))
-                        job.update(phase="run", t1=now)
-                    continue
-                distance = float(np.linalg.norm(lane.hand - target))
-                if job["phase"] == "run":
-                    if distance < tolerance:
-                        trial.converged = True
-                        trial.seconds = now - job["t1"]
-                        job.update(phase="settle", t2=now)
-                    elif now - job["t1"] > timeout:
-                        trial.seconds = now - job["t1"]
-                        job.update(phase="settle", t2=now - settle)
-                    continue
-                # Settle: the final error is taken once the hand has (nearly) stopped.
-                recent = [x for t, x in lane.path if t >= now - 0.1]
-                speed = (np.linalg.norm(recent[-1] - recent[0]) / 0.1 if len(recent) > 1
-                         else math.inf)
-                if speed < settle_speed or now - job["t2"] >= settle:
-                    lane.recording = False
-                    trial.final = lane.hand.copy()
-                    trial.final_error = distance
-                    trial.status = str(lane.status.get("state", ""))
-                    if lane.path:
-                        times, points = zip(*lane.path, strict=True)
-                        times = np.asarray(times) - job["t1"]
-                        keep = times >= 0.0  # from the first sample after the push
-                        trial.times = times[keep]
-                        trial.path = np.asarray(points)[keep]
-                    trials[trial.index] = trial
-                    del active[lane.namespace]
-                    if on_trial is not None:
-                        on_trial(trial)
-            self.spin_some()
-        return trials
-
-
-__all__ = ["ArmSystem", "CHAIN", "Lane", "Trial", "isolated_environment", "lane_params",
-           "posture_from_bag", "stop_processes"]
+__all__ = ["ArmSystem", "Lane"]
