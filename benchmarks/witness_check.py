@@ -4,7 +4,7 @@ For the bundled bag (learned as ``stable-ds-learn --bag bags/icub_kinesthetic`` 
 options) and a few LASA shapes (``certify_and_repair`` with L_ELM), each model file is loaded
 ``--repeats`` times
 
-* with its witness, as the controller does (``nodes.controller_params.load_model`` for the
+* with its witness, as the controller does (``nodes.controller_model.load_model`` for the
   3-D bag model; ``StableDS.load`` + ``certificate_gate`` for the 2-D shapes, which the arm
   controller does not take): the witness is checked, no search;
 * without it (the ``witness_*`` arrays stripped, as an older file): the model is proven again
@@ -44,7 +44,7 @@ from stable_ds_ros.learn_job import (  # noqa: E402
 from stable_ds_ros.learning import StableDS, certificate_gate  # noqa: E402
 from stable_ds_ros.learning.lasa import load_lasa  # noqa: E402
 from stable_ds_ros.learning.repair import certify_and_repair  # noqa: E402
-from stable_ds_ros.nodes.controller_params import load_model  # noqa: E402
+from stable_ds_ros.nodes.controller_model import load_model  # noqa: E402
 
 BAG = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
 REPORT = RESULTS / "witness_check.md"

@@ -194,9 +194,9 @@ def test_disabled_steps_report_the_region_and_a_new_model_resets_the_goal(model,
 
 
 def test_goal_config_validation():
-    with pytest.raises(ValueError, match="max_goal_shift must be finite and >= 0"):
+    with pytest.raises(ValueError, match=r"max_goal_shift must be in \[0.0, 1.0\], got -0.1"):
         ControllerConfig(max_goal_shift=-0.1)
-    with pytest.raises(ValueError, match="outside_speed must be finite and > 0"):
+    with pytest.raises(ValueError, match=r"outside_speed must be in \[0.001, 1.0\], got 0.0"):
         ControllerConfig(outside_speed=0.0)
     with pytest.raises(TypeError, match="outside_speed must be a number"):
         ControllerConfig(outside_speed="slow")

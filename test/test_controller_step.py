@@ -214,7 +214,8 @@ def test_lyapunov_and_predicted_path(kin):
 
 
 def test_config_and_sim_validation(kin):
-    with pytest.raises(ValueError, match="rate must be finite and > 0"):
+    with pytest.raises(ValueError,
+                       match=r"ControllerConfig.rate must be in \[1.0, 1000.0\], got 0.0"):
         ControllerConfig(rate=0.0)
     with pytest.raises(TypeError, match="max_speed must be a number"):
         ControllerConfig(max_speed="fast")

@@ -11,19 +11,24 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "stable_ds_ros"
 
 #: What each layer may import of this package (besides itself and the package's __init__).
+#: ``param_table`` (the row form of the parameter tables) imports nothing: every layer may.
 ALLOWED = {
     "learning": set(),
-    "robot": set(),
-    "bags": set(),
-    "demos": {"bags", "learning", "robot"},
+    "robot": {"param_table"},
+    "bags": {"param_table"},
+    "demos": {"bags", "learning", "param_table", "robot"},
     "param_table": set(),
     "robot_params": {"param_table"},
+    "controller_params": {"param_table", "robot", "robot_params"},
+    "sim_arm_params": {"param_table", "robot", "robot_params"},
     "learn_params": {"demos", "learning", "param_table", "robot_params"},
     "learn_job": {"bags", "demos", "learn_params", "learning", "param_table", "robot",
                   "robot_params"},
 }
 #: Outside packages a layer must not import.
-FORBIDDEN = {"learning": {"rclpy"}, "robot": {"rclpy"}, "demos": {"rclpy"}}
+FORBIDDEN = {layer: {"rclpy"} for layer in (
+    "learning", "robot", "demos", "param_table", "robot_params", "learn_params",
+    "controller_params", "sim_arm_params")}
 
 
 def _imports(path: Path) -> set[str]:

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 
 from stable_ds_ros.learning import StableDS
 from stable_ds_ros.nodes.controller import ControllerNode
-from stable_ds_ros.nodes.controller_params import load_model
+from stable_ds_ros.nodes.controller_model import load_model
 from stable_ds_ros.nodes.sim_arm import SimArmNode
 from stable_ds_ros.robot import ArmKinematics
 from stable_ds_ros.robot.identity import check_model_robot, frame_identity

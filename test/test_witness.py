@@ -19,7 +19,7 @@ from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.taylor import affine_lyapunov_lower, taylor_lie_bounds
 from stable_ds_ros.learning.witness import BALL, COARSE, FIRST, SECOND, Partition, Witness
 from stable_ds_ros.learning.witness_check import check_witness, rebuild_boxes, tiling_error
-from stable_ds_ros.nodes.controller_params import load_model
+from stable_ds_ros.nodes.controller_model import load_model
 
 ICUB = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
 

@@ -30,19 +30,22 @@ def describe(description: str, *, read_only: bool = False,
 
 
 def spec_from_table(rows: Iterable) -> dict:
-    """``{name: (default, descriptor)}`` from rows with ``name``, ``default``, ``description``,
-    ``range`` and ``read_only`` (e.g. :data:`stable_ds_ros.learn_params.LEARNER_PARAMS`).
+    """``{name: (default, descriptor)}`` from :class:`~stable_ds_ros.param_table.Param` rows
+    (e.g. :data:`stable_ds_ros.controller_params.CONTROLLER_PARAMS`).
 
-    A range applies as a float or an integer range after the type of the default.
+    A range applies as a float or an integer range after the type of the default (of its
+    elements, for a list); ``dynamic_typing`` rows may change type.
     """
     spec = {}
     for row in rows:
-        number = isinstance(row.default, (int, float)) and not isinstance(row.default, bool)
-        real = isinstance(row.default, float)
-        spec[row.name] = (row.default, describe(
-            row.description, read_only=row.read_only,
-            float_range=row.range if number and real else None,
-            int_range=row.range if number and not real else None))
+        sample = row.default[0] if isinstance(row.default, list) and row.default else row.default
+        number = isinstance(sample, (int, float)) and not isinstance(sample, bool)
+        real = isinstance(sample, float)
+        desc = describe(row.description, read_only=row.read_only,
+                        float_range=row.range if number and real else None,
+                        int_range=row.range if number and not real else None)
+        desc.dynamic_typing = row.dynamic_typing
+        spec[row.name] = (row.default, desc)
     return spec
 
 

@@ -14,6 +14,7 @@ import gc
 import json
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
@@ -27,25 +28,23 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 from visualization_msgs.msg import MarkerArray
 
+from ..controller_params import CONFIG_FIELDS, CONTROLLER_PARAMS, PARAMS
 from ..robot.control import ArmController, ControllerConfig, State
 from ..robot.description import velocity_limits
 from ..robot.prediction import PathPredictor
 from ..robot.realtime import set_realtime_priority
 from ._cli import answer_help, run_node
-from ._params import declare_all
+from ._params import declare_all, spec_from_table
 from .controller_commands import CommandPublishers, status_body
 from .controller_handoff import ModelHandoff
-from .controller_params import build_markers, chain_for, format_point, parameter_spec
+from .controller_model import build_markers, chain_for, format_point
 from .diagnostics import WARN, Diagnostics, Report
 from .robot_source import RobotSource
 
 NODE_NAME = "stable_ds_controller"
 
 # Parameters that map one-to-one onto ControllerConfig fields and may change at run time.
-_CONFIG_PARAMS = ("max_speed", "goal_tolerance", "state_timeout", "max_tracking_error",
-                  "enable_ramp", "max_goal_shift", "outside_speed", "max_model_shift")
-# ... of which these may be 0.
-_NONNEGATIVE = ("enable_ramp", "max_goal_shift", "max_model_shift")
+_CONFIG_PARAMS = tuple(name for name in CONFIG_FIELDS if not PARAMS[name].read_only)
 # Reliable, transient local, depth 1: what the learner's ~/model publisher offers.
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -63,7 +62,7 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        p = declare_all(self, parameter_spec())
+        p = declare_all(self, spec_from_table(CONTROLLER_PARAMS))
         self._p = p
         # This thread spins the loop: SCHED_FIFO if asked for and allowed.
         refused = p["realtime_priority"] > 0 and set_realtime_priority(p["realtime_priority"])
@@ -75,8 +74,8 @@ class ControllerNode(Node):
         """Everything that needs the robot: at once, or when robot_description_topic brings it."""
         p = self._p
         self.kinematics = chain_for(robot, p)
-        self.config = ControllerConfig(rate=p["rate"], hold_orientation=p["hold_orientation"],
-                                       **{name: p[name] for name in _CONFIG_PARAMS})
+        self.config = ControllerConfig(**{name: p[name] for name in CONFIG_FIELDS})
+        self._next_config = self.config  # what a set of parameters being applied makes it
         self.controller: ArmController | None = None
         self.predictor: PathPredictor | None = None
         self._enabled = bool(p["autostart"])  # enable the first model accepted
@@ -174,8 +173,11 @@ class ControllerNode(Node):
         self.counters["models_refused"] += 1
 
     def _validate_parameters(self, params) -> SetParametersResult:
-        """Check a batch of changes. ``model_path``: the cheap file checks refuse the set; the
-        load, proof and acceptance follow on the worker (docs/robot.md, "Model hand-off")."""
+        """Check a batch of changes (the descriptors have checked types and ranges).
+        ``model_path``: the cheap file checks refuse the set; the load, proof and acceptance
+        follow on the worker (docs/robot.md, "Model hand-off"). ControllerConfig fields: the
+        new ControllerConfig (its own check) is built here and taken by the apply step."""
+        changes = {}
         for param in params:
             if param.name == "model_path" and not self.handoff.reverting:
                 try:
@@ -184,34 +186,26 @@ class ControllerNode(Node):
                     self.get_logger().error(str(exc))
                     self.refused(str(exc))
                     return SetParametersResult(successful=False, reason=str(exc))
-            elif param.name in _CONFIG_PARAMS or param.name == "joint_velocity_limit":
-                low = 0.0 if param.name in _NONNEGATIVE else math.nextafter(0.0, 1.0)
-                if not (isinstance(param.value, float) and math.isfinite(param.value)
-                        and param.value >= low):
-                    return SetParametersResult(
-                        successful=False,
-                        reason=f"{param.name} must be a finite float >= {low}, got "
-                               f"{param.value!r}")
+            elif param.name in _CONFIG_PARAMS:
+                changes[param.name] = param.value
+        try:
+            self._next_config = replace(self.config, **changes) if changes else self.config
+        except (TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
-        changes = {}
         for param in params:
             if param.name == "model_path" and not self.handoff.reverting:
                 self.handoff.request(param.value, "model_path set")
-            elif param.name in _CONFIG_PARAMS:
-                changes[param.name] = param.value
             elif param.name == "joint_velocity_limit":
                 for kin in (self.kinematics, self.handoff.kinematics):
                     kin.velocity_limit = velocity_limits(kin, param.value,
                                                          self._p["joint_velocity_scale"])
             elif param.name == "max_model_bytes":
                 self.handoff.max_bytes = int(param.value)
-        if changes:
-            fields = {name: getattr(self.config, name)
-                      for name in ControllerConfig.__dataclass_fields__}
-            fields.update(changes)
-            self.config = ControllerConfig(**fields)
+        if self._next_config is not self.config:
+            self.config = self._next_config
             if self.controller is not None:
                 self.controller.config = self.config
 

@@ -154,7 +154,7 @@ class ModelHandoff:
         """On the worker thread: the file read once (:func:`read_model_file`) into a private
         copy, the model parsed from it and accepted (:func:`accept_model`: a model that could
         not run is refused before its proof), then the same bytes proven in the child process
-        (:func:`.controller_params.load_model` there)."""
+        (:func:`.controller_model.load_model` there)."""
         copy = self._private / f"model_{job.number}.npz"
         try:
             if job.loaded is not None:

@@ -1,4 +1,4 @@
-"""A child process that proves model files (:func:`.controller_params.load_model`) for the
+"""A child process that proves model files (:func:`.controller_model.load_model`) for the
 controller: the proof runs on another interpreter, so it never holds the loop's GIL.
 
 The child is started once (``spawn``: nothing of the node's threads or DDS state is copied) and
@@ -24,7 +24,7 @@ def _serve(conn) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent ends it, not a Ctrl-C
-    from .controller_params import load_model
+    from .controller_model import load_model
 
     while True:
         try:
