@@ -85,19 +85,19 @@ def test_launch_file_names_only_what_exists(file_name):
 
 
 @pytest.mark.parametrize("file_name, module", [("controller.yaml", "controller_params"),
-                                               ("sim_arm.yaml", "sim_arm")])
+                                               ("sim_arm.yaml", "sim_arm_params")])
 def test_shipped_yaml_applies_in_any_namespace_and_mirrors_the_table(file_name, module):
     import importlib
 
     data = yaml.safe_load((ROOT / "config" / file_name).read_text())
     (key, _), = data.items()
-    node = {"controller_params": "stable_ds_controller", "sim_arm": "stable_ds_sim_arm"}[module]
+    node = {"controller_params": "stable_ds_controller",
+            "sim_arm_params": "stable_ds_sim_arm"}[module]
     assert key == f"/**/{node}"
-    mod = importlib.import_module(f"stable_ds_ros.nodes.{module}")
-    spec = (mod.parameter_spec if hasattr(mod, "parameter_spec") else mod._parameter_spec)()
-    assert _yaml_parameters(file_name) == set(spec)
+    defaults = importlib.import_module(f"stable_ds_ros.{module}").DEFAULTS
+    assert _yaml_parameters(file_name) == set(defaults)
     values = data[key]["ros__parameters"]
-    for name, (default, _descriptor) in spec.items():
+    for name, default in defaults.items():
         assert values[name] == default, name
 
 

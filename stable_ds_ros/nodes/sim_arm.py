@@ -1,7 +1,8 @@
 """Simulated arm node (stable_ds_sim_arm): a rigid-body arm (or a lag model), joint_states out.
 
 The arm is the iCub's right arm unless the robot parameters
-(:data:`~stable_ds_ros.robot_params.ROBOT_PARAMS`) name another URDF.
+(:data:`~stable_ds_ros.robot_params.ROBOT_PARAMS`) name another URDF. Its parameters are the
+table :data:`stable_ds_ros.sim_arm_params.SIM_ARM_PARAMS` (the robot's rows included).
 
 Thin ROS shell around :class:`stable_ds_ros.robot.dynamics.DynamicArm` (``dynamics`` true, the
 default: Pinocchio forward dynamics under a joint PD loop with gravity compensation, 1 kHz
@@ -29,69 +30,16 @@ from sensor_msgs.msg import JointState
 from ..robot.dynamics import JOINT_DEFAULTS, MAX_FORCE, MAX_TORQUE, DynamicArm
 from ..robot.kinematics import DEFAULT_ARM_JOINTS, HOME_POSTURE
 from ..robot.sim import SimulatedArm
-from ..robot_params import ROBOT_PARAMS
+from ..sim_arm_params import GAINS, SIM_ARM_PARAMS, default_gains
 from ._cli import answer_help, run_node
-from ._params import declare_all, describe, spec_from_table
+from ._params import declare_all, spec_from_table
 from .diagnostics import OK, STALE, Diagnostics, Report
 from .robot_source import RobotSource
 
 NODE_NAME = "stable_ds_sim_arm"
 
-#: ``joint_stiffness`` / ``joint_damping``: index into :data:`JOINT_DEFAULTS`.
-GAINS = {"joint_stiffness": 1, "joint_damping": 2}
-_GAIN_UNITS = {"joint_stiffness": "K [N m/rad]", "joint_damping": "D [N m s/rad]"}
 _NUMBER_TYPES = (Parameter.Type.DOUBLE, Parameter.Type.INTEGER)
 _ARRAY_TYPES = (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY)
-
-
-def default_gains(name: str, joints=DEFAULT_ARM_JOINTS) -> list[float]:
-    """The per-joint default of gain ``name`` for ``joints`` (:data:`JOINT_DEFAULTS`)."""
-    return [float(JOINT_DEFAULTS[j][GAINS[name]]) for j in joints]
-
-
-def _gain_descriptor(name: str):
-    desc = describe(
-        f"PD gain {_GAIN_UNITS[name]} of the joint loop (dynamics only): one number for every "
-        f"joint (-p {name}:=0.0, or a 1-element array), or one per joint of `joints`; the "
-        f"default is the per-joint table JOINT_DEFAULTS (docs/dynamics.md) of an iCub chain; "
-        f"another arm's gains come from its inertia (joint_bandwidth)",
-        float_range=(0.0, 1.0e4))
-    desc.dynamic_typing = True  # a double, an integer or an array of either (validated here)
-    return desc
-
-
-def _parameter_spec() -> dict:
-    return {
-        "rate": (100.0, describe("simulation and /joint_states rate [Hz]", read_only=True,
-                                 float_range=(1.0, 2000.0))),
-        "dynamics": (True, describe("true: rigid-body arm (Pinocchio ABA, joint PD loop, 1 kHz "
-                                    "sub-steps); false: first-order lag on the joint targets",
-                                    read_only=True)),
-        "joint_stiffness": (default_gains("joint_stiffness"), _gain_descriptor("joint_stiffness")),
-        "joint_damping": (default_gains("joint_damping"), _gain_descriptor("joint_damping")),
-        "gravity_compensation": (True, describe("dynamics: add the model's gravity torque g(q) "
-                                                "to the motor torque")),
-        "wait_for_subscriber": (True, describe(
-            "publish the initial state without simulating until joint_states has a subscriber "
-            "(so whoever listens first sees the arm from its initial state)", read_only=True)),
-        "push_duration": (0.2, describe("how long a ~/push_force wrench acts [s]",
-                                        float_range=(0.001, 10.0))),
-        "time_constant": (0.05, describe("lag model: first-order lag of every joint [s]; "
-                                         "dynamics: of the joints outside the chain",
-                                         float_range=(0.001, 10.0))),
-        "max_velocity": (3.0, describe("lag model: joint speed cap of the simulated motors "
-                                       "[rad/s]", float_range=(0.01, 100.0))),
-        "initial_joints": (list(DEFAULT_ARM_JOINTS), describe(
-            "joints given an initial position (this default, the iCub's arm, is ignored on "
-            "another robot: its chain starts at its rest posture)", read_only=True)),
-        "initial_positions": (list(HOME_POSTURE), describe(
-            "initial positions of initial_joints [rad]", read_only=True)),
-        "joint_bandwidth": (40.0, describe(
-            "dynamics, a chain other than the iCub's: PD gains K = M_ii w^2, D = 2 M_ii w from "
-            "the joint-space mass matrix M at the initial posture and this w [rad/s]",
-            float_range=(1.0, 500.0), read_only=True)),
-        **spec_from_table(ROBOT_PARAMS),
-    }
 
 
 def gain_values(name: str, value, joints) -> np.ndarray:
@@ -140,7 +88,7 @@ class SimArmNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self._p = p = declare_all(self, _parameter_spec())
+        self._p = p = declare_all(self, spec_from_table(SIM_ARM_PARAMS))
         joints, positions = list(p["initial_joints"]), list(p["initial_positions"])
         if len(joints) != len(positions):
             raise ValueError(f"initial_joints ({len(joints)}) and initial_positions "
