@@ -248,7 +248,7 @@ def test_max_duration_ends_the_recording(tmp_path):
     (["--all", "--topics", "/a", "--out", "x"], "--topics and --all exclude each other"),
     (["--all", "--out", "x", "--compression", "gzip"],
      "--compression must be one of none, zstd, lz4, got 'gzip'"),
-    (["--all", "--out", "x", "--max-duration", "-1"], "--max-duration must be >= 0 s"),
+    (["--all", "--out", "x", "--max-duration", "-1"], "--max-duration must be >= 0.0, got -1.0"),
     (["--all", "--out", "full"], "exists and is not empty; name a new folder"),
 ])
 def test_bad_options_give_one_line_and_exit_2(args, message, tmp_path, capsys, monkeypatch):

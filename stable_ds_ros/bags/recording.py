@@ -7,22 +7,23 @@ counts behind the progress line.
 """
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..param_table import check_values
+from .options import FLAGS, RECORD_DEFAULTS, RECORD_PARAMS
 from .writer import BagWriter
 
-COMPRESSIONS = ("none", "zstd", "lz4")
 #: The marker messages a teaching session is cut at (``stable_ds_ros.demos`` reads them).
 MARKER_TYPE = "std_msgs/msg/String"
 
 
 @dataclass(frozen=True)
 class RecordOptions:
-    """What to record, where, and for how long.
+    """What to record, where, and for how long; defaults and ranges are the recorder's table
+    (:data:`~stable_ds_ros.bags.options.RECORD_PARAMS`).
 
     Parameters
     ----------
@@ -45,11 +46,11 @@ class RecordOptions:
 
     out: Path
     topics: tuple = ()
-    all_topics: bool = False
-    compression: str = "none"
-    max_duration: float = 0.0
-    marker_topic: str = "demonstration"
-    poll_interval: float = 0.1
+    all_topics: bool = RECORD_DEFAULTS["all_topics"]
+    compression: str = RECORD_DEFAULTS["compression"]
+    max_duration: float = RECORD_DEFAULTS["max_duration"]
+    marker_topic: str = RECORD_DEFAULTS["marker_topic"]
+    poll_interval: float = RECORD_DEFAULTS["poll_interval"]
 
     def __post_init__(self):
         object.__setattr__(self, "out", Path(self.out))
@@ -61,14 +62,9 @@ class RecordOptions:
         for topic in self.topics:
             if not isinstance(topic, str) or not topic or " " in topic:
                 raise ValueError(f"topic names must be non-empty words, got {topic!r}")
-        if self.compression not in COMPRESSIONS:
-            raise ValueError(f"--compression must be one of {', '.join(COMPRESSIONS)}, got "
-                             f"{self.compression!r}")
-        if not (math.isfinite(self.max_duration) and self.max_duration >= 0):
-            raise ValueError(f"--max-duration must be >= 0 s (0: until stopped), got "
-                             f"{self.max_duration!r}")
-        if not (math.isfinite(self.poll_interval) and self.poll_interval > 0):
-            raise ValueError(f"--poll-interval must be > 0 s, got {self.poll_interval!r}")
+        check_values(RECORD_PARAMS, {name: getattr(self, name) for name in (
+            "all_topics", "compression", "max_duration", "marker_topic", "poll_interval")},
+            labels=FLAGS)
         if not self.marker_topic:
             raise ValueError("--marker-topic must be a topic name, got ''")
         check_output_folder(self.out)

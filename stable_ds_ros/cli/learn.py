@@ -32,6 +32,7 @@ from ..learn_job import (
 )
 from ..learn_params import DEFAULTS, LEARNER_PARAMS, bag_topic, check_out
 from ..nodes._cli import split_ros_args
+from ..param_table import add_arguments
 
 PROG = "stable-ds-learn"
 #: The learner node's name (:data:`stable_ds_ros.nodes.learner.NODE_NAME`, checked by a test):
@@ -96,26 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--plot", default=None, metavar="FILE",
                         help="also write the segmentation figure (hand speed, demonstrations, "
                              "drops) and the learned field with the demonstrations (.png, ...)")
-    for param in LEARNER_PARAMS:
-        if not param.one_shot:
-            continue
-        flag = "--" + param.name.replace("_", "-")
-        if isinstance(param.default, bool):
-            group = parser.add_mutually_exclusive_group()
-            group.add_argument(flag, dest=param.name, action="store_true", default=None,
-                               help=f"{param.description} (default {param.default})")
-            group.add_argument("--no-" + flag[2:], dest=param.name, action="store_false")
-            continue
-        if isinstance(param.default, list):  # e.g. --joints J1 J2 ...
-            parser.add_argument(flag, dest=param.name, nargs="+", default=None,
-                                metavar=param.name[:-1].upper() if param.name.endswith("s")
-                                else param.name.upper(),
-                                help=f"{param.description} (default {param.default})")
-            continue
-        parser.add_argument(flag, dest=param.name, type=type(param.default), default=None,
-                            choices=param.choices,
-                            metavar=None if param.choices else param.name.upper(),
-                            help=f"{param.description} (default {param.default})")
+    add_arguments(parser, LEARNER_PARAMS, overlay=True)
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 

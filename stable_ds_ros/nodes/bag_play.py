@@ -31,6 +31,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from ..bags import BagError, BagReader, message_class, to_time
+from ..bags.options import FLAGS, PLAY_DEFAULTS, PLAY_PARAMS
 from ..bags.playback import (
     PausableClock,
     PlayWindow,
@@ -41,6 +42,7 @@ from ..bags.playback import (
     merge_topic_types,
     timeline_start,
 )
+from ..param_table import add_arguments, check_values
 from ..robot.realtime import set_realtime_priority
 from ._cli import run_node, split_ros_args
 
@@ -59,30 +61,29 @@ _DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
 
 @dataclass
 class PlayOptions:
-    """How to replay: speed, repetition, topics and renaming, /clock, delay, window, pause, QoS."""
+    """How to replay: speed, repetition, topics and renaming, /clock, delay, window, pause, QoS.
 
-    rate: float = 1.0
-    loop: bool = False
+    Defaults and ranges are the player's table (:data:`~stable_ds_ros.bags.options.PLAY_PARAMS`);
+    a value outside is refused naming its flag, the range and the value.
+    """
+
+    rate: float = PLAY_DEFAULTS["rate"]
+    loop: bool = PLAY_DEFAULTS["loop"]
     topics: Sequence[str] | None = None
     remap: dict[str, str] = field(default_factory=dict)
-    clock_hz: float = 0.0
-    delay: float = 0.0
-    wait_for_subscribers: int = 0
-    wait_timeout: float = 10.0
+    clock_hz: float = PLAY_DEFAULTS["clock_hz"]
+    delay: float = PLAY_DEFAULTS["delay"]
+    wait_for_subscribers: int = PLAY_DEFAULTS["wait_for_subscribers"]
+    wait_timeout: float = PLAY_DEFAULTS["wait_timeout"]
     window: PlayWindow = field(default_factory=PlayWindow)
-    start_paused: bool = False
+    start_paused: bool = PLAY_DEFAULTS["start_paused"]
     qos_overrides: Mapping[str, QosOverride] = field(default_factory=dict)
     qos_source: str = "QoS overrides"
 
     def __post_init__(self):
-        if not self.rate > 0:
-            raise ValueError(f"rate must be > 0, got {self.rate!r}")
-        if self.delay < 0:
-            raise ValueError(f"delay must be >= 0 s, got {self.delay!r}")
-        if self.clock_hz < 0:
-            raise ValueError(f"clock frequency must be >= 0 Hz, got {self.clock_hz!r}")
-        if self.wait_for_subscribers < 0:
-            raise ValueError(f"wait_for_subscribers must be >= 0, got {self.wait_for_subscribers}")
+        check_values(PLAY_PARAMS, {name: getattr(self, name) for name in (
+            "rate", "loop", "clock_hz", "delay", "wait_for_subscribers", "wait_timeout",
+            "start_paused")}, labels=FLAGS)
 
 
 def parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
@@ -289,36 +290,14 @@ def serve_and_play(node: BagPlayer) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The player's flags: one per row of its table
+    (:data:`~stable_ds_ros.bags.options.PLAY_PARAMS`)."""
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Replay rosbag2 bags (folders, .mcap or .db3) with their recorded timing; "
                     "several bags play as one timeline ordered by log time.",
         epilog="Services (std_srvs/Trigger): ~/pause, ~/resume, ~/toggle_paused.")
-    parser.add_argument("bags", nargs="+", metavar="BAG", help="bag folder or file")
-    parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1.0)")
-    parser.add_argument("--loop", action="store_true", help="replay until interrupted")
-    parser.add_argument("--topics", nargs="+", default=None, help="replay only these topics")
-    parser.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW",
-                        help="publish topic OLD on NEW")
-    parser.add_argument("--clock", nargs="?", type=float, const=100.0, default=0.0,
-                        metavar="HZ", help="publish /clock with the bag time (default 100 Hz)")
-    parser.add_argument("--delay", type=float, default=0.0, help="seconds to wait before playing")
-    parser.add_argument("--start-offset", type=float, default=0.0, metavar="S",
-                        help="start S seconds (bag time) after the first message of the bags")
-    parser.add_argument("--playback-duration", type=float, default=-1.0, metavar="S",
-                        help="play S seconds of bag time from the start (default -1: all)")
-    parser.add_argument("--start-paused", action="store_true",
-                        help="start paused; ~/resume or ~/toggle_paused starts the replay")
-    parser.add_argument("--qos-profile-overrides-path", default=None, metavar="FILE",
-                        help="YAML of ros2 bag play: {topic: {history, depth, reliability, "
-                             "durability, ...}} for the publishers")
-    parser.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
-                        help="start once every topic has N subscribers")
-    parser.add_argument("--priority", type=int, default=0, metavar="P",
-                        help="SCHED_FIFO priority 1-99 for steadier timing on a loaded machine "
-                             "(needs CAP_SYS_NICE; default 0: normal scheduling)")
-    parser.add_argument("--wait-timeout", type=float, default=10.0,
-                        help="give up waiting for subscribers after this many seconds")
+    add_arguments(parser, PLAY_PARAMS)
     return parser
 
 
@@ -327,12 +306,14 @@ def main(argv: list[str] | None = None) -> int:
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(own)
     try:
+        check_values(PLAY_PARAMS, {"priority": args.priority}, labels=FLAGS)
         overrides_path = args.qos_profile_overrides_path
         duration = None if args.playback_duration < 0 else args.playback_duration
         options = PlayOptions(
             rate=args.rate, loop=args.loop, topics=args.topics, remap=parse_remaps(args.remap),
-            clock_hz=args.clock, delay=args.delay, wait_for_subscribers=args.wait_for_subscribers,
-            wait_timeout=args.wait_timeout, window=PlayWindow(args.start_offset, duration),
+            clock_hz=args.clock_hz, delay=args.delay,
+            wait_for_subscribers=args.wait_for_subscribers, wait_timeout=args.wait_timeout,
+            window=PlayWindow(args.start_offset, duration),
             start_paused=args.start_paused,
             qos_overrides=load_qos_overrides(overrides_path) if overrides_path else {},
             qos_source=overrides_path or "QoS overrides")

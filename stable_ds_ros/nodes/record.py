@@ -33,8 +33,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bags import BagError, message_class
+from ..bags.options import RECORD_PARAMS
 from ..bags.recording import (
-    COMPRESSIONS,
     MARKER_TYPE,
     RecordingSession,
     RecordOptions,
@@ -42,6 +42,7 @@ from ..bags.recording import (
     default_bag_name,
     is_hidden,
 )
+from ..param_table import add_arguments
 from ._cli import run_node, split_ros_args
 from .diagnostics import ERROR, OK, WARN, Diagnostics, Report
 
@@ -241,28 +242,15 @@ def _stderr_progress():
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The recorder's flags: one per row of its table
+    (:data:`~stable_ds_ros.bags.options.RECORD_PARAMS`)."""
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Record topics into a rosbag2 bag (MCAP, metadata v9) as ros2 bag record "
                     "does; ~/mark_start and ~/mark_stop publish demonstration markers.",
         epilog="Stop with Ctrl-C (SIGINT) or SIGTERM: the bag is closed with every message "
                "received. Exit status 2 with one line on bad options.")
-    parser.add_argument("--topics", nargs="+", default=[], metavar="TOPIC",
-                        help="topics to record (they may appear later)")
-    parser.add_argument("--all", "-a", dest="all_topics", action="store_true",
-                        help="record every topic, also those that appear later")
-    parser.add_argument("--out", "-o", default=None,
-                        help="bag folder to create (new or empty; default stable_ds_<date>)")
-    parser.add_argument("--compression", default="none", metavar="|".join(COMPRESSIONS),
-                        help="MCAP chunk compression (default none)")
-    parser.add_argument("--max-duration", type=float, default=0.0, metavar="S",
-                        help="stop after S seconds (default 0: until stopped)")
-    parser.add_argument("--marker-topic", default="demonstration",
-                        help="where ~/mark_start and ~/mark_stop publish (default "
-                             "demonstration: relative, /demonstration in the root namespace)")
-    parser.add_argument("--poll-interval", type=float, default=0.1, metavar="S",
-                        help="seconds between looks for new topics (default 0.1)")
-    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    add_arguments(parser, RECORD_PARAMS)
     return parser
 
 
