@@ -5,9 +5,10 @@ Every node has one table, a tuple of :class:`Param`: the learner
 :data:`stable_ds_ros.learn_params.LEARNER_PARAMS`, the controller
 :data:`stable_ds_ros.controller_params.CONTROLLER_PARAMS`, the simulated arm
 :data:`stable_ds_ros.sim_arm_params.SIM_ARM_PARAMS`, the recorder and the bag player
-:data:`stable_ds_ros.bag_params.RECORD_PARAMS` and :data:`~stable_ds_ros.bag_params.PLAY_PARAMS`;
-the robot's rows :data:`stable_ds_ros.robot_params.ROBOT_PARAMS` are shared by the nodes that
-need the arm. Nodes declare their ROS parameters from a table
+:data:`stable_ds_ros.bags.options.RECORD_PARAMS` and
+:data:`~stable_ds_ros.bags.options.PLAY_PARAMS`; the robot's rows
+:data:`stable_ds_ros.robot_params.ROBOT_PARAMS` are shared by the nodes that need the arm.
+Nodes declare their ROS parameters from a table
 (:func:`stable_ds_ros.nodes._params.spec_from_table`), CLIs build their flags from it
 (:func:`add_arguments`) and the option dataclasses check their values with its ranges
 (:func:`check_values`). This module imports nothing of the package: every layer may use it.
