@@ -19,7 +19,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	MPLBACKEND=Agg $(PY) -m pytest -q -n 2 --dist loadfile test
+	MPLBACKEND=Agg $(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder test
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) benchmarks/fit_time.py

@@ -33,7 +33,8 @@ def burners(k: int) -> list[subprocess.Popen]:
 def one_run(extra: list[str], workers: int) -> tuple[list[str], str, float]:
     """One ``pytest -m dds`` run: the failed test ids, its summary line and its seconds."""
     start = time.monotonic()
-    parallel = ["-n", str(workers), "--dist", "loadfile"] if workers > 1 else []
+    parallel = (["-n", str(workers), "--dist", "loadfile", "--no-loadscope-reorder"]
+                if workers > 1 else [])
     proc = subprocess.run([sys.executable, "-m", "pytest", "-m", "dds", "-q", "-rfE",
                            "-p", "no:cacheprovider", *parallel, *extra], cwd=ROOT,
                           capture_output=True, text=True)

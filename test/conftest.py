@@ -1,8 +1,11 @@
-"""Shared test setup: an isolated DDS domain for this run, headless plotting, shared fixtures."""
+"""Shared test setup: an isolated DDS domain for this run, headless plotting, shared fixtures,
+and the order in which pytest-xdist hands out the test modules (longest first)."""
 import os
 import types
+from pathlib import Path
 
 import pytest
+from suite_tools import longest_first, module_costs, once_a_run, run_folder
 
 from stable_ds_ros.nodes.domain import isolate
 
@@ -12,19 +15,23 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 isolate()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def model_files(tmp_path_factory):
-    """Two learned and proven reaching fields, at TARGET and 1 cm away, and a corrupt file.
+    """Two learned and proven reaching fields, at TARGET and 1 cm away, and a corrupt file,
+    made once a run (read them, do not change them).
 
     ``{name: (path, x*)}`` with names ``"a"``, ``"b"`` and ``"corrupt"`` (x* None).
     """
+    return once_a_run(tmp_path_factory, "model_files", _model_files)
+
+
+def _model_files(folder: Path) -> dict:
     # Imported here, not at the top: the environment above is set before the package loads.
     from reaching import TARGET, reaching_demos
 
     from stable_ds_ros.learning import LearnerConfig
     from stable_ds_ros.learning.repair import certify_and_repair
 
-    folder = tmp_path_factory.mktemp("models")
     paths = {}
     for name, shift in (("a", 0.0), ("b", 0.01)):
         # The learner's path (learn, certify, repair): the controller refuses unproven models.
@@ -43,24 +50,29 @@ def model_files(tmp_path_factory):
 @pytest.fixture(scope="session")
 def icub_model_path(tmp_path_factory):
     """The learner's default model of the bundled bag (L_ELM, certified), learned once a run."""
-    from pathlib import Path
+    return once_a_run(tmp_path_factory, "icub_model", _icub_model)
 
+
+def _icub_model(folder: Path) -> str:
     from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
     bag = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
     options = LearnOptions(candidate="elm", seed=0)
     demos, figures = load_demonstrations(bag, options)
     result = learn_model(demos, options, figures=figures, evaluate=False)
-    return str(save_model(result, tmp_path_factory.mktemp("icub") / "icub_elm.npz").resolve())
+    return str(save_model(result, folder / "icub_elm.npz").resolve())
 
 
 @pytest.fixture(scope="session")
 def arm_models(tmp_path_factory):
     """Panda and UR5 models learned from their teaching bags (every URDF joint, shuffled), once
     a run: ``{name: (model path, bag, hand at the bag's end posture)}``."""
+    return once_a_run(tmp_path_factory, "arm_models", _arm_models)
+
+
+def _arm_models(folder: Path) -> dict:
     from arms import learn, teach
 
-    folder = tmp_path_factory.mktemp("arms")
     models = {}
     for name in ("panda", "ur5"):
         bag, end, _ = teach(name, folder)
@@ -75,10 +87,7 @@ def teaching_session(tmp_path_factory):
     pytest-xdist workers of the run (their base temporary folders share a parent)."""
     from sessions import shared_session
 
-    root = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        root = root.parent
-    root = root / "teaching_sessions"
+    root = run_folder(tmp_path_factory) / "teaching_sessions"
     root.mkdir(exist_ok=True)
     return lambda seed, cfg: shared_session(root, seed, cfg)
 
@@ -95,7 +104,9 @@ def _uses_dds(module) -> bool:
 
 
 def pytest_collection_modifyitems(config, items):
-    """Mark every test of a DDS module ``dds`` (``-m dds``: benchmarks/flake_hunt.py)."""
+    """Mark every test of a DDS module ``dds`` (``-m dds``: benchmarks/flake_hunt.py) and
+    order the modules longest first (:func:`longest_first`)."""
     for item in items:
         if item.module is not None and _uses_dds(item.module):
             item.add_marker(pytest.mark.dds)
+    items[:] = longest_first(items, module_costs())
