@@ -22,7 +22,7 @@ def model_files(tmp_path_factory):
 
     ``{name: (path, x*)}`` with names ``"a"``, ``"b"`` and ``"corrupt"`` (x* None).
     """
-    return once_a_run(tmp_path_factory, "model_files", _model_files)
+    return once_a_run(run_folder(tmp_path_factory), "model_files", _model_files)
 
 
 def _model_files(folder: Path) -> dict:
@@ -50,7 +50,7 @@ def _model_files(folder: Path) -> dict:
 @pytest.fixture(scope="session")
 def icub_model_path(tmp_path_factory):
     """The learner's default model of the bundled bag (L_ELM, certified), learned once a run."""
-    return once_a_run(tmp_path_factory, "icub_model", _icub_model)
+    return once_a_run(run_folder(tmp_path_factory), "icub_model", _icub_model)
 
 
 def _icub_model(folder: Path) -> str:
@@ -67,7 +67,7 @@ def _icub_model(folder: Path) -> str:
 def arm_models(tmp_path_factory):
     """Panda and UR5 models learned from their teaching bags (every URDF joint, shuffled), once
     a run: ``{name: (model path, bag, hand at the bag's end posture)}``."""
-    return once_a_run(tmp_path_factory, "arm_models", _arm_models)
+    return once_a_run(run_folder(tmp_path_factory), "arm_models", _arm_models)
 
 
 def _arm_models(folder: Path) -> dict:

@@ -16,15 +16,15 @@ def run_folder(tmp_path_factory) -> Path:
     return root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
 
 
-def once_a_run(tmp_path_factory, name: str, build):
-    """``build(folder)`` once a test run, its result shared by every worker process.
+def once_a_run(root: Path, name: str, build):
+    """``build(folder)`` once for every process that shares ``root`` (:func:`run_folder`: once
+    a test run, the result shared by every worker process).
 
     The first caller builds in a folder of its own (a lock file: the others wait) and pickles
     the result; every caller, the first included, returns the unpickled result. ``build``
     writes its files into ``folder`` and returns what the tests need (paths, arrays). A build
     that raises leaves no result: the next caller builds again.
     """
-    root = run_folder(tmp_path_factory)
     folder = root / name
     with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes

@@ -4,7 +4,7 @@ import multiprocessing
 import types
 from pathlib import Path
 
-from suite_tools import MODULE_COSTS, longest_first, module_costs, once_a_run
+from suite_tools import MODULE_COSTS, longest_first, module_costs, once_a_run, run_folder
 
 
 def _items(*names):
@@ -31,14 +31,6 @@ def test_the_shipped_costs_name_existing_test_modules():
     assert json.loads(MODULE_COSTS.read_text()) == costs
 
 
-class _Factory:
-    def __init__(self, base):
-        self.base = base
-
-    def getbasetemp(self):
-        return self.base
-
-
 def _build(folder):
     (folder / "data.txt").write_text("built")
     with open(folder.parent / "builds.log", "a") as log:  # one line per build
@@ -47,7 +39,7 @@ def _build(folder):
 
 
 def _use(base, queue):
-    result = once_a_run(_Factory(Path(base)), "thing", _build)
+    result = once_a_run(Path(base), "thing", _build)
     queue.put((str(result["file"]), result["names"], Path(result["file"]).read_text()))
 
 
@@ -73,10 +65,18 @@ def test_a_failed_build_leaves_nothing_and_the_next_caller_builds(tmp_path):
         raise RuntimeError("broken build")
 
     try:
-        once_a_run(_Factory(tmp_path), "thing", failing)
+        once_a_run(tmp_path, "thing", failing)
     except RuntimeError:
         pass
     else:
         raise AssertionError("the build's error was swallowed")
     assert not (tmp_path / "thing").exists()
-    assert once_a_run(_Factory(tmp_path), "thing", lambda f: 7) == 7
+    assert once_a_run(tmp_path, "thing", lambda f: 7) == 7
+
+
+def test_the_run_folder_is_shared_by_the_workers_of_a_run(tmp_path, monkeypatch):
+    factory = types.SimpleNamespace(getbasetemp=lambda: tmp_path / "popen-gw1")
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw1")
+    assert run_folder(factory) == tmp_path
+    monkeypatch.delenv("PYTEST_XDIST_WORKER")
+    assert run_folder(factory) == tmp_path / "popen-gw1"
