@@ -7,7 +7,7 @@ import pytest
 import rclpy
 from bagtools import T0_NS, joint_state
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from rostools import spin_until
 from std_msgs.msg import String
@@ -100,15 +100,20 @@ def test_remap_syntax_is_checked():
         parse_remaps(["a=b"])
 
 
-def test_loop_replays_the_bag_again(small_bag, ros):
+def test_loop_replays_the_bag_again(small_bag, ros, tmp_path):
     node, executor = ros
     received = []
     node.create_subscription(JointState, "/joint_states", lambda raw: received.append(raw),
-                             QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE),
-                             raw=True)
+                             QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL,
+                                        reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    # Two loops are more messages than the player's default queue (reliable, depth 100) holds
+    # unacknowledged: a probe starved for a moment would lose some. keep_all loses none.
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text("/joint_states:\n  history: keep_all\n  reliability: reliable\n")
     player = subprocess.Popen([sys.executable, "-m", "stable_ds_ros.nodes.bag_play",
                                str(small_bag), "--topics", "/joint_states", "--rate", "20",
-                               "--loop", "--wait-for-subscribers", "1"],
+                               "--loop", "--wait-for-subscribers", "1",
+                               "--qos-profile-overrides-path", str(overrides)],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for _ in range(600):
