@@ -1,6 +1,11 @@
-"""Shared test setup: an isolated DDS domain for this run, headless plotting, shared fixtures."""
+"""Shared test setup: an isolated DDS domain for this run, headless plotting, shared fixtures.
+
+The tests lie in ``unit/`` (ROS-free), ``nodes/`` (in-process rclpy) and ``dds/`` (node
+processes over DDS); their helpers in the package ``support`` (pytest.ini puts test/ on the path).
+"""
 import os
 import types
+from pathlib import Path
 
 import pytest
 
@@ -19,10 +24,10 @@ def model_files(tmp_path_factory):
     ``{name: (path, x*)}`` with names ``"a"``, ``"b"`` and ``"corrupt"`` (x* None).
     """
     # Imported here, not at the top: the environment above is set before the package loads.
-    from reaching import TARGET, reaching_demos
-
     from stable_ds_ros.learning import LearnerConfig
     from stable_ds_ros.learning.repair import certify_and_repair
+
+    from support.reaching import TARGET, reaching_demos
 
     folder = tmp_path_factory.mktemp("models")
     paths = {}
@@ -43,8 +48,6 @@ def model_files(tmp_path_factory):
 @pytest.fixture(scope="session")
 def icub_model_path(tmp_path_factory):
     """The learner's default model of the bundled bag (L_ELM, certified), learned once a run."""
-    from pathlib import Path
-
     from stable_ds_ros.learn_job import LearnOptions, learn_model, load_demonstrations, save_model
 
     bag = Path(__file__).resolve().parents[1] / "bags" / "icub_kinesthetic"
@@ -58,7 +61,7 @@ def icub_model_path(tmp_path_factory):
 def arm_models(tmp_path_factory):
     """Panda and UR5 models learned from their teaching bags (every URDF joint, shuffled), once
     a run: ``{name: (model path, bag, hand at the bag's end posture)}``."""
-    from arms import learn, teach
+    from support.arms import learn, teach
 
     folder = tmp_path_factory.mktemp("arms")
     models = {}
@@ -73,7 +76,7 @@ def teaching_session(tmp_path_factory):
     """``teaching_session(seed, cfg) -> (bags, truth)``: the teaching session of ``sessions.py``,
     written once a test run and shared by every test that asks for it, also by the other
     pytest-xdist workers of the run (their base temporary folders share a parent)."""
-    from sessions import shared_session
+    from support.sessions import shared_session
 
     root = tmp_path_factory.getbasetemp()
     if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -83,13 +86,20 @@ def teaching_session(tmp_path_factory):
     return lambda seed, cfg: shared_session(root, seed, cfg)
 
 
+#: The folders whose tests talk over DDS: in-process rclpy nodes, node processes.
+DDS_FOLDERS = ("nodes", "dds")
+
+
 def _uses_dds(module) -> bool:
-    """True for a test module that talks over DDS: it holds something of rclpy or of the
-    node-process helpers (``rostools``)."""
+    """True for a test module that talks over DDS: it lies in ``nodes/`` or ``dds/``, or holds
+    something of rclpy or of the node-process helpers (``support.rostools``)."""
+    if Path(module.__file__).parent.name in DDS_FOLDERS:
+        return True
     for value in vars(module).values():
         name = value.__name__ if isinstance(value, types.ModuleType) else \
             getattr(value, "__module__", None)
-        if isinstance(name, str) and (name.split(".")[0] == "rclpy" or name == "rostools"):
+        if isinstance(name, str) and (name.split(".")[0] == "rclpy"
+                                      or name.startswith("support.rostools")):
             return True
     return False
 

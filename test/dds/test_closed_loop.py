@@ -1,0 +1,289 @@
+"""Closed loop over DDS: controller and simulated arm as separate processes, a learned model.
+
+The model is fitted by ``learn()`` to synthetic 3-D reaching demonstrations around a hand target
+in the iCub's right-arm workspace. A probe node in this process pushes the arm, injects NaN
+states, watches every command and reads the hand position from ``/joint_states`` through its own
+kinematics.
+"""
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import TwistStamped, Vector3Stamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import SetBool
+
+from stable_ds_ros.learning import LearnerConfig, learn
+
+from support.reaching import KIN, TARGET, TARGET_POSTURE, reaching_demos
+
+pytestmark = pytest.mark.timeout(240)
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    model = learn(reaching_demos(TARGET), candidate="quadratic",
+                  config=LearnerConfig(n_hidden=30, n_candidates=5000), seed=1)
+    path = tmp_path_factory.mktemp("model") / "reach.npz"
+    model.save(path)
+    return path, model
+
+
+def _floats(values) -> str:
+    return "[" + ", ".join(f"{float(v):.6f}" for v in values) + "]"
+
+
+class Probe(Node):
+    """Watches the controller and the arm; pushes and injects bad states."""
+
+    def __init__(self, context):
+        super().__init__("closed_loop_probe", context=context)
+        self.hand = None
+        self.hand_time = -math.inf
+        self.hand_speed = math.inf
+        self.status = {}
+        self.statuses = []
+        self.twists = []
+        self.joint_commands = 0
+        self.bad_commands = []
+        self.create_subscription(JointState, "/joint_states", self._on_state, 50)
+        self.create_subscription(String, "/stable_ds_controller/status", self._on_status, 50)
+        self.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command",
+                                 self._on_twist, 50)
+        self.create_subscription(JointState, "/stable_ds_controller/joint_command",
+                                 self._on_command, 50)
+        self.push_pub = self.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10)
+        self.state_pub = self.create_publisher(JointState, "/joint_states", 10)
+
+    def _on_state(self, msg):
+        if "r_elbow" not in msg.name or not np.isfinite(msg.position).all():
+            return  # our own injected NaN states
+        q = KIN.select(msg.name, msg.position)
+        self.hand = KIN.forward(q)
+        self.hand_time = time.monotonic()
+        qd = KIN.select(msg.name, msg.velocity)
+        self.hand_speed = float(np.linalg.norm(KIN.jacobian(q) @ qd))
+
+    def _on_status(self, msg):
+        self.status = json.loads(msg.data)
+        self.statuses.append(self.status)
+
+    def _on_twist(self, msg):
+        v = np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z])
+        # By the controller's stamp: topics are delivered (and processed here) in no common
+        # order, so a twist published before a status may be taken after it.
+        self.twists.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, v))
+        if not np.isfinite(v).all():
+            self.bad_commands.append(("twist", v))
+
+    def _on_command(self, msg):
+        self.joint_commands += 1
+        q = np.asarray(msg.position)
+        qd = np.asarray(msg.velocity)
+        if not (np.isfinite(q).all() and np.isfinite(qd).all() and KIN.within_limits(q, tol=1e-9)):
+            self.bad_commands.append(("joint", q, qd))
+
+    def distance(self) -> float:
+        return math.inf if self.hand is None else float(np.linalg.norm(self.hand - TARGET))
+
+    def push(self, displacement):
+        msg = Vector3Stamped()
+        msg.header.frame_id = "root_link"
+        msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in displacement)
+        self.push_pub.publish(msg)
+
+
+class System:
+    def __init__(self, probe, executor, processes):
+        self.probe = probe
+        self.executor = executor
+        self.processes = processes
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+            for name, proc in self.processes.items():
+                if proc.poll() is not None:
+                    raise RuntimeError(f"{name} exited with {proc.returncode}: "
+                                       f"{proc.stderr.read()[-2000:]}")
+        return condition()
+
+    def settle(self, timeout: float = 6.0) -> bool:
+        """Wait until the hand is within 1 cm of the target and has stopped (< 2 mm/s)."""
+        p = self.probe
+        return self.spin_until(lambda: p.distance() < 0.01 and p.hand_speed < 0.002, timeout)
+
+    def place_hand(self, x0, min_distance=0.015) -> float | None:
+        """Push the hand toward ``x0``; return the start distance reached, None if unreachable."""
+        p = self.probe
+        self.settle()
+        p.push(np.asarray(x0) - p.hand)
+        if not self.spin_until(lambda: p.distance() > min_distance, 1.5):
+            return None
+        return p.distance()
+
+
+@pytest.fixture(scope="module")
+def system(model_file, tmp_path_factory):
+    path, _ = model_file
+    params = tmp_path_factory.mktemp("params") / "params.yaml"
+    params.write_text(
+        "stable_ds_controller:\n  ros__parameters:\n"
+        f"    model_path: '{path}'\n"
+        f"    rest_positions: {_floats(TARGET_POSTURE)}\n"
+        "    state_timeout: 0.1\n"
+        "    allow_uncertified: true\n"  # a small L_q fit, not proven stable
+        "stable_ds_sim_arm:\n  ros__parameters:\n"
+        f"    initial_positions: {_floats(TARGET_POSTURE)}\n"
+    )
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    processes = {}
+    for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"),
+                         ("controller", "stable_ds_ros.nodes.controller")):
+        processes[name] = subprocess.Popen(
+            [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        )
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    probe = Probe(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    sysm = System(probe, executor, processes)
+    try:
+        # The controller starts disabled: enable it explicitly, as a user would.
+        enable = probe.create_client(SetBool, "/stable_ds_controller/enable")
+        assert sysm.spin_until(enable.service_is_ready, 90.0), "no ~/enable service within 90 s"
+        answer = enable.call_async(SetBool.Request(data=True))
+        assert sysm.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
+
+        def moving():
+            return probe.status.get("state") in ("CONVERGED", "MOVING")
+
+        assert sysm.spin_until(moving, 30.0), \
+            f"controller never reported a moving/converged state: {probe.status}"
+        yield sysm
+    finally:
+        for proc in processes.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.send_signal(signal.SIGINT)
+        for proc in processes.values():
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        executor.shutdown()
+        probe.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_hand_reaches_target_from_ten_random_starts(system, model_file):
+    _, model = model_file
+    rng = np.random.default_rng(7)
+    lo, hi = model.region
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    starts, attempts = [], 0
+    while len(starts) < 10:
+        attempts += 1
+        assert attempts <= 25, f"only {len(starts)} reachable starts in {attempts - 1} tries"
+        x0 = rng.uniform(centre - 0.8 * half, centre + 0.8 * half)
+        if np.linalg.norm(x0 - TARGET) < 0.025:
+            continue
+        start = system.place_hand(x0)
+        if start is None:
+            continue  # outside the arm's reach from this posture; draw another start
+        assert system.settle(), (
+            f"hand stuck {system.probe.distance():.4f} m from the target after a start "
+            f"{start:.3f} m away; status {system.probe.status}"
+        )
+        starts.append(start)
+    assert min(starts) > 0.015
+    assert not system.probe.bad_commands
+
+
+def test_push_mid_motion_is_recovered(system):
+    p = system.probe
+    start = system.place_hand(TARGET + np.array([0.03, 0.02, -0.02]), min_distance=0.03)
+    assert start is not None
+    assert system.spin_until(lambda: p.distance() < 0.6 * start, 3.0), \
+        "waited 3.0 s for p.distance() < 0.6 * start"
+    before = p.distance()
+    assert before > 0.01, "the hand arrived before the push; the test would not test a push"
+    # Back toward where it came from (a reachable direction), 2.5 cm.
+    away = (p.hand - TARGET) / np.linalg.norm(p.hand - TARGET)
+    p.push(0.025 * away)
+    assert system.spin_until(lambda: p.distance() > before + 0.01, 1.5), \
+        "push did not move the hand"
+    assert system.settle(), f"not recovered: {p.distance():.4f} m from target, status {p.status}"
+
+
+def test_stale_joint_states_halt_with_zero_velocity(system):
+    """Once the arm's joint states stop, every status the controller stamps later than
+    ``state_timeout`` plus one period says HALT_STALE_STATE and every twist it stamps then is
+    zero; it resumes when they come back.
+
+    Judged by the controller's own stamps (status ``stamp``, twist header), against the moment
+    the arm was stopped (its last state was measured before): under load, delivery and this
+    process lag by seconds (seen with both cores busy: a status arrived 1.0 s after its stamp),
+    and a halt may come and go while queued states still arrive. test_stale_state.py proves
+    the step on random schedules."""
+    p = system.probe
+    system.place_hand(TARGET + np.array([-0.03, 0.03, 0.02]))
+    sim = system.processes["sim_arm"]
+    sim.send_signal(signal.SIGSTOP)  # the "driver" freezes: /joint_states stops
+    stopped = time.time()  # the system clock, which the controller stamps with
+    bound = stopped + 0.1 + 0.01 + 0.01  # state_timeout, a period, transport lag and clocks
+    try:
+        assert system.spin_until(lambda: p.status.get("stamp", 0.0) > bound + 0.1
+                                 and sum(t > bound for t, _ in p.twists) >= 5, 20.0), \
+            f"no status 0.1 s and 5 twists past the bound within 20 s; last {p.status}"
+        late = [s for s in p.statuses if s["stamp"] > bound]
+        assert late and all(s["state"] == "HALT_STALE_STATE" for s in late), \
+            [(s["stamp"] - stopped, s["state"]) for s in late]
+        after = [v for t, v in p.twists if t > bound]
+        assert len(after) >= 5 and all(not v.any() for v in after), \
+            "non-zero velocity stamped past the bound"
+    finally:
+        sim.send_signal(signal.SIGCONT)
+    assert system.spin_until(lambda: p.status.get("state") != "HALT_STALE_STATE", 20.0), \
+        f"still halted 20 s after the arm resumed: {p.status}"
+    assert system.settle(20.0), f"not settled after the arm resumed: {p.status}"
+
+
+def test_nan_state_is_never_propagated(system):
+    p = system.probe
+    system.place_hand(TARGET + np.array([0.02, -0.03, 0.03]))
+    commands_before = p.joint_commands
+    bad = JointState()
+    bad.name = list(KIN.joints)
+    for value in (math.nan, math.inf, -math.inf):
+        bad.position = [value] + [0.0] * (KIN.n - 1)
+        # Until counted: the controller keeps the newest joint state only (depth 1), so the
+        # arm's next state may replace a bad one before the controller takes it.
+        wanted = p.status.get("invalid_states", 0) + 1
+        deadline = time.monotonic() + 20.0
+        while p.status.get("invalid_states", 0) < wanted:
+            assert time.monotonic() < deadline, f"bad state {value} not counted in 20 s"
+            p.state_pub.publish(bad)
+            system.spin_until(lambda w=wanted: p.status.get("invalid_states", 0) >= w, 0.2)
+    assert system.spin_until(lambda: any(s.get("state") == "INVALID_STATE"
+                                         for s in p.statuses), 20.0), \
+        "waited 20 s for an INVALID_STATE status"
+    assert system.settle(20.0), f"not settled after the bad states: {p.status}"
+    assert p.joint_commands > commands_before
+    assert not p.bad_commands, p.bad_commands[:3]

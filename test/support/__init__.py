@@ -1,0 +1,1 @@
+"""Helpers of the test suite (no tests): probes, node processes, arms, bags, reaching."""

@@ -1,0 +1,145 @@
+"""The layers of docs/architecture.md: imports only run downward.
+
+Read with ast, so the test sees every import of every module, also those inside functions.
+"""
+import ast
+import graphlib
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[2] / "stable_ds_ros"
+
+#: What each layer may import of this package (besides itself and the package's __init__).
+ALLOWED = {
+    "learning": set(),
+    "robot": set(),
+    "bags": set(),
+    "demos": {"bags", "learning", "robot"},
+    "param_table": set(),
+    "robot_params": {"param_table"},
+    "learn_params": {"demos", "learning", "param_table", "robot_params"},
+    "learn_job": {"bags", "demos", "learn_params", "learning", "param_table", "robot",
+                  "robot_params"},
+}
+#: Outside packages a layer must not import.
+FORBIDDEN = {"learning": {"rclpy"}, "robot": {"rclpy"}, "demos": {"rclpy"}}
+
+
+def _imports(path: Path) -> set[str]:
+    """Absolute names of the modules ``path`` imports."""
+    module = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    package = module if path.name == "__init__.py" else module[:-1]
+    package = package[:-1] if package[-1] == "__init__" else package
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(package[: len(package) - (node.level - 1)])
+                names.add(".".join(base + ([node.module] if node.module else [])))
+            elif node.module:
+                names.add(node.module)
+    return names
+
+
+def _layer(name: str) -> str | None:
+    parts = name.split(".")
+    return parts[1] if parts[0] == "stable_ds_ros" and len(parts) > 1 else None
+
+
+@pytest.mark.parametrize("layer", sorted(ALLOWED))
+def test_a_layer_imports_only_the_layers_below_it(layer):
+    root = PACKAGE / layer
+    files = sorted(root.rglob("*.py")) if root.is_dir() else [PACKAGE / f"{layer}.py"]
+    assert files
+    for path in files:
+        for name in _imports(path):
+            target = _layer(name)
+            assert target in (None, layer) or target in ALLOWED[layer], \
+                f"{path.relative_to(PACKAGE)} imports {name} ({layer} may import {ALLOWED[layer]})"
+            top = name.split(".")[0]
+            assert top not in FORBIDDEN.get(layer, set()), \
+                f"{path.relative_to(PACKAGE)} imports {name}"
+
+
+def test_the_check_sees_relative_imports():
+    # robot/control.py imports ArmKinematics relatively: the parser must resolve it.
+    assert "stable_ds_ros.robot.kinematics" in _imports(PACKAGE / "robot" / "control.py")
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _lazy_homes(path: Path) -> dict[str, str]:
+    """A lazy package's ``_HOME`` (name -> submodule), read from its ``__init__.py``."""
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "_HOME"
+                                                for t in node.targets):
+            return ast.literal_eval(node.value)
+    return {}
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the package modules it imports (anywhere in it, type-only imports too).
+
+    ``from pkg import name`` counts as an import of ``pkg.name`` when that is a module, or of
+    the module a lazy package's ``_HOME`` loads ``name`` from; else of ``pkg`` itself.
+    """
+    paths = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    homes = {name: _lazy_homes(p) for name, p in paths.items() if p.name == "__init__.py"}
+    graph = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges = set()
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                edges |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                    base = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    base = node.module or ""
+                for alias in node.names:
+                    sub = f"{base}.{alias.name}"
+                    lazy = homes.get(base, {}).get(alias.name)
+                    edges.add(sub if sub in paths else f"{base}.{lazy}" if lazy else base)
+        graph[name] = {e for e in edges if e in paths and e != name}
+    return graph
+
+
+def test_the_import_graph_has_no_cycle():
+    graph = _import_graph()
+    assert "stable_ds_ros.robot.kinematics" in graph["stable_ds_ros.robot.control"]
+    assert "stable_ds_ros.demos.extract" in graph["stable_ds_ros.learn_job"]  # via the lazy name
+    try:
+        order = list(graphlib.TopologicalSorter(graph).static_order())
+    except graphlib.CycleError as exc:
+        pytest.fail(f"import cycle: {' -> '.join(exc.args[1])}")
+    assert len(order) == len(graph)
+
+
+
+#: The benchmark scripts every benchmark may import: where results go, what the machine is.
+SHARED_BENCHMARK_HELPERS = {"results_log", "machine"}
+
+
+def test_benchmarks_import_the_library_and_the_shared_helpers_only():
+    benchmarks = PACKAGE.parent / "benchmarks"
+    scripts = {p.stem for p in benchmarks.glob("*.py")}
+    assert SHARED_BENCHMARK_HELPERS <= scripts and len(scripts) > 2
+    for path in sorted(benchmarks.glob("*.py")):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        names = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names.add(node.module.split(".")[0])
+        other = (names & scripts) - SHARED_BENCHMARK_HELPERS - {path.stem}
+        assert not other, f"benchmarks/{path.name} imports the benchmark script(s) {other}"
+        assert "sys.path" not in path.read_text(), f"benchmarks/{path.name} edits sys.path"
