@@ -9,14 +9,11 @@ robot_state_publisher does, after checking that the controller says it waits for
 of the model's x* within 25 s of the arm's own stamps.
 """
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -25,7 +22,7 @@ from stable_ds_ros.learning import StableDS
 from stable_ds_ros.nodes.robot_source import DESCRIPTION_QOS
 
 from support.arms import ARMS, description
-from support.rostools import NodeProcesses
+from support.rostools import Probe
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -33,18 +30,15 @@ ROOT = Path(__file__).resolve().parents[2]
 NAMES = ("panda", "ur5")
 
 
-class Probe:
+class ArmsProbe(Probe):
     """Hands (stamp, position) from each namespace's joint states, status and diagnostics."""
 
-    def __init__(self, context):
-        self.node = rclpy.create_node("any_arm_probe", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self, log_dir):
+        super().__init__("any_arm_probe", log_dir, period=0.01)
         self.kin = {name: description(name).kinematics() for name in NAMES}
         self.hands = {name: [] for name in NAMES}
         self.status = {name: {} for name in NAMES}
         self.diagnostics = {}
-        self.processes = {}
         for name in NAMES:
             self.node.create_subscription(JointState, f"/{name}/joint_states",
                                           lambda m, name=name: self._on_state(name, m), 100)
@@ -62,16 +56,6 @@ class Probe:
         for status in msg.status:
             self.diagnostics[status.name] = status
 
-    def spin_until(self, condition, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-            for name, proc in self.processes.items():
-                assert proc.poll() is None, f"{name} exited with {proc.returncode}"
-        return bool(condition())
-
 
 def _robot_args(name, joints=False):
     arm = ARMS[name]
@@ -85,10 +69,7 @@ def _robot_args(name, joints=False):
 
 @pytest.fixture(scope="module")
 def arms(arm_models, tmp_path_factory):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    probe = Probe(context)
-    probe.processes = NodeProcesses(tmp_path_factory.mktemp("logs"))
+    probe = ArmsProbe(tmp_path_factory.mktemp("logs"))
     start = probe.processes.start
     sim_yaml = str(ROOT / "config" / "sim_arm.yaml")
     # The controller proves each model again on loading; on a loaded machine that can take
@@ -107,10 +88,7 @@ def arms(arm_models, tmp_path_factory):
               "-p", "base_frame:=base_link", "-p", f"model_path:={arm_models['ur5'][0]}")
         yield probe
     finally:
-        probe.processes.stop()
-        probe.executor.shutdown()
-        probe.node.destroy_node()
-        rclpy.shutdown(context=context)
+        probe.close()
 
 
 def _enable(arms, name):

@@ -50,10 +50,8 @@ def _play(args, node, executor, subscriptions, expected):
     player = subprocess.Popen([sys.executable, "-m", "stable_ds_ros.nodes.bag_play", *args],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        for _ in range(600):  # at most 30 s of 0.05 s spins
-            executor.spin_once(timeout_sec=0.05)
-            if player.poll() is not None and sum(map(len, subscriptions)) >= expected:
-                break
+        spin_until(executor, lambda: player.poll() is not None
+                   and sum(map(len, subscriptions)) >= expected, 30.0, period=0.05)
         out, err = player.communicate(timeout=30)
     finally:
         if player.poll() is None:
@@ -112,10 +110,8 @@ def test_loop_replays_the_bag_again(small_bag, ros):
                                "--loop", "--wait-for-subscribers", "1"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        for _ in range(600):
-            executor.spin_once(timeout_sec=0.05)
-            if len(received) >= 2 * N + 5 or player.poll() is not None:
-                break
+        spin_until(executor, lambda: len(received) >= 2 * N + 5 or player.poll() is not None,
+                   30.0, period=0.05)
         assert player.poll() is None, player.stderr.read()  # --loop never ends by itself
     finally:
         player.terminate()

@@ -7,18 +7,12 @@ kinematics.
 """
 import json
 import math
-import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -26,6 +20,7 @@ from std_srvs.srv import SetBool
 from stable_ds_ros.learning import LearnerConfig, learn
 
 from support.reaching import KIN, TARGET, TARGET_POSTURE, reaching_demos
+from support.rostools import Probe
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -43,11 +38,11 @@ def _floats(values) -> str:
     return "[" + ", ".join(f"{float(v):.6f}" for v in values) + "]"
 
 
-class Probe(Node):
+class LoopProbe(Probe):
     """Watches the controller and the arm; pushes and injects bad states."""
 
-    def __init__(self, context):
-        super().__init__("closed_loop_probe", context=context)
+    def __init__(self, log_dir):
+        super().__init__("closed_loop_probe", log_dir)
         self.hand = None
         self.hand_time = -math.inf
         self.hand_speed = math.inf
@@ -56,14 +51,15 @@ class Probe(Node):
         self.twists = []
         self.joint_commands = 0
         self.bad_commands = []
-        self.create_subscription(JointState, "/joint_states", self._on_state, 50)
-        self.create_subscription(String, "/stable_ds_controller/status", self._on_status, 50)
-        self.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command",
+        node = self.node
+        node.create_subscription(JointState, "/joint_states", self._on_state, 50)
+        node.create_subscription(String, "/stable_ds_controller/status", self._on_status, 50)
+        node.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command",
                                  self._on_twist, 50)
-        self.create_subscription(JointState, "/stable_ds_controller/joint_command",
+        node.create_subscription(JointState, "/stable_ds_controller/joint_command",
                                  self._on_command, 50)
-        self.push_pub = self.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10)
-        self.state_pub = self.create_publisher(JointState, "/joint_states", 10)
+        self.push_pub = node.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10)
+        self.state_pub = node.create_publisher(JointState, "/joint_states", 10)
 
     def _on_state(self, msg):
         if "r_elbow" not in msg.name or not np.isfinite(msg.position).all():
@@ -102,38 +98,18 @@ class Probe(Node):
         msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in displacement)
         self.push_pub.publish(msg)
 
-
-class System:
-    def __init__(self, probe, executor, processes):
-        self.probe = probe
-        self.executor = executor
-        self.processes = processes
-
-    def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-            for name, proc in self.processes.items():
-                if proc.poll() is not None:
-                    raise RuntimeError(f"{name} exited with {proc.returncode}: "
-                                       f"{proc.stderr.read()[-2000:]}")
-        return condition()
-
     def settle(self, timeout: float = 6.0) -> bool:
         """Wait until the hand is within 1 cm of the target and has stopped (< 2 mm/s)."""
-        p = self.probe
-        return self.spin_until(lambda: p.distance() < 0.01 and p.hand_speed < 0.002, timeout)
+        return self.spin_until(lambda: self.distance() < 0.01 and self.hand_speed < 0.002,
+                               timeout)
 
     def place_hand(self, x0, min_distance=0.015) -> float | None:
         """Push the hand toward ``x0``; return the start distance reached, None if unreachable."""
-        p = self.probe
         self.settle()
-        p.push(np.asarray(x0) - p.hand)
-        if not self.spin_until(lambda: p.distance() > min_distance, 1.5):
+        self.push(np.asarray(x0) - self.hand)
+        if not self.spin_until(lambda: self.distance() > min_distance, 1.5):
             return None
-        return p.distance()
+        return self.distance()
 
 
 @pytest.fixture(scope="module")
@@ -149,47 +125,24 @@ def system(model_file, tmp_path_factory):
         "stable_ds_sim_arm:\n  ros__parameters:\n"
         f"    initial_positions: {_floats(TARGET_POSTURE)}\n"
     )
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    processes = {}
-    for name, module in (("sim_arm", "stable_ds_ros.nodes.sim_arm"),
-                         ("controller", "stable_ds_ros.nodes.controller")):
-        processes[name] = subprocess.Popen(
-            [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-        )
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    probe = Probe(context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(probe)
-    sysm = System(probe, executor, processes)
+    probe = LoopProbe(tmp_path_factory.mktemp("logs"))
     try:
+        for name in ("sim_arm", "controller"):
+            probe.processes.start(name, name, "/", "--params-file", str(params))
         # The controller starts disabled: enable it explicitly, as a user would.
-        enable = probe.create_client(SetBool, "/stable_ds_controller/enable")
-        assert sysm.spin_until(enable.service_is_ready, 90.0), "no ~/enable service within 90 s"
+        enable = probe.node.create_client(SetBool, "/stable_ds_controller/enable")
+        assert probe.spin_until(enable.service_is_ready, 90.0), "no ~/enable service within 90 s"
         answer = enable.call_async(SetBool.Request(data=True))
-        assert sysm.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
+        assert probe.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
 
         def moving():
             return probe.status.get("state") in ("CONVERGED", "MOVING")
 
-        assert sysm.spin_until(moving, 30.0), \
+        assert probe.spin_until(moving, 30.0), \
             f"controller never reported a moving/converged state: {probe.status}"
-        yield sysm
+        yield probe
     finally:
-        for proc in processes.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGCONT)
-                proc.send_signal(signal.SIGINT)
-        for proc in processes.values():
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        executor.shutdown()
-        probe.destroy_node()
-        rclpy.shutdown(context=context)
+        probe.close()  # SIGCONT first: a test may leave the arm stopped
 
 
 def test_hand_reaches_target_from_ten_random_starts(system, model_file):
@@ -208,16 +161,16 @@ def test_hand_reaches_target_from_ten_random_starts(system, model_file):
         if start is None:
             continue  # outside the arm's reach from this posture; draw another start
         assert system.settle(), (
-            f"hand stuck {system.probe.distance():.4f} m from the target after a start "
-            f"{start:.3f} m away; status {system.probe.status}"
+            f"hand stuck {system.distance():.4f} m from the target after a start "
+            f"{start:.3f} m away; status {system.status}"
         )
         starts.append(start)
     assert min(starts) > 0.015
-    assert not system.probe.bad_commands
+    assert not system.bad_commands
 
 
 def test_push_mid_motion_is_recovered(system):
-    p = system.probe
+    p = system
     start = system.place_hand(TARGET + np.array([0.03, 0.02, -0.02]), min_distance=0.03)
     assert start is not None
     assert system.spin_until(lambda: p.distance() < 0.6 * start, 3.0), \
@@ -242,7 +195,7 @@ def test_stale_joint_states_halt_with_zero_velocity(system):
     process lag by seconds (seen with both cores busy: a status arrived 1.0 s after its stamp),
     and a halt may come and go while queued states still arrive. test_stale_state.py proves
     the step on random schedules."""
-    p = system.probe
+    p = system
     system.place_hand(TARGET + np.array([-0.03, 0.03, 0.02]))
     sim = system.processes["sim_arm"]
     sim.send_signal(signal.SIGSTOP)  # the "driver" freezes: /joint_states stops
@@ -266,7 +219,7 @@ def test_stale_joint_states_halt_with_zero_velocity(system):
 
 
 def test_nan_state_is_never_propagated(system):
-    p = system.probe
+    p = system
     system.place_hand(TARGET + np.array([0.02, -0.03, 0.03]))
     commands_before = p.joint_commands
     bad = JointState()

@@ -6,23 +6,18 @@ Two simulated arms in ``/r1`` and ``/r2``; a controller in ``/r1`` with ``model_
 ``/diagnostics`` carries one status per node with ``state`` and ``model_path``; a stopped arm
 takes its controller's level off OK.
 """
-import os
-import signal
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
 
 from stable_ds_ros.nodes.controller import LATCHED
 
-from support.rostools import NodeProcesses
+from support.rostools import Probe
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -35,13 +30,11 @@ def model_path(icub_model_path):
     return icub_model_path
 
 
-class Probe:
+class DeployProbe(Probe):
     """Counts every command of both namespaces, keeps the latest diagnostics per status name."""
 
-    def __init__(self, context):
-        self.node = rclpy.create_node("deploy_probe", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self, log_dir):
+        super().__init__("deploy_probe", log_dir)
         self.commands = {ns: 0 for ns in NAMESPACES}
         self.diagnostics = {}
         for ns in NAMESPACES:
@@ -51,7 +44,6 @@ class Probe:
                                           f"{ns}/forward_position_controller/commands",
                                           lambda _m, ns=ns: self._count(ns), 50)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
-        self.processes = {}
 
     def _count(self, ns):
         self.commands[ns] += 1
@@ -65,17 +57,6 @@ class Probe:
     def diag(self, ns, node="stable_ds_controller"):
         return self.diagnostics.get(f"{ns}/{node}", (None, {}))
 
-    def spin_until(self, condition, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-            for name, proc in self.processes.items():
-                if proc.poll() is not None and not name.startswith("stopped"):
-                    raise RuntimeError(f"{name} exited with {proc.returncode}")
-        return bool(condition())
-
     def enable(self, ns):
         client = self.node.create_client(SetBool, f"{ns}/stable_ds_controller/enable")
         assert self.spin_until(client.service_is_ready, 20.0), \
@@ -88,12 +69,9 @@ class Probe:
 
 @pytest.fixture()
 def system(model_path, tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    probe = Probe(context)
+    probe = DeployProbe(tmp_path)
     announce = probe.node.create_publisher(String, "/r2/stable_ds_learner/model", LATCHED)
     announce.publish(String(data=model_path))
-    probe.processes = NodeProcesses(tmp_path)
     start = probe.processes.start
 
     sim_yaml, ctrl_yaml = str(ROOT / "config" / "sim_arm.yaml"), str(ROOT / "config" /
@@ -106,10 +84,7 @@ def system(model_path, tmp_path):
         start("r2_controller", "controller", "/r2", "--params-file", ctrl_yaml)
         yield probe
     finally:
-        probe.processes.stop()
-        probe.executor.shutdown()
-        probe.node.destroy_node()
-        rclpy.shutdown(context=context)
+        probe.close()
 
 
 def _named_endpoints(p, info_by_topic, topic: str, timeout: float = 5.0) -> list[tuple]:
@@ -146,7 +121,7 @@ def test_two_namespaces_enable_diagnostics_and_stale_arm(system, model_path):
                   "/forward_position_controller/commands"):
         assert not p.node.get_publishers_info_by_topic(topic), topic
     # Three seconds of observation: no joint command from either controller.
-    p.spin_until(lambda: False, 3.0)
+    p.watch(3.0)
     assert p.commands == {"/r1": 0, "/r2": 0}
     assert all(p.diag(ns)[1]["state"] == "DISABLED" and p.diag(ns)[1]["code"] == "2"
                for ns in NAMESPACES)
@@ -166,10 +141,7 @@ def test_two_namespaces_enable_diagnostics_and_stale_arm(system, model_path):
         p.diagnostics
 
     # /r1's arm stops: its controller's level leaves OK within a few seconds, /r2 stays OK.
-    arm = p.processes.pop("r1_sim_arm")
-    p.processes["stopped_r1_sim_arm"] = arm
-    os.killpg(arm.pid, signal.SIGINT)
-    arm.wait(timeout=10)
+    p.processes.interrupt("r1_sim_arm", timeout=10)
     assert p.spin_until(lambda: p.diag("/r1")[0] not in (None, 0), 5.0), p.diag("/r1")
     assert p.diag("/r1")[1]["state"] == "HALT_STALE_STATE"
     assert p.spin_until(lambda: p.diag("/r2")[0] == 0 and float(p.diag("/r2")[1]["state_age"])

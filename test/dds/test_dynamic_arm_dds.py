@@ -7,20 +7,17 @@ through ``~/enable``) and a 40 N +x push for 0.2 s on ``~/push_force``. Times ar
 ``joint_states`` stamps.
 """
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from stable_ds_ros.robot import ArmKinematics
 
-from support.rostools import NodeProcesses
+from support.rostools import Probe
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -33,16 +30,13 @@ def model_path(icub_model_path):
     return icub_model_path
 
 
-class Probe:
+class ArmsProbe(Probe):
     """Joint states (stamp, hand, efforts) and controller status per namespace."""
 
-    def __init__(self, context, namespaces):
-        self.node = rclpy.create_node("dyn_probe", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self, log_dir, namespaces):
+        super().__init__("dyn_probe", log_dir, period=0.01)
         self.states = {ns: [] for ns in namespaces}
         self.status = {ns: {} for ns in namespaces}
-        self.processes = {}
         for ns in namespaces:
             self.node.create_subscription(JointState, f"{ns}/joint_states",
                                           lambda m, ns=ns: self._on_state(ns, m), 100)
@@ -56,16 +50,6 @@ class Probe:
         hand = KIN.forward(np.asarray(msg.position)[chain])
         efforts = np.asarray(msg.effort)[chain] if len(msg.effort) else None
         self.states[ns].append((stamp, hand, efforts))
-
-    def spin_until(self, condition, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-            for name, proc in self.processes.items():
-                assert proc.poll() is None, f"{name} exited with {proc.returncode}"
-        return bool(condition())
 
     def span(self, ns, since=0):
         """Stamp time [s] covered by the states of ``ns`` from index ``since`` on."""
@@ -89,10 +73,7 @@ class Probe:
 @pytest.fixture(scope="module")
 def arms(model_path, tmp_path_factory):
     logs_dir = tmp_path_factory.mktemp("logs")
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    probe = Probe(context, ("/fall", "/hold", "/push"))
-    probe.processes = NodeProcesses(logs_dir)
+    probe = ArmsProbe(logs_dir, ("/fall", "/hold", "/push"))
     start = probe.processes.start
 
     sim_yaml = str(ROOT / "config" / "sim_arm.yaml")
@@ -105,10 +86,7 @@ def arms(model_path, tmp_path_factory):
               str(ROOT / "config" / "controller.yaml"), "-p", f"model_path:={model_path}")
         yield probe
     finally:
-        probe.processes.stop()
-        probe.executor.shutdown()
-        probe.node.destroy_node()
-        rclpy.shutdown(context=context)
+        probe.close()
 
 
 def test_unsupported_arm_drops_its_hand_5cm_within_2s(arms):

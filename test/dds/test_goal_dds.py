@@ -14,10 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -25,7 +23,7 @@ from std_srvs.srv import SetBool
 from stable_ds_ros.learning import StableDS
 from stable_ds_ros.robot import ArmKinematics
 
-from support.rostools import NodeProcesses
+from support.rostools import Probe
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -39,13 +37,11 @@ def model_path(icub_model_path):
     return icub_model_path
 
 
-class Probe:
+class GoalProbe(Probe):
     """Hand position from joint_states, controller status and diagnostics, goal publisher."""
 
-    def __init__(self, context):
-        self.node = rclpy.create_node("goal_bar_probe", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self, log_dir):
+        super().__init__("goal_bar_probe", log_dir)
         self.kin = ArmKinematics()
         self.hand = None
         self.status, self.diagnostics = {}, {}
@@ -55,7 +51,6 @@ class Probe:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
         self.goal_pub = self.node.create_publisher(PointStamped,
                                                    f"{NS}/stable_ds_controller/goal", 10)
-        self.processes = {}
 
     def _on_state(self, msg):
         q = self.kin.select(msg.name, msg.position)
@@ -66,17 +61,6 @@ class Probe:
             if status.name == f"{NS}/stable_ds_controller":
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
 
-    def spin_until(self, condition, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-            for name, proc in self.processes.items():
-                if proc.poll() is not None:
-                    raise RuntimeError(f"{name} exited with {proc.returncode}")
-        return bool(condition())
-
     def worst_error(self, goal, seconds):
         """Largest hand distance to ``goal`` over ``seconds`` of joint states."""
         worst = 0.0
@@ -84,9 +68,8 @@ class Probe:
         def track():
             nonlocal worst
             worst = max(worst, float(np.linalg.norm(self.hand - goal)))
-            return False
 
-        self.spin_until(track, seconds)
+        self.watch(seconds, track)
         return worst
 
     def publish_goal(self, point):
@@ -101,10 +84,7 @@ class Probe:
 
 @pytest.fixture()
 def system(model_path, tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    probe = Probe(context)
-    probe.processes = NodeProcesses(tmp_path)
+    probe = GoalProbe(tmp_path)
     start = probe.processes.start
 
     try:
@@ -114,10 +94,7 @@ def system(model_path, tmp_path):
               "-p", f"model_path:={model_path}")
         yield probe
     finally:
-        probe.processes.stop()
-        probe.executor.shutdown()
-        probe.node.destroy_node()
-        rclpy.shutdown(context=context)
+        probe.close()
 
 
 def test_goals_are_reached_and_bad_goals_refused(system, model_path):

@@ -19,9 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -30,7 +28,7 @@ from stable_ds_ros.learning import StableDS
 from stable_ds_ros.nodes.controller import LATCHED
 from stable_ds_ros.robot import ArmKinematics
 
-from support.rostools import NodeProcesses
+from support.rostools import Probe
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -39,13 +37,11 @@ NS = "/h1"
 MAX_GAP = 0.5  # [s] between two joint commands: no stall for a check (see the docstring)
 
 
-class Probe:
+class HandoffProbe(Probe):
     """Hand from joint_states, command stamps, controller status and diagnostics, announcer."""
 
-    def __init__(self, context):
-        self.node = rclpy.create_node("handoff_bar_probe", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self, log_dir):
+        super().__init__("handoff_bar_probe", log_dir)
         self.kin = ArmKinematics()
         self.hand = None
         self.stamps = []
@@ -58,7 +54,6 @@ class Probe:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
         self.announce = self.node.create_publisher(String, f"{NS}/stable_ds_learner/model",
                                                    LATCHED)
-        self.processes = {}
 
     def _on_state(self, msg):
         self.hand = self.kin.forward(self.kin.select(msg.name, msg.position))
@@ -77,17 +72,6 @@ class Probe:
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.diagnostics["message"] = status.message
 
-    def spin_until(self, condition, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-            for name, proc in self.processes.items():
-                if proc.poll() is not None:
-                    raise RuntimeError(f"{name} exited with {proc.returncode}")
-        return bool(condition())
-
     def farthest(self, origin, seconds):
         """Largest hand distance from ``origin`` over ``seconds`` of joint states."""
         worst = 0.0
@@ -95,9 +79,8 @@ class Probe:
         def track():
             nonlocal worst
             worst = max(worst, float(np.linalg.norm(self.hand - origin)))
-            return False
 
-        self.spin_until(track, seconds)
+        self.watch(seconds, track)
         return worst
 
     def distance(self, point):
@@ -125,10 +108,7 @@ def models(icub_model_path, tmp_path_factory):
 
 @pytest.fixture()
 def system(models, tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    probe = Probe(context)
-    probe.processes = NodeProcesses(tmp_path)
+    probe = HandoffProbe(tmp_path)
     start = probe.processes.start
     try:
         start("sim_arm", "sim_arm", NS, "--params-file", str(ROOT / "config" / "sim_arm.yaml"))
@@ -140,10 +120,7 @@ def system(models, tmp_path):
               "-p", "certificate_max_seconds:=60.0")
         yield probe
     finally:
-        probe.processes.stop()
-        probe.executor.shutdown()
-        probe.node.destroy_node()
-        rclpy.shutdown(context=context)
+        probe.close()
 
 
 def test_announced_models_are_checked_off_the_loop_like_goals(system, models):

@@ -22,23 +22,11 @@ from stable_ds_ros.robot.sim import SimulatedArm
 
 from support.reaching import KIN, TARGET_POSTURE
 from support.rostools import in_process_ros
+from support.stand_ins import LinearDS
 
 pytestmark = pytest.mark.timeout(120)
 
 TIMEOUT, RATE = 0.1, 100.0
-
-
-class LinearDS:
-    """x' = -2 (x - x*)."""
-
-    def __init__(self, target):
-        self.target = np.asarray(target, dtype=float)
-
-    def velocity(self, X):
-        return -2.0 * (np.atleast_2d(X) - self.target)
-
-    def lyapunov(self, X):
-        return np.sum((np.atleast_2d(X) - self.target) ** 2, axis=1)
 
 
 class Clocks:

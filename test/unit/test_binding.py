@@ -4,7 +4,6 @@ import warnings
 
 import numpy as np
 import pytest
-from test_certify import _linear_demos
 
 from stable_ds_ros.learning import (
     LearnerConfig,
@@ -16,10 +15,12 @@ from stable_ds_ros.learning import (
 )
 from stable_ds_ros.learning.modelfile import load_model_file, save_model_file
 
+from support.stand_ins import linear_demos
+
 
 @pytest.fixture(scope="module")
 def certified(tmp_path_factory):
-    model = learn(_linear_demos(), candidate="elm",
+    model = learn(linear_demos(), candidate="elm",
                   config=LearnerConfig(n_hidden=20, n_candidates=20_000))
     cert = certify(model, max_seconds=20)
     assert cert.proven, cert.summary()

@@ -7,7 +7,6 @@ from scipy.optimize import brentq
 
 from stable_ds_ros.cli.certify import main as certify_main
 from stable_ds_ros.learning import (
-    Demonstration,
     ElmCandidate,
     LearnerConfig,
     MatrixCandidate,
@@ -21,6 +20,8 @@ from stable_ds_ros.learning.certify import Certificate, _decrease_bound, _positi
 from stable_ds_ros.learning.elm import random_input_layer
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.metrics import rollout
+
+from support.stand_ins import linear_demos
 
 SQUARE = np.array([[-1.0, -1.0], [1.0, 1.0]])
 
@@ -186,18 +187,9 @@ def test_unconstrained_elm_is_refused_where_a_rollout_does_not_decrease_L(angle_
     assert L[-1] > L[0]
 
 
-def _linear_demos():
-    demos = []
-    for angle in np.linspace(0.3, 2.5, 4):
-        t = np.linspace(0.0, 5.0, 200)
-        P = 10.0 * np.array([np.cos(angle), np.sin(angle)])[None, :] * np.exp(-t)[:, None]
-        demos.append(Demonstration(t, P, -P))
-    return demos
-
-
 @pytest.fixture(scope="module")
 def small_model():
-    return learn(_linear_demos(), candidate="elm",
+    return learn(linear_demos(), candidate="elm",
                  config=LearnerConfig(n_hidden=20, n_candidates=20_000))
 
 

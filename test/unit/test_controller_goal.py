@@ -3,7 +3,6 @@ import math
 
 import numpy as np
 import pytest
-from test_controller_step import LinearDS, _run
 
 from stable_ds_ros.learning import Demonstration, LearnerConfig, learn
 from stable_ds_ros.learning.certify import certify
@@ -19,6 +18,7 @@ from stable_ds_ros.robot.goal import (
 from stable_ds_ros.robot.prediction import PathPredictor
 
 from support.reaching import TARGET, TARGET_POSTURE
+from support.stand_ins import LinearDS, step_together
 
 
 def straight_demos(target, gain=1.5):
@@ -58,19 +58,19 @@ def test_goal_moves_the_attractor_and_the_learned_target_restores_it(model, kin)
     learned = model.target.copy()
     ctrl = ArmController(kin, model)
     sim = _sim(kin)
-    _run(ctrl, sim, 1.0)
+    step_together(ctrl, sim, 1.0)
     assert _hand_error(sim, learned) < 0.005
     goal = learned + np.array([0.03, -0.02, 0.01])  # 3.7 cm away
     np.testing.assert_array_equal(ctrl.set_goal(goal, now=1.0), goal)
     np.testing.assert_array_equal(ctrl.target, goal)
     assert ctrl.learned is model and ctrl.model is not model
     np.testing.assert_array_equal(model.target, learned)  # the learned model is untouched
-    outs = _run(ctrl, sim, 10.0, t0=1.0)
+    outs = step_together(ctrl, sim, 10.0, t0=1.0)
     assert _hand_error(sim, goal) < 0.005 and outs[-1].status == State.CONVERGED
     assert outs[-1].distance == pytest.approx(_hand_error(sim, goal), abs=1e-3)
     np.testing.assert_array_equal(ctrl.set_goal(learned, now=11.0), learned)
     assert ctrl.model is model  # the learned field itself, not a translation by zero
-    _run(ctrl, sim, 10.0, t0=11.0)
+    step_together(ctrl, sim, 10.0, t0=11.0)
     assert _hand_error(sim, learned) < 0.005
 
 
@@ -124,9 +124,9 @@ def test_reach_check_accepts_nearby_postures_and_refuses_beyond_the_arm(kin):
 def test_a_goal_move_while_enabled_blends_in(model, kin):
     ctrl = ArmController(kin, model, ControllerConfig(enable_ramp=0.2))
     sim = _sim(kin)
-    _run(ctrl, sim, 1.0)
+    step_together(ctrl, sim, 1.0)
     ctrl.set_goal(model.target + np.array([-0.03, 0.0, 0.02]), now=1.0)
-    outs = _run(ctrl, sim, 0.6, t0=1.0)
+    outs = step_together(ctrl, sim, 0.6, t0=1.0)
     speeds = np.array([np.linalg.norm(o.velocity) for o in outs])
     steps = np.linalg.norm(np.diff([o.velocity for o in outs], axis=0), axis=1)
     assert speeds.max() > 0.02  # the moved field does drive the hand
@@ -136,12 +136,12 @@ def test_a_goal_move_while_enabled_blends_in(model, kin):
 def test_regions_follow_omega_and_the_certified_sublevel_set(model, kin):
     ctrl = ArmController(kin, model, ControllerConfig(outside_speed=0.03))
     sim = _sim(kin)
-    assert _run(ctrl, sim, 0.2)[-1].region == INSIDE_CERTIFIED
+    assert step_together(ctrl, sim, 0.2)[-1].region == INSIDE_CERTIFIED
     # Omega spans 4.4 cm either side of x*: with the goal 6 cm away the hand is outside.
     goal = model.target + np.array([0.06, 0.0, 0.0])
     ctrl.set_goal(goal, now=0.2)
     moved, level = ctrl.model, model.report.certificate.level
-    outs = _run(ctrl, sim, 12.0, t0=0.2)
+    outs = step_together(ctrl, sim, 12.0, t0=0.2)
     regions = [o.region for o in outs]
     assert regions[0] == OUTSIDE and regions[-1] == INSIDE_CERTIFIED
     assert _hand_error(sim, goal) < 0.005
@@ -184,10 +184,10 @@ def test_predicted_path_outside_omega_is_the_straight_approach(model, kin):
 def test_disabled_steps_report_the_region_and_a_new_model_resets_the_goal(model, kin):
     ctrl = ArmController(kin, model, enabled=False)
     sim = _sim(kin)
-    out = _run(ctrl, sim, 0.05)[-1]
+    out = step_together(ctrl, sim, 0.05)[-1]
     assert out.status == State.DISABLED and out.region == INSIDE_CERTIFIED
     ctrl.set_goal(model.target + np.array([0.06, 0.0, 0.0]))
-    assert _run(ctrl, sim, 0.05)[-1].region == OUTSIDE
+    assert step_together(ctrl, sim, 0.05)[-1].region == OUTSIDE
     other = model.translated(model.target + 0.01)
     ctrl.set_model(other)
     assert ctrl.learned is other and ctrl.model is other
@@ -206,11 +206,11 @@ def test_goal_config_validation():
 def test_a_goal_set_while_halted_blends_in_from_rest(model, kin):
     ctrl = ArmController(kin, model, ControllerConfig(enable_ramp=0.2, state_timeout=0.1))
     sim = _sim(kin)
-    _run(ctrl, sim, 0.5)
+    step_together(ctrl, sim, 0.5)
     ctrl.set_goal(model.target + np.array([0.0, 0.03, 0.0]), now=0.5)
-    _run(ctrl, sim, 0.1, t0=0.5)  # moving toward the new goal
+    step_together(ctrl, sim, 0.1, t0=0.5)  # moving toward the new goal
     assert ctrl.step(1.0).status == State.HALT_STALE_STATE  # no state since 0.59 s
     ctrl.set_goal(model.target + np.array([0.0, -0.03, 0.0]), now=1.0)
-    outs = _run(ctrl, sim, 0.4, t0=1.0)
+    outs = step_together(ctrl, sim, 0.4, t0=1.0)
     speeds = np.array([np.linalg.norm(o.velocity) for o in outs])
     assert speeds.max() > 0.02 and speeds[0] < 0.1 * speeds.max()

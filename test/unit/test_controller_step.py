@@ -10,19 +10,7 @@ from stable_ds_ros.robot.control import ArmController, ControllerConfig, State, 
 from stable_ds_ros.robot.prediction import PathPredictor
 from stable_ds_ros.robot.sim import SimulatedArm
 
-
-class LinearDS:
-    """Stand-in for a learned model: x' = -k (x - x*), L = |x - x*|^2."""
-
-    def __init__(self, target, gain=2.0):
-        self.target = np.asarray(target, dtype=float)
-        self.gain = gain
-
-    def velocity(self, X):
-        return -self.gain * (np.atleast_2d(X) - self.target)
-
-    def lyapunov(self, X):
-        return np.sum((np.atleast_2d(X) - self.target) ** 2, axis=1)
+from support.stand_ins import LinearDS, step_together
 
 
 class NaNDS(LinearDS):
@@ -49,21 +37,6 @@ def push_kin():
     return ArmKinematics(velocity_limit=50.0, null_space_gain=0.0)
 
 
-def _run(ctrl, sim, seconds, t0=0.0):
-    """Step controller and simulated arm together at the controller rate; return the outputs."""
-    dt = 1.0 / ctrl.config.rate
-    outs = []
-    for k in range(int(round(seconds / dt))):
-        now = t0 + k * dt
-        ctrl.update_state(sim.names, sim.positions, now)
-        out = ctrl.step(now)
-        if out.command:
-            sim.command(ctrl.kinematics.joints, out.q_target)
-        sim.step(dt)
-        outs.append(out)
-    return outs
-
-
 def test_no_command_before_a_state(kin):
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home())))
     out = ctrl.step(0.0)
@@ -79,7 +52,7 @@ def test_hand_reaches_target_from_random_starts(central_kin, push_kin):
         sim = SimulatedArm(push_kin, time_constant=0.05, initial=CENTRAL)
         sim.push(rng.uniform(-0.05, 0.05, size=3))
         ctrl.reset()
-        outs = _run(ctrl, sim, 4.0)
+        outs = step_together(ctrl, sim, 4.0)
         assert np.linalg.norm(sim.hand() - target) < 0.01
         assert outs[-1].status == State.CONVERGED
         for out in outs:
@@ -93,11 +66,11 @@ def test_push_mid_motion_is_recovered(central_kin, push_kin):
     ctrl = ArmController(kin, LinearDS(target))
     sim = SimulatedArm(push_kin, initial=CENTRAL)
     sim.push([0.05, -0.04, 0.03])
-    _run(ctrl, sim, 0.5)
+    step_together(ctrl, sim, 0.5)
     moved = sim.push([0.0, 0.0, 0.06])
     assert np.linalg.norm(moved - [0.0, 0.0, 0.06]) < 1e-3
     assert np.linalg.norm(sim.hand() - target) > 0.04
-    _run(ctrl, sim, 4.0, t0=0.5)
+    step_together(ctrl, sim, 4.0, t0=0.5)
     assert np.linalg.norm(sim.hand() - target) < 0.01
 
 
@@ -105,7 +78,7 @@ def test_stale_state_halts_with_zero_velocity(kin):
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05),
                          ControllerConfig(state_timeout=0.1))
     sim = SimulatedArm(kin)
-    _run(ctrl, sim, 0.2)
+    step_together(ctrl, sim, 0.2)
     moving = ctrl.step(0.2)
     assert moving.command and np.linalg.norm(moving.velocity) > 0
     last_target = moving.q_target.copy()
@@ -121,7 +94,7 @@ def test_stale_state_halts_with_zero_velocity(kin):
 def test_nan_state_is_ignored_and_reported(kin):
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.03))
     sim = SimulatedArm(kin)
-    _run(ctrl, sim, 0.1)
+    step_together(ctrl, sim, 0.1)
     before = ctrl.q_meas.copy()
     bad = sim.positions.copy()
     bad[sim.names.index("r_elbow")] = math.nan
@@ -142,7 +115,7 @@ def test_an_invalid_state_during_a_halt_is_reported_once_the_arm_moves_again(kin
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.03),
                          ControllerConfig(state_timeout=0.1))
     sim = SimulatedArm(kin)
-    _run(ctrl, sim, 0.1)
+    step_together(ctrl, sim, 0.1)
     bad = sim.positions.copy()
     bad[sim.names.index("r_elbow")] = math.nan
     assert not ctrl.update_state(sim.names, bad, 0.5)
@@ -165,7 +138,7 @@ def test_targets_stay_in_limits_when_the_field_pulls_out_of_reach(kin):
     far = kin.forward(kin.home()) + np.array([0.0, 1.0, 0.0])  # a metre away: unreachable
     ctrl = ArmController(kin, LinearDS(far, gain=5.0), ControllerConfig(max_speed=0.3))
     sim = SimulatedArm(kin)
-    outs = _run(ctrl, sim, 3.0)
+    outs = step_together(ctrl, sim, 3.0)
     assert all(kin.within_limits(o.q_target) for o in outs)
     assert any(o.status == State.JOINT_LIMIT for o in outs)
     assert all(np.linalg.norm(o.velocity) <= 0.3 + 1e-12 for o in outs)
@@ -273,8 +246,8 @@ def test_hold_orientation_keeps_the_first_hand_rotation(central_kin, push_kin):
     R0, _ = kin.pose(sim_free.chain_positions)
     free = ArmController(kin, LinearDS(target))
     hold = ArmController(kin, LinearDS(target), ControllerConfig(hold_orientation=True))
-    _run(free, sim_free, 3.0)
-    _run(hold, sim_hold, 3.0)
+    step_together(free, sim_free, 3.0)
+    step_together(hold, sim_hold, 3.0)
     for sim in (sim_free, sim_hold):
         assert np.linalg.norm(sim.hand() - target) < 0.005
     err = lambda sim: np.linalg.norm(pin.log3(kin.pose(sim.chain_positions)[0] @ R0.T))  # noqa: E731
@@ -332,7 +305,7 @@ def test_model_learned_from_the_icub_bag_drives_the_arm_to_its_target(kin, push_
             sim.push(rng.uniform(-0.02, 0.02, size=3))
         start = np.linalg.norm(sim.hand() - model.target)
         ctrl.reset()
-        outs = _run(ctrl, sim, 10.0)
+        outs = step_together(ctrl, sim, 10.0)
         assert start > 0.15
         assert np.linalg.norm(sim.hand() - model.target) < 0.01, outs[-1].status
         assert all(kin.within_limits(o.q_target) for o in outs)
@@ -362,11 +335,11 @@ def test_disabled_step_commands_nothing_and_enable_ramps_in_from_the_measurement
     target = kin.forward(kin.home()) + 0.05
     ctrl = ArmController(kin, LinearDS(target), ControllerConfig(enable_ramp=0.2), enabled=False)
     sim = SimulatedArm(kin)
-    outs = _run(ctrl, sim, 0.3)
+    outs = step_together(ctrl, sim, 0.3)
     assert all(o.status == State.DISABLED and not o.command for o in outs)
     assert outs[-1].distance == pytest.approx(np.linalg.norm(kin.forward(kin.home()) - target))
     ctrl.enable()
-    outs = _run(ctrl, sim, 0.5, t0=0.3)
+    outs = step_together(ctrl, sim, 0.5, t0=0.3)
     np.testing.assert_allclose(outs[0].q_target, kin.home(), atol=1e-12)
     speeds = np.array([np.linalg.norm(o.velocity) for o in outs])
     assert speeds[0] == 0.0 and np.all(np.diff(speeds[:20]) >= -1e-12)
@@ -380,9 +353,9 @@ def test_model_swap_while_enabled_blends_the_fields(kin):
     home = kin.forward(kin.home())
     ctrl = ArmController(kin, LinearDS(home + 0.04), ControllerConfig(enable_ramp=0.2))
     sim = SimulatedArm(kin)
-    before = _run(ctrl, sim, 0.5)
+    before = step_together(ctrl, sim, 0.5)
     ctrl.set_model(LinearDS(home - 0.04), now=0.5)
-    after = _run(ctrl, sim, 0.3, t0=0.5)
+    after = step_together(ctrl, sim, 0.3, t0=0.5)
     v = np.array([o.velocity for o in before[-1:] + after])
     jumps = np.linalg.norm(np.diff(v, axis=0), axis=1)
     swing = np.linalg.norm(v[-1] - v[0])
@@ -407,7 +380,7 @@ def test_a_stopped_node_clock_halts_even_while_fresh_states_arrive(kin):
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05),
                          ControllerConfig(state_timeout=0.1))
     sim = SimulatedArm(kin)
-    _run(ctrl, sim, 0.3)
+    step_together(ctrl, sim, 0.3)
     moving = ctrl.step(0.3)
     ctrl.update_state(sim.names, sim.positions, 0.3, wall=50.0)
     out = ctrl.step(0.3, wall=50.01, clock_stopped=0.15)
@@ -421,11 +394,11 @@ def test_leaving_a_halt_ramps_the_command_in_from_rest(kin):
     ctrl = ArmController(kin, LinearDS(kin.forward(kin.home()) + 0.05),
                          ControllerConfig(state_timeout=0.1, enable_ramp=0.2))
     sim = SimulatedArm(kin)
-    before = _run(ctrl, sim, 0.5)
+    before = step_together(ctrl, sim, 0.5)
     full = np.linalg.norm(before[-1].velocity)
     assert full > 0.02
     assert ctrl.step(0.5 + 0.15).status == State.HALT_STALE_STATE
-    after = _run(ctrl, sim, 0.3, t0=0.7)
+    after = step_together(ctrl, sim, 0.3, t0=0.7)
     speeds = np.array([np.linalg.norm(o.velocity) for o in after])
     assert speeds[0] < 0.05 * full  # no jump back to full speed
     assert np.all(np.diff(speeds[:15]) >= -1e-9) and speeds[-1] > 0.5 * speeds.max()

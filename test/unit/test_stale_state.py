@@ -17,21 +17,10 @@ from stable_ds_ros.robot.control import ArmController, ControllerConfig, State
 from stable_ds_ros.robot.lateness import FLOOR_DRIFT, REANCHOR_AFTER, StateLateness
 from stable_ds_ros.robot.sim import SimulatedArm
 
+from support.stand_ins import LinearDS
+
 TIMEOUT = 0.1
 RATE = 100.0
-
-
-class LinearDS:
-    """x' = -2 (x - x*): converges inside the 3 s of a schedule."""
-
-    def __init__(self, target):
-        self.target = np.asarray(target, dtype=float)
-
-    def velocity(self, X):
-        return -2.0 * (np.atleast_2d(X) - self.target)
-
-    def lyapunov(self, X):
-        return np.sum((np.atleast_2d(X) - self.target) ** 2, axis=1)
 
 
 @pytest.fixture(scope="module")

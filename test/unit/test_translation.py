@@ -2,13 +2,15 @@
 import numpy as np
 import pytest
 
-from stable_ds_ros.learning import Demonstration, LearnerConfig, StableDS, fit_elm, learn
+from stable_ds_ros.learning import LearnerConfig, StableDS, fit_elm, learn
 from stable_ds_ros.learning.certify import certify
 from stable_ds_ros.learning.demonstration import mean_duration
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.lyapunov import CANDIDATES
 from stable_ds_ros.learning.metrics import convergence
 from stable_ds_ros.learning.region import sample_region, sampling_box, unit_distance
+
+from support.stand_ins import linear_demos
 
 
 @pytest.fixture(scope="module")
@@ -86,19 +88,10 @@ def test_translated_model_saves_and_loads(model, tmp_path):
     np.testing.assert_array_equal(loaded.region, moved.region)
 
 
-def _linear_demos():
-    demos = []
-    for angle in np.linspace(0.3, 2.5, 4):
-        t = np.linspace(0.0, 5.0, 200)
-        P = 10.0 * np.array([np.cos(angle), np.sin(angle)])[None, :] * np.exp(-t)[:, None]
-        demos.append(Demonstration(t, P, -P))
-    return demos
-
-
 @pytest.fixture(scope="module", params=["elm", "quadratic"])
 def certified(request):
     """A small model, its certificate, and the model carrying it in its report."""
-    model = learn(_linear_demos(), candidate=request.param,
+    model = learn(linear_demos(), candidate=request.param,
                   config=LearnerConfig(n_hidden=20, n_candidates=20_000))
     cert = certify(model, max_seconds=20)
     assert cert.proven, cert.summary()
