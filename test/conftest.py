@@ -73,7 +73,7 @@ def arm_models(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def teaching_session(tmp_path_factory):
-    """``teaching_session(seed, cfg) -> (bags, truth)``: the teaching session of ``sessions.py``,
+    """``teaching_session(seed, cfg) -> (bags, truth)``: ``demos.session_teaching``'s session,
     written once a test run and shared by every test that asks for it, also by the other
     pytest-xdist workers of the run (their base temporary folders share a parent)."""
     from support.sessions import shared_session

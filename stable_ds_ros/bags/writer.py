@@ -55,6 +55,11 @@ class _OpenFile:
         self.end_ns = 0
 
 
+def serialize(message) -> bytes:
+    """The CDR bytes :meth:`BagWriter.write` stores for ``message`` (an rclpy message)."""
+    return canonical_cdr(serialize_message(message), type(message))
+
+
 class BagWriter:
     """Write a rosbag2 bag folder that ``ros2 bag info`` / ``ros2 bag play`` accept on Jazzy.
 
@@ -121,9 +126,7 @@ class BagWriter:
 
     def write(self, topic: str, message, stamp_ns: int) -> None:
         """Append ``message`` (an rclpy message) on ``topic`` with log time ``stamp_ns``."""
-        type_name = type_name_of(message)
-        data = canonical_cdr(serialize_message(message), type(message))
-        self.write_serialized(topic, type_name, data, stamp_ns)
+        self.write_serialized(topic, type_name_of(message), serialize(message), stamp_ns)
 
     def write_serialized(self, topic: str, type_name: str, data: bytes, stamp_ns: int,
                          publish_ns: int | None = None) -> None:

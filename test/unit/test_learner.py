@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from stable_ds_ros.cli.learn import build_parser, main, read_params_file
+from stable_ds_ros.demos.session_teaching import SessionConfig
 from stable_ds_ros.learn_job import LearnError, LearnOptions, learn_model, load_demonstrations
 from stable_ds_ros.learn_params import (
     CONFIG_FIELDS,
@@ -27,8 +28,6 @@ from stable_ds_ros.learning.tune import (
     DEFAULT_SEEDS,
     derived_seeds,
 )
-
-from support.sessions import SessionConfig
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -9,11 +9,11 @@ from std_msgs.msg import String
 
 from stable_ds_ros.bags import BagWriter
 from stable_ds_ros.demos import extract_demonstrations_with_report, plot_segmentation, report_lines
+from stable_ds_ros.demos.session_teaching import SessionConfig
 from stable_ds_ros.demos.timebase import time_base
 from stable_ds_ros.robot.kinematics import ArmKinematics
 
 from support.bagtools import T0_NS, ToyKinematics, joint_state, smooth_move, write_joint_bag
-from support.sessions import SessionConfig
 
 BASE = SessionConfig()
 VARIANTS = {
