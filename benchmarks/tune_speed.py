@@ -30,7 +30,7 @@ TREE = Path(__file__).resolve().parent.parent
 
 def one(shape: str, seed: int, workers: int | None, small: bool = False) -> dict:
     """Tune one shape in this process (whichever ``stable_ds_ros`` is on the path); ``small``:
-    the configuration of ``test/test_tune.py`` instead (3 demonstrations, every 20th sample,
+    the configuration of ``test/unit/test_tune.py`` instead (3 demonstrations, every 20th sample,
     30 neurons, 3000 candidates, its grid of 3, 2 seeds, keep 2, 3 draws)."""
     import time
 
@@ -92,7 +92,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None,
                         help="this tree's tune(workers=...); default: its default")
     parser.add_argument("--small", action="store_true",
-                        help="the configuration of test/test_tune.py (see one())")
+                        help="the configuration of test/unit/test_tune.py (see one())")
     parser.add_argument("--out", default=None,
                         help="default: results/tune_speed.md (tune_speed_small.md for --small)")
     args = parser.parse_args()
@@ -100,7 +100,7 @@ def main() -> None:
                 if line.startswith("model name")), "unknown CPU")
     lines = ["# tune(): old tree against this tree, back to back", "",
              f"Command: `benchmarks/tune_speed.py {' '.join(sys.argv[1:])}`; "
-             + ("test/test_tune.py's configuration" if args.small else "all samples")
+             + ("test/unit/test_tune.py's configuration" if args.small else "all samples")
              + f", x* the origin; {cpu}, {os.cpu_count()} cores shared with other jobs "
              "(1-minute load average before each tune in the table).", "",
              "| shape | seed | old [s] (load) | new [s] (load) | speed-up | CPU old [s] | "

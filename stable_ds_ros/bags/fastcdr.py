@@ -4,7 +4,7 @@
 most of the time of reading a session. Demonstrations need the stamp, the joint names and the
 positions, which this module reads with ``struct`` and ``numpy`` from the CDR bytes (XCDR1,
 as rosbag2 stores them: a 4-byte encapsulation header, then every primitive aligned to its
-size from the header's end), and ``std_msgs/String`` markers. ``test/test_fastcdr.py`` checks
+size from the header's end), and ``std_msgs/String`` markers. ``test/nodes/test_fastcdr.py`` checks
 them against rclpy.
 """
 from __future__ import annotations

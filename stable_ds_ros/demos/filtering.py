@@ -2,7 +2,7 @@
 
 The Savitzky-Golay filter is computed here in numpy (:func:`savgol`): it is one small
 least-squares problem per window length, and importing ``scipy.signal`` for it took 0.5-0.9 s,
-more than half of ``stable-ds-learn``'s imports. ``test/test_filtering.py`` checks it against
+more than half of ``stable-ds-learn``'s imports. ``test/unit/test_filtering.py`` checks it against
 ``scipy.signal.savgol_filter`` (``mode="interp"``).
 """
 from __future__ import annotations

@@ -20,7 +20,7 @@ def expit(a) -> np.ndarray:
     ``e = exp(-a)``: ``fl(e)`` has a relative error of at most a few ulps (numpy's ``exp``),
     ``1 + e`` and the reciprocal round once each, so ``f`` has a relative error below about
     5 units of roundoff; ``f <= 1`` makes that an absolute error below 5 u, well inside the
-    certificate's allowance (``test/test_logistic.py`` measures it against an
+    certificate's allowance (``test/unit/test_logistic.py`` measures it against an
     extended-precision reference). Its speed against scipy's ``expit`` and ``tanh``:
     ``benchmarks/activations.py``.
     """

@@ -1,4 +1,4 @@
-"""The deployment bar of issue 14, over DDS with separate processes started from config/*.yaml.
+"""Deployment in namespaces, over DDS with separate processes started from config/*.yaml.
 
 Two simulated arms in ``/r1`` and ``/r2``; a controller in ``/r1`` with ``model_path``, one in
 ``/r2`` without, after a model path was announced on ``/r2/stable_ds_learner/model``

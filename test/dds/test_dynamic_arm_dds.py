@@ -1,4 +1,5 @@
-"""Issue 17's bar over DDS: rigid-body sim arms from config/sim_arm.yaml in namespaces.
+"""Rigid-body sim arms over DDS from config/sim_arm.yaml in namespaces: an unsupported arm
+falls, a compensated one holds, a controlled one recovers from a push.
 
 Separate processes in this test run's domain (conftest). ``/fall``: ``joint_stiffness:=0.0`` and
 ``gravity_compensation:=false`` from the command line; ``/hold``: the defaults, no command;

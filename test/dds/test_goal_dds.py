@@ -1,4 +1,4 @@
-"""The bar of issue 18 over DDS, with separate processes started from config/*.yaml.
+"""Moving the goal over DDS, with separate processes started from config/*.yaml.
 
 The bundled iCub model is learned; the simulated arm and the controller run in ``/m1``; once the
 enabled controller has converged, goals 3.6 cm from x* published on

@@ -1,5 +1,5 @@
-"""The bar of issue 24 over DDS: model hand-off never stalls the loop, never sends the arm where a
-goal could not go.
+"""Model hand-off over DDS: it never stalls the loop, never sends the arm where a goal could
+not go.
 
 The simulated arm and the controller (config/*.yaml, the model learned from the bundled bag) run
 in ``/h1`` as separate processes; once the enabled controller has converged, models are
@@ -8,7 +8,7 @@ model moved 0.6 m (out of reach; ``translated`` carries its certificate over) is
 hand stays; ``/dev/zero`` and a missing path are refused with what they are; the model moved
 3 cm is taken and the hand reaches its x*. Throughout, the joint commands' stamps (the
 controller's clock at publication) show no stall: never more than MAX_GAP apart, where a check on
-the loop (a proof, 0.8-4.4 s before) would leave a gap of seconds. The 50 ms of the issue's bar
+the loop (a proof, 0.8-4.4 s before) would leave a gap of seconds. A 50 ms bound on the gaps
 is a timing figure, measured by this test's printout on a quiet machine (docs/robot.md), not
 asserted: a loaded machine (the other xdist worker) delays single periods without any stall.
 """

@@ -110,7 +110,7 @@ def test_goal_phase_is_skipped_with_the_reason_when_the_status_has_no_goal():
 
 class FakeGoalSystem:
     """A lane whose controller takes goals within ``max_shift`` of x* (reporting the active one
-    in its status, as issue 18's controller does) and whose hand moves 1 mm per spin to it."""
+    in its status, as the controller node does) and whose hand moves 1 mm per spin to it."""
 
     def __init__(self, target, max_shift=0.1):
         self.target = np.asarray(target, dtype=float)

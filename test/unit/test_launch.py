@@ -3,7 +3,8 @@
 Each ``launch/*.launch.py`` is parsed (ast): every ``Node(executable=...)`` is a ``ros2 run``
 name of setup.py's table, every parameter file is in ``config/``, every parameter set in a dict
 is in the node's parameter file (or ``use_sim_time``), every ``LaunchConfiguration`` is declared
-by a ``DeclareLaunchArgument``, and the arguments the issue names are there.
+by a ``DeclareLaunchArgument``, and each file declares the arguments users pass
+(``EXPECTED_ARGUMENTS``: namespace, model_path, use_sim_time, autostart; mode for teaching).
 """
 import ast
 from pathlib import Path
