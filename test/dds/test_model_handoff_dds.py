@@ -127,7 +127,7 @@ def test_announced_models_are_checked_off_the_loop_like_goals(system, models):
     p = system
     bundled, far, near = (models[k] for k in ("bundled", "far", "near"))
     client = p.node.create_client(SetBool, f"{NS}/stable_ds_controller/enable")
-    assert p.spin_until(client.service_is_ready, 60.0)
+    p.wait_for(client.service_is_ready, 60.0, f"the service {client.srv_name}")
     # The start-up check runs on the worker: until the model is accepted, enabling is refused.
     assert p.spin_until(lambda: p.status.get("model_path") == bundled[0], 60.0), p.status
     future = client.call_async(SetBool.Request(data=True))
