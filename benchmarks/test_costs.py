@@ -1,4 +1,4 @@
-"""Time every test module and write ``test/module_costs.json``, the order of ``make test``.
+"""Time every test module and write ``test/support/module_costs.json``, the order of ``make test``.
 
 Runs the suite as ``make test`` does (``pytest -n 2 --dist loadfile``) with ``--durations=0``,
 or reads the output of such a run (``--from FILE``), and adds up each module's setup, call and
@@ -22,7 +22,7 @@ from pathlib import Path
 from results_log import machine_line, publish
 
 ROOT = Path(__file__).resolve().parents[1]
-COSTS = ROOT / "test" / "module_costs.json"
+COSTS = ROOT / "test" / "support" / "module_costs.json"
 _DURATION = re.compile(r"^([0-9.]+)s (?:setup|call|teardown)\s+(\S+?)::", re.MULTILINE)
 
 

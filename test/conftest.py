@@ -1,13 +1,18 @@
 """Shared test setup: an isolated DDS domain for this run, headless plotting, shared fixtures,
-and the order in which pytest-xdist hands out the test modules (longest first)."""
+and the order in which pytest-xdist hands out the test modules (longest first).
+
+The tests lie in ``unit/`` (ROS-free), ``nodes/`` (in-process rclpy) and ``dds/`` (node
+processes over DDS); their helpers in the package ``support`` (pytest.ini puts test/ on the path).
+"""
 import os
 import types
 from pathlib import Path
 
 import pytest
-from suite_tools import longest_first, module_costs, once_a_run, run_folder
 
 from stable_ds_ros.nodes.domain import isolate
+
+from support.suite_tools import longest_first, module_costs, once_a_run, run_folder
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 # A DDS domain of this process's own (each pytest-xdist worker claims one), discovery on this
@@ -27,10 +32,10 @@ def model_files(tmp_path_factory):
 
 def _model_files(folder: Path) -> dict:
     # Imported here, not at the top: the environment above is set before the package loads.
-    from reaching import TARGET, reaching_demos
-
     from stable_ds_ros.learning import LearnerConfig
     from stable_ds_ros.learning.repair import certify_and_repair
+
+    from support.reaching import TARGET, reaching_demos
 
     paths = {}
     for name, shift in (("a", 0.0), ("b", 0.01)):
@@ -71,7 +76,7 @@ def arm_models(tmp_path_factory):
 
 
 def _arm_models(folder: Path) -> dict:
-    from arms import learn, teach
+    from support.arms import learn, teach
 
     models = {}
     for name in ("panda", "ur5"):
@@ -82,23 +87,30 @@ def _arm_models(folder: Path) -> dict:
 
 @pytest.fixture(scope="session")
 def teaching_session(tmp_path_factory):
-    """``teaching_session(seed, cfg) -> (bags, truth)``: the teaching session of ``sessions.py``,
+    """``teaching_session(seed, cfg) -> (bags, truth)``: ``demos.session_teaching``'s session,
     written once a test run and shared by every test that asks for it, also by the other
     pytest-xdist workers of the run (their base temporary folders share a parent)."""
-    from sessions import shared_session
+    from support.sessions import shared_session
 
     root = run_folder(tmp_path_factory) / "teaching_sessions"
     root.mkdir(exist_ok=True)
     return lambda seed, cfg: shared_session(root, seed, cfg)
 
 
+#: The folders whose tests talk over DDS: in-process rclpy nodes, node processes.
+DDS_FOLDERS = ("nodes", "dds")
+
+
 def _uses_dds(module) -> bool:
-    """True for a test module that talks over DDS: it holds something of rclpy or of the
-    node-process helpers (``rostools``)."""
+    """True for a test module that talks over DDS: it lies in ``nodes/`` or ``dds/``, or holds
+    something of rclpy or of the node-process helpers (``support.rostools``)."""
+    if Path(module.__file__).parent.name in DDS_FOLDERS:
+        return True
     for value in vars(module).values():
         name = value.__name__ if isinstance(value, types.ModuleType) else \
             getattr(value, "__module__", None)
-        if isinstance(name, str) and (name.split(".")[0] == "rclpy" or name == "rostools"):
+        if isinstance(name, str) and (name.split(".")[0] == "rclpy"
+                                      or name.startswith("support.rostools")):
             return True
     return False
 
