@@ -24,6 +24,10 @@ ALLOWED = {
     "learn_params": {"demos", "learning", "param_table", "robot_params"},
     "learn_job": {"bags", "demos", "learn_params", "learning", "param_table", "robot",
                   "robot_params"},
+    # The ROS nodes: thin shells over the layers below (their tables, the learning job, the
+    # bags, the robot); never the experiment or the cli.
+    "nodes": {"bags", "controller_params", "demos", "learn_job", "learn_params", "learning",
+              "param_table", "robot", "robot_params", "sim_arm_params"},
     # The experiment of stable-ds-demo: it learns (learn_job), starts nodes as processes and
     # claims a DDS domain (nodes.domain), reads the bag's posture; no layer imports it but cli.
     "experiment": {"bags", "demos", "learn_job", "learning", "nodes", "robot"},
@@ -58,6 +62,18 @@ def _imports(path: Path) -> set[str]:
 def _layer(name: str) -> str | None:
     parts = name.split(".")
     return parts[1] if parts[0] == "stable_ds_ros" and len(parts) > 1 else None
+
+
+def test_every_module_of_the_package_is_a_layer_with_a_rule():
+    layers = {p.stem for p in PACKAGE.glob("*.py") if p.name != "__init__.py"} | \
+        {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}
+    assert layers == set(ALLOWED), \
+        f"without a rule: {sorted(layers - set(ALLOWED))}; stale: {sorted(set(ALLOWED) - layers)}"
+
+
+def test_the_layers_have_no_circle():
+    order = graphlib.TopologicalSorter({layer: ALLOWED[layer] for layer in ALLOWED})
+    assert list(order.static_order())  # raises CycleError on a circle
 
 
 @pytest.mark.parametrize("layer", sorted(ALLOWED))
