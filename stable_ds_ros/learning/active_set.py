@@ -21,10 +21,17 @@ step limit) the solver says so and the caller decides with the exact solve.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_solve, solve_triangular
 
 #: ``||z||^2`` below this (rows of unit norm) counts as "the row depends on the active ones".
 DEPENDENT = 1e-14
+
+
+def _linalg():
+    """scipy.linalg, imported when this backend first runs (``solver="dual"``): the default
+    DAQP backend imports this module for its exceptions only."""
+    import scipy.linalg
+
+    return scipy.linalg
 
 
 class Infeasible(Exception):
@@ -112,7 +119,7 @@ class DualActiveSet:
             if self.active:
                 GA = self._G[self.active]
                 v = GA @ g
-                r = cho_solve((self._L, True), v)
+                r = _linalg().cho_solve((self._L, True), v)
                 z = g - GA.T @ r
             else:
                 v = r = np.zeros(0)
@@ -144,7 +151,7 @@ class DualActiveSet:
         L = np.zeros((k + 1, k + 1))
         L[:k, :k] = self._L
         if k:
-            L[k, :k] = solve_triangular(self._L, v, lower=True)
+            L[k, :k] = _linalg().solve_triangular(self._L, v, lower=True)
         L[k, k] = np.sqrt(zz)
         self._L = L
         self.active.append(p)
@@ -172,7 +179,7 @@ class DualActiveSet:
                 GA = self._G[self.active]
                 if fresh:  # the updated factor drifted: factorise the active rows anew
                     self._refactor()
-                lam = cho_solve((self._L, True), self._h[self.active] - GA @ self.y0)
+                lam = _linalg().cho_solve((self._L, True), self._h[self.active] - GA @ self.y0)
                 y = self.y0 + GA.T @ lam
                 negative = np.min(lam) < -1e-9 * max(1.0, float(np.max(np.abs(lam))))
             else:

@@ -30,7 +30,6 @@ ConstraintError is never a solver artefact.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from .active_set import DualActiveSet, Infeasible, NotConverged
 
@@ -52,6 +51,12 @@ DAQP_INF = 1e30  # DAQP's infinity: bounds at or beyond it are absent
 # DAQP's default primal tolerance (1e-6) leaves violations of 1e-6 on these rows: tighter
 DAQP_PRIMAL_TOL = 1e-9
 EXACT_TOL = 1e-7  # accepted violation of a unit-norm row (as in least_distance)
+
+
+def _lower_solve(C: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``C^{-1} B`` for the triangular Cholesky factor ``C`` (or its transpose), by numpy's
+    LU solve: once per QP, and it spares the fit the import of scipy.linalg (0.3-0.5 s)."""
+    return np.linalg.solve(C, B)
 
 
 class ConstraintError(RuntimeError):
@@ -90,7 +95,7 @@ class SampledConstraintQP:
         n = gram.shape[0]
         kkt = gram + ridge * np.eye(n)
         self._chol = np.linalg.cholesky(kkt)  # lower C with C C^T = kkt
-        z0 = solve_triangular(self._chol, linear, lower=True)
+        z0 = _lower_solve(self._chol, linear)
         self._n_eq = int(np.atleast_2d(equalities).shape[0])
         self._null = _null_space(self._transform(np.atleast_2d(equalities)), name)
         self._y0 = self._null.T @ z0
@@ -129,11 +134,11 @@ class SampledConstraintQP:
         """``C^{-T} N`` (n, n_free), computed once: ``a^T w = (a^T C^{-T} N) y`` for a row ``a``
         and ``w = C^{-T} N y``."""
         if self._rowmap is None:
-            self._rowmap = solve_triangular(self._chol, self._null, trans="T", lower=True)
+            self._rowmap = _lower_solve(self._chol.T, self._null)
         return self._rowmap
 
     def _transform(self, rows: np.ndarray) -> np.ndarray:
-        return solve_triangular(self._chol, rows.T, lower=True).T
+        return _lower_solve(self._chol, rows.T).T
 
     def add(self, rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """Add sampled rows ``lower <= rows @ w <= upper`` (shape (k, n), (k,), (k,))."""
