@@ -45,6 +45,15 @@ from .witness_record import keep_witness
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
 CHUNK = 4096
 
+#: Boxes per axis of the grid a search over Omega starts from, by dimension (else 4).
+INITIAL_PER_DIM = {1: 8, 2: 8, 3: 8}
+#: The same for the search of ``L-dot < 0``. In 3-D the boxes of an 8-grid and of their next
+#: two bisections almost never prove it (the bundled bag's model: 5 of 3574 boxes), so that
+#: search starts at 16 per axis, the grid those bisections end on (widest side first): a fifth
+#: fewer boxes bounded, the same tiling but for the few boxes proven sooner (they end as their
+#: eight children). ``L > 0`` is proven on coarse boxes: its search keeps the 8-grid.
+DECREASE_PER_DIM = {1: 8, 2: 8, 3: 16}
+
 
 # -- the pieces --------------------------------------------------------------------------
 
@@ -76,18 +85,19 @@ def _initial_grid(region: np.ndarray, per_dim: int) -> tuple[np.ndarray, np.ndar
 
 
 def _branch_and_bound(bound, direct, region, target, radius, deadline, max_boxes,
-                      max_points, refute_half=2.0 ** -6, tiny_half=1e-8) -> _Search:
+                      max_points, refute_half=2.0 ** -6, tiny_half=1e-8,
+                      per_dim=INITIAL_PER_DIM) -> _Search:
     """Prove ``F < 0`` on ``region`` minus the ball of ``radius`` (unit box) around ``target``.
 
     ``bound(centre, half) -> (centre_value_mid, upper, tag)`` encloses F (``tag``: which bound,
     for the witness); ``direct(X)`` evaluates F with the model's own code and confirms
-    counterexamples (``F >= 0``).
+    counterexamples (``F >= 0``). ``per_dim``: boxes per axis of the first grid, by dimension.
     """
     d = region.shape[1]
     s = 2.0 / (region[1] - region[0])
     slack = box_slack(region)
     out = _Search()
-    queue = [_initial_grid(region, 8 if d <= 3 else 4)]
+    queue = [_initial_grid(region, per_dim.get(d, 4))]
     ticks = np.array([0.0, -2.0 / 3.0, 2.0 / 3.0])
     stencil = np.stack([g.ravel() for g in np.meshgrid(*[ticks] * d, indexing="ij")], axis=1)
     while queue:
@@ -382,7 +392,8 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
              "positive_radius": radius_pos}
     deadline = t0 + max_seconds
     dec = _branch_and_bound(_decrease_bound(vf, lyap), decrease_direct, region, target, radius,
-                            t0 + 0.75 * max_seconds, max_boxes, max_counterexamples)
+                            t0 + 0.75 * max_seconds, max_boxes, max_counterexamples,
+                            per_dim=DECREASE_PER_DIM)
     pos = _branch_and_bound(_positive_bound(lyap), positive_direct, region, target, radius_pos,
                             deadline, max_boxes, max_counterexamples)
     cex = list(dec.points)
