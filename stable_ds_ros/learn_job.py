@@ -7,6 +7,7 @@ executor: plain numpy and the learning library, and rclpy only where the bag rea
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -314,15 +315,50 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
         iterations=int(report.iterations), constraint_samples=int(report.constraint_samples),
         satisfaction=float(report.satisfaction),
         violation=math.nan if report.violation is None else float(report.violation))
+    scores = None
+    if evaluate and options.certify and not options.tune:
+        # the rollouts (small arrays, Python-bound) run beside the certificate (large arrays,
+        # which release the GIL); a repaired model is scored again below
+        scores = _Scores(model, demos)
+        scores.start()
     if options.certify:  # a tuned model was certified (and repaired) by tune
+        fitted = model
         model, figures["certificate"] = _certify(model, demos, options,
                                                  done=options.tune)
+        if scores is not None:
+            scores.join()
+            if model is not fitted:
+                scores = None
     reproductions = []
     if evaluate:
-        reproductions = reproduce(model.velocity, demos)
-        figures["e_velo"] = e_velo(model.velocity, demos)
-        figures["e_traj"] = e_traj(model.velocity, demos, reproductions=reproductions)
+        if scores is None:
+            scores = _Scores(model, demos)
+            scores.run()
+        reproductions, figures["e_velo"], figures["e_traj"] = scores.result()
     return LearnResult(model, list(demos), figures, reproductions)
+
+
+class _Scores(threading.Thread):
+    """RK4 reproductions, E_velo and E_traj of a model (on :meth:`run`, or in a thread)."""
+
+    def __init__(self, model: StableDS, demos):
+        super().__init__(name="learn-scores", daemon=True)
+        self.model, self.demos = model, demos
+        self._out, self._error = None, None
+
+    def run(self):
+        try:
+            fast = self.model.velocity_function()
+            reproductions = reproduce(fast, self.demos)
+            self._out = (reproductions, e_velo(self.model.velocity, self.demos),
+                         e_traj(fast, self.demos, reproductions=reproductions))
+        except BaseException as exc:  # raised again by result()
+            self._error = exc
+
+    def result(self):
+        if self._error is not None:
+            raise self._error
+        return self._out
 
 
 def _certify(model: StableDS, demos, options: LearnOptions, done: bool = False

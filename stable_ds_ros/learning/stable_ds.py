@@ -110,6 +110,20 @@ class StableDS:
         H = self.layer.hidden(as_points(X, self.n_dims))
         return (H @ self.readout.T) * self.speed_scale
 
+    def velocity_function(self):
+        """``v`` of :meth:`velocity` as a closure for many calls on a few points (the RK4 stages
+        of a rollout): the normaliser and the Fermi function folded into one product, one
+        ``tanh`` and one product (``f(a) = (1 + tanh(a / 2)) / 2``); equal to :meth:`velocity`
+        to rounding (1e-16 relative), in half its time per call. Takes (n, d) arrays only."""
+        W, b = self.layer.folded()
+        inner, shift = np.ascontiguousarray(0.5 * W.T), 0.5 * b
+        outer = 0.5 * self.speed_scale * self.readout.T
+        offset = outer.sum(axis=0)
+
+        def velocity(X: np.ndarray) -> np.ndarray:
+            return np.tanh(X @ inner + shift) @ outer + offset
+        return velocity
+
     def _require_candidate(self):
         if self.candidate is None:
             raise ValueError("this model is an unconstrained ELM (fit_elm) and has no Lyapunov "
