@@ -93,6 +93,8 @@ class LearnerNode(Node):
                 String, v["robot_description_topic"], self._on_robot_description,
                 DESCRIPTION_QOS)
         self.create_timer(0.1, self._on_timer)
+        # a finished job wakes the executor at once (the timer would take up to 0.1 s more)
+        self._wake = self.create_guard_condition(self._on_timer)
         self.diagnostics = Diagnostics(self, self._diagnose)
         self._publish_status()
         bags = [b for b in v["bags"] if b]
@@ -246,8 +248,9 @@ class LearnerNode(Node):
         self.get_logger().info(line)
 
     def _learn(self, bags_fn, options: LearnOptions, out: Path, recorded: bool) -> None:
-        """Worker thread: touches no ROS entity but the (thread-safe) logger; hands the outcome to
-        the timer."""
+        """Worker thread: touches no ROS entity but the (thread-safe) logger and the guard
+        condition that wakes the timer's callback (its trigger is thread-safe); hands the outcome
+        to that callback."""
         try:
             bags = bags_fn()
             if recorded:  # our own bag: markers around every window
@@ -264,6 +267,10 @@ class LearnerNode(Node):
             where = traceback.extract_tb(exc.__traceback__)[-1]
             self._finished = ("error", f"{type(exc).__name__}: {exc} (at "
                                        f"{Path(where.filename).name}:{where.lineno})")
+        try:
+            self._wake.trigger()
+        except Exception:  # noqa: BLE001 - a node destroyed meanwhile: nobody is waiting
+            pass
 
     def _on_timer(self) -> None:
         finished, self._finished = self._finished, None
