@@ -2,19 +2,23 @@
 
 Each run is a fresh process of the console script (one BLAS thread:
 ``OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1``), timed from outside; beside it, in the same
-rounds, the floor of any such run (``python -c "import numpy"``) and the import of the
-command's module alone. The stages come from the command's own ``times:`` and ``certificate``
-lines; what is left of the wall time is the interpreter, the imports, the evaluation and the
-file. With ``--compare TREE`` (a source tree holding ``stable_ds_ros``, e.g. one exported by
+rounds, the floor of any such run (``python -c "import numpy"``), the import of the command's
+module alone, and the controller's ``load_model`` of the model just written (its witness
+checked; timed inside its process, imports excluded). The stages come from the command's own
+``times:`` and ``certificate`` lines; what is left of the wall time is the interpreter, the
+imports, what the evaluation adds beyond the certificate (it runs beside it) and the file.
+With ``--compare TREE`` (a source tree holding ``stable_ds_ros``, e.g. one exported by
 ``git archive BASE stable_ds_ros | tar -x -C TREE``) the same command runs from that tree too,
-interleaved round by round, so both see the same load. Medians; the load average is printed
-beside every figure (the machine is shared: compare the columns of one run, not runs).
+interleaved round by round, so both see the same load. Medians, wall and CPU (user + system
+of all threads: the steadier figure on a loaded machine); the load average is printed beside
+every figure (the machine is shared: compare the columns of one run, not runs).
 
     .venv/bin/python benchmarks/learn_wall.py [--repeat 7] [--compare /tmp/base]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import resource
@@ -79,6 +83,17 @@ def stages(stdout: str) -> dict:
     return out
 
 
+#: One ``load_model`` of a model file, timed in its process, after the imports and the kinematics.
+LOAD = """import json, time
+from stable_ds_ros.nodes.controller_params import load_model
+from stable_ds_ros.robot.description import RobotDescription
+kinematics = RobotDescription().kinematics()
+t, c = time.perf_counter(), time.process_time()
+result = load_model({path!r}, kinematics=kinematics)[1]
+print(json.dumps({{"wall": time.perf_counter() - t, "cpu": time.process_time() - c,
+                  "result": result["result"]}}))"""
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
@@ -92,6 +107,7 @@ def main(argv=None) -> int:
     rows = {"python -c 'import numpy' (floor)": [], "import stable_ds_ros.cli.learn": []}
     rows.update({f"stable-ds-learn, {label}": [] for label in trees})
     figures = {label: [] for label in trees}
+    loads = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):
             rows["python -c 'import numpy' (floor)"].append(
@@ -104,6 +120,7 @@ def main(argv=None) -> int:
                     [*_script(), "--bag", str(BAG), "--out", out, "--quiet"], tree)
                 rows[f"stable-ds-learn, {label}"].append((wall, load, cpu))
                 figures[label].append(stages(stdout))
+            loads.append(timed([sys.executable, "-c", LOAD.format(path=out)], ROOT))
             print(f"round {k + 1}/{args.repeat}: " + ", ".join(
                 f"{name.split(',')[-1].strip()} {runs[-1][0]:.3f} s" for name, runs in rows.items())
                 + f" (load {os.getloadavg()[0]:.2f})", flush=True)
@@ -125,6 +142,13 @@ def main(argv=None) -> int:
         rest = wall - sum(med[key] for key in STAGES)
         lines.append(f"| {label} | {med['extract']:.3f} | {med['L']:.3f} | {med['DS']:.3f} | "
                      f"{med['certificate']:.3f} | {rest:.3f} | {med['E_traj']:.5g} |")
+    checks = [json.loads(stdout.strip().splitlines()[-1]) for _, _, _, stdout in loads]
+    lines += ["", "the controller's nodes.controller_params.load_model on this tree's model "
+              "(witness checked, no search), in each round's fresh process [s]: wall "
+              f"{statistics.median(c['wall'] for c in checks):.3f}, CPU "
+              f"{statistics.median(c['cpu'] for c in checks):.3f} (median; load average "
+              f"{statistics.median(load for _, load, _, _ in loads):.2f}); "
+              f"{checks[-1]['result']}"]
     walls = [w for w, _, _ in rows["stable-ds-learn, this tree"]]
     lines.append(f"\nmedian {statistics.median(walls):.3f} s (target <= 1.5 s: "
                  f"{'met' if statistics.median(walls) <= 1.5 else 'NOT met'} at load "
