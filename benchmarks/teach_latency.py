@@ -40,8 +40,8 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as the bar
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import rclpy
 from geometry_msgs.msg import TwistStamped
@@ -56,6 +56,7 @@ from std_srvs.srv import Trigger
 
 from stable_ds_ros.bags import BagReader
 from stable_ds_ros.nodes import learner as learner_module
+from stable_ds_ros.nodes.domain import isolate
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,6 +212,7 @@ def main(argv=None) -> int:
                     help="the controller's budget to prove a model again (its default: 10 s; "
                          "a loaded machine may need more, or the controller refuses the model)")
     args = ap.parse_args(argv)
+    isolate()  # a free DDS domain of this machine, for these nodes and the processes started here
     machine = print_report()
     events, posture = session()
     work = Path(tempfile.mkdtemp(prefix="teach_latency_"))
