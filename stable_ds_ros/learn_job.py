@@ -327,7 +327,7 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
                                                  done=options.tune)
         if scores is not None:
             scores.join()
-            if model is not fitted:
+            if not _same_field(model, fitted):  # repaired: its own scores
                 scores = None
     reproductions = []
     if evaluate:
@@ -336,6 +336,12 @@ def learn_model(demos: Sequence[Demonstration], options: LearnOptions,
             scores.run()
         reproductions, figures["e_velo"], figures["e_traj"] = scores.result()
     return LearnResult(model, list(demos), figures, reproductions)
+
+
+def _same_field(a: StableDS, b: StableDS) -> bool:
+    """Whether ``a`` and ``b`` share their field (a certificate's ``with_report`` copy does)."""
+    return (a.layer is b.layer and a.readout is b.readout and a.speed_scale == b.speed_scale
+            and a.target is b.target)
 
 
 class _Scores(threading.Thread):

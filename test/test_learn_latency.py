@@ -76,9 +76,19 @@ def test_velocity_function_is_the_velocity_to_rounding(fitted):
     assert np.abs(fast(X[:1]) - exact[:1]).max() <= 1e-12 * scale
 
 
-def test_scores_beside_the_certificate_are_the_scores_of_the_written_model(bag_demos):
+def test_scores_beside_the_certificate_are_the_scores_of_the_written_model(bag_demos,
+                                                                           monkeypatch):
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return reproduce(*args, **kwargs)
+
+    monkeypatch.setattr(learn_job, "reproduce", counted)
     result = learn_model(bag_demos, _options())
     model = result.model
+    # the certified copy of the fit is not scored twice; a repaired model is scored again
+    assert len(calls) == (1 if result.figures["certificate"]["repair_rounds"] == 0 else 2)
     assert "certificate" in result.figures
     assert result.figures["e_traj"] == pytest.approx(e_traj(model.velocity, bag_demos),
                                                      rel=1e-9)
