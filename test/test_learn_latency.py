@@ -125,3 +125,54 @@ def test_a_failing_score_is_raised_not_lost(bag_demos, fitted, monkeypatch):
     monkeypatch.setattr(learn_job, "reproduce", broken)
     with pytest.raises(ValueError, match="rollout failed"):
         learn_model(bag_demos, _options())
+
+
+class _Worker:
+    def __init__(self):
+        self.jobs = []
+
+    @property
+    def pending(self):
+        return self.jobs[-1] if self.jobs else ""
+
+    def submit(self, path, context):
+        self.jobs.append(path)
+
+
+class _Logger:
+    def info(self, _text):
+        pass
+
+
+class _Node:
+    model_path = ""
+
+    def get_logger(self):
+        return _Logger()
+
+
+def test_the_same_model_file_asked_for_twice_is_checked_once(tmp_path):
+    """The learner sets model_path and announces the file on its topic: the second request of
+    the unchanged file must not supersede (and so end) the proof of the first; a rewritten
+    file is checked again."""
+    from stable_ds_ros.nodes.controller_handoff import ModelHandoff
+
+    handoff = ModelHandoff.__new__(ModelHandoff)
+    handoff.node, handoff.worker, handoff._submitted = _Node(), _Worker(), ()
+    handoff.check = lambda path: None
+    handoff.context = lambda: None
+    path = tmp_path / "model.npz"
+    path.write_bytes(b"first")
+    assert handoff.request(str(path), "model_path set")
+    assert handoff.request(str(path), "model_path set")
+    assert handoff.worker.jobs == [str(path)]
+    fresh = tmp_path / "model.npz.tmp"
+    fresh.write_bytes(b"second model")
+    fresh.replace(path)  # an atomic rewrite, as the learner writes
+    assert handoff.request(str(path), "model_path set")
+    assert handoff.worker.jobs == [str(path)] * 2
+    other = tmp_path / "other.npz"
+    other.write_bytes(b"third")
+    assert handoff.request(str(other), "model_path set")
+    assert handoff.request(str(path), "model_path set")  # asked for again after another one
+    assert handoff.worker.jobs == [str(path), str(path), str(other), str(path)]

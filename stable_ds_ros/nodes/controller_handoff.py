@@ -4,6 +4,7 @@
 Nothing here waits on the worker."""
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -51,6 +52,7 @@ class ModelHandoff:
         self.prover.start()  # its imports take seconds: not at the first model
         self.worker = ModelWorker(self._check, name="stable_ds_model_check")
         self.reverting = False  # model_path set back to the running model: no new check
+        self._submitted: tuple = ()  # (path, file identity) of the newest job submitted
 
     def context(self) -> HandoffContext:
         """The controller as a new model is judged against it, now (copies)."""
@@ -80,6 +82,13 @@ class ModelHandoff:
             node.get_logger().error(f"{origin}: {exc}; still running "
                                     f"{node.model_path or '(no model)'}")
             return False
+        submitted = (path, _identity(path))
+        if self.worker.pending == path and submitted == self._submitted:
+            # the same unchanged file asked for again while it is checked (the learner sets
+            # model_path and announces it on its topic): superseding would end its proof
+            node.get_logger().info(f"{origin}: {path} is being checked already (LOADING)")
+            return True
+        self._submitted = submitted
         self.worker.submit(path, self.context())
         node.get_logger().info(f"{origin}: checking {path} (LOADING); the loop keeps running "
                                f"{node.model_path or '(no model: holding)'}")
@@ -185,3 +194,12 @@ class ModelHandoff:
             accept_model(model, self.kinematics, job.context, robot)
         except (ValueError, TypeError) as exc:
             raise ValueError(f"model_path {job.path!r} refused: {exc}") from exc
+
+
+def _identity(path: str) -> tuple:
+    """What tells a rewritten file from the same one: device, inode, size, mtime (ns)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return ()
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
