@@ -45,14 +45,11 @@ from .witness_record import keep_witness
 #: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
 CHUNK = 4096
 
-#: Boxes per axis of the grid a search over Omega starts from, by dimension (else 4).
-INITIAL_PER_DIM = {1: 8, 2: 8, 3: 8}
-#: The same for the search of ``L-dot < 0``. In 3-D the boxes of an 8-grid and of their next
-#: two bisections almost never prove it (the bundled bag's model: 5 of 3574 boxes), so that
-#: search starts at 16 per axis, the grid those bisections end on (widest side first): a fifth
-#: fewer boxes bounded, the same tiling but for the few boxes proven sooner (they end as their
-#: eight children). ``L > 0`` is proven on coarse boxes: its search keeps the 8-grid.
-DECREASE_PER_DIM = {1: 8, 2: 8, 3: 16}
+#: Boxes per axis of a search's first grid over Omega, by dimension (else 4). For ``L-dot < 0``
+#: in 3-D an 8-grid and its next two bisections almost never prove (the bag's model: 5 of 3574
+#: boxes): that search starts on the grid they end on (a fifth fewer boxes, the same tiling but
+#: for the few boxes proven sooner). ``L > 0`` is proven on coarse boxes: 8 per axis.
+INITIAL_PER_DIM, DECREASE_PER_DIM = {1: 8, 2: 8, 3: 8}, {1: 8, 2: 8, 3: 16}
 
 
 # -- the pieces --------------------------------------------------------------------------
