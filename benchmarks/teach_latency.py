@@ -13,7 +13,8 @@ Then ``~/learn`` is called (``std_srvs/Trigger``) and the stages are timed:
 
 * learner, timed in-process around the functions the node calls: the bag of the recorded
   windows, extraction, the fit (L and the DS, from the job's figures), the certificate search,
-  the evaluation (E_velo, E_traj reproductions), saving the model file;
+  the evaluation (E_velo, E_traj reproductions: it runs in a thread beside the certificate, so
+  its row is what it adds after the certificate has ended), saving the model file;
 * announce: from the file written to the model path arriving on the learner's ``~/model`` topic
   (the learner hands a finished job to its ROS side on a 0.1 s timer);
 * controller load/check: from the announcement to the first controller status that names the
@@ -39,8 +40,8 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as the bar
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import rclpy
 from geometry_msgs.msg import TwistStamped
@@ -55,14 +56,16 @@ from std_srvs.srv import Trigger
 
 from stable_ds_ros.bags import BagReader
 from stable_ds_ros.nodes import learner as learner_module
+from stable_ds_ros.nodes.domain import isolate
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "icub_kinesthetic"
 NS = "/teach"
 BATCH = 8  # samples in flight at once: below the learner subscription's depth of 10
-STAGES = ("write bag", "extract", "fit (L + DS)", "certificate", "evaluate", "save",
-          "announce", "controller load/check", "first command")
+STAGES = ("write bag", "extract", "fit (L + DS)", "certificate",
+          "evaluate (beyond the certificate)", "save", "announce", "controller load/check",
+          "first command")
 
 
 class Clock:
@@ -173,6 +176,7 @@ def teach(executor, learner, probe, clock: Clock, out: Path, timeout: float) -> 
     if not spin_until(executor, client.service_is_ready, timeout):
         raise RuntimeError("~/learn not available")
     clock.marks.clear()
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
     future = client.call_async(Trigger.Request())
     done = spin_until(executor, lambda: seen["command"] is not None
@@ -189,13 +193,14 @@ def teach(executor, learner, probe, clock: Clock, out: Path, timeout: float) -> 
     learn_wall = m["learn_model.end"] - m["learn_model.start"]
     return {"write bag": m["write_bag.end"] - m["write_bag.start"],
             "extract": m["load_demonstrations.end"] - m["load_demonstrations.start"],
-            "fit (L + DS)": fit, "certificate": cert, "evaluate": learn_wall - fit - cert,
+            "fit (L + DS)": fit, "certificate": cert,
+            "evaluate (beyond the certificate)": learn_wall - fit - cert,
             "save": m["save_model.end"] - m["save_model.start"],
             "announce": seen["announce"] - m["save_model.end"],
             "controller load/check": seen["loaded"] - seen["announce"],
             "first command": seen["command"] - seen["loaded"],
             "before the job (service call, thread start)": m["write_bag.start"] - t0,
-            "total": seen["command"] - t0,
+            "total": seen["command"] - t0, "load average": load,
             "E_traj": float(fig.get("e_traj", float("nan")))}
 
 
@@ -207,6 +212,7 @@ def main(argv=None) -> int:
                     help="the controller's budget to prove a model again (its default: 10 s; "
                          "a loaded machine may need more, or the controller refuses the model)")
     args = ap.parse_args(argv)
+    isolate()  # a free DDS domain of this machine, for these nodes and the processes started here
     machine = print_report()
     events, posture = session()
     work = Path(tempfile.mkdtemp(prefix="teach_latency_"))
@@ -257,7 +263,7 @@ def main(argv=None) -> int:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
-    keys = ["before the job (service call, thread start)", *STAGES, "total"]
+    keys = ["before the job (service call, thread start)", *STAGES, "total", "load average"]
     lines = ["| stage | " + " | ".join(f"run {k + 1} [s]" for k in range(len(rows)))
              + " | median [s] |", "|---|" + "---:|" * (len(rows) + 1)]
     for key in keys:
