@@ -334,7 +334,7 @@ class ControllerNode(Node):
             return
         self._last_out = out
         if out.command:
-            self.commands.publish(out.velocity, out.q_target, out.qdot)
+            self.commands.publish(out.velocity, out.q_target, out.qdot, stamp=now)
             self.counters["commands"] += 1
         if out.status == State.HALT_STALE_STATE and self._last_status != out.status:
             self.get_logger().warning(out.message)

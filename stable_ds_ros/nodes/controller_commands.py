@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -40,9 +40,15 @@ class CommandPublishers:
         self.trajectory = (node.create_publisher(JointTrajectory, trajectory_topic, 10)
                            if trajectory_topic else None)
 
-    def publish(self, velocity: np.ndarray, q_target: np.ndarray, qdot: np.ndarray) -> None:
-        """One command on every topic: hand ``velocity`` (3,), joint targets and speeds (n,)."""
-        stamp = self.node.get_clock().now().to_msg()
+    def publish(self, velocity: np.ndarray, q_target: np.ndarray, qdot: np.ndarray,
+                stamp: float | None = None) -> None:
+        """One command on every topic: hand ``velocity`` (3,), joint targets and speeds (n,).
+
+        ``stamp`` [s, node clock] is the time the step computed the command for, which the
+        status of the same step carries too (so a command's stamp says where in the enable
+        ramp or after which state it was made, however long the step took); None: now.
+        """
+        stamp = self.node.get_clock().now().to_msg() if stamp is None else time_msg(stamp)
         twist = TwistStamped()
         twist.header.stamp = stamp
         twist.header.frame_id = self.frame
@@ -71,6 +77,12 @@ class CommandPublishers:
     def hold(self, q: np.ndarray) -> None:
         """One last command on every topic: stay at ``q``, zero velocity."""
         self.publish(np.zeros(3), q, np.zeros_like(q))
+
+
+def time_msg(seconds: float) -> Time:
+    """``builtin_interfaces/Time`` of ``seconds`` (>= 0), to the nanosecond."""
+    total = int(round(seconds * 1e9))
+    return Time(sec=total // 1_000_000_000, nanosec=total % 1_000_000_000)
 
 
 def status_body(node, state: State, message: str, out=None) -> dict:

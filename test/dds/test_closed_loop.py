@@ -52,7 +52,7 @@ class LoopProbe(Probe):
         self.joint_commands = 0
         self.bad_commands = []
         node = self.node
-        node.create_subscription(JointState, "/joint_states", self._on_state, 50)
+        node.create_subscription(JointState, "/joint_states", self._on_state, 500)
         node.create_subscription(String, "/stable_ds_controller/status", self._on_status, 50)
         node.create_subscription(TwistStamped, "/stable_ds_controller/velocity_command",
                                  self._on_twist, 50)
@@ -180,8 +180,17 @@ def test_push_mid_motion_is_recovered(system):
     # Back toward where it came from (a reachable direction), 2.5 cm.
     away = (p.hand - TARGET) / np.linalg.norm(p.hand - TARGET)
     p.push(0.025 * away)
-    assert system.spin_until(lambda: p.distance() > before + 0.01, 1.5), \
-        "push did not move the hand"
+    # The push is seen when any joint state after it puts the hand 1 cm farther out: every
+    # state is taken (depth 500) and judged as it comes, so a probe that falls behind under
+    # load sees the displacement late, not never, even if the arm has recovered meanwhile.
+    peak = [0.0]
+
+    def pushed_away() -> bool:
+        peak[0] = max(peak[0], p.distance())
+        return peak[0] > before + 0.01
+
+    assert system.spin_until(pushed_away, 10.0), \
+        f"waited 10 s for a joint state 1 cm farther out than {before:.4f} m after the push"
     assert system.settle(), f"not recovered: {p.distance():.4f} m from target, status {p.status}"
 
 
