@@ -69,7 +69,7 @@ def test_the_node_never_moves_the_arm_on_a_stale_state(node, monkeypatch, seed):
     monkeypatch.setattr(controller_module, "time", clocks)  # time.monotonic in the node
     monkeypatch.setattr(node, "_now", clocks.now)
     published = []  # (wall, kind, payload)
-    monkeypatch.setattr(node.commands, "publish", lambda v, q, qd: published.append(
+    monkeypatch.setattr(node.commands, "publish", lambda v, q, qd, stamp=None: published.append(
         (clocks.wall, "command", (np.array(v), np.array(qd)))))
     monkeypatch.setattr(node.pub_status, "publish", lambda msg: published.append(
         (clocks.wall, "status", json.loads(msg.data)["state"])))
