@@ -343,14 +343,18 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     # hash=False: a key of its own, so that a release of an earlier call's copy of the same
     # data (a tune on the same demonstrations) cannot take it away mid-run.
     shared = None if client is None else client.scatter(data, broadcast=True, hash=False)
-    groups = run_groups(data, tasks, client, shared, workers, progress, "validation")
+    cpu: dict[str, list[float]] = {"validation": [], "draws": []}
+    groups = run_groups(data, tasks, client, shared, workers, progress, "validation",
+                        cpu["validation"])
     validated = tuple(EntryScore(MappingProxyType(dict(entry)), tuple(seed_list[:seeds]),
                                  tuple(groups[j * k + f][i] for j in range(seeds)
                                        for f in range(k - 1)),
                                  tuple(groups[j * k + k - 1][i] for j in range(seeds)))
                       for i, entry in enumerate(entries))
     kept = sorted(range(len(entries)), key=lambda i: (validated[i].key, i))[:keep]
-    say(f"tune: validation done at {time.perf_counter() - t0:.1f} s; ranks " + "; ".join(
+    say(f"tune: validation done at {time.perf_counter() - t0:.1f} s "
+        f"({sum(cpu['validation']):.1f} CPU s in {len(cpu['validation'])} tasks); ranks "
+        + "; ".join(
         f"{dict(validated[i].overrides)}: held-out E_traj {validated[i].e_traj:.4g}, on all "
         f"{validated[i].fit_e_traj:.4g}, {validated[i].failures} failed" for i in kept)
         + f" (best {keep} of {len(entries)})")
@@ -359,12 +363,14 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     tasks = [([entries[i] for i in kept], s, None) for s in seed_list[seeds:]]
     say(f"tune: draws: {keep} configs x {more} more seeds on all {len(demos)} "
         f"demonstrations = {keep * more} fits in {len(tasks)} tasks{on}")
-    groups = run_groups(data, tasks, client, shared, workers, progress, "draw")
+    groups = run_groups(data, tasks, client, shared, workers, progress, "draw", cpu["draws"])
     scores = tuple(CandidateScore(validated[i].overrides, s,
                                   validated[i].fits[n] if n < seeds
                                   else groups[n - seeds][j], validated[i])
                    for j, i in enumerate(kept) for n, s in enumerate(seed_list))
-    say(f"tune: draws done at {time.perf_counter() - t0:.1f} s")
+    say(f"tune: draws done at {time.perf_counter() - t0:.1f} s ({sum(cpu['draws']):.1f} CPU s "
+        f"in {len(cpu['draws'])} tasks)")
+    certify_cpu = time.process_time()
     # A fit on all demonstrations that raised raises again when refitted (the same pure
     # computation): only the others are candidates. Their models come with their results.
     order = [i for i in sorted(range(len(scores)), key=lambda i: (scores[i].key, i))
@@ -402,6 +408,8 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         rank, model = tried[0]
         certificate = model.report.certificate
     best = scores[order[rank]]
+    cpu_seconds = {stage: sum(values) for stage, values in cpu.items()}
+    cpu_seconds["certificate"] = time.process_time() - certify_cpu
     chosen = candidate_config(base, best.overrides)
     seconds = time.perf_counter() - t0
     n_fits = len(entries) * seeds * k + keep * more
@@ -412,7 +420,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
               "grid": [dict(e) for e in entries], "kept": [dict(entries[i]) for i in kept],
               "seeds": seed_list[:seeds], "draws": seed_list, "folds": fold_list,
               "fits": n_fits, "workers": 0 if client is not None else workers,
-              "seconds": seconds}
+              "seconds": seconds, "cpu_seconds": cpu_seconds}
     model = model.with_report(model.report.with_changes(tuning=tuning))
     say(f"tune: done in {seconds:.1f} s ({n_fits} fits): {dict(best.overrides)} seed "
         f"{best.seed}")

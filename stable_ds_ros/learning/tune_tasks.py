@@ -9,6 +9,7 @@ import math
 import multiprocessing
 import os
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -21,7 +22,7 @@ from threadpoolctl import threadpool_limits
 from .config import LearnerConfig
 from .demonstration import Demonstration
 from .metrics import convergence, e_traj, reproduce
-from .stable_ds import StableDS, learn_many
+from .stable_ds import READOUT_FIELDS, StableDS, learn_many
 
 #: ``progress(line)``: one human-readable line per finished fit and per stage.
 TuneProgress = Callable[[str], None]
@@ -192,43 +193,85 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     return pool
 
 
+def candidate_groups(base: LearnerConfig, entries: Sequence[Mapping]) -> list[list[int]]:
+    """Indices of ``entries`` by the Lyapunov candidate they share (equal but for
+    :data:`.stable_ds.READOUT_FIELDS`), in order of first appearance."""
+    groups: dict[str, list[int]] = {}
+    for i, entry in enumerate(entries):
+        fields = candidate_config(base, entry).to_dict()
+        key = repr(sorted((k, v) for k, v in fields.items() if k not in READOUT_FIELDS))
+        groups.setdefault(key, []).append(i)
+    return list(groups.values())
+
+
+def timed_group(data: TuneData, entries: Sequence[Mapping], seed: int, fold: int | None
+                ) -> tuple[tuple[FoldResult, ...], float]:
+    """:func:`validate_group` and the CPU seconds it took in its process."""
+    start = time.process_time()
+    results = validate_group(data, entries, seed, fold)
+    return results, time.process_time() - start
+
+
 def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, workers: int = 1,
-               progress: TuneProgress | None = None, stage: str = "validation"
-               ) -> list[tuple[FoldResult, ...]]:
+               progress: TuneProgress | None = None, stage: str = "validation",
+               cpu: list[float] | None = None) -> list[tuple[FoldResult, ...]]:
     """Results of :func:`validate_group` for every task, in task order: in the caller
     (``workers`` 1), on a pool of ``workers`` processes, or on ``client`` (where ``shared``
-    is ``data``, scattered once for all stages under a key of its own)."""
+    is ``data``, scattered once for all stages under a key of its own).
+
+    Off the caller, a task is split into one per Lyapunov candidate
+    (:func:`candidate_groups`): the parts compute what the whole does (a candidate and its
+    direction memo serve only the entries that share it; a model judged in a batch is judged
+    as alone), and smaller parts leave less of a stage's end to one worker. The CPU seconds of
+    the tasks (in their processes) are appended to ``cpu``.
+    """
     total = sum(len(entries) for entries, _, _ in tasks)
     done = [0]
 
-    def report(i, results):
+    def report(i, results, parts):
         entries, seed, fold = tasks[i]
-        for entry, result in zip(entries, results):
+        for j in parts:
             done[0] += 1
             if progress is not None:
+                result = results[j]
                 status = f"E_traj {result.e_traj:.4g}" + ("" if result.ok else " FAILED")
                 which = "all demonstrations" if fold is None else f"fold {fold}"
-                progress(f"tune: {stage} {done[0]}/{total} {dict(entry)} seed {seed} {which}: "
-                         f"{status}")
+                progress(f"tune: {stage} {done[0]}/{total} {dict(entries[j])} seed {seed} "
+                         f"{which}: {status}")
 
+    cpu = [] if cpu is None else cpu
     results: list[tuple[FoldResult, ...] | None] = [None] * len(tasks)
     if client is None and (processes(workers) == 1 or len(tasks) <= 1):
         for i, (entries, seed, fold) in enumerate(tasks):
-            results[i] = validate_group(data, entries, seed, fold)
-            report(i, results[i])
+            results[i], seconds = timed_group(data, entries, seed, fold)
+            cpu.append(seconds)
+            report(i, results[i], range(len(entries)))
         return results  # type: ignore[return-value]
     # The fits on all demonstrations first: they train on more and judge every start, so the
-    # shorter fold tasks fill the end of the stage on both workers.
-    order = sorted(range(len(tasks)), key=lambda i: (tasks[i][2] is not None, i))
+    # shorter fold tasks fill the end of the stage on both workers; larger parts first.
+    parts = [(i, part) for i in range(len(tasks))
+             for part in candidate_groups(data.base, tasks[i][0])]
+    parts.sort(key=lambda p: (tasks[p[0]][2] is not None, -len(p[1]), p[0]))
+    pieces: dict[int, dict[int, FoldResult]] = {i: {} for i in range(len(tasks))}
+
+    def collect(n, value):
+        i, part = parts[n]
+        cpu.append(value[1])
+        pieces[i].update(zip(part, value[0]))
+        if len(pieces[i]) == len(tasks[i][0]):
+            results[i] = tuple(pieces[i][j] for j in range(len(tasks[i][0])))
+        report(i, pieces[i], part)
+
+    def args(n):
+        i, part = parts[n]
+        return [dict(tasks[i][0][j]) for j in part], tasks[i][1], tasks[i][2]
+
     if client is None:
         pool = _pool(workers)
-        futures = {pool.submit(validate_group, data, [dict(e) for e in tasks[i][0]],
-                               tasks[i][1], tasks[i][2]): i for i in order}
+        futures = {pool.submit(timed_group, data, *args(n)): n for n in range(len(parts))}
         try:
             for future in as_completed(futures):
-                i = futures[future]
-                results[i] = future.result()
-                report(i, results[i])
+                collect(futures[future], future.result())
         except BaseException as exc:
             for future in futures:
                 future.cancel()
@@ -239,13 +282,9 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
     from distributed import as_completed as dask_completed  # optional: dask[distributed]
 
     futures = {}
-    for i in order:  # distinct (seed, fold): distinct keys
-        entries, seed, fold = tasks[i]
-        future = client.submit(validate_group, shared, [dict(e) for e in entries], seed, fold,
-                               pure=True)
-        futures[future.key] = (future, i)
+    for n in range(len(parts)):  # distinct (entries, seed, fold): distinct keys
+        future = client.submit(timed_group, shared, *args(n), pure=True)
+        futures[future.key] = (future, n)
     for future in dask_completed([f for f, _ in futures.values()]):
-        i = futures[future.key][1]
-        results[i] = future.result()
-        report(i, results[i])
+        collect(futures[future.key][1], future.result())
     return results  # type: ignore[return-value]
