@@ -91,6 +91,8 @@ def run_one(task: tuple[str, int, int, str, int | None]) -> dict:
                             "fit_e_traj": tuning["fit_e_traj"]}
         record["fits"] = tuning["fits"]
         record["workers"] = tuning["workers"]
+        # CPU seconds of the tasks of each stage in their processes (absent before issue 27)
+        record["tune_cpu"] = tuning.get("cpu_seconds")
         record["ok"] = True
     except Exception as exc:  # a failure is a result of the benchmark
         record["ok"] = False
@@ -249,7 +251,9 @@ def main() -> None:
                           f"{record['default']['e_traj']:.4f} -> "
                           f"{record['tuned']['e_traj']:.4f}, reached "
                           f"{record['tuned']['reached']:.2f}, certificate "
-                          f"{_certificate(record)}, tune {record['tune_seconds']:.1f} s",
+                          f"{_certificate(record)}, tune {record['tune_seconds']:.1f} s "
+                          f"({sum((record.get('tune_cpu') or {}).values()):.1f} CPU s in "
+                          f"its tasks), chosen {_overrides(record['chosen'])}",
                           flush=True)
                 else:
                     print(f"{record['shape']} seed {record['seed']}: {record['error']}",

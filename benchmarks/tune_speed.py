@@ -23,7 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from results_log import RESULTS
+from results_log import RESULTS, machine_summary
 
 TREE = Path(__file__).resolve().parent.parent
 
@@ -60,7 +60,8 @@ def one(shape: str, seed: int, workers: int | None, small: bool = False) -> dict
     return {"seconds": result.seconds, "ranking": ranking, "kept": tuning["kept"],
             "overrides": tuning["overrides"], "seed": tuning["seed"],
             "fit_e_traj": tuning["fit_e_traj"], "certificate": tuning["certificate"],
-            "scores": [e.score for e in result.entries], "stages": stages}
+            "scores": [e.score for e in result.entries], "stages": stages,
+            "cpu_stages": tuning.get("cpu_seconds")}
 
 
 def run(tree: Path, shape: str, seed: int, workers: int | None, small: bool = False) -> dict:
@@ -103,9 +104,12 @@ def main() -> None:
              + ("test/test_tune.py's configuration" if args.small else "all samples")
              + f", x* the origin; {cpu}, {os.cpu_count()} cores shared with other jobs "
              "(1-minute load average before each tune in the table).", "",
+             f"Machine (calibration run in this process before the tunes): {machine_summary()}",
+             "",
              "| shape | seed | old [s] (load) | new [s] (load) | speed-up | CPU old [s] | "
              "CPU new [s] | same ranking | same kept | same choice | chosen | E_traj old | "
-             "E_traj new |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "E_traj new | new CPU: validation / draws / certificate [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for shape in args.shapes:
         for seed in args.seeds:
             old = run(Path(args.old), shape, seed, None, args.small)
@@ -120,7 +124,10 @@ def main() -> None:
                 f"{old['seconds'] / new['seconds']:.2f} | {old['cpu']:.1f} | {new['cpu']:.1f} | "
                 f"{old['ranking'] == new['ranking']} | "
                 f"{old['kept'] == new['kept']} | {same} | {chosen}; seed {new['seed']} | "
-                f"{old['fit_e_traj']:.5f} | {new['fit_e_traj']:.5f} |")
+                f"{old['fit_e_traj']:.5f} | {new['fit_e_traj']:.5f} | "
+                + (" / ".join(f"{v:.1f}" for v in new["cpu_stages"].values())
+                   if new.get("cpu_stages") else "-") + " |")
+    lines += ["", f"1-minute load average at the end: {os.getloadavg()[0]:.1f}"]
     text = "\n".join(lines) + "\n"
     print(text)
     out = args.out or RESULTS / ("tune_speed_small.md" if args.small else "tune_speed.md")
