@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 from .config import LearnerConfig
 from .demonstration import Demonstration
 from .metrics import convergence, e_traj, reproduce
-from .stable_ds import READOUT_FIELDS, StableDS, learn_many
+from .stable_ds import StableDS, learn_many
 
 #: ``progress(line)``: one human-readable line per finished fit and per stage.
 TuneProgress = Callable[[str], None]
@@ -193,17 +193,6 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     return pool
 
 
-def candidate_groups(base: LearnerConfig, entries: Sequence[Mapping]) -> list[list[int]]:
-    """Indices of ``entries`` by the Lyapunov candidate they share (equal but for
-    :data:`.stable_ds.READOUT_FIELDS`), in order of first appearance."""
-    groups: dict[str, list[int]] = {}
-    for i, entry in enumerate(entries):
-        fields = candidate_config(base, entry).to_dict()
-        key = repr(sorted((k, v) for k, v in fields.items() if k not in READOUT_FIELDS))
-        groups.setdefault(key, []).append(i)
-    return list(groups.values())
-
-
 def timed_group(data: TuneData, entries: Sequence[Mapping], seed: int, fold: int | None
                 ) -> tuple[tuple[FoldResult, ...], float]:
     """:func:`validate_group` and the CPU seconds it took in its process."""
@@ -219,11 +208,12 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
     (``workers`` 1), on a pool of ``workers`` processes, or on ``client`` (where ``shared``
     is ``data``, scattered once for all stages under a key of its own).
 
-    Off the caller, a task is split into one per Lyapunov candidate
-    (:func:`candidate_groups`): the parts compute what the whole does (a candidate and its
-    direction memo serve only the entries that share it; a model judged in a batch is judged
-    as alone), and smaller parts leave less of a stage's end to one worker. The CPU seconds of
-    the tasks (in their processes) are appended to ``cpu``.
+    The CPU seconds of the tasks (in their processes) are appended to ``cpu``.
+
+    A task is not split further (e.g. one part per Lyapunov candidate): a judgement costs
+    about the same for 5 models as for 1 (the call overhead of its steps dominates), so twice
+    the parts cost more CPU in the validation (measured on Angle: 36.8 against about 31 CPU
+    seconds) than a shorter end of the stage on one worker gains.
     """
     total = sum(len(entries) for entries, _, _ in tasks)
     done = [0]
@@ -248,10 +238,9 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
             report(i, results[i], range(len(entries)))
         return results  # type: ignore[return-value]
     # The fits on all demonstrations first: they train on more and judge every start, so the
-    # shorter fold tasks fill the end of the stage on both workers; larger parts first.
-    parts = [(i, part) for i in range(len(tasks))
-             for part in candidate_groups(data.base, tasks[i][0])]
-    parts.sort(key=lambda p: (tasks[p[0]][2] is not None, -len(p[1]), p[0]))
+    # shorter fold tasks fill the end of the stage on both workers.
+    parts = sorted([(i, list(range(len(tasks[i][0])))) for i in range(len(tasks))],
+                   key=lambda p: (tasks[p[0]][2] is not None, p[0]))
     pieces: dict[int, dict[int, FoldResult]] = {i: {} for i in range(len(tasks))}
 
     def collect(n, value):
@@ -282,7 +271,7 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
     from distributed import as_completed as dask_completed  # optional: dask[distributed]
 
     futures = {}
-    for n in range(len(parts)):  # distinct (entries, seed, fold): distinct keys
+    for n in range(len(parts)):  # distinct (seed, fold): distinct keys
         future = client.submit(timed_group, shared, *args(n), pure=True)
         futures[future.key] = (future, n)
     for future in dask_completed([f for f, _ in futures.values()]):
