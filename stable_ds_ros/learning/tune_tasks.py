@@ -158,6 +158,40 @@ def validate_group(data: TuneData, entries: Sequence[Mapping], seed: int, fold: 
     return tuple(out)
 
 
+def validate_draws(data: TuneData, entries: Sequence[Mapping], seeds: Sequence[int]
+                   ) -> tuple[tuple[FoldResult, ...], ...]:
+    """:func:`validate_group` of ``entries`` on all demonstrations for each of ``seeds``, every
+    model judged in one batch: the same results (all judge the same starts over the same
+    horizon, and a model judged in a batch is judged as alone), with one judgement's call
+    overhead instead of one per seed."""
+    configs = [candidate_config(data.base, entry) for entry in entries]
+    with threadpool_limits(limits=1):
+        fitted = [learn_many(list(data.demos), configs, target=data.target,
+                             candidate=data.candidate, seed=s, region=data.region)
+                  for s in seeds]
+        models = [m for group in fitted for m in group if isinstance(m, StableDS)]
+        judgements = iter(_judge(data, models, list(data.demos)) if models else [])
+    out = []
+    for group in fitted:
+        results = []
+        for model in group:
+            if not isinstance(model, StableDS):
+                results.append(FoldResult(math.inf, False, f"ConstraintError: {model}"))
+                continue
+            error, reached = next(judgements)
+            results.append(FoldResult(error, reached, model=model))
+        out.append(tuple(results))
+    return tuple(out)
+
+
+def timed_draws(data: TuneData, entries: Sequence[Mapping], seeds: Sequence[int]
+                ) -> tuple[tuple[tuple[FoldResult, ...], ...], float]:
+    """:func:`validate_draws` and the CPU seconds it took in its process."""
+    start = time.process_time()
+    results = validate_draws(data, entries, seeds)
+    return results, time.process_time() - start
+
+
 def validate_fold(data: TuneData, overrides: Mapping, seed: int, fold: int | None
                   ) -> FoldResult:
     """:func:`validate_group` of one grid entry."""
@@ -201,6 +235,20 @@ def timed_group(data: TuneData, entries: Sequence[Mapping], seed: int, fold: int
     return results, time.process_time() - start
 
 
+def _gather(workers: int, futures: dict, take: Callable) -> None:
+    """``take(futures[f], f.result())`` for each future of the pool of ``workers`` as it
+    finishes; on an error the others are cancelled (a broken pool is dropped)."""
+    try:
+        for future in as_completed(futures):
+            take(futures[future], future.result())
+    except BaseException as exc:
+        for future in futures:
+            future.cancel()
+        if isinstance(exc, BrokenProcessPool):  # a worker died: a fresh pool next time
+            _POOLS.pop(workers, None)
+        raise
+
+
 def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, workers: int = 1,
                progress: TuneProgress | None = None, stage: str = "validation",
                cpu: list[float] | None = None) -> list[tuple[FoldResult, ...]]:
@@ -208,7 +256,9 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
     (``workers`` 1), on a pool of ``workers`` processes, or on ``client`` (where ``shared``
     is ``data``, scattered once for all stages under a key of its own).
 
-    The CPU seconds of the tasks (in their processes) are appended to ``cpu``.
+    The CPU seconds of the tasks (in their processes) are appended to ``cpu``. Tasks that
+    all fit the same entries on all demonstrations (the draw stage) run as one batch per
+    process (:func:`validate_draws`: one judgement for all their models, the same results).
 
     A task is not split further (e.g. one part per Lyapunov candidate): a judgement costs
     about the same for 5 models as for 1 (the call overhead of its steps dominates), so twice
@@ -231,6 +281,26 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
 
     cpu = [] if cpu is None else cpu
     results: list[tuple[FoldResult, ...] | None] = [None] * len(tasks)
+    first = [dict(e) for e in tasks[0][0]] if tasks else []
+    if client is None and len(tasks) > 1 and all(
+            fold is None and [dict(e) for e in entries] == first for entries, _, fold in tasks):
+        # The draw stage (the same entries on all demonstrations): one batch per process
+        n = min(processes(workers), len(tasks))
+        chunks = [[int(i) for i in c] for c in np.array_split(np.arange(len(tasks)), n)]
+
+        def finish(chunk, value):
+            cpu.append(value[1])
+            for i, result in zip(chunk, value[0]):
+                results[i] = result
+                report(i, result, range(len(first)))
+
+        if n == 1:
+            finish(chunks[0], timed_draws(data, first, [tasks[i][1] for i in chunks[0]]))
+        else:
+            _gather(workers, {_pool(workers).submit(timed_draws, data, first,
+                                                    [tasks[i][1] for i in c]): c
+                              for c in chunks}, finish)
+        return results  # type: ignore[return-value]
     if client is None and (processes(workers) == 1 or len(tasks) <= 1):
         for i, (entries, seed, fold) in enumerate(tasks):
             results[i], seconds = timed_group(data, entries, seed, fold)
@@ -257,16 +327,8 @@ def run_groups(data: TuneData, tasks: list[Task], client=None, shared=None, work
 
     if client is None:
         pool = _pool(workers)
-        futures = {pool.submit(timed_group, data, *args(n)): n for n in range(len(parts))}
-        try:
-            for future in as_completed(futures):
-                collect(futures[future], future.result())
-        except BaseException as exc:
-            for future in futures:
-                future.cancel()
-            if isinstance(exc, BrokenProcessPool):  # a worker died: a fresh pool next time
-                _POOLS.pop(workers, None)
-            raise
+        _gather(workers, {pool.submit(timed_group, data, *args(n)): n
+                          for n in range(len(parts))}, collect)
         return results  # type: ignore[return-value]
     from distributed import as_completed as dask_completed  # optional: dask[distributed]
 
