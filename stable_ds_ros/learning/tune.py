@@ -11,9 +11,11 @@ start and reproduces the demonstrations best is chosen (its model comes with its
 **Certificate**: it is certified (with repair); a refused one gives way to the next draw.
 A task fits every entry of a stage with one seed on one training set
 (:func:`.tune_tasks.validate_group`, a pure function of its arguments: Lyapunov candidates
-shared where only the read-out differs, all models judged in one batch), so the same tasks run
+shared where only the read-out differs, all models judged in one batch; the draw stage's
+tasks as one batch per process, :func:`.tune_tasks.validate_draws`), so the same tasks run
 in the caller, on a pool of worker processes (the default) or on a ``dask.distributed``
-cluster with the same results.
+cluster with the same results. Every entry is validated in full (no successive halving): the
+ranking of all entries is part of the result.
 """
 from __future__ import annotations
 
