@@ -85,7 +85,10 @@ def stages(stdout: str) -> dict:
 
 #: One ``load_model`` of a model file, timed in its process, after the imports and the kinematics.
 LOAD = """import json, time
-from stable_ds_ros.nodes.controller_params import load_model
+try:
+    from stable_ds_ros.nodes.controller_model import load_model
+except ImportError:  # a tree from before the controller's parameter table moved
+    from stable_ds_ros.nodes.controller_params import load_model
 from stable_ds_ros.robot.description import RobotDescription
 kinematics = RobotDescription().kinematics()
 t, c = time.perf_counter(), time.process_time()
@@ -143,7 +146,7 @@ def main(argv=None) -> int:
         lines.append(f"| {label} | {med['extract']:.3f} | {med['L']:.3f} | {med['DS']:.3f} | "
                      f"{med['certificate']:.3f} | {rest:.3f} | {med['E_traj']:.5g} |")
     checks = [json.loads(stdout.strip().splitlines()[-1]) for _, _, _, stdout in loads]
-    lines += ["", "the controller's nodes.controller_params.load_model on this tree's model "
+    lines += ["", "the controller's nodes.controller_model.load_model on this tree's model "
               "(witness checked, no search), in each round's fresh process [s]: wall "
               f"{statistics.median(c['wall'] for c in checks):.3f}, CPU "
               f"{statistics.median(c['cpu'] for c in checks):.3f} (median; load average "
