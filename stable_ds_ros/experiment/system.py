@@ -247,12 +247,30 @@ class ArmSystem:
             try:
                 if not self.spin_until(client.service_is_ready, timeout):
                     raise RuntimeError(f"{client.srv_name} not available after {timeout} s")
-                future = client.call_async(SetBool.Request(data=True))
-                if not self.spin_until(future.done, timeout) or not future.result().success:
-                    answer = future.result().message if future.done() else "no answer"
-                    raise RuntimeError(f"{client.srv_name} refused: {answer}")
+                answer = self.call(client, SetBool.Request(data=True), timeout)
+                if answer is None or not answer.success:
+                    why = "no answer" if answer is None else answer.message
+                    raise RuntimeError(f"{client.srv_name} refused: {why}")
             finally:
                 self.node.destroy_client(client)
+
+    def call(self, client, request, timeout: float, resend: float = 2.0):
+        """The answer of an idempotent service ``request``, or None after ``timeout`` [s].
+
+        The request is sent again every ``resend`` seconds without an answer: a server that
+        answers before it has discovered the client's reply reader drops the answer ("failed
+        to send response (timeout)", ros2/rclc#390: a service is two topics, each matched on
+        its own), and a client that is ready only knows its request path is matched.
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            future = client.call_async(request)
+            wait = min(resend, deadline - time.monotonic())
+            if self.spin_until(future.done, max(wait, 0.0)):
+                return future.result()
+            client.remove_pending_request(future)
+            if time.monotonic() >= deadline:
+                return None
 
     def wait_ready(self, target, tolerance: float, timeout: float = 60.0) -> None:
         """Every lane's controller runs a model, is enabled, and its hand is within

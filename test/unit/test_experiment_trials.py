@@ -109,3 +109,51 @@ def test_recent_speed_over_the_window_and_inf_without_two_samples():
     assert recent_speed(path, now=path[-1][0] + 0.001) == pytest.approx(0.009)  # 9 of 10 steps
     assert math.isinf(recent_speed(path[:1], now=0.0))
     assert math.isinf(recent_speed(path, now=5.0))
+
+
+class _Future:
+    def __init__(self, answer=None):
+        self.answer = answer
+
+    def done(self):
+        return self.answer is not None
+
+    def result(self):
+        return self.answer
+
+
+class _LosingClient:
+    """A service client whose first ``lost`` requests are answered into the void."""
+
+    def __init__(self, lost):
+        self.lost, self.sent, self.removed = lost, [], []
+
+    def call_async(self, request):
+        self.sent.append(request)
+        return _Future(None if len(self.sent) <= self.lost else f"answer {len(self.sent)}")
+
+    def remove_pending_request(self, future):
+        self.removed.append(future)
+
+
+def _probe():
+    import time
+
+    def spin_until(condition, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not condition():
+            time.sleep(0.001)  # a stand-in for spinning: nothing else arrives here
+        return bool(condition())
+    return SimpleNamespace(spin_until=spin_until)
+
+
+def test_a_lost_answer_is_asked_again_and_a_silent_server_gives_none():
+    from stable_ds_ros.experiment.system import ArmSystem
+
+    client = _LosingClient(lost=2)
+    assert ArmSystem.call(_probe(), client, "req", timeout=5.0, resend=0.05) == "answer 3"
+    assert client.sent == ["req"] * 3 and len(client.removed) == 2  # no request left pending
+    silent = _LosingClient(lost=10**6)
+    assert ArmSystem.call(_probe(), silent, "req", timeout=0.2, resend=0.05) is None
+    # at most one request per resend period (and one more at the start); each one withdrawn
+    assert 1 <= len(silent.sent) <= 5 and len(silent.removed) == len(silent.sent)
