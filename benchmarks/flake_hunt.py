@@ -43,8 +43,10 @@ def one_run(extra: list[str], workers: int) -> tuple[list[str], str, float]:
     failed = _FAILED.findall(out)
     if proc.returncode not in (0, 1) and not failed:
         failed = [f"pytest exit {proc.returncode}"]
-    return failed, summary.group(1) if summary else out.strip().splitlines()[-1:], \
-        time.monotonic() - start
+    # The first assertion lines of a failing run, so a rare failure says why.
+    why = [line for line in out.splitlines() if line.startswith("E ")][:6]
+    return failed + [f"  {line[:200]}" for line in why], \
+        summary.group(1) if summary else out.strip().splitlines()[-1:], time.monotonic() - start
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for run in range(1, args.runs + 1):
             failed, summary, seconds = one_run(extra, args.workers)
-            failures.update(failed)
+            failures.update(f for f in failed if not f.startswith("  "))
             line = f"run {run}/{args.runs}: {summary} ({seconds:.0f} s)"
             lines.append(line + "".join(f"\n  failed: {f}" for f in failed))
             print(lines[-1], flush=True)

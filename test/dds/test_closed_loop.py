@@ -45,6 +45,7 @@ class LoopProbe(Probe):
         super().__init__("closed_loop_probe", log_dir)
         self.hand = None
         self.hand_time = -math.inf
+        self.hand_stamp = -math.inf  # the sim arm's stamp of that state (system clock)
         self.hand_speed = math.inf
         self.status = {}
         self.statuses = []
@@ -67,6 +68,7 @@ class LoopProbe(Probe):
         q = KIN.select(msg.name, msg.position)
         self.hand = KIN.forward(q)
         self.hand_time = time.monotonic()
+        self.hand_stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         qd = KIN.select(msg.name, msg.velocity)
         self.hand_speed = float(np.linalg.norm(KIN.jacobian(q) @ qd))
 
@@ -175,11 +177,16 @@ def test_push_mid_motion_is_recovered(system):
     assert start is not None
     assert system.spin_until(lambda: p.distance() < 0.6 * start, 3.0), \
         "waited 3.0 s for p.distance() < 0.6 * start"
+    # Caught up: the state judged is at most 30 ms old by its stamp, so ``before`` is where the
+    # hand is (a probe behind under load would read an old, farther state).
+    assert system.spin_until(lambda: time.time() - p.hand_stamp < 0.03, 10.0), \
+        "waited 10 s for a joint state less than 30 ms old"
     before = p.distance()
     assert before > 0.01, "the hand arrived before the push; the test would not test a push"
-    # Back toward where it came from (a reachable direction), 2.5 cm.
+    # Back toward where it came from (a reachable direction), 4 cm: the hand travels on at
+    # most max_speed until the push arrives, so it still ends 1 cm farther out than ``before``.
     away = (p.hand - TARGET) / np.linalg.norm(p.hand - TARGET)
-    p.push(0.025 * away)
+    p.push(0.04 * away)
     # The push is seen when any joint state after it puts the hand 1 cm farther out: every
     # state is taken (depth 500) and judged as it comes, so a probe that falls behind under
     # load sees the displacement late, not never, even if the arm has recovered meanwhile.
