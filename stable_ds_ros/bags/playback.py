@@ -153,6 +153,19 @@ class PausableClock:
                 return None
             return self._anchor_wall + (bag_ns - self._anchor_ns) * 1e-9 / self.rate
 
+    def run_when_due(self, bag_ns: int, action: Callable[[], None]) -> bool:
+        """Call ``action`` if bag time has reached ``bag_ns`` and runs; True if it was called.
+
+        The clock is held meanwhile, so a :meth:`pause` waits for the action: once pause() has
+        returned, nothing due later acts (a player checks and publishes in one step; checked
+        and published apart, a thread preempted between the two published after the pause).
+        """
+        with self._changed:
+            if self._paused or self._now_locked(self._monotonic()) < bag_ns:
+                return False
+            action()
+            return True
+
     def pause(self) -> bool:
         """Freeze bag time; False if it already was."""
         with self._changed:

@@ -10,6 +10,7 @@ wake-ups of the OS timer do not pile up as timing error.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import threading
 import time
@@ -245,12 +246,18 @@ class BagPlayer(Node):
         self.clock.restart(begin, start)
         self._next_tick = max(self._next_tick, start)
         for topic, data, log_ns in self._timeline():
-            self._wait_for(log_ns)
-            if self._clock_pub is not None:
-                self._publish_clock(log_ns)
-            self._outputs[topic].publish(data)
-            self.published += 1
+            emit = functools.partial(self._emit, topic, data, log_ns)
+            while True:  # a pause between the wait and the publish sends it waiting again
+                self._wait_for(log_ns)
+                if self.clock.run_when_due(log_ns, emit):
+                    break
         return time.monotonic()
+
+    def _emit(self, topic: str, data: bytes, log_ns: int) -> None:
+        if self._clock_pub is not None:
+            self._publish_clock(log_ns)
+        self._outputs[topic].publish(data)
+        self.published += 1
 
     def play(self) -> int:
         """Wait for subscribers and the delay, replay (repeatedly with ``loop``); messages sent."""

@@ -384,8 +384,9 @@ class ControllerNode(Node):
         return Report(level, message, values)
 
     def _status(self, now: float, state: State, message: str, out=None) -> None:
-        """Publish the status (at once on a change of state or region, else at status_rate)."""
-        region = None if out is None else out.region
+        """Publish the status (at once on a change of state, region or model being checked,
+        else at status_rate)."""
+        region = (None if out is None else out.region, self.handoff.loading)
         if (state, region) == (self._last_status, self._last_region) \
                 and now - self._last_status_time < self._status_period:
             return

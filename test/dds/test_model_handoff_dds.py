@@ -148,7 +148,9 @@ def test_announced_models_are_checked_off_the_loop_like_goals(system, models):
     assert p.farthest(held, 8.0) < 0.005
     assert p.spin_until(lambda: p.refused() == 1, 30.0), p.status
     assert "outside the arm's reach" in p.status["model_refused"], p.status
-    assert p.status["model_path"] == bundled[0] and far[0] in p.loading_seen
+    # (Its check may end within one loop period, before any status shows it as loading; the
+    # proven model's below takes longer and is seen.)
+    assert p.status["model_path"] == bundled[0]
     assert p.spin_until(lambda: "outside the arm's reach" in p.diagnostics.get("message", ""),
                         5.0), p.diagnostics
 

@@ -179,3 +179,24 @@ def test_overrides_must_name_replayed_topics():
     check_override_topics({"/a": QosOverride()}, ["/a", "/b"])
     with pytest.raises(ValueError, match=r"qos.yaml: no replayed topic /c; replayed are /a, /b"):
         check_override_topics({"/c": QosOverride()}, ["/a", "/b"], "qos.yaml")
+
+
+def test_a_due_action_runs_only_while_playing_and_a_pause_waits_for_it():
+    t = [10.0]
+    clock = PausableClock(0, monotonic=lambda: t[0], wall_start=10.0)
+    ran = []
+    assert not clock.run_when_due(1_000_000, lambda: ran.append("early"))  # not due yet
+    t[0] = 10.002
+    assert clock.run_when_due(1_000_000, lambda: ran.append("due")) and ran == ["due"]
+    pauser = threading.Thread(target=clock.pause)
+
+    def publish():
+        pauser.start()
+        pauser.join(timeout=0.2)
+        ran.append("paused meanwhile" if not pauser.is_alive() else "pause waited")
+
+    assert clock.run_when_due(1_500_000, publish)
+    pauser.join(timeout=10.0)
+    assert ran[-1] == "pause waited" and clock.paused  # the pause came after the publish
+    assert not clock.run_when_due(1_500_000, lambda: ran.append("after the pause"))
+    assert ran[-1] == "pause waited"
