@@ -4,8 +4,6 @@ import subprocess
 import sys
 
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -15,7 +13,7 @@ from stable_ds_ros.bags import BagReader, BagWriter
 from stable_ds_ros.nodes.bag_play import parse_remaps
 
 from support.bagtools import T0_NS, joint_state
-from support.rostools import spin_until
+from support.rostools import probe_node, spin_until
 
 N = 60
 JointState = type(joint_state([], [], 0))
@@ -35,14 +33,8 @@ def small_bag(tmp_path):
 
 @pytest.fixture
 def ros():
-    rclpy.init()
-    node = rclpy.create_node("bag_play_probe")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown()
+    with probe_node("bag_play_probe") as pair:
+        yield pair
 
 
 def _play(args, node, executor, subscriptions, expected):

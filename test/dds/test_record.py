@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
@@ -27,7 +26,7 @@ from stable_ds_ros.learning.metrics import rollout
 from stable_ds_ros.nodes.record import main
 
 from support.bagtools import T0_NS, joint_state
-from support.rostools import spin_until
+from support.rostools import probe_node, spin_until
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -44,14 +43,8 @@ DISCOVERY = 30.0  # seconds allowed for discovery on a loaded machine
 
 @pytest.fixture
 def ros():
-    rclpy.init()
-    node = rclpy.create_node("record_probe")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown()
+    with probe_node("record_probe") as pair:
+        yield pair
 
 
 class Recorder:

@@ -1,27 +1,15 @@
-"""Synthetic reaching demonstrations around a hand target in the iCub's right-arm workspace.
-
-Shared by the controller tests (``test_closed_loop``, ``test_controller_*``) and the
-``model_files`` fixture of ``conftest.py``.
-"""
+"""The iCub hand target of the controller tests (``test_closed_loop``, ``test_controller_*``,
+the ``model_files`` fixture of ``conftest.py``) and the package's reaching demonstrations
+around it (:mod:`stable_ds_ros.demos.reaching`)."""
 import numpy as np
 
-from stable_ds_ros.learning import Demonstration
+from stable_ds_ros.demos.reaching import TARGET_POSTURE as _POSTURE
+from stable_ds_ros.demos.reaching import reaching_demos
 from stable_ds_ros.robot import ArmKinematics
 
-# A posture well inside the joint limits; the demonstrations end at its hand position.
-TARGET_POSTURE = [-0.5, 1.25, 0.24, 1.32, 0.0, 0.0, 0.0]
+#: A posture well inside the joint limits; the demonstrations end at its hand position.
+TARGET_POSTURE = list(_POSTURE)
 KIN = ArmKinematics()
 TARGET = KIN.forward(np.array(TARGET_POSTURE))
 
-
-def reaching_demos(target: np.ndarray) -> list:
-    """Four minimum-jerk reaches from the corners of a tetrahedron (4 cm), bent sideways 1 cm."""
-    t = np.linspace(0.0, 2.0, 51)
-    s = 10 * (t / 2) ** 3 - 15 * (t / 2) ** 4 + 6 * (t / 2) ** 5
-    demos = []
-    for corner in np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) * 0.04:
-        bend = np.cross(corner, [0.0, 0.0, 1.0])
-        bend *= 0.01 / np.linalg.norm(bend)
-        path = target + corner - corner * s[:, None] + np.sin(np.pi * s)[:, None] * bend
-        demos.append(Demonstration(t, path))
-    return demos
+__all__ = ["KIN", "TARGET", "TARGET_POSTURE", "reaching_demos"]

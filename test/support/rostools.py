@@ -36,6 +36,22 @@ def spin_until(executor, condition, timeout=5.0, period=0.02, check=None):
 
 
 @contextlib.contextmanager
+def probe_node(name: str):
+    """``(node, executor)``: a node ``name`` on the default rclpy context, in its own
+    single-threaded executor; everything shut down afterwards."""
+    rclpy.init()
+    node = rclpy.create_node(name)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+
+
+@contextlib.contextmanager
 def in_process_ros():
     """A private rclpy context with one executor: ``(context, add, spin_until)``.
 
