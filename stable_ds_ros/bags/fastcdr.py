@@ -34,6 +34,32 @@ def _string(data: bytes, offset: int, order: str) -> tuple[str, int]:
     return bytes(data[start:start + length - 1]).decode("utf-8"), offset + 4 + length
 
 
+#: The last names block decoded: ``(bytes, byte order, names)``, its bytes the count and the
+#: strings from a 4-aligned offset. The block is self-delimiting and its internal alignment is
+#: relative to its 4-aligned start, so a block whose bytes equal the last one decodes to the
+#: same names and ends at the same distance: a stream of one arm's states (the same names in
+#: every message) decodes its names once, not once a message (with 30 joints, 3/4 of the time
+#: of reading a session). One tuple, replaced whole, so threads never see a mixed entry.
+_last_names: tuple[bytes, str, tuple[str, ...]] = (b"", "", ())
+
+
+def _names(data: bytes, offset: int, order: str) -> tuple[tuple[str, ...], int]:
+    """The sequence of strings at the 4-aligned ``offset`` and the offset after it."""
+    global _last_names
+    start = _HEADER + offset
+    block, last_order, last = _last_names
+    if block and last_order == order and data[start:start + len(block)] == block:
+        return last, offset + len(block)
+    (count,) = struct.unpack_from(order + "I", data, start)
+    end = offset + 4
+    names = []
+    for _ in range(count):
+        name, end = _string(data, end, order)
+        names.append(name)
+    _last_names = (bytes(data[start:_HEADER + end]), order, tuple(names))
+    return _last_names[2], end
+
+
 def decode_joint_state(data: bytes) -> tuple[int, tuple[str, ...], np.ndarray]:
     """``(stamp_ns, names, positions)`` of a serialised ``sensor_msgs/JointState``.
 
@@ -47,12 +73,7 @@ def decode_joint_state(data: bytes) -> tuple[int, tuple[str, ...], np.ndarray]:
         sec, nanosec = struct.unpack_from(order + "iI", data, _HEADER)
         _, offset = _string(data, 8, order)                     # header.frame_id
         offset += -offset % 4
-        (count,) = struct.unpack_from(order + "I", data, _HEADER + offset)
-        offset += 4
-        names = []
-        for _ in range(count):
-            name, offset = _string(data, offset, order)
-            names.append(name)
+        names, offset = _names(data, offset, order)
         offset += -offset % 4
         (n,) = struct.unpack_from(order + "I", data, _HEADER + offset)
         offset += 4
@@ -64,7 +85,7 @@ def decode_joint_state(data: bytes) -> tuple[int, tuple[str, ...], np.ndarray]:
                                   offset=_HEADER + offset).astype(float)
     except struct.error as exc:
         raise BagError(f"JointState CDR too short ({len(data)} bytes): {exc}") from exc
-    return int(sec) * 1_000_000_000 + int(nanosec), tuple(names), positions
+    return int(sec) * 1_000_000_000 + int(nanosec), names, positions
 
 
 def decode_string(data: bytes) -> str:

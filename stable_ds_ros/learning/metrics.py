@@ -129,6 +129,20 @@ _DP_E = _DP_B - np.array([5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 3
                           187 / 2100, 1 / 40])
 
 
+def _combine(coefficients, ks: np.ndarray) -> np.ndarray:
+    """``sum_j c_j ks[j]`` over the nonzero ``coefficients``, summed in their order (one
+    buffer, no temporaries per term)."""
+    out = None
+    for c, k in zip(coefficients, ks):
+        if not c:
+            continue
+        if out is None:
+            out = c * k
+        else:
+            out += c * k
+    return out
+
+
 def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float = 1e-6,
               escape: np.ndarray | None = None, max_steps: int = 100_000,
               indexed: bool = False) -> np.ndarray:
@@ -179,12 +193,13 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
             break
         xi, hi, ti = x[idx], h[idx], t[idx]
         hi = np.minimum(hi, times[slot[idx]] - ti)
-        ks = [k1[idx]]
-        for row in _DP_A[1:]:
-            ks.append(np.asarray(field(xi + hi[:, None] * sum(a * k for a, k in zip(row, ks)),
-                                       idx), dtype=float))
-        new = xi + hi[:, None] * sum(b * k for b, k in zip(_DP_B, ks) if b)
-        err = hi[:, None] * sum(e * k for e, k in zip(_DP_E, ks) if e)
+        hc = hi[:, None]
+        ks = np.empty((len(_DP_A),) + xi.shape)
+        ks[0] = k1[idx]
+        for s, row in enumerate(_DP_A[1:], start=1):
+            ks[s] = field(xi + hc * _combine(row, ks), idx)
+        new = xi + hc * _combine(_DP_B, ks)
+        err = hc * _combine(_DP_E, ks)
         tol = atol + rtol * np.maximum(np.abs(xi), np.abs(new))
         ratio = np.sqrt(np.mean((err / tol) ** 2, axis=1))
         ratio = np.where(np.isfinite(ratio), ratio, np.inf)

@@ -93,15 +93,24 @@ class StackedField:
         self.speed = np.array([m.speed_scale for m in models])
         self.owner = np.asarray(owner, dtype=int)
         self._all = self._arrays(self.owner)
+        self._rows: tuple[np.ndarray | None, tuple] = (None, self._all)
 
     def _arrays(self, owner):
         return (self.offset[owner], self.scale[owner], self.weights[owner], self.biases[owner],
                 self.readout[owner], self.speed[owner][:, None])
 
+    def _for(self, rows: np.ndarray) -> tuple:
+        """The arrays of ``owner[rows]``, gathered once for the stages of one step (the
+        integrator passes the same index array to each of them)."""
+        last, arrays = self._rows
+        if last is not rows:
+            arrays = self._arrays(self.owner[rows])
+            self._rows = (rows, arrays)
+        return arrays
+
     def __call__(self, X: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Velocities ``(n, d)`` of ``X`` (n, d): all rows of ``owner``, or ``owner[rows]``."""
-        offset, scale, W, b, readout, speed = self._all if rows is None \
-            else self._arrays(self.owner[rows])
+        offset, scale, W, b, readout, speed = self._all if rows is None else self._for(rows)
         h = expit(np.matmul(((X - offset) * scale)[:, None, :], W)[:, 0] + b)
         return np.matmul(h[:, None, :], readout)[:, 0] * speed
 

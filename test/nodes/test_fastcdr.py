@@ -54,6 +54,24 @@ def test_any_name_lengths_and_sizes_decode_as_rclpy_does(seed):
     assert decode_string(serialize_message(String(data=text))) == text
 
 
+def test_a_stream_whose_names_change_decodes_every_message_as_rclpy_does():
+    # the decoder remembers the last names block: a stream that repeats, changes, shifts
+    # (frame ids of other lengths move the block's alignment) and returns to its names
+    rng = np.random.default_rng(3)
+    sets = [["a", "b"], ["a", "b"], ["a", "bb"], ["a"], ["a", "b", "c"], [], ["a", "b"]]
+    for k in range(60):
+        msg = JointState()
+        msg.header.stamp.sec = k
+        msg.header.frame_id = "x" * int(rng.integers(0, 6))
+        msg.name = sets[int(rng.integers(0, len(sets)))]
+        msg.position = rng.normal(size=len(msg.name)).tolist()
+        data = serialize_message(msg)
+        stamp, names, positions = decode_joint_state(data)
+        want = _expected(data)
+        assert (stamp, names) == want[:2], k
+        np.testing.assert_array_equal(positions, want[2])
+
+
 def test_truncated_or_foreign_bytes_are_refused():
     msg = JointState(name=["a", "b"], position=[1.0, 2.0])
     data = serialize_message(msg)
