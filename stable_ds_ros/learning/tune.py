@@ -240,7 +240,8 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
          folds=None, client=None, seed: int = 0, *, config: LearnerConfig | None = None,
          seeds: int = DEFAULT_SEEDS, keep: int = DEFAULT_KEEP, draws: int = DEFAULT_DRAWS,
          region=None, certify_seconds: float | None = 60.0, repair_rounds: int = 3,
-         progress: TuneProgress | None = None, workers: int | None = None) -> TuneResult:
+         progress: TuneProgress | None = None, workers: int | None = None,
+         reach_horizon: float = TuneData.horizon) -> TuneResult:
     """Choose the configuration by leave-one-demonstration-out validation, then the draw.
 
     1. **Validation** (the configuration). Every grid entry is fitted with ``seeds`` draws
@@ -300,6 +301,13 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         Worker processes for the tasks when ``client`` is None: 1 runs them in the caller;
         default :func:`.tune_tasks.default_workers` (the usable cores). Results equal the
         serial run's (one BLAS thread per fit everywhere).
+    reach_horizon : float
+        A fit reaches x* when the flow from every start ends within 1 % of Omega's diagonal
+        of it after this many (longest) demonstration durations. The default, 50, also
+        catches slow spirals and drifts; the flows of good fits arrive within a few
+        durations, so a shorter horizon judges most fits alike for less (the time of a
+        judgement grows with it: the integrator's steps are bounded by the field's
+        stiffness near x*).
 
     Returns
     -------
@@ -331,7 +339,10 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
     repair_rounds = _count("repair_rounds", repair_rounds, low=0)
     seed_list = derived_seeds(seed, draws)
     fold_list = fold_indices(len(demos), folds)
-    data = TuneData(tuple(demos), target, region, candidate, base)
+    if isinstance(reach_horizon, bool) or not (isinstance(reach_horizon, (int, float))
+                                               and 0 < reach_horizon <= 1e4):
+        raise ValueError(f"reach_horizon must be in (0, 1e4] durations, got {reach_horizon!r}")
+    data = TuneData(tuple(demos), target, region, candidate, base, float(reach_horizon))
     say = progress or (lambda line: None)
     on = f" on {workers} processes" if client is None and workers > 1 else \
         ("" if client is None else " on dask")
@@ -422,7 +433,7 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
               "grid": [dict(e) for e in entries], "kept": [dict(entries[i]) for i in kept],
               "seeds": seed_list[:seeds], "draws": seed_list, "folds": fold_list,
               "fits": n_fits, "workers": 0 if client is not None else workers,
-              "seconds": seconds, "cpu_seconds": cpu_seconds}
+              "reach_horizon": data.horizon, "seconds": seconds, "cpu_seconds": cpu_seconds}
     model = model.with_report(model.report.with_changes(tuning=tuning))
     say(f"tune: done in {seconds:.1f} s ({n_fits} fits): {dict(best.overrides)} seed "
         f"{best.seed}")

@@ -35,9 +35,14 @@ SEEDS, KEEP, DRAWS = 2, 2, 3
 POINTS = np.random.default_rng(7).uniform([-40, -10], [5, 45], size=(50, 2))
 
 
+#: Flows judged over 10 demonstration durations, not 50: these fits arrive within 5, and
+#: the judgement's cost grows with the horizon (the tests check behaviour, not figures).
+HORIZON = 10.0
+
+
 def small_tune(demos, **kw):
     args = dict(target=np.zeros(2), grid=GRID, config=BASE, seeds=SEEDS, keep=KEEP,
-                draws=DRAWS, seed=3, workers=1)
+                draws=DRAWS, seed=3, workers=1, reach_horizon=HORIZON)
     return tune(demos, **{**args, **kw})
 
 
@@ -76,12 +81,15 @@ def test_validation_ranks_the_entries_and_keeps_the_best(serial):
 
 def test_validation_results_belong_to_their_entry_seed_and_fold(demos, serial):
     result = serial[0]
-    data = TuneData(tuple(demos), np.zeros(2), result.model.region, "elm", BASE)
+    data = TuneData(tuple(demos), np.zeros(2), result.model.region, "elm", BASE, HORIZON)
+    assert result.model.report.tuning["reach_horizon"] == HORIZON
     entry = result.entries[1]
     # The same pure function (one BLAS thread) on equal inputs in this process: bit-identical.
     for j, seed in enumerate(entry.seeds):
         for f in range(3):
-            assert entry.folds[j * 3 + f].e_traj == validate_fold(data, GRID[1], seed, f).e_traj
+            fold = validate_fold(data, GRID[1], seed, f)
+            assert (entry.folds[j * 3 + f].e_traj, entry.folds[j * 3 + f].reached) == \
+                (fold.e_traj, fold.reached)
         assert entry.fits[j].e_traj == validate_fold(data, GRID[1], seed, None).e_traj
 
 
@@ -164,7 +172,7 @@ def test_a_failing_config_scores_as_bad_and_is_never_chosen(demos):
     # max_iterations=0: every sampling loop raises ConstraintError.
     grid = [{"max_iterations": 0}, {}]
     result = tune(demos, target=np.zeros(2), grid=grid, config=BASE, seeds=1, keep=2, draws=1,
-                  folds=2)
+                  folds=2, reach_horizon=HORIZON)
     failing = result.entries[0]
     assert failing.failures == 3 and math.isinf(failing.e_traj)
     assert all("ConstraintError" in f.error for f in (*failing.folds, *failing.fits))
@@ -234,7 +242,7 @@ def test_every_draw_failing_raises_without_refitting_them(demos):
 
 def test_validate_fold_leaves_the_fold_out(demos):
     region = default_region(stack(demos)[0], BASE.region_margin)
-    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE)
+    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE, HORIZON)
     held_out = validate_fold(data, {}, 0, 1)
     # A model fitted with demonstration 1 reproduces it at least as well as one without it.
     fitted = learn(demos, target=np.zeros(2), config=BASE, seed=0, region=data.region)
@@ -272,6 +280,9 @@ def test_bad_grid_raises_before_any_fit(demos):
         tune(demos, config=BASE, keep=0)
     with pytest.raises(ValueError, match="workers must be an int >= 1, got 0"):
         tune(demos, config=BASE, workers=0)
+    for horizon in (0.0, -1.0, True, "10"):
+        with pytest.raises(ValueError, match="reach_horizon must be in"):
+            tune(demos, config=BASE, reach_horizon=horizon)
     assert all(isinstance(entry, type(DEFAULT_GRID[0])) for entry in DEFAULT_GRID)
 
 
@@ -280,7 +291,7 @@ def test_dask_cluster_gives_the_serial_result(demos, serial):
 
     # A grid entry given twice makes equal tasks (one dask key); draws == seeds.
     twice = dict(grid=[{}, {}], config=BASE, target=np.zeros(2), seeds=1, keep=2, draws=1,
-                 folds=2, certify_seconds=None)
+                 folds=2, certify_seconds=None, reach_horizon=HORIZON)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
@@ -361,7 +372,7 @@ def test_a_model_judged_in_a_batch_is_judged_as_alone(demos):
     rows = np.arange(0, len(X), 3)
     np.testing.assert_allclose(field(X[rows], rows), V[rows], rtol=1e-12, atol=1e-15)
     region = default_region(stack(demos)[0], BASE.region_margin)
-    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE)
+    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE, HORIZON)
     grid = [{}, {"n_hidden": 20}, {"lyapunov_input_range": 6.0}]
     for fold in (1, None):
         group = validate_group(data, grid, 2, fold)
