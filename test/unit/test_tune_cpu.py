@@ -10,12 +10,15 @@ from stable_ds_ros.learning.tune_tasks import TuneData, run_groups, validate_dra
 BASE = LearnerConfig(n_hidden=30, lyapunov_n_hidden=30, n_candidates=3000, satisfaction=0.999)
 GRID = [{}, {"lyapunov_input_range": 6.0}, {"ridge": 1e-6, "weight_range": 2.0,
                                              "bias_range": 2.0}]
+#: Reach judged over 10 demonstration durations (these fits arrive within 5): behaviour, not
+#: figures, is tested here.
+HORIZON = 10.0
 
 
 def test_tasks_on_a_pool_give_the_callers_results_and_their_cpu_seconds():
     demos = load_lasa("Angle", n_demos=3, subsample=20)
     region = default_region(stack(demos)[0], BASE.region_margin)
-    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE)
+    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE, horizon=HORIZON)
     tasks = [(GRID, 4, 1), (GRID, 4, None)]
     cpu_serial, cpu_pool, lines = [], [], []
     serial = run_groups(data, tasks, workers=1, cpu=cpu_serial)
@@ -37,7 +40,7 @@ def test_tasks_on_a_pool_give_the_callers_results_and_their_cpu_seconds():
 def test_draws_judged_in_one_batch_give_the_results_of_one_task_per_seed():
     demos = load_lasa("Angle", n_demos=3, subsample=20)
     region = default_region(stack(demos)[0], BASE.region_margin)
-    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE)
+    data = TuneData(tuple(demos), np.zeros(2), region, "elm", BASE, horizon=HORIZON)
     seeds = [5, 6, 7]
     alone = [validate_group(data, GRID, s, None) for s in seeds]
     batch = validate_draws(data, GRID, seeds)
