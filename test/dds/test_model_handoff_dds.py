@@ -72,15 +72,21 @@ class HandoffProbe(Probe):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.diagnostics["message"] = status.message
 
-    def farthest(self, origin, seconds):
-        """Largest hand distance from ``origin`` over ``seconds`` of joint states."""
+    def farthest(self, origin, seconds, until=None, what=""):
+        """Largest hand distance from ``origin`` over ``seconds`` of joint states; with
+        ``until``, over the states until ``until()`` holds (a wait for ``what`` that fails
+        after ``seconds``)."""
         worst = 0.0
 
         def track():
             nonlocal worst
             worst = max(worst, float(np.linalg.norm(self.hand - origin)))
+            return until is not None and until()
 
-        self.watch(seconds, track)
+        if until is None:
+            self.watch(seconds, track)
+        else:
+            self.wait_for(track, seconds, what)
         return worst
 
     def distance(self, point):
@@ -145,8 +151,10 @@ def test_announced_models_are_checked_off_the_loop_like_goals(system, models):
     # Out of reach (0.6 m): refused by the reach check, the hand does not move.
     held = p.hand.copy()
     p.announce.publish(String(data=far[0]))
-    assert p.farthest(held, 8.0) < 0.005
-    assert p.spin_until(lambda: p.refused() == 1, 30.0), p.status
+    # still while it is checked, and after its refusal
+    assert p.farthest(held, 30.0, until=lambda: p.refused() == 1,
+                      what="the refusal of the far model") < 0.005, p.status
+    assert p.farthest(held, 2.0) < 0.005
     assert "outside the arm's reach" in p.status["model_refused"], p.status
     # (Its check may end within one loop period, before any status shows it as loading; the
     # proven model's below takes longer and is seen.)

@@ -97,8 +97,10 @@ def test_unconstrained_elm_has_spurious_attractors_or_diverges():
     demos = load_lasa("Angle", n_demos=3, subsample=10)
     elm = fit_elm(demos, seed=0)
     starts = sample_region(elm.region, 100, np.random.default_rng(9))
+    # Over 10 demonstration durations (over 50 too: none of these 100 starts arrives; the
+    # flows sit at spurious attractors or diverge, and the stiff ones cost 5x the time).
     with np.errstate(all="ignore"):
-        dist = convergence(elm.velocity, starts, elm.target, 50 * mean_duration(demos),
+        dist = convergence(elm.velocity, starts, elm.target, 10 * mean_duration(demos),
                            elm.region)
     assert np.mean(dist < 0.5) < 1.0  # Fig. 3: not every start reaches x*
     with pytest.raises(ValueError, match="no Lyapunov candidate"):

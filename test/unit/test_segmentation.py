@@ -149,8 +149,13 @@ def test_time_base_fit_recovers_the_sample_clock():
     assert "used as they are" in info.describe()
 
 
+#: The variant whose figure also draws a field panel (streamlines of a sink at x*): the
+#: segmentation panels differ by variant, the field panel does not, and it costs most.
+FIELD_PANEL = VARIANTS["via anywhere, 150 Hz, 3+2"][0]
+
+
 def test_report_lines_and_figure(tmp_path, session):
-    _, _, _, _, demos, report = session
+    seed, _, _, _, demos, report = session
     lines = report_lines(report)
     assert sum(line.startswith("demonstration ") for line in lines) == len(demos)
     assert sum(line.startswith("dropped: ") for line in lines) == len(report.dropped)
@@ -162,7 +167,9 @@ def test_report_lines_and_figure(tmp_path, session):
         def velocity(self, X):
             return -(np.atleast_2d(X) - report.target)
 
-    out = plot_segmentation(report, tmp_path / "seg.png", model=Sink(), demos=demos)
+    field = seed == FIELD_PANEL
+    out = plot_segmentation(report, tmp_path / "seg.png", model=Sink() if field else None,
+                            demos=demos)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
 
 
