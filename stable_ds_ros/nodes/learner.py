@@ -78,8 +78,10 @@ class LearnerNode(Node):
         self.pub_model = self.create_publisher(String, v["model_topic"], latched)
         self.pub_status = self.create_publisher(String, v["status_topic"], latched)
         (self._msg_type_name,) = SOURCE_TYPES[v["source"]]
+        # raw: the samples are kept as the CDR bytes that arrived and written to the bag as
+        # they are (no message object per sample, no serialisation when learning starts)
         self._sample_sub = self.create_subscription(message_class(self._msg_type_name),
-                                                    v["topic"], self._on_sample, 100)
+                                                    v["topic"], self._on_sample, 100, raw=True)
         self._marker_sub = self.create_subscription(String, v["marker_topic"], self._on_marker, 10)
         self.create_service(Trigger, "~/start_recording", self._srv_start)
         self.create_service(Trigger, "~/stop_recording", self._srv_stop)
@@ -160,7 +162,7 @@ class LearnerNode(Node):
         self._publish_status()
         return ok, self.message
 
-    def _on_sample(self, msg) -> None:
+    def _on_sample(self, data: bytes) -> None:
         with self._lock:
             self.counters["samples_received"] += 1
             window = self._current
@@ -169,7 +171,7 @@ class LearnerNode(Node):
             now = self._now_ns()
             cut = (now - window["start"]) * 1e-9 > self._values["max_record_seconds"]
             if not cut:
-                window["samples"].append((now, msg))
+                window["samples"].append((now, data))
         if cut:
             self._end("max_record_seconds reached")
 
@@ -196,8 +198,8 @@ class LearnerNode(Node):
             bag.add_topic(MARKER_TOPIC, MARKER)
             for window in windows:
                 bag.write(MARKER_TOPIC, String(data="start"), window["start"])
-                for t_ns, msg in window["samples"]:
-                    bag.write(topic, msg, t_ns)
+                for t_ns, data in window["samples"]:
+                    bag.write_serialized(topic, self._msg_type_name, data, t_ns)
                 bag.write(MARKER_TOPIC, String(data="stop"), window["stop"])
         return path
 

@@ -209,13 +209,30 @@ def test_diagnostics_follow_the_diagnostic_updater_conventions(ros, model_files)
     for node in (ctrl, sim):  # >= 1 Hz on a steady clock (it runs on when /clock stops)
         assert node.diagnostics.timer.timer_period_ns <= 1_000_000_000
         assert node.diagnostics.timer.clock.clock_type == ClockType.STEADY_TIME
+    # OK while the joint state is fresh. The simulated arm is spun by this test's executor:
+    # when the process starves (a loaded machine) a report can find the newest state older
+    # than state_timeout, and then it must say WARN and how old the state is. Reports are
+    # taken until an OK one (each judged as it comes).
+    warned = []
+
+    def ok_report():
+        level, values = watch.diag()
+        message = watch.diagnostics[f"{NS}/stable_ds_controller"].message
+        assert values["state"] == "DISABLED" and level in (0, 1), (level, message)
+        if level == 1:
+            assert "joint state" in message and "s old" in message, message
+            warned.append(message)
+        return level == 0
+
+    assert spin_until(ok_report, 10.0), warned
     level, values = watch.diag()
-    assert level == 0 and values["state"] == "DISABLED"
     assert {"state", "code", "model_path", "certificate", "loop_rate", "state_age",
             "invalid_states", "commands", "models_loaded", "models_refused"} <= set(values)
     assert 0.0 <= float(values["state_age"]) < 1.0
+    assert spin_until(lambda: watch.diag("stable_ds_sim_arm")[0] == 0, 10.0), \
+        watch.diagnostics[f"{NS}/stable_ds_sim_arm"].message
     level, values = watch.diag("stable_ds_sim_arm")
-    assert level == 0 and values["state"] == "SIMULATING" and int(values["steps"]) > 0
+    assert values["state"] == "SIMULATING" and int(values["steps"]) > 0
 
 
 def test_diagnostics_helper_rejects_bad_levels_and_survives_a_failing_task(ros):
