@@ -20,7 +20,6 @@ CPU seconds; under load the CPU seconds are the steadier figure) and writes it t
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -43,6 +42,7 @@ from stable_ds_ros.learn_job import (  # noqa: E402
 )
 from stable_ds_ros.learning import StableDS, certificate_gate  # noqa: E402
 from stable_ds_ros.learning.lasa import load_lasa  # noqa: E402
+from stable_ds_ros.learning.modelfile import load_model_file, save_model_file  # noqa: E402
 from stable_ds_ros.learning.repair import certify_and_repair  # noqa: E402
 from stable_ds_ros.nodes.controller_model import load_model  # noqa: E402
 
@@ -108,13 +108,8 @@ def timed(function, path, repeats: int) -> tuple[float, float, str]:
 
 
 def _rewrite(source: Path, out: Path, edit) -> Path:
-    with np.load(source) as data:
-        arrays = dict(data)
-    meta = json.loads(str(arrays.pop("__meta__")))
-    arrays = edit(arrays)
-    meta["shapes"] = {k: list(v.shape) for k, v in arrays.items()}
-    np.savez(out, __meta__=np.array(json.dumps(meta, sort_keys=True)), **arrays)
-    return out
+    arrays, meta = load_model_file(source)
+    return save_model_file(out, meta["kind"], edit(arrays), meta)  # shapes recorded anew
 
 
 def _altered(arrays: dict) -> dict:

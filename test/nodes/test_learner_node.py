@@ -2,7 +2,6 @@
 markers, /diagnostics, relative names in a namespace; config/learner.yaml against the declared
 defaults."""
 import json
-from functools import partial
 from pathlib import Path
 
 import pytest
@@ -10,7 +9,6 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -19,7 +17,7 @@ from std_srvs.srv import Trigger
 from stable_ds_ros.learn_params import DEFAULTS, PARAMS
 from stable_ds_ros.nodes.learner import NODE_NAME, LearnerNode
 
-from support.rostools import spin_until as spin_executor_until
+from support.rostools import in_process_ros
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -28,32 +26,22 @@ pytestmark = pytest.mark.timeout(60)
 
 @pytest.fixture()
 def ros(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    learner = LearnerNode(context=context, parameter_overrides=[
-        Parameter("record_dir", value=str(tmp_path / "rec")),
-        Parameter("controller_node", value=""),
-        Parameter("topic", value="/learner_test/joint_states"),
-        Parameter("marker_topic", value="/learner_test/demonstration")])
-    probe = rclpy.create_node("learner_probe", context=context)
-    executor.add_node(learner)
-    executor.add_node(probe)
+    with in_process_ros() as (context, add, spin_until):
+        learner = add(LearnerNode(context=context, parameter_overrides=[
+            Parameter("record_dir", value=str(tmp_path / "rec")),
+            Parameter("controller_node", value=""),
+            Parameter("topic", value="/learner_test/joint_states"),
+            Parameter("marker_topic", value="/learner_test/demonstration")]))
+        probe = add(rclpy.create_node("learner_probe", context=context))
 
-    spin_until = partial(spin_executor_until, executor)
+        def call(name):
+            client = probe.create_client(Trigger, f"/{NODE_NAME}/{name}")
+            assert spin_until(client.service_is_ready)
+            future = client.call_async(Trigger.Request())
+            assert spin_until(future.done)
+            return future.result()
 
-    def call(name):
-        client = probe.create_client(Trigger, f"/{NODE_NAME}/{name}")
-        assert spin_until(client.service_is_ready)
-        future = client.call_async(Trigger.Request())
-        assert spin_until(future.done)
-        return future.result()
-
-    yield learner, probe, spin_until, call
-    executor.shutdown()
-    learner.destroy_node()
-    probe.destroy_node()
-    rclpy.shutdown(context=context)
+        yield learner, probe, spin_until, call
 
 
 def test_every_parameter_is_described_with_ranges(ros):
@@ -130,17 +118,10 @@ def test_config_yaml_keys_are_declared_with_the_yaml_values_as_defaults():
     """Every key of config/learner.yaml is a parameter LearnerNode() declares, with that default."""
     params = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
     params = params[f"/**/{NODE_NAME}"]["ros__parameters"]
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        learner = LearnerNode(context=context)
-        try:
-            declared = {name: learner.get_parameter(name).value for name in params
-                        if learner.has_parameter(name)}
-        finally:
-            learner.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
+    with in_process_ros() as (context, add, _):
+        learner = add(LearnerNode(context=context))
+        declared = {name: learner.get_parameter(name).value for name in params
+                    if learner.has_parameter(name)}
     assert sorted(set(params) - set(declared)) == []
     for name, value in params.items():
         assert declared[name] == value and type(declared[name]) is type(value), name
@@ -180,16 +161,10 @@ def test_diagnostics_follow_the_state(ros):
 def test_relative_names_resolve_in_the_namespace(tmp_path):
     """In /r1 the defaults are /r1/joint_states, /r1/demonstration, /r1/stable_ds_learner/model
     and the controller /r1/stable_ds_controller; the status is named /r1/stable_ds_learner."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    learner = LearnerNode(context=context, namespace="/r1", parameter_overrides=[
-        Parameter("record_dir", value=str(tmp_path / "rec"))])
-    probe = rclpy.create_node("learner_ns_probe", context=context)
-    try:
-        executor.add_node(learner)
-        executor.add_node(probe)
-        spin_until = partial(spin_executor_until, executor)
+    with in_process_ros() as (context, add, spin_until):
+        learner = add(LearnerNode(context=context, namespace="/r1", parameter_overrides=[
+            Parameter("record_dir", value=str(tmp_path / "rec"))]))
+        probe = add(rclpy.create_node("learner_ns_probe", context=context))
         assert learner._sample_sub.topic_name == "/r1/joint_states"
         assert learner._marker_sub.topic_name == "/r1/demonstration"
         assert learner.pub_model.topic_name == "/r1/stable_ds_learner/model"
@@ -202,8 +177,3 @@ def test_relative_names_resolve_in_the_namespace(tmp_path):
         assert spin_until(lambda: markers.get_subscription_count())
         markers.publish(String(data="start"))
         assert spin_until(lambda: learner.state == "RECORDING")
-    finally:
-        executor.shutdown()
-        learner.destroy_node()
-        probe.destroy_node()
-        rclpy.shutdown(context=context)

@@ -1,7 +1,6 @@
 """Simulated arm node in-process: /joint_states of every joint, commands, push, push_force and
 offset topics, the dynamics parameters (lag model and rigid-body arm)."""
 import math
-from functools import partial
 
 import numpy as np
 import pytest
@@ -18,6 +17,7 @@ from stable_ds_ros.robot.dynamics import JOINT_DEFAULTS, DynamicArm
 from stable_ds_ros.robot.kinematics import DEFAULT_ARM_JOINTS, TORSO_JOINTS
 from stable_ds_ros.robot.sim import SimulatedArm
 
+from support.rostools import in_process_ros
 from support.rostools import spin_until as spin_executor_until
 
 pytestmark = pytest.mark.timeout(60)
@@ -37,38 +37,29 @@ def dyn():
 
 
 def _sim(dynamics, extra=()):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = SimArmNode(context=context, parameter_overrides=[
-        Parameter("initial_joints", value=list(KIN.joints) + ["torso_pitch"]),
-        Parameter("initial_positions", value=START + [0.2]),
-        Parameter("dynamics", value=dynamics), *extra,
-    ])
-    probe = rclpy.create_node("probe", context=context)
-    states = []
-    probe.create_subscription(JointState, "/joint_states", states.append, 50)
-    pubs = {
-        "command": probe.create_publisher(JointState, "/stable_ds_controller/joint_command", 10),
-        "push": probe.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10),
-        "offset": probe.create_publisher(JointState, "/stable_ds_sim_arm/joint_offset", 10),
-        "force": probe.create_publisher(WrenchStamped, "/stable_ds_sim_arm/push_force", 10),
-    }
-    diagnostics = []
-    probe.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(probe)
-
-    spin_until = partial(spin_executor_until, executor)
-
-    # Wait until the probe is matched with the node's subscriptions before publishing.
-    assert spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()) and states)
-    pubs["diagnostics"] = diagnostics
-    yield node, states, pubs, spin_until
-    executor.shutdown()
-    probe.destroy_node()
-    node.destroy_node()
-    rclpy.shutdown(context=context)
+    with in_process_ros() as (context, add, spin_until):
+        node = add(SimArmNode(context=context, parameter_overrides=[
+            Parameter("initial_joints", value=list(KIN.joints) + ["torso_pitch"]),
+            Parameter("initial_positions", value=START + [0.2]),
+            Parameter("dynamics", value=dynamics), *extra,
+        ]))
+        probe = add(rclpy.create_node("probe", context=context))
+        states = []
+        probe.create_subscription(JointState, "/joint_states", states.append, 50)
+        pubs = {
+            "command": probe.create_publisher(JointState, "/stable_ds_controller/joint_command",
+                                              10),
+            "push": probe.create_publisher(Vector3Stamped, "/stable_ds_sim_arm/push", 10),
+            "offset": probe.create_publisher(JointState, "/stable_ds_sim_arm/joint_offset", 10),
+            "force": probe.create_publisher(WrenchStamped, "/stable_ds_sim_arm/push_force", 10),
+        }
+        diagnostics = []
+        probe.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+        # Wait until the probe is matched with the node's subscriptions before publishing.
+        assert spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
+                          and states)
+        pubs["diagnostics"] = diagnostics
+        yield node, states, pubs, spin_until
 
 
 def _chain(msg):
@@ -137,14 +128,10 @@ def test_joint_offset_topic_is_added_and_clipped(sim):
 
 
 def test_mismatched_initial_parameters_raise():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        with pytest.raises(ValueError, match=r"initial_joints \(7\) and initial_positions \(2\)"):
-            SimArmNode(context=context, parameter_overrides=[
-                Parameter("initial_positions", value=[0.0, 1.0])])
-    finally:
-        rclpy.shutdown(context=context)
+    with in_process_ros() as (context, _, _), \
+            pytest.raises(ValueError, match=r"initial_joints \(7\) and initial_positions \(2\)"):
+        SimArmNode(context=context, parameter_overrides=[
+            Parameter("initial_positions", value=[0.0, 1.0])])
 
 
 # ---------------------------------------------------------------------- rigid-body arm
@@ -324,14 +311,9 @@ def test_gain_values_and_the_default_of_other_chains():
         gain_values("joint_damping", "x", joints)
     # The declared default is the right arm's table, which any other chain gets per joint.
     assert default_gains("joint_stiffness") == [JOINT_DEFAULTS[j][1] for j in DEFAULT_ARM_JOINTS]
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        node = SimArmNode(context=context, parameter_overrides=[
-            Parameter("joints", value=joints)])
+    with in_process_ros() as (context, add, _):
+        node = add(SimArmNode(context=context, parameter_overrides=[
+            Parameter("joints", value=joints)]))
         np.testing.assert_allclose(node.arm.joint_stiffness,
                                    [JOINT_DEFAULTS[j][1] for j in joints])
         np.testing.assert_allclose(node.arm.joint_damping, [JOINT_DEFAULTS[j][2] for j in joints])
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)

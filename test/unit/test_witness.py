@@ -1,5 +1,4 @@
 """Proof-carrying models: a certificate's witness is accepted when genuine, refused when altered."""
-import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,6 +15,7 @@ from stable_ds_ros.learning.bounds import (
     fermi_peaks_near,
 )
 from stable_ds_ros.learning.lasa import load_lasa
+from stable_ds_ros.learning.modelfile import load_model_file, save_model_file
 from stable_ds_ros.learning.taylor import affine_lyapunov_lower, taylor_lie_bounds
 from stable_ds_ros.learning.witness import BALL, COARSE, FIRST, SECOND, Partition, Witness
 from stable_ds_ros.learning.witness_check import check_witness, rebuild_boxes, tiling_error
@@ -224,13 +224,8 @@ def test_a_field_coefficient_changed_after_witnessing_is_refused(proven, tmp_pat
 def _rewrite(source: Path, out: Path, edit) -> Path:
     """A copy of a model file whose arrays ``edit`` changes, with the recorded shapes updated
     (as anybody can write a file)."""
-    with np.load(source) as data:
-        arrays = dict(data)
-    meta = json.loads(str(arrays.pop("__meta__")))
-    arrays = edit(arrays)
-    meta["shapes"] = {k: list(v.shape) for k, v in arrays.items()}
-    np.savez(out, __meta__=np.array(json.dumps(meta, sort_keys=True)), **arrays)
-    return out
+    arrays, meta = load_model_file(source)
+    return save_model_file(out, meta["kind"], edit(arrays), meta)  # shapes recorded anew
 
 
 def test_tampered_witness_arrays_are_refused_and_old_files_are_proven_again(proven, tmp_path):
