@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test venv bench clean
+.PHONY: demo test venv bytecode bench clean
 
 $(STAMP): setup.py package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -12,12 +12,18 @@ $(STAMP): setup.py package.xml
 	$(PY) -m pip install -q -e ".[test]"
 	touch $(STAMP)
 
-venv: $(STAMP)
+# An editable install leaves the package's modules uncompiled, and with PYTHONDONTWRITEBYTECODE
+# set (as on these machines) every process would compile them again: 0.3 s of each
+# stable-ds-learn. compileall writes what is missing or stale (quick when nothing is).
+bytecode: $(STAMP)
+	$(PY) -m compileall -q stable_ds_ros
 
-demo: $(STAMP)
+venv: $(STAMP) bytecode
+
+demo: $(STAMP) bytecode
 	MPLBACKEND=Agg $(VENV)/bin/stable-ds-demo --out report
 
-test: $(STAMP)
+test: $(STAMP) bytecode
 	$(VENV)/bin/ruff check .
 	MPLBACKEND=Agg $(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder test
 

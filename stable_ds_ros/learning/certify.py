@@ -42,8 +42,9 @@ from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model
 from .witness import BALL, FIRST, POSITIVE, SECOND
 from .witness_record import keep_witness
 
-#: Boxes processed per vectorised step (memory: a few MB per thousand boxes in 3D).
-CHUNK = 4096
+#: Boxes processed per vectorised step: the bounds' arrays of a step stay in cache (4096 boxes
+#: took 1.6x as long per box as 512-1024 on the bag's model: 100 neurons, 3-D).
+CHUNK = 1024
 
 #: Boxes per axis of a search's first grid over Omega, by dimension (else 4). For ``L-dot < 0``
 #: in 3-D an 8-grid and its next two bisections almost never prove (the bag's model: 5 of 3574
@@ -171,10 +172,29 @@ def _open_centres(search: _Search, d: int, count: int) -> np.ndarray:
 
 
 def _decrease_bound(vf: SigmoidField, lyap: SigmoidScalar):
-    """``bound(centre, half) -> (phi(centre), upper bound of phi on the box, which bound)``."""
+    """``bound(centre, half) -> (phi(centre), upper bound of phi on the box, which bound)``.
+
+    The bounds are the cheaper form of :func:`.taylor.taylor_lie_bounds` (``coarse=True``: the
+    peaks of the Fermi derivatives from the centre's ``f'`` instead of ``expit`` at the ends of
+    every preactivation interval), at a third of the cost per box; a box they leave open is
+    bisected, which on the models measured costs less than the exact form would (the bag's
+    model: 12968 boxes in 0.15 s against 12586 in 0.33 s with the exact form tried on every
+    box the cheaper leaves open; 26 of 26 LASA models the same way, 1-3 % more boxes,
+    30 % less time). The exact form is taken where the cheaper one cannot hold at all: a box
+    over which a preactivation spans more than 1 (:func:`.bounds.fermi_peaks_near` is infinite
+    there). Both are rigorous; the tag names the order that proves (the witness's recorder
+    decides which form the checker takes).
+    """
     def bound(centre, half):
-        value, first, second = taylor_lie_bounds(vf, lyap, centre, half)
-        return value, np.minimum(first, second), np.where(first < 0, FIRST, SECOND)
+        value, first, second = taylor_lie_bounds(vf, lyap, centre, half, coarse=True)
+        upper = np.minimum(first, second)
+        tag = np.where(first < 0, FIRST, SECOND)
+        rest = np.flatnonzero(~np.isfinite(upper))
+        if rest.size:
+            _, first, second = taylor_lie_bounds(vf, lyap, centre[rest], half[rest])
+            upper[rest] = np.minimum(upper[rest], np.minimum(first, second))
+            tag[rest] = np.where(first < 0, FIRST, SECOND)
+        return value, upper, tag
     return bound
 
 
