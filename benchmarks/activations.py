@@ -7,9 +7,11 @@ calls, and times on them, side by side in one process (least CPU time of this th
 ``--repeat`` rounds in which every pass runs once, ns per element):
 
 * the block's matrix product and the square (the other passes of ``tanh_states``);
-* ``np.tanh`` float32 in place (what the fit uses);
+* ``np.tanh`` float32 in place (what the fit used before);
 * ``np.tanh`` float64 (convert, tanh, convert back);
-* ``1 - 2 / (1 + exp(a))`` in float32 (numpy's float32 ``exp``), with its error;
+* ``2 / (1 + exp(-2 y)) - 1`` in float32 (:func:`stable_ds_ros.learning.elm.tanh_from_exp`,
+  what the fit uses since 2026-12-21 21:35 UTC; here with a pass forming ``-2 y`` that the
+  fit's matrix product does), with its error;
 * numba's ``math.tanh`` loop in float32, where numba is installed;
 
 and, for the exact float64 Fermi function of the model's ``velocity``, ``lyapunov`` and the
@@ -21,6 +23,10 @@ Each alternative's largest absolute error against float64 ``tanh`` of the same f
 arguments is printed beside its time. Run it with and without numpy's AVX-512 loops:
 
     NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" .venv/bin/python benchmarks/activations.py
+
+``--exhaustive`` instead checks ``tanh_from_exp`` on every float32 argument ``-2 y`` in
+[-100, 100] (about 2.2e9; beyond, both sides are +-1 to within 1e-38) against float64 ``tanh``
+and prints the largest error next to the bound ``elm.TANH_FROM_EXP_ERROR`` (about a minute).
 """
 from __future__ import annotations
 
@@ -35,7 +41,7 @@ from machine import least_time, print_report
 from results_log import publish
 
 from stable_ds_ros.learning import LearnerConfig, learn
-from stable_ds_ros.learning.elm import BLOCK, InputLayer
+from stable_ds_ros.learning.elm import BLOCK, TANH_FROM_EXP_ERROR, InputLayer, tanh_from_exp
 from stable_ds_ros.learning.lasa import load_lasa
 
 
@@ -71,14 +77,30 @@ def capture(shape: str, calls: int):
 
 
 def tanh_exp32(y: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``tanh(y) = 1 - 2 / (1 + exp(2 y))`` in float32 (no overflow: exp -> inf gives 1)."""
-    np.multiply(y, 2.0, out=out)
-    with np.errstate(over="ignore"):
-        np.exp(out, out=out)
-    out += 1.0
-    np.divide(2.0, out, out=out)
-    np.subtract(1.0, out, out=out)
-    return out
+    """The fit's :func:`tanh_from_exp` of ``y``, after a pass forming ``-2 y``."""
+    np.multiply(y, -2.0, out=out)
+    return tanh_from_exp(out)
+
+
+def exhaustive(limit: float = 100.0, step: int = 1 << 24) -> str:
+    """Largest ``|tanh_from_exp(x) - tanh(-x / 2)|`` over every float32 ``x`` in
+    ``[-limit, limit]``, in slices of ``step`` consecutive bit patterns."""
+    import time
+
+    top = int(np.float32(limit).view(np.uint32))
+    worst, where, t0 = 0.0, 0.0, time.perf_counter()
+    for start in range(0, top + 1, step):
+        x = np.arange(start, min(start + step, top + 1), dtype=np.uint32).view(np.float32)
+        for xs in (x, -x):
+            err = np.abs(tanh_from_exp(xs.copy()) - np.tanh(-0.5 * xs.astype(np.float64)))
+            k = int(np.argmax(err))
+            if err[k] > worst:
+                worst, where = float(err[k]), float(xs[k])
+    verdict = "holds" if worst <= TANH_FROM_EXP_ERROR else "FAILS"
+    return (f"tanh_from_exp on every float32 argument in [-{limit:g}, {limit:g}] "
+            f"({2 * (top + 1)} values): largest absolute error against float64 tanh "
+            f"{worst:.3e} (at -2y = {where:.6g}); bound TANH_FROM_EXP_ERROR "
+            f"{TANH_FROM_EXP_ERROR:.1e}: {verdict}; {time.perf_counter() - t0:.0f} s")
 
 
 def tanh_f64(y: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -120,8 +142,13 @@ def main(argv=None) -> int:
     ap.add_argument("--shape", default="Angle")
     ap.add_argument("--calls", type=int, default=3, help="scoring calls of the fit to keep")
     ap.add_argument("--repeat", type=int, default=15, help="rounds of all the passes")
+    ap.add_argument("--exhaustive", action="store_true",
+                    help="check tanh_from_exp on every float32 argument in [-100, 100]")
     args = ap.parse_args(argv)
     machine = print_report()
+    if args.exhaustive:
+        publish("activations", exhaustive())
+        return 0
     blocks = capture(args.shape, args.calls)
     # preactivations of every kept block, as the fit forms them (float32)
     Y = np.concatenate([np.matmul(Wb, Xb).ravel() for Wb, Xb in blocks])
@@ -133,9 +160,26 @@ def main(argv=None) -> int:
         for Wb, Xb in blocks:
             np.matmul(Wb, Xb)
 
-    candidates = {"np.tanh float32 (the fit's)": lambda: np.tanh(Y, out=out),
+    # as tanh_states runs them: block by block, each (R, BLOCK) block in the L2 cache
+    size = blocks[0][0].shape[0] * BLOCK
+    starts = range(0, n, size)
+    minus_2y = -2.0 * Y
+
+    def blocked_tanh():
+        for i in starts:
+            np.tanh(Y[i:i + size], out=out[i:i + size])
+
+    def blocked_exp():
+        for i in starts:
+            np.copyto(out[i:i + size], minus_2y[i:i + size])
+            tanh_from_exp(out[i:i + size])
+
+    candidates = {"np.tanh float32 (the fit's before), whole array": lambda: np.tanh(Y, out=out),
+                  "np.tanh float32, by (R, 1024) blocks": blocked_tanh,
                   "np.tanh float64 round trip": lambda: tanh_f64(Y, out),
-                  "1 - 2/(1 + exp(2y)) float32": lambda: tanh_exp32(Y, out)}
+                  "tanh_from_exp float32, -2y formed, whole array": lambda: tanh_exp32(Y, out),
+                  "tanh_from_exp float32 (the fit's), by (R, 1024) blocks, with a copy of -2y":
+                      blocked_exp}
     kernel = numba_tanh()
     if kernel is not None:
         kernel(Y[:16], out[:16])  # compile outside the timing

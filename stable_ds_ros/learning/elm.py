@@ -78,6 +78,37 @@ class Workspace:
 BLOCK = 1024
 
 
+#: Bound of ``|tanh_from_exp(-2 y) - tanh(y)|`` for every float32 ``y`` (see there).
+TANH_FROM_EXP_ERROR = 4.0e-7
+
+
+def tanh_from_exp(minus_2y: np.ndarray) -> np.ndarray:
+    """``tanh(y) = 2 / (1 + exp(-2 y)) - 1`` in place on a float32 array holding ``-2 y``.
+
+    Four passes (``exp``, ``+ 1``, ``2 / .``, ``- 1``); on the float32 blocks of a fit 0.6x
+    the time of ``np.tanh`` here (AMD EPYC, AVX2; ``benchmarks/activations.py``). Saturates
+    without NaN: ``exp`` overflows to ``inf`` for ``-2 y > 88.7`` and ``2 / inf - 1 = -1``.
+
+    Error: with ``e`` the computed ``exp(-2 y)`` of relative error ``r`` (numpy's SIMD float32
+    ``exp``: below 4 ulp, ``4 * 2**-23``), ``2 / (1 + e)`` moves by at most
+    ``2 e r / (1 + e)^2 <= r / 2``; the sum and the quotient (in (0, 2)) round once each (at
+    most ``2**-24 (1 + e)`` relative, then ``2**-23`` absolute) and ``- 1`` rounds by at
+    most ``2**-24``: in all below 3.6e-7 absolute, against 6e-8 of ``np.tanh``. The error is
+    absolute, not relative (the ``- 1`` cancels near ``y = 0``), which is what a read-out of
+    ``f = (1 + t) / 2`` sees. :data:`TANH_FROM_EXP_ERROR` is that bound;
+    ``test/unit/test_elm.py`` measures the error on every float32 of a dense range. Only the
+    float32 scoring of candidates uses it (whose decisions near zero are judged again in
+    float64, :func:`.sampling._checked`); the model's ``velocity``, its ``lyapunov`` and the
+    certificate use the exact functions.
+    """
+    with np.errstate(over="ignore"):
+        np.exp(minus_2y, out=minus_2y)
+    minus_2y += 1.0
+    np.divide(2.0, minus_2y, out=minus_2y)
+    minus_2y -= 1.0
+    return minus_2y
+
+
 class TanhStates:
     """``t = tanh(a / 2)`` of ``n`` points in float32, for scoring many candidates (Alg. 1, 2).
 
@@ -210,13 +241,14 @@ class InputLayer:
 
         Computed block by block (product with the weights, tanh, square), each block in the
         L2 cache; measured on a slice of 6250 points, half the time of :meth:`hidden_fast`'s
-        passes over the whole slice. ``workspace``: buffers ``"t"`` and ``"t2"`` (see
-        :meth:`hidden_fast`).
+        passes over the whole slice. The tanh is :func:`tanh_from_exp` (numpy's float32
+        ``exp`` is about twice as fast as its ``tanh`` on CPUs without AVX-512). ``workspace``:
+        buffers ``"t"`` and ``"t2"`` (see :meth:`hidden_fast`).
         """
         d, n, R = self.n_dims, X.shape[0], self.n_hidden
         blocks = max(1, -(-n // BLOCK))
         W, b = self.folded()
-        Wb = (0.5 * np.hstack([W, b[:, None]])).astype(np.float32)
+        Wb = (-np.hstack([W, b[:, None]])).astype(np.float32)  # the product is -a = -2 (a / 2)
         padded = np.zeros((blocks * BLOCK, d), dtype=np.float32)
         padded[:n] = X
         Xb = np.empty((blocks, d + 1, BLOCK), dtype=np.float32)
@@ -227,7 +259,7 @@ class InputLayer:
         q = space.get("t2", (blocks, R, BLOCK)) if squares else None
         for k in range(blocks):
             np.matmul(Wb, Xb[k], out=t[k])
-            np.tanh(t[k], out=t[k])
+            tanh_from_exp(t[k])
             if squares:
                 np.multiply(t[k], t[k], out=q[k])
         return TanhStates(t, n, q)

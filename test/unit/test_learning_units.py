@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 from stable_ds_ros.learning import ConstraintError, Demonstration, LearnerConfig, fit_lyapunov
-from stable_ds_ros.learning.elm import random_input_layer, ridge_readout
+from stable_ds_ros.learning.elm import (
+    TANH_FROM_EXP_ERROR,
+    random_input_layer,
+    ridge_readout,
+    tanh_from_exp,
+)
 from stable_ds_ros.learning.lasa import load_lasa
 from stable_ds_ros.learning.lyapunov import CANDIDATES
 from stable_ds_ros.learning.metrics import (
@@ -66,6 +71,25 @@ def test_tanh_states_give_f_and_f_prime_read_outs(layer):
     h = layer.hidden(X)
     np.testing.assert_allclose(states.combine(C), C @ h.T, atol=1e-5)
     np.testing.assert_allclose(states.slope_combine(C), C @ (h * (1 - h)).T, atol=1e-5)
+
+
+def test_tanh_from_exp_stays_within_its_bound_and_saturates_without_nan():
+    # every 7th float32 of three binades below 1 (where the - 1 cancels), of [1, 2) and
+    # [16, 32) (where exp's error is largest relative to the result), both signs, then
+    # random ones over the whole range and past the overflow of exp
+    parts = []
+    for low in (2.0 ** -3, 2.0 ** -2, 0.5, 1.0, 16.0):
+        a, b = (np.array([low, 2 * low], dtype=np.float32).view(np.uint32)).tolist()
+        parts.append(np.arange(a, b, 7, dtype=np.uint32).view(np.float32))
+    parts.append(np.random.default_rng(3).uniform(-120, 120, 2_000_000).astype(np.float32))
+    parts.append(np.array([0.0, -0.0, 88.7, 89.0, 1e4, -1e4, np.inf, -np.inf], np.float32))
+    x = np.concatenate(parts + [-p for p in parts[:-2]])
+    t = tanh_from_exp(x.copy())
+    assert t.dtype == np.float32 and np.all(np.isfinite(t))
+    err = np.abs(t - np.tanh(-0.5 * x.astype(np.float64)))
+    assert err.max() <= TANH_FROM_EXP_ERROR
+    assert err.max() > 0  # it is an approximation: the bound is not vacuous
+    assert t[x == np.inf][0] == -1.0 and t[x == -np.inf][0] == 1.0
 
 
 def test_ridge_readout_zeroes_the_gradient_of_eq4(layer):
