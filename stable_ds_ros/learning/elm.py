@@ -192,58 +192,16 @@ class InputLayer:
         dh = slope[:, None, :] * (self.weights.T * self.normalizer.scale[:, None])[None, :, :]
         return h, dh
 
-    def hidden_fast(self, X: np.ndarray, radial_about: np.ndarray | None = None,
-                    workspace: Workspace | None = None):
-        """Hidden states in float32, transposed, for scoring many candidate points (Alg. 1, 2).
-
-        Returns ``(R, n)`` arrays (one row per neuron): a read-out then scores all candidates
-        with one matrix-vector product ``w @ H`` over contiguous rows, three times faster than
-        ``H @ w`` on ``(n, R)``. The normaliser and the factor 1/2 of
-        ``f(a) = (1 + tanh(a / 2)) / 2`` are folded into the weights, the bias enters as a
-        column of the weight matrix (numpy's ``(n, 2) @ (2, R)`` is slow; ``(R, 3) @ (3, n)``
-        is not). The chosen constraint rows are always recomputed exactly in float64.
-
-        Parameters
-        ----------
-        X : ndarray, shape (n, d)
-        radial_about : ndarray, shape (d,), optional
-            A point ``c_n`` in unit-box coordinates. If given, also return the radial
-            derivatives ``f'(a_j(x)) W^inp_j (x_n - c_n)`` (float32, (R, n)): by Eq. 15,
-            ``grad_n L(x)^T (x_n - c_n)`` is their product with the read-out.
-        workspace : Workspace, optional
-            Where the ``(R, n)`` results go (buffers ``"h"`` and ``"radial"``, reused from
-            call to call: a new array of 40 MB costs as much in page faults as the tanh).
-        """
-        d, n = self.n_dims, X.shape[0]
-        W, b = self.folded()
-        Wb = (0.5 * np.hstack([W, b[:, None]])).astype(np.float32)
-        Xb = np.empty((d + 1, n), dtype=np.float32)
-        Xb[:d] = X.T
-        Xb[d] = 1.0
-        space = Workspace() if workspace is None else workspace
-        h = np.matmul(Wb, Xb, out=space.get("h", (self.n_hidden, n)))
-        np.tanh(h, out=h)
-        h *= 0.5
-        h += 0.5
-        if radial_about is None:
-            return h
-        centred = (self.normalizer(X) - radial_about).T.astype(np.float32)
-        radial = np.matmul(self.weights.astype(np.float32), centred,
-                           out=space.get("radial", h.shape))
-        slope = np.subtract(1.0, h, out=space.get("slope", h.shape))
-        slope *= h
-        radial *= slope
-        return h, radial
-
     def tanh_states(self, X: np.ndarray, workspace: Workspace | None = None,
                     squares: bool = False) -> TanhStates:
         """:class:`TanhStates` of ``X`` (n, d), with ``t^2`` too if ``squares`` (for ``f'``).
 
         Computed block by block (product with the weights, tanh, square), each block in the
-        L2 cache; measured on a slice of 6250 points, half the time of :meth:`hidden_fast`'s
-        passes over the whole slice. The tanh is :func:`tanh_from_exp` (numpy's float32
-        ``exp`` is about twice as fast as its ``tanh`` on CPUs without AVX-512). ``workspace``:
-        buffers ``"t"`` and ``"t2"`` (see :meth:`hidden_fast`).
+        L2 cache; measured on a slice of 6250 points, half the time of the same passes over
+        the whole slice (the form used before). The tanh is :func:`tanh_from_exp` (numpy's
+        float32 ``exp`` is about twice as fast as its ``tanh`` on CPUs without AVX-512).
+        ``workspace``: buffers ``"t"`` and ``"t2"``, reused from call to call (a new array of
+        40 MB costs as much in page faults as the tanh).
         """
         d, n, R = self.n_dims, X.shape[0], self.n_hidden
         blocks = max(1, -(-n // BLOCK))

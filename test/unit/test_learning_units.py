@@ -49,19 +49,6 @@ def test_hidden_gradient_matches_finite_differences(layer):
     np.testing.assert_allclose(dh, numeric, atol=1e-7)
 
 
-def test_fast_hidden_agrees_with_exact(layer):
-    X = sample_region(REGION, 1000, np.random.default_rng(2))
-    target = np.array([0.5, 0.0, 0.25])
-    h32, radial = layer.hidden_fast(X, radial_about=layer.normalizer(target[None])[0])
-    assert h32.shape == radial.shape == (layer.n_hidden, len(X))
-    h, dh = layer.hidden_gradient(X)
-    np.testing.assert_allclose(h32.T, h, atol=2e-6)
-    # f'(a_j) W_j (x_n - x*_n): the gradient of h_j in unit-box coordinates along x_n - x*_n
-    offset = layer.normalizer(X) - layer.normalizer(target[None])[0]
-    expected = np.einsum("nij,ni->nj", dh / layer.normalizer.scale[None, :, None], offset)
-    np.testing.assert_allclose(radial.T, expected, atol=1e-5)
-
-
 def test_tanh_states_give_f_and_f_prime_read_outs(layer):
     # combine(C) = C f(a) and slope_combine(C) = C f'(a) from t = tanh(a/2), over several
     # blocks with a padded last one
