@@ -175,26 +175,20 @@ def _decrease_bound(vf: SigmoidField, lyap: SigmoidScalar):
     """``bound(centre, half) -> (phi(centre), upper bound of phi on the box, which bound)``.
 
     The bounds are the cheaper form of :func:`.taylor.taylor_lie_bounds` (``coarse=True``: the
-    peaks of the Fermi derivatives from the centre's ``f'`` instead of ``expit`` at the ends of
-    every preactivation interval), at a third of the cost per box; a box they leave open is
-    bisected, which on the models measured costs less than the exact form would (the bag's
-    model: 12968 boxes in 0.15 s against 12586 in 0.33 s with the exact form tried on every
-    box the cheaper leaves open; 26 of 26 LASA models the same way, 1-3 % more boxes,
-    30 % less time). The exact form is taken where the cheaper one cannot hold at all: a box
-    over which a preactivation spans more than 1 (:func:`.bounds.fermi_peaks_near` is infinite
-    there). Both are rigorous; the tag names the order that proves (the witness's recorder
-    decides which form the checker takes).
+    peaks of the Fermi derivatives from the centre's ``f'``, capped by their global maxima,
+    instead of ``expit`` at the ends of every preactivation interval), at a third of the cost
+    per box. A box they leave open is bisected, which costs less than bounding it exactly.
+    Measured by box counts (``certify``, 2026-12-21): the bag's model 12968 boxes in 0.15 s
+    where the exact form on every box the cheaper one leaves open took 12586 in 0.33 s; the
+    26 LASA models 1-3 % more boxes in 30 % less time, all proven either way; Angle, Sshape
+    and Worm with ``weight_range = bias_range`` 5 and 10 (wide preactivation intervals, where
+    the exact form could gain most) 1-6 % more boxes, the same verdicts. Both forms are
+    rigorous; the tag names the order that proves (the witness's recorder decides which form
+    the checker takes).
     """
     def bound(centre, half):
         value, first, second = taylor_lie_bounds(vf, lyap, centre, half, coarse=True)
-        upper = np.minimum(first, second)
-        tag = np.where(first < 0, FIRST, SECOND)
-        rest = np.flatnonzero(~np.isfinite(upper))
-        if rest.size:
-            _, first, second = taylor_lie_bounds(vf, lyap, centre[rest], half[rest])
-            upper[rest] = np.minimum(upper[rest], np.minimum(first, second))
-            tag[rest] = np.where(first < 0, FIRST, SECOND)
-        return value, upper, tag
+        return value, np.minimum(first, second), np.where(first < 0, FIRST, SECOND)
     return bound
 
 

@@ -89,17 +89,20 @@ def tanh_from_exp(minus_2y: np.ndarray) -> np.ndarray:
     the time of ``np.tanh`` here (AMD EPYC, AVX2; ``benchmarks/activations.py``). Saturates
     without NaN: ``exp`` overflows to ``inf`` for ``-2 y > 88.7`` and ``2 / inf - 1 = -1``.
 
-    Error: with ``e`` the computed ``exp(-2 y)`` of relative error ``r`` (numpy's SIMD float32
-    ``exp``: below 4 ulp, ``4 * 2**-23``), ``2 / (1 + e)`` moves by at most
-    ``2 e r / (1 + e)^2 <= r / 2``; the sum and the quotient (in (0, 2)) round once each (at
-    most ``2**-24 (1 + e)`` relative, then ``2**-23`` absolute) and ``- 1`` rounds by at
-    most ``2**-24``: in all below 3.6e-7 absolute, against 6e-8 of ``np.tanh``. The error is
-    absolute, not relative (the ``- 1`` cancels near ``y = 0``), which is what a read-out of
-    ``f = (1 + t) / 2`` sees. :data:`TANH_FROM_EXP_ERROR` is that bound;
-    ``test/unit/test_elm.py`` measures the error on every float32 of a dense range. Only the
-    float32 scoring of candidates uses it (whose decisions near zero are judged again in
-    float64, :func:`.sampling._checked`); the model's ``velocity``, its ``lyapunov`` and the
-    certificate use the exact functions.
+    Error, with ``u = 2**-24``: take the computed ``e`` of ``exp(-2 y)`` within ``r = 8 u``
+    relative (4 ulp; an assumption about numpy's float32 ``exp``, which the exhaustive check
+    below confirms on the build it runs on). Then ``2 / (1 + e)`` moves by at most
+    ``2 e r / (1 + e)^2``. The sum and the quotient round by ``u`` relative each, which is
+    ``2 u / (1 + e)`` absolute each. ``- 1`` rounds by half an ulp of a result below 1, at
+    most ``u / 2``. The sum of the four is largest near ``e = 0.45``, at 3.92e-7 absolute
+    (``np.tanh``: 6e-8). The error is absolute, not relative: the ``- 1`` cancels near
+    ``y = 0``, which is what a read-out of ``f = (1 + t) / 2`` sees.
+    :data:`TANH_FROM_EXP_ERROR` is that bound, rounded up. ``benchmarks/activations.py
+    --exhaustive`` measures every float32 argument in [-100, 100] (largest error 1.93e-7);
+    ``test/unit/test_learning_units.py`` checks a dense part of that range on every run.
+    Only the float32 scoring of candidates uses it. Its decisions near zero are judged again
+    in float64 (:func:`.sampling._checked`). The model's ``velocity``, its ``lyapunov`` and
+    the certificate use the exact functions.
     """
     with np.errstate(over="ignore"):
         np.exp(minus_2y, out=minus_2y)
