@@ -1,13 +1,19 @@
 """From the learner's ``~/learn`` call to the controller running the new proven model, by stage.
 
 Setting: the learner node (:class:`stable_ds_ros.nodes.learner.LearnerNode`) in this process,
-the controller and the simulated arm as node processes of their own (``python -m
-stable_ds_ros.nodes.controller`` / ``sim_arm``, as a deployment runs them), all under the
-namespace ``/teach``. The controller starts without a model (its status says NO_MODEL) and with
-``autostart``, so its first velocity command is one of the new model. The bundled session
-(``bags/icub_kinesthetic``) is recorded by the learner first: its markers and the joint states
-between them are published in the bag's order on the learner's topics, each batch waited for
-(the learner's own counters) before the next, so nothing is dropped and no clock is waited on.
+alone on its executor (spun in a thread while the runs are timed, as the learner's own node
+process would), the controller and the simulated arm as node processes of their own
+(``python -m stable_ds_ros.nodes.controller`` / ``sim_arm``, as a deployment runs them), and
+the probe that calls ``~/learn`` and watches the controller in a process of its own (this
+program with ``--probe``: its callbacks at 100 Hz would otherwise share this process's GIL
+with the learner's job; in one process the fit took 0.84 s where the command takes 0.6), all
+under the namespace ``/teach``. Stage marks on both sides are ``time.monotonic()``, one clock
+for all processes of the machine. The controller starts without a model (its status says
+NO_MODEL) and with ``autostart``, so its first velocity command is one of the new model. The
+bundled session (``bags/icub_kinesthetic``) is recorded by the learner first: its markers and
+the joint states between them are published in the bag's order on the learner's topics, each
+batch waited for (the learner's own counters) before the next, so nothing is dropped and no
+clock is waited on.
 
 Then ``~/learn`` is called (``std_srvs/Trigger``) and the stages are timed:
 
@@ -37,6 +43,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -77,11 +84,11 @@ class Clock:
 
     def wrap(self, name, function):
         def timed(*args, **kwargs):
-            self.marks[name + ".start"] = time.perf_counter()
+            self.marks[name + ".start"] = time.monotonic()
             try:
                 return function(*args, **kwargs)
             finally:
-                self.marks[name + ".end"] = time.perf_counter()
+                self.marks[name + ".end"] = time.monotonic()
         return timed
 
 
@@ -147,46 +154,66 @@ def record(executor, learner, probe, events, timeout: float) -> None:
             wait("samples_received", sent)
 
 
-def teach(executor, learner, probe, clock: Clock, out: Path, timeout: float) -> dict:
-    """One ``~/learn`` call to the first command of the new model; the stage durations [s]."""
-    learner.set_parameters([Parameter("out", value=str(out))])
-    path = str(out.resolve())
-    seen = {"announce": None, "loaded": None, "command": None}
-
-    def on_model(msg):
-        if msg.data == path and seen["announce"] is None:
-            seen["announce"] = time.perf_counter()
-
-    def on_status(msg):
-        if seen["loaded"] is None and json.loads(msg.data).get("model_path") == path:
-            seen["loaded"] = time.perf_counter()
-
-    def on_command(_msg):
-        if seen["loaded"] is not None and seen["command"] is None:
-            seen["command"] = time.perf_counter()
-
+def probe_main(timeout: float) -> int:
+    """``--probe``: for each ``go PATH`` line on stdin, call ``~/learn`` and print the
+    monotonic times of the call, the announcement of PATH, the first controller status naming
+    it and the first velocity command after that (one JSON line)."""
+    rclpy.init()
+    node = rclpy.create_node("teach_latency_probe")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    seen: dict = {}
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    subs = [probe.create_subscription(String, f"{NS}/stable_ds_learner/model", on_model, latched),
-            probe.create_subscription(String, f"{NS}/stable_ds_controller/status", on_status,
-                                      100),
-            probe.create_subscription(TwistStamped, f"{NS}/stable_ds_controller/velocity_command",
-                                      on_command, 100)]
-    client = probe.create_client(Trigger, f"{NS}/stable_ds_learner/learn")
-    if not spin_until(executor, client.service_is_ready, timeout):
-        raise RuntimeError("~/learn not available")
+
+    def on_model(msg):
+        if msg.data == seen.get("path") and seen.get("announce") is None:
+            seen["announce"] = time.monotonic()
+
+    def on_status(msg):
+        if seen.get("loaded") is None and json.loads(msg.data).get("model_path") == \
+                seen.get("path"):
+            seen["loaded"] = time.monotonic()
+
+    def on_command(_msg):
+        if seen.get("loaded") is not None and seen.get("command") is None:
+            seen["command"] = time.monotonic()
+
+    node.create_subscription(String, f"{NS}/stable_ds_learner/model", on_model, latched)
+    node.create_subscription(String, f"{NS}/stable_ds_controller/status", on_status, 100)
+    node.create_subscription(TwistStamped, f"{NS}/stable_ds_controller/velocity_command",
+                             on_command, 100)
+    client = node.create_client(Trigger, f"{NS}/stable_ds_learner/learn")
+    ready = spin_until(executor, client.service_is_ready, timeout)
+    print(json.dumps({"ready": ready}), flush=True)
+    for line in sys.stdin:
+        if not line.startswith("go "):
+            break
+        seen.clear()
+        seen["path"] = line[3:].strip()
+        seen["t0"] = time.monotonic()
+        future = client.call_async(Trigger.Request())
+        spin_until(executor, lambda f=future: seen.get("command") is not None
+                   or (f.done() and not f.result().success), timeout)
+        result = future.result() if future.done() else None
+        print(json.dumps({**seen, "success": bool(result and result.success),
+                          "message": result.message if result else "no reply"}), flush=True)
+    rclpy.shutdown()
+    return 0
+
+
+def teach(learner, probe: subprocess.Popen, clock: Clock, out: Path) -> dict:
+    """One ``~/learn`` call (by the probe process) to the first command of the new model; the
+    stage durations [s]."""
+    learner.set_parameters([Parameter("out", value=str(out))])
     clock.marks.clear()
     load = os.getloadavg()[0]
-    t0 = time.perf_counter()
-    future = client.call_async(Trigger.Request())
-    done = spin_until(executor, lambda: seen["command"] is not None
-                      or learner.state == "ERROR", timeout)
-    for sub in subs:
-        probe.destroy_subscription(sub)
-    probe.destroy_client(client)
-    if not done or learner.state == "ERROR" or not future.done() or not future.result().success:
-        raise RuntimeError(f"no command of the new model within {timeout} s: learner "
-                           f"{learner.state} {learner.message!r}; seen {seen}")
+    probe.stdin.write(f"go {out.resolve()}\n")
+    probe.stdin.flush()
+    seen = json.loads(probe.stdout.readline())
+    if seen.get("command") is None or not seen["success"]:
+        raise RuntimeError(f"no command of the new model: learner {learner.state} "
+                           f"{learner.message!r}; probe saw {seen}")
     m, fig = clock.marks, learner.figures
     fit = float(fig["seconds_lyapunov"]) + float(fig["seconds_ds"])
     cert = float(fig.get("certificate", {}).get("seconds", 0.0))
@@ -199,8 +226,8 @@ def teach(executor, learner, probe, clock: Clock, out: Path, timeout: float) -> 
             "announce": seen["announce"] - m["save_model.end"],
             "controller load/check": seen["loaded"] - seen["announce"],
             "first command": seen["command"] - seen["loaded"],
-            "before the job (service call, thread start)": m["write_bag.start"] - t0,
-            "total": seen["command"] - t0, "load average": load,
+            "before the job (service call, thread start)": m["write_bag.start"] - seen["t0"],
+            "total": seen["command"] - seen["t0"], "load average": load,
             "E_traj": float(fig.get("e_traj", float("nan")))}
 
 
@@ -211,7 +238,10 @@ def main(argv=None) -> int:
     ap.add_argument("--certificate-max-seconds", type=float, default=10.0,
                     help="the controller's budget to prove a model again (its default: 10 s; "
                          "a loaded machine may need more, or the controller refuses the model)")
+    ap.add_argument("--probe", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.probe:  # the probe process (started by main below, in its DDS domain)
+        return probe_main(args.timeout)
     isolate()  # a free DDS domain of this machine, for these nodes and the processes started here
     machine = print_report()
     events, posture = session()
@@ -238,21 +268,35 @@ def main(argv=None) -> int:
         executor.add_node(learner)
         executor.add_node(probe)
         status = []
-        probe.create_subscription(String, f"{NS}/stable_ds_controller/status",
-                                  status.append, 10)
+        first = probe.create_subscription(String, f"{NS}/stable_ds_controller/status",
+                                          status.append, 10)
         if not spin_until(executor, lambda: bool(status), args.timeout):
             raise RuntimeError(f"no controller status; see {work}/controller.log")
+        probe.destroy_subscription(first)
         t_rec = time.perf_counter()
         record(executor, learner, probe, events, args.timeout)
         recorded = time.perf_counter() - t_rec
         print(f"recorded {len(learner._windows)} demonstrations "
               f"({sum(k == 'sample' for k, _ in events)} samples) in {recorded:.1f} s",
               flush=True)
+        # From here the learner is alone on its executor, spun in a thread, as in its own node
+        # process; the probe runs in a process of its own.
+        executor.remove_node(probe)
+        probe.destroy_node()
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        prober = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--probe",
+                                   "--timeout", str(args.timeout)], stdin=subprocess.PIPE,
+                                  stdout=subprocess.PIPE, text=True,
+                                  stderr=open(work / "probe.log", "w"), start_new_session=True)
+        processes.append(prober)
+        if not json.loads(prober.stdout.readline()).get("ready"):
+            raise RuntimeError(f"the probe found no ~/learn; see {work}/probe.log")
         for k in range(args.repeat):
-            rows.append(teach(executor, learner, probe, clock, work / f"model_{k}.npz",
-                              args.timeout))
+            rows.append(teach(learner, prober, clock, work / f"model_{k}.npz"))
             print(f"run {k + 1}: total {rows[-1]['total']:.3f} s  " + ", ".join(
                 f"{s} {rows[-1][s]:.3f}" for s in STAGES), flush=True)
+        prober.stdin.close()
     finally:
         executor.shutdown()
         rclpy.shutdown(context=context)
