@@ -76,7 +76,7 @@ STAGES = ("write bag", "extract", "fit (L + DS)", "certificate",
 
 
 class Clock:
-    """Wall-clock marks of the stages, set by wrappers and subscriptions."""
+    """``time.monotonic()`` marks of the stages, set by wrappers around the learner's calls."""
 
     def __init__(self):
         self.marks: dict[str, float] = {}
@@ -170,19 +170,24 @@ def probe_main(timeout: float) -> int:
         if msg.data == seen.get("path") and seen.get("announce") is None:
             seen["announce"] = time.monotonic()
 
-    def on_status(msg):
-        if seen.get("loaded") is None and json.loads(msg.data).get("model_path") == \
-                seen.get("path"):
+    def on_status(msg):  # counted from the announcement on (the controller takes it from there)
+        if seen.get("announce") is not None and seen.get("loaded") is None and \
+                json.loads(msg.data).get("model_path") == seen.get("path"):
             seen["loaded"] = time.monotonic()
 
     def on_command(_msg):
         if seen.get("loaded") is not None and seen.get("command") is None:
             seen["command"] = time.monotonic()
 
+    def on_learner(msg):  # a job that fails after the call was accepted ends the wait
+        if "t0" in seen and json.loads(msg.data).get("state") == "ERROR":
+            seen["learner_error"] = json.loads(msg.data).get("message")
+
     node.create_subscription(String, f"{NS}/stable_ds_learner/model", on_model, latched)
     node.create_subscription(String, f"{NS}/stable_ds_controller/status", on_status, 100)
     node.create_subscription(TwistStamped, f"{NS}/stable_ds_controller/velocity_command",
                              on_command, 100)
+    node.create_subscription(String, f"{NS}/stable_ds_learner/status", on_learner, 10)
     client = node.create_client(Trigger, f"{NS}/stable_ds_learner/learn")
     ready = spin_until(executor, client.service_is_ready, timeout)
     print(json.dumps({"ready": ready}), flush=True)
@@ -194,12 +199,21 @@ def probe_main(timeout: float) -> int:
         seen["t0"] = time.monotonic()
         future = client.call_async(Trigger.Request())
         spin_until(executor, lambda f=future: seen.get("command") is not None
-                   or (f.done() and not f.result().success), timeout)
+                   or "learner_error" in seen or (f.done() and not f.result().success),
+                   timeout)
         result = future.result() if future.done() else None
         print(json.dumps({**seen, "success": bool(result and result.success),
                           "message": result.message if result else "no reply"}), flush=True)
     rclpy.shutdown()
     return 0
+
+
+def _reply(probe: subprocess.Popen) -> dict:
+    """The probe's next JSON line (it answers within its own --timeout, or has ended)."""
+    line = probe.stdout.readline()
+    if not line:
+        raise RuntimeError(f"the probe ended (exit status {probe.wait()}); see its probe.log")
+    return json.loads(line)
 
 
 def teach(learner, probe: subprocess.Popen, clock: Clock, out: Path) -> dict:
@@ -210,7 +224,7 @@ def teach(learner, probe: subprocess.Popen, clock: Clock, out: Path) -> dict:
     load = os.getloadavg()[0]
     probe.stdin.write(f"go {out.resolve()}\n")
     probe.stdin.flush()
-    seen = json.loads(probe.stdout.readline())
+    seen = _reply(probe)
     if seen.get("command") is None or not seen["success"]:
         raise RuntimeError(f"no command of the new model: learner {learner.state} "
                            f"{learner.message!r}; probe saw {seen}")
@@ -290,7 +304,7 @@ def main(argv=None) -> int:
                                   stdout=subprocess.PIPE, text=True,
                                   stderr=open(work / "probe.log", "w"), start_new_session=True)
         processes.append(prober)
-        if not json.loads(prober.stdout.readline()).get("ready"):
+        if not _reply(prober).get("ready"):
             raise RuntimeError(f"the probe found no ~/learn; see {work}/probe.log")
         for k in range(args.repeat):
             rows.append(teach(learner, prober, clock, work / f"model_{k}.npz"))

@@ -85,16 +85,20 @@ TANH_FROM_EXP_ERROR = 4.0e-7
 def tanh_from_exp(minus_2y: np.ndarray) -> np.ndarray:
     """``tanh(y) = 2 / (1 + exp(-2 y)) - 1`` in place on a float32 array holding ``-2 y``.
 
-    Four passes (``exp``, ``+ 1``, ``2 / .``, ``- 1``); on the float32 blocks of a fit 0.6x
-    the time of ``np.tanh`` here (AMD EPYC, AVX2; ``benchmarks/activations.py``). Saturates
-    without NaN: ``exp`` overflows to ``inf`` for ``-2 y > 88.7`` and ``2 / inf - 1 = -1``.
+    Four passes (``exp``, ``+ 1``, ``2 / .``, ``- 1``); on the (R, 1024) float32 blocks of a
+    fit about two thirds of the time of ``np.tanh`` here (AMD EPYC, AVX2: 2.19 ns per element
+    with a copy pass of about 0.3 that the fit does not have, against 2.86;
+    ``benchmarks/activations.py``). Saturates without NaN for every non-NaN input, infinities
+    included: ``exp`` overflows to ``inf`` for ``-2 y > 88.7`` and ``2 / inf - 1 = -1``.
 
     Error, with ``u = 2**-24``: take the computed ``e`` of ``exp(-2 y)`` within ``r = 8 u``
-    relative (4 ulp; an assumption about numpy's float32 ``exp``, which the exhaustive check
-    below confirms on the build it runs on). Then ``2 / (1 + e)`` moves by at most
-    ``2 e r / (1 + e)^2``. The sum and the quotient round by ``u`` relative each, which is
-    ``2 u / (1 + e)`` absolute each. ``- 1`` rounds by half an ulp of a result below 1, at
-    most ``u / 2``. The sum of the four is largest near ``e = 0.45``, at 3.92e-7 absolute
+    relative (4 ulp: an assumption about numpy's float32 ``exp``; the exhaustive check below
+    measures the end-to-end error on the build it runs on, not this assumption). Then
+    ``2 / (1 + e)`` moves by at most ``2 e r / (1 + e)^2``. The sum and the quotient round by
+    ``u`` relative each, which is ``2 u / (1 + e)`` absolute each. ``- 1`` is exact where the
+    quotient is in [0.5, 2] (Sterbenz: ``e <= 3``) and rounds by half an ulp of a result below
+    1, at most ``u / 2``, elsewhere. The sum, ``16 u e / (1 + e)^2 + 4 u / (1 + e)`` plus
+    ``u / 2`` for ``e > 3``, is largest at ``e = 0.6``: ``6.25 u`` = 3.73e-7 absolute
     (``np.tanh``: 6e-8). The error is absolute, not relative: the ``- 1`` cancels near
     ``y = 0``, which is what a read-out of ``f = (1 + t) / 2`` sees.
     :data:`TANH_FROM_EXP_ERROR` is that bound, rounded up. ``benchmarks/activations.py

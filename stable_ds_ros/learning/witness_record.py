@@ -116,7 +116,9 @@ def keep_witness(model, candidate, region: np.ndarray, radii: tuple, level: floa
     tagged :data:`~.witness.COARSE`; the checker's conditions but the bounds are checked
     (:func:`.witness_check.check_structure`), and the bounds are evaluated as the checker
     will (:func:`.witness_check.group_held`: the same boxes in the same windows, hence the
-    same floats), so the witness is checked once, not twice.
+    same floats), so the witness is checked once, not twice. A box only the exact form proves
+    is tagged with the order that holds there (the search names the order of its cheaper
+    bound).
     """
     d = region.shape[1]
     faces = []
@@ -155,7 +157,11 @@ def keep_witness(model, candidate, region: np.ndarray, radii: tuple, level: floa
             tag = np.where(cheap, group.tag | COARSE, group.tag)
         exact = replace(group, tag=tag)
         held = group_held(exact, context["field"], context["lyap"], cheap, (False,))
-        held = held[0] if group.what == "decrease" else held
+        if group.what == "decrease":
+            # the exact form of either order may prove a box the search's order named
+            _, first, second = held
+            held = first | second
+            tag = np.where(~cheap & held, np.where(second, SECOND, FIRST), tag)
         if not np.all(held[~cheap]):
             return None
         tags[group.what] = tag

@@ -78,8 +78,8 @@ def test_every_box_bound_encloses_dense_samples(angle_elm, kind):
 
 def test_search_bound_is_the_cheaper_form_finite_on_wide_boxes(angle_elm):
     # The search bounds with coarse=True; on boxes over which preactivations span more than 1
-    # that form falls back to the Fermi derivatives' global maxima: finite, never below the
-    # exact form's enclosure of phi, and it encloses phi at dense samples of the box.
+    # that form falls back to the Fermi derivatives' global maxima: finite, tagged by the
+    # order that is negative, and it encloses phi at dense samples of the box.
     rng = np.random.default_rng(4)
     region, target = angle_elm.region, angle_elm.target
     layer = random_input_layer(region, 30, 3.0, 3.0, rng)
@@ -89,10 +89,12 @@ def test_search_bound_is_the_cheaper_form_finite_on_wide_boxes(angle_elm):
     centre = rng.uniform(region[0], region[1], size=(40, 2))
     half = extent * rng.uniform(0.1, 0.5, size=(40, 2))
     assert np.all(field._layer.preactivations(centre, half)[2].max(axis=1) > 1.0)
+    assert np.all(lyap._layer.preactivations(centre, half)[2].max(axis=1) > 1.0)
     _, upper, tag = _decrease_bound(field, lyap)(centre, half)
     _, c1, c2 = taylor_lie_bounds(field, lyap, centre, half, coarse=True)
     np.testing.assert_array_equal(upper, np.minimum(c1, c2))
-    assert np.all(np.isfinite(upper)) and set(np.unique(tag)) <= {1, 2}
+    assert np.all(np.isfinite(upper))
+    np.testing.assert_array_equal(tag, np.where(c1 < 0, 1, 2))
     for k in range(centre.shape[0]):
         X = _dense(centre[k], half[k], rng)
         phi = np.einsum("ni,ni->n", candidate.gradient(X), angle_elm.velocity(X))

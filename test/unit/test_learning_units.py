@@ -61,9 +61,9 @@ def test_tanh_states_give_f_and_f_prime_read_outs(layer):
 
 
 def test_tanh_from_exp_stays_within_its_bound_and_saturates_without_nan():
-    # every 7th float32 of three binades below 1 (where the - 1 cancels), of [1, 2) and
-    # [16, 32) (where exp's error is largest relative to the result), both signs, then
-    # random ones over the whole range and past the overflow of exp
+    # every 7th float32 of three binades below 1 (where exp(-2y) is near 1, the bound's worst
+    # case, and the - 1 cancels), of [1, 2) and of [16, 32) (deep in the saturation), both
+    # signs, then random ones over the whole range and past the overflow of exp
     parts = []
     for low in (2.0 ** -3, 2.0 ** -2, 0.5, 1.0, 16.0):
         a, b = (np.array([low, 2 * low], dtype=np.float32).view(np.uint32)).tolist()
