@@ -34,11 +34,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import SigmoidField, SigmoidScalar, lie_derivative_enclosure
+from .bounds import SigmoidField, SigmoidScalar
 from .certificate import Certificate, binding_digests
+from .local_ball import local_counterexamples, local_radius
 from .region import check_region
-from .rounding import box_slack, gamma
-from .taylor import affine_lyapunov_lower, local_lie_model, local_lyapunov_model, taylor_lie_bounds
+from .rounding import box_slack
+from .taylor import affine_lyapunov_lower, taylor_lie_bounds
 from .witness import BALL, FIRST, POSITIVE, SECOND
 from .witness_record import keep_witness
 
@@ -172,20 +173,11 @@ def _open_centres(search: _Search, d: int, count: int) -> np.ndarray:
 
 
 def _decrease_bound(vf: SigmoidField, lyap: SigmoidScalar):
-    """``bound(centre, half) -> (phi(centre), upper bound of phi on the box, which bound)``.
-
-    The bounds are the cheaper form of :func:`.taylor.taylor_lie_bounds` (``coarse=True``: the
-    peaks of the Fermi derivatives from the centre's ``f'``, capped by their global maxima,
-    instead of ``expit`` at the ends of every preactivation interval), at a third of the cost
-    per box. A box they leave open is bisected, which costs less than bounding it exactly.
-    Measured by box counts (``certify``, 2026-12-21): the bag's model 12968 boxes in 0.15 s
-    where the exact form on every box the cheaper one leaves open took 12586 in 0.33 s; the
-    26 LASA models 1-3 % more boxes in 30 % less time, all proven either way; Angle, Sshape
-    and Worm with ``weight_range = bias_range`` 5 and 10 (wide preactivation intervals, where
-    the exact form could gain most) 1-6 % more boxes, the same verdicts. Both forms are
-    rigorous; the tag names the order that proves (the witness's recorder decides which form
-    the checker takes).
-    """
+    """``bound(centre, half) -> (phi(centre), upper bound of phi on the box, which bound)``:
+    the cheaper form of :func:`.taylor.taylor_lie_bounds` (``coarse=True``), a third of the
+    exact form's cost per box; a box it leaves open is bisected, which costs less than bounding
+    it exactly (measured side by side: docs/certificate.md, *Branch and bound*). The tag names
+    the order that proves (the witness's recorder decides which form the checker takes)."""
     def bound(centre, half):
         value, first, second = taylor_lie_bounds(vf, lyap, centre, half, coarse=True)
         return value, np.minimum(first, second), np.where(first < 0, FIRST, SECOND)
@@ -198,67 +190,6 @@ def _positive_bound(lyap: SigmoidScalar):
         value, lower = affine_lyapunov_lower(lyap, centre, half)
         return -value, -lower, np.full(value.shape[0], POSITIVE)
     return bound
-
-
-def _residual(value_upper: float, slope: float, mu: float) -> float:
-    """Largest ``t >= 0`` with ``value_upper + slope t - mu/2 t^2 >= 0`` (0 if none)."""
-    disc = slope ** 2 + 2.0 * mu * value_upper
-    if disc < 0:
-        return 0.0
-    return max((slope + np.sqrt(disc)) / mu, 0.0)
-
-
-def _local(vf: SigmoidField, lyap: SigmoidScalar, s, radius):
-    """Curvature argument on the ball of ``radius`` (unit box) around x*; see module docstring.
-
-    With ``t = |y|``: ``phi <= phi0 + slope t - (mu - K radius) t^2`` for ``t <= radius``
-    (``mu = -lambda_max(Q)``), negative for ``t > residual``; likewise
-    ``L >= L0 - slope t + (lambda_min(H) / 2 - K radius) t^2``.
-    """
-    g = gamma(16)  # the few operations of the scalar argument below
-    dec = local_lie_model(vf, lyap, s, radius)
-    lam = np.linalg.eigvalsh(dec["Q"]).max()
-    mu_dec = -lam - dec["Q_error"] - dec["K"] * radius
-    mu_dec -= g * (abs(lam) + dec["Q_error"] + dec["K"] * radius)
-    res_dec = (_residual(dec["phi0"], dec["slope"], 2.0 * mu_dec) * (1 + g) if mu_dec > 0
-               else np.inf)
-    pos = local_lyapunov_model(lyap, s, radius)
-    lam = np.linalg.eigvalsh(pos["H"]).min()
-    mu_pos = 0.5 * (lam - pos["H_error"]) - pos["K"] * radius
-    mu_pos -= g * (abs(lam) + pos["H_error"] + pos["K"] * radius)
-    res_pos = (_residual(-pos["L0"], pos["slope"], 2.0 * mu_pos) * (1 + g) if mu_pos > 0
-               else np.inf)
-    return {"decrease_ok": bool(mu_dec > 0 and res_dec < radius),
-            "positive_ok": bool(mu_pos > 0 and res_pos < radius),
-            "mu_decrease": float(mu_dec), "mu_positive": float(mu_pos),
-            "residual_decrease": float(res_dec), "residual_positive": float(res_pos)}
-
-
-def _local_radius(vf, lyap, s, radius, part, halvings=10):
-    """Largest of ``radius, radius/2, ...`` where the ``part`` ("decrease" or "positive") of
-    the local argument holds, and its outcome; the first radius if none does."""
-    first = _local(vf, lyap, s, radius)
-    local, r = first, radius
-    for _ in range(halvings):
-        if local[f"{part}_ok"]:
-            return r, local
-        r *= 0.5
-        local = _local(vf, lyap, s, r)
-    return (r, local) if local[f"{part}_ok"] else (radius, first)
-
-
-def _local_counterexamples(vf, lyap, target, s, radius, direct) -> list:
-    """Points near x* along the worst curvature direction with L-dot >= 0 (confirmed)."""
-    x = target[None, :]
-    H = lie_derivative_enclosure(vf, lyap, x, np.zeros_like(x), order=2)[2][0][0]
-    hm = H / np.outer(s, s)
-    w, U = np.linalg.eigh(0.5 * (hm + hm.T))
-    if w[-1] < 0:
-        return []
-    e = U[:, -1] / s
-    t = radius * np.geomspace(1.0, 1e-3, 12)
-    X = np.vstack([target + t[:, None] * e, target - t[:, None] * e])
-    return list(X[direct(X) >= 0])
 
 
 def _boundary_minimum(lyap: SigmoidScalar, region: np.ndarray, deadline: float,
@@ -394,8 +325,8 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
         return -np.asarray(value(X))
 
     s = 2.0 / (region[1] - region[0])
-    radius, local = _local_radius(vf, lyap, s, float(exclude_radius), "decrease")
-    radius_pos, local_pos = _local_radius(vf, lyap, s, float(exclude_radius), "positive")
+    radius, local = local_radius(vf, lyap, s, float(exclude_radius), "decrease")
+    radius_pos, local_pos = local_radius(vf, lyap, s, float(exclude_radius), "positive")
     local = {"decrease_ok": local["decrease_ok"], "mu_decrease": local["mu_decrease"],
              "residual_decrease": local["residual_decrease"],
              "positive_ok": local_pos["positive_ok"], "mu_positive": local_pos["mu_positive"],
@@ -409,7 +340,7 @@ def certify(model, lyapunov=None, region=None, exclude_radius: float | None = No
                             deadline, max_boxes, max_counterexamples)
     cex = list(dec.points)
     if not local["decrease_ok"]:
-        cex = (_local_counterexamples(vf, lyap, target, s, radius, decrease_direct)
+        cex = (local_counterexamples(vf, lyap, target, s, radius, decrease_direct)
                + cex)[:max(max_counterexamples, 1)]
     total = 2.0 ** d
     ball = dec.ball if local["decrease_ok"] else 0.0

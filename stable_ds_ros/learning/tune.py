@@ -236,6 +236,13 @@ def _count(name: str, value, low: int = 1) -> int:
     return int(value)
 
 
+def _within(name: str, value, high: float, what: str) -> float:
+    """``value`` as a float in (0, ``high``]; else ValueError naming ``what`` it must be."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and 0 < value <= high):
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return float(value)
+
+
 def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", grid=None,
          folds=None, client=None, seed: int = 0, *, config: LearnerConfig | None = None,
          seeds: int = DEFAULT_SEEDS, keep: int = DEFAULT_KEEP, draws: int = DEFAULT_DRAWS,
@@ -333,16 +340,13 @@ def tune(demos: Sequence[Demonstration], target=None, candidate: str = "elm", gr
         raise ValueError(f"draws ({draws}) must be >= seeds ({seeds}): the validated draws "
                          "are among those fitted on all demonstrations")
     keep = min(keep, len(entries))
-    if certify_seconds is not None and (isinstance(certify_seconds, bool) or not (
-            isinstance(certify_seconds, (int, float)) and certify_seconds > 0)):
-        raise ValueError(f"certify_seconds must be > 0 or None, got {certify_seconds!r}")
+    if certify_seconds is not None:
+        _within("certify_seconds", certify_seconds, np.inf, "> 0 or None")
     repair_rounds = _count("repair_rounds", repair_rounds, low=0)
     seed_list = derived_seeds(seed, draws)
     fold_list = fold_indices(len(demos), folds)
-    if isinstance(reach_horizon, bool) or not (isinstance(reach_horizon, (int, float))
-                                               and 0 < reach_horizon <= 1e4):
-        raise ValueError(f"reach_horizon must be in (0, 1e4] durations, got {reach_horizon!r}")
-    data = TuneData(tuple(demos), target, region, candidate, base, float(reach_horizon))
+    reach_horizon = _within("reach_horizon", reach_horizon, 1e4, "in (0, 1e4] durations")
+    data = TuneData(tuple(demos), target, region, candidate, base, reach_horizon)
     say = progress or (lambda line: None)
     on = f" on {workers} processes" if client is None and workers > 1 else \
         ("" if client is None else " on dask")
