@@ -11,7 +11,7 @@ import sys
 from glob import glob
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 from setuptools.command.develop import develop as _develop
 from setuptools.command.install_scripts import install_scripts as _install_scripts
 
@@ -83,10 +83,17 @@ class develop(_develop):
         if _ros_lib(getattr(self, "script_dir", None)) and not self.uninstall:
             write_short_names(self.script_dir)
 
+# The fused float32 activations of candidate scoring (stable_ds_ros/learning/elm.py). Optional:
+# where it cannot be built (no C compiler) the package runs the same formula in numpy passes.
+ACTIVATIONS = Extension(f"{PACKAGE}.learning._activations",
+                        [f"{PACKAGE}/learning/_activations.c"],
+                        extra_compile_args=["-O2"], optional=True)
+
 setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*", "benchmarks"]),
+    ext_modules=[ACTIVATIONS],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -129,7 +136,7 @@ setup(
             "dask[distributed]>=2024.1",
         ],
     },
-    zip_safe=True,
+    zip_safe=False,
     maintainer="stable_ds_ros developers",
     maintainer_email="stable-ds-ros@example.org",
     description="Neural learning of stable dynamical systems with learned Lyapunov candidates",

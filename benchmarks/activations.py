@@ -13,6 +13,9 @@ calls, and times on them, side by side in one process (least CPU time of this th
   what the fit uses since 2026-12-21 21:35 UTC; here with a pass forming ``-2 y`` that the
   fit's matrix product does), with its error;
 * numba's ``math.tanh`` loop in float32, where numba is installed;
+* the compiled kernel's tanh (``learning/_activations.c``, the same formula with its own
+  ``exp``), and a draw's first read-out (two sums, as the DS fit's) by numpy's passes against
+  the kernel's fused pass, where it runs;
 
 and, for the exact float64 Fermi function of the model's ``velocity``, ``lyapunov`` and the
 constraint rows (:func:`stable_ds_ros.learning.elm.fermi`) on the same preactivations in
@@ -24,7 +27,8 @@ arguments is printed beside its time. Run it with and without numpy's AVX-512 lo
 
     NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" .venv/bin/python benchmarks/activations.py
 
-``--exhaustive`` instead checks ``tanh_from_exp`` on every float32 argument ``-2 y`` in
+``--exhaustive`` instead checks ``tanh_from_exp`` and the compiled kernel's tanh on every
+float32 argument ``-2 y`` in
 [-100, 100] (about 2.2e9; beyond, both sides are +-1 to within 1e-38) against float64 ``tanh``
 and prints the largest error next to the bound ``elm.TANH_FROM_EXP_ERROR`` (about a minute).
 """
@@ -40,7 +44,7 @@ import numpy as np
 from machine import least_time, print_report
 from results_log import publish
 
-from stable_ds_ros.learning import LearnerConfig, learn
+from stable_ds_ros.learning import LearnerConfig, elm, learn
 from stable_ds_ros.learning.elm import BLOCK, TANH_FROM_EXP_ERROR, InputLayer, tanh_from_exp
 from stable_ds_ros.learning.lasa import load_lasa
 
@@ -82,25 +86,42 @@ def tanh_exp32(y: np.ndarray, out: np.ndarray) -> np.ndarray:
     return tanh_from_exp(out)
 
 
+def kernel_tanh(x: np.ndarray) -> np.ndarray:
+    """The compiled kernel's tanh of ``x`` (``-2 y``), padded to a multiple of 8 lanes."""
+    z = np.concatenate([x, np.zeros(-x.size % 8, np.float32)])
+    out = np.empty_like(z)
+    elm._kernel.tanh_values(z, out)
+    return out[:x.size]
+
+
 def exhaustive(limit: float = 100.0, step: int = 1 << 24) -> str:
-    """Largest ``|tanh_from_exp(x) - tanh(-x / 2)|`` over every float32 ``x`` in
-    ``[-limit, limit]``, in slices of ``step`` consecutive bit patterns."""
+    """Largest ``|tanh(x) - tanh(-x / 2)|`` of :func:`tanh_from_exp` and of the compiled kernel
+    (where it runs) over every float32 ``x`` in ``[-limit, limit]``, in slices of ``step``
+    consecutive bit patterns."""
     import time
 
+    forms = {"tanh_from_exp": lambda x: tanh_from_exp(x.copy())}
+    if elm._kernel is not None:
+        forms["compiled kernel"] = kernel_tanh
     top = int(np.float32(limit).view(np.uint32))
-    worst, where, t0 = 0.0, 0.0, time.perf_counter()
+    worst, where, t0 = dict.fromkeys(forms, 0.0), dict.fromkeys(forms, 0.0), time.perf_counter()
     for start in range(0, top + 1, step):
         x = np.arange(start, min(start + step, top + 1), dtype=np.uint32).view(np.float32)
         for xs in (x, -x):
-            err = np.abs(tanh_from_exp(xs.copy()) - np.tanh(-0.5 * xs.astype(np.float64)))
-            k = int(np.argmax(err))
-            if err[k] > worst:
-                worst, where = float(err[k]), float(xs[k])
-    verdict = "holds" if worst <= TANH_FROM_EXP_ERROR else "FAILS"
-    return (f"tanh_from_exp on every float32 argument in [-{limit:g}, {limit:g}] "
-            f"({2 * (top + 1)} values): largest absolute error against float64 tanh "
-            f"{worst:.3e} (at -2y = {where:.6g}); bound TANH_FROM_EXP_ERROR "
-            f"{TANH_FROM_EXP_ERROR:.1e}: {verdict}; {time.perf_counter() - t0:.0f} s")
+            exact = np.tanh(-0.5 * xs.astype(np.float64))
+            for name, form in forms.items():
+                err = np.abs(form(xs) - exact)
+                k = int(np.argmax(err))
+                if err[k] > worst[name]:
+                    worst[name], where[name] = float(err[k]), float(xs[k])
+    lines = []
+    for name in forms:
+        verdict = "holds" if worst[name] <= TANH_FROM_EXP_ERROR else "FAILS"
+        lines.append(f"{name} on every float32 argument in [-{limit:g}, {limit:g}] "
+                     f"({2 * (top + 1)} values): largest absolute error against float64 tanh "
+                     f"{worst[name]:.3e} (at -2y = {where[name]:.6g}); bound "
+                     f"TANH_FROM_EXP_ERROR {TANH_FROM_EXP_ERROR:.1e}: {verdict}")
+    return "\n".join(lines + [f"{time.perf_counter() - t0:.0f} s"])
 
 
 def tanh_f64(y: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -180,6 +201,26 @@ def main(argv=None) -> int:
                   "tanh_from_exp float32, -2y formed, whole array": lambda: tanh_exp32(Y, out),
                   "tanh_from_exp float32 (the fit's), by (R, 1024) blocks, with a copy of -2y":
                       blocked_exp}
+    if elm._kernel is not None:
+        candidates["compiled kernel tanh float32 (-2y formed)"] = lambda: np.copyto(
+            out, kernel_tanh(-2.0 * Y))
+        # what a fit's first read-out of a draw costs per state: numpy's stored states and a
+        # product with the (d, R) read-out, against the compiled fused read-out
+        readout = np.random.default_rng(0).uniform(-1, 1, (2, blocks[0][0].shape[0]))
+
+        def readout_numpy():
+            for Wb, Xb in blocks:
+                t = np.matmul(-2.0 * Wb, Xb)
+                for k in range(t.shape[0]):
+                    tanh_from_exp(t[k])
+                np.matmul(readout.astype(np.float32), t)
+
+        def readout_fused():
+            for Wb, Xb in blocks:
+                elm.KernelStates((-2.0 * Wb), Xb, Xb.shape[0] * BLOCK).combine(readout)
+
+        timed_readouts = interleaved({"numpy": readout_numpy, "fused": readout_fused},
+                                     args.repeat)
     kernel = numba_tanh()
     if kernel is not None:
         kernel(Y[:16], out[:16])  # compile outside the timing
@@ -193,6 +234,11 @@ def main(argv=None) -> int:
         run()
         error = float(np.max(np.abs(out.astype(np.float64) - exact)))
         rows.append(f"| {name} | {1e9 * timed[name] / n:.3f} | {error:.2e} |")
+    if elm._kernel is not None:
+        rows += [f"| first read-out of a draw (2 sums), numpy: product, tanh_from_exp, product | "
+                 f"{1e9 * timed_readouts['numpy'] / n:.3f} | - |",
+                 f"| first read-out of a draw (2 sums), compiled kernel fused | "
+                 f"{1e9 * timed_readouts['fused'] / n:.3f} | - |"]
     A = 2.0 * Y.astype(np.float64)
     out64 = np.empty_like(A)
     reference = 1.0 / (1.0 + np.exp(-A.astype(np.longdouble)))

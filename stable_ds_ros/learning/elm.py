@@ -7,11 +7,33 @@ the layer and is saved with every model.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from .logistic import expit
+
+
+def _load_kernel():
+    """The compiled kernel of :meth:`InputLayer.tanh_states` (``_activations.c``, built by
+    setup.py where a C compiler is found) if this CPU runs it (AVX2 and FMA), else None: the
+    numpy passes. ``STABLE_DS_ACTIVATIONS=numpy`` chooses the numpy passes (to compare both)."""
+    if os.environ.get("STABLE_DS_ACTIVATIONS", "").lower() == "numpy":
+        return None
+    try:
+        from . import _activations
+    except ImportError:
+        return None
+    return _activations if _activations.available() else None
+
+
+_kernel = _load_kernel()
+
+
+def activation_backend() -> str:
+    """``"compiled"`` or ``"numpy"``: what :meth:`InputLayer.tanh_states` runs here."""
+    return "numpy" if _kernel is None else "compiled"
 
 
 def fermi(a: np.ndarray) -> np.ndarray:
@@ -78,7 +100,8 @@ class Workspace:
 BLOCK = 1024
 
 
-#: Bound of ``|tanh_from_exp(-2 y) - tanh(y)|`` for every float32 ``y`` (see there).
+#: Bound of ``|tanh_from_exp(-2 y) - tanh(y)|`` for every float32 ``y`` (see there), and of
+#: the compiled kernel's tanh (``_activations.c``, same formula, its own ``exp``).
 TANH_FROM_EXP_ERROR = 4.0e-7
 
 
@@ -147,6 +170,58 @@ class TanhStates:
         return out
 
 
+class KernelStates:
+    """The read-outs of :class:`TanhStates` from the compiled kernel (``_activations.c``).
+
+    The first read-out computes the preactivations, their tanh and the sums for its ``C`` in
+    one pass and stores no state: a draw's slice is read out once per family. From the second
+    on (a work set, read out at every iteration of the loop) the states ``t`` and ``t^2`` are
+    stored once, as :class:`TanhStates`, and read out by matrix products. Measured on LASA
+    Angle: without the stored states the work sets took 95 of the fit's 176 M states.
+    ``Wz``: ``-[W b]`` (R, d + 1); ``Xb``: the points with a row of ones, in blocks of
+    :data:`BLOCK` (n_blocks, d + 1, BLOCK), float32.
+    """
+
+    def __init__(self, Wz: np.ndarray, Xb: np.ndarray, n: int):
+        self.Wz, self.Xb, self.n = Wz, Xb, int(n)
+        self._calls, self._stored = 0, None
+
+    def _states(self) -> TanhStates | None:
+        self._calls += 1
+        if self._stored is None and self._calls > 1:
+            shape = (self.Xb.shape[0], self.Wz.shape[0], self.Xb.shape[2])
+            t, q = np.empty(shape, dtype=np.float32), np.empty(shape, dtype=np.float32)
+            _kernel.tanh_blocks(self.Wz, self.Xb, t, q)
+            self._stored = TanhStates(t, self.n, q)
+        return self._stored
+
+    def _sums(self, C: np.ndarray, squares: bool) -> np.ndarray:
+        out = np.empty((C.shape[0], self.Xb.shape[0] * self.Xb.shape[2]), dtype=np.float32)
+        _kernel.combine(self.Wz, self.Xb, np.ascontiguousarray(C, dtype=np.float32), squares,
+                        out)
+        return out[:, :self.n]
+
+    def combine(self, C: np.ndarray) -> np.ndarray:
+        """``C @ f(a)`` for ``C`` of shape (m, R): shape (m, n), float32."""
+        stored = self._states()
+        if stored is not None:
+            return stored.combine(C)
+        C = np.asarray(C, dtype=float)
+        out = self._sums(0.5 * C, False)
+        out += (0.5 * C.sum(axis=1)).astype(np.float32)[:, None]
+        return out
+
+    def slope_combine(self, C: np.ndarray) -> np.ndarray:
+        """``C @ f'(a)`` for ``C`` of shape (m, R): shape (m, n), float32."""
+        stored = self._states()
+        if stored is not None:
+            return stored.slope_combine(C)
+        C = np.asarray(C, dtype=float)
+        out = self._sums(-0.25 * C, True)
+        out += (0.25 * C.sum(axis=1)).astype(np.float32)[:, None]
+        return out
+
+
 @dataclass(frozen=True)
 class InputLayer:
     """The fixed random part of an ELM: ``a = W^inp x_n + b`` and ``h = f(a)`` (Eq. 3).
@@ -200,13 +275,18 @@ class InputLayer:
         return h, dh
 
     def tanh_states(self, X: np.ndarray, workspace: Workspace | None = None,
-                    squares: bool = False) -> TanhStates:
-        """:class:`TanhStates` of ``X`` (n, d), with ``t^2`` too if ``squares`` (for ``f'``).
+                    squares: bool = False) -> TanhStates | KernelStates:
+        """The float32 states ``t = tanh(a / 2)`` of ``X`` (n, d) for read-outs of ``f`` and
+        (if ``squares``) ``f'``.
 
-        Computed block by block (product with the weights, tanh, square), each block in the
-        L2 cache; measured on a slice of 6250 points, half the time of the same passes over
-        the whole slice (the form used before). The tanh is :func:`tanh_from_exp` (numpy's
-        float32 ``exp`` is about twice as fast as its ``tanh`` on CPUs without AVX-512).
+        Where the compiled kernel runs (:func:`activation_backend`): :class:`KernelStates`,
+        which form each read-out in one pass without storing ``t``. Otherwise numpy's
+        :class:`TanhStates`, block by block, each block in the L2 cache (measured on a slice of
+        6250 points, half the time of the same passes over the whole slice), with
+        :func:`tanh_from_exp` (numpy's float32 ``exp`` is about twice as fast as its ``tanh``
+        on CPUs without AVX-512). Both compute ``2 / (1 + exp(-a)) - 1`` within
+        :data:`TANH_FROM_EXP_ERROR` of ``tanh(a / 2)`` for the float32 ``-a``; the
+        measurements that chose the kernel are in docs/learning.md.
         ``workspace``: buffers ``"t"`` and ``"t2"``, reused from call to call (a new array of
         40 MB costs as much in page faults as the tanh).
         """
@@ -219,6 +299,8 @@ class InputLayer:
         Xb = np.empty((blocks, d + 1, BLOCK), dtype=np.float32)
         Xb[:, :d] = padded.reshape(blocks, BLOCK, d).transpose(0, 2, 1)
         Xb[:, d] = 1.0
+        if _kernel is not None:
+            return KernelStates(Wb, Xb, n)
         space = Workspace() if workspace is None else workspace
         t = space.get("t", (blocks, R, BLOCK))
         q = space.get("t2", (blocks, R, BLOCK)) if squares else None

@@ -25,7 +25,7 @@ def install(tmp_path_factory):
     work = tmp_path_factory.mktemp("colcon")
     src = work / "src" / "stable_ds_ros"
     src.mkdir(parents=True)
-    ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "*.pyc")
+    ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "*.pyc", "*.so")
     for name in SOURCES:
         path = ROOT / name
         if path.is_dir():
@@ -55,6 +55,9 @@ def test_layout(install):
     for exe in EXECUTABLES + ("stable-ds-controller", "stable-ds-sim-arm"):
         path = prefix / "lib" / "stable_ds_ros" / exe
         assert path.is_file() and os.access(path, os.X_OK), exe
+    # colcon built the compiled activations (the copy has only their source)
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    assert list((site / "stable_ds_ros" / "learning").glob("_activations*.so"))
     # Nothing lands on a bin/ of the prefix (that would be on PATH after sourcing).
     assert not (prefix / "bin").exists() or not any((prefix / "bin").iterdir())
 
