@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test venv bytecode bench clean
 
-$(STAMP): setup.py package.xml stable_ds_ros/learning/_activations.c
+$(STAMP): setup.py package.xml stable_ds_ros/learning/_activations.c stable_ds_ros/learning/_rollout.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e ".[test]"
@@ -31,4 +31,4 @@ bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) benchmarks/fit_time.py
 
 clean:
-	rm -rf $(VENV) build install log report *.egg-info stable_ds_ros/learning/_activations.*.so
+	rm -rf $(VENV) build install log report *.egg-info stable_ds_ros/learning/_*.so

@@ -88,12 +88,15 @@ class develop(_develop):
 ACTIVATIONS = Extension(f"{PACKAGE}.learning._activations",
                         [f"{PACKAGE}/learning/_activations.c"],
                         extra_compile_args=["-O2"], optional=True)
+# RK4 rollouts of one ELM field without the GIL (learning/metrics.py); optional likewise.
+ROLLOUT = Extension(f"{PACKAGE}.learning._rollout", [f"{PACKAGE}/learning/_rollout.c"],
+                    extra_compile_args=["-O2"], libraries=["m"], optional=True)
 
 setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*", "benchmarks"]),
-    ext_modules=[ACTIVATIONS],
+    ext_modules=[ACTIVATIONS, ROLLOUT],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .demonstration import Demonstration, check_demonstrations, mean_duration, stack
+from .tanh_field import TanhField
 
 VectorField = Callable[[np.ndarray], np.ndarray]
 
@@ -74,6 +75,9 @@ def rollout(velocity: VectorField, x0, dt, n_steps: int, max_step=None) -> np.nd
         data a ridge read-out with eps_RR = 1e-8 can be hundreds of times faster than the
         demonstrations).
 
+    A :class:`.tanh_field.TanhField` (``StableDS.velocity_function``) is integrated by the
+    compiled RK4 where it is built: the same steps, without the GIL.
+
     Returns
     -------
     ndarray, shape (n_steps + 1, n, d)
@@ -88,6 +92,10 @@ def rollout(velocity: VectorField, x0, dt, n_steps: int, max_step=None) -> np.nd
         max_step = _per_start(max_step, n, "max_step")
         if not np.all(max_step > 0):
             raise ValueError(f"max_step must be > 0, got {max_step.ravel()}")
+    if isinstance(velocity, TanhField):
+        path = velocity.rk4(x, dt[:, 0], n_steps, None if max_step is None else max_step[:, 0])
+        if path is not None:
+            return path
     path = np.empty((n_steps + 1,) + x.shape)
     path[0] = x
     h = dt

@@ -20,6 +20,7 @@ from .modelfile import ModelFileError, jsonable, load_model_file, save_model_fil
 from .qp import ConstraintError
 from .readout import DirectionMemo, stable_readout
 from .report import FitReport
+from .tanh_field import TanhField
 from .threads import one_blas_thread
 from .witness import Witness
 
@@ -114,15 +115,11 @@ class StableDS:
         """``v`` of :meth:`velocity` as a closure for many calls on a few points (the RK4 stages
         of a rollout): the normaliser and the Fermi function folded into one product, one
         ``tanh`` and one product (``f(a) = (1 + tanh(a / 2)) / 2``); equal to :meth:`velocity`
-        to rounding (1e-16 relative), in half its time per call. Takes (n, d) arrays only."""
+        to rounding (1e-16 relative), in half its time per call. Takes (n, d) arrays only.
+        A :class:`.tanh_field.TanhField`: :func:`.metrics.rollout` integrates it compiled."""
         W, b = self.layer.folded()
-        inner, shift = np.ascontiguousarray(0.5 * W.T), 0.5 * b
         outer = 0.5 * self.speed_scale * self.readout.T
-        offset = outer.sum(axis=0)
-
-        def velocity(X: np.ndarray) -> np.ndarray:
-            return np.tanh(X @ inner + shift) @ outer + offset
-        return velocity
+        return TanhField(0.5 * W.T, 0.5 * b, outer, outer.sum(axis=0))
 
     def _require_candidate(self):
         if self.candidate is None:

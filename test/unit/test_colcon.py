@@ -55,9 +55,10 @@ def test_layout(install):
     for exe in EXECUTABLES + ("stable-ds-controller", "stable-ds-sim-arm"):
         path = prefix / "lib" / "stable_ds_ros" / exe
         assert path.is_file() and os.access(path, os.X_OK), exe
-    # colcon built the compiled activations (the copy has only their source)
+    # colcon built the compiled extensions (the copy has only their sources)
     site = next((prefix / "lib").glob("python3*/site-packages"))
-    assert list((site / "stable_ds_ros" / "learning").glob("_activations*.so"))
+    for name in ("_activations", "_rollout"):
+        assert list((site / "stable_ds_ros" / "learning").glob(f"{name}*.so")), name
     # Nothing lands on a bin/ of the prefix (that would be on PATH after sourcing).
     assert not (prefix / "bin").exists() or not any((prefix / "bin").iterdir())
 

@@ -1,0 +1,77 @@
+"""The compiled RK4 of one ELM field (learning/_rollout.c) against metrics.rollout in numpy."""
+import platform
+
+import numpy as np
+import pytest
+
+from stable_ds_ros.learning import LearnerConfig, learn, tanh_field
+from stable_ds_ros.learning.lasa import load_lasa
+from stable_ds_ros.learning.metrics import e_traj, reproduce, rollout
+
+
+@pytest.fixture(scope="module")
+def model():
+    demos = load_lasa("Sshape", n_demos=3, subsample=10)
+    return learn(demos, candidate="elm", config=LearnerConfig(n_candidates=20_000), seed=1), demos
+
+
+def numpy_rollout(monkeypatch, *args, **kwargs):
+    with monkeypatch.context() as patch:
+        patch.setattr(tanh_field, "_rk4", None)
+        return rollout(*args, **kwargs)
+
+
+def test_the_rollout_is_built_where_the_package_compiles():
+    # setup.py builds it optionally: a failed build would leave the numpy loop, silently
+    if platform.system() == "Linux":
+        assert tanh_field._rk4 is not None
+
+
+@pytest.mark.parametrize("limited", [False, True])
+def test_compiled_rk4_follows_the_numpy_steps(model, limited, monkeypatch):
+    m, demos = model
+    field = m.velocity_function()
+    starts = np.array([d.positions[0] for d in demos] + [m.region[1]])
+    dt = np.array([0.01, 0.02, 0.015, 0.05])
+    # a step limit that binds on part of every path (the field is fastest far from x*)
+    max_step = np.full(4, 0.5) if limited else None
+    fast = rollout(field, starts, dt, 400, max_step)
+    slow = numpy_rollout(monkeypatch, field, starts, dt, 400, max_step)
+    assert fast.shape == slow.shape == (401, 4, 2)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(slow).max())
+    if limited:  # the limit shortened some steps: the path is another one
+        assert not np.allclose(fast, rollout(field, starts, dt, 400))
+
+
+def test_compiled_rk4_carries_nan_as_numpy_does(model, monkeypatch):
+    m, _ = model
+    field = m.velocity_function()
+    starts = np.array([[np.nan, 0.0], [1.0, 2.0]])
+    fast = rollout(field, starts, 0.01, 5, max_step=1.0)
+    slow = numpy_rollout(monkeypatch, field, starts, 0.01, 5, max_step=1.0)
+    assert np.isnan(fast[1:, 0]).all() and np.isnan(slow[1:, 0]).all()
+    np.testing.assert_allclose(fast[:, 1], slow[:, 1], atol=1e-12)
+
+
+def test_e_traj_is_the_same_with_either_rollout(model, monkeypatch):
+    m, demos = model
+    field = m.velocity_function()
+    fast = e_traj(field, demos, reproductions=reproduce(field, demos))
+    with monkeypatch.context() as patch:
+        patch.setattr(tanh_field, "_rk4", None)
+        slow = e_traj(field, demos, reproductions=reproduce(field, demos))
+    assert fast == pytest.approx(slow, rel=1e-9)
+    assert fast == pytest.approx(e_traj(m.velocity, demos), rel=1e-6)
+
+
+def test_compiled_rk4_refuses_wrong_arrays(model):
+    m, _ = model
+    f = m.velocity_function()
+    rk4 = tanh_field._rk4
+    path = np.zeros((3, 2, 2))
+    with pytest.raises(ValueError, match="shapes"):
+        rk4(f.inner, f.shift, f.outer, f.offset, np.ones(3), None, path)
+    with pytest.raises(ValueError, match="float64"):
+        rk4(f.inner.astype(np.float32), f.shift, f.outer, f.offset, np.ones(2), None, path)
+    with pytest.raises(ValueError, match="shapes"):
+        rk4(f.inner, f.shift[:-1], f.outer, f.offset, np.ones(2), None, path)
