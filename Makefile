@@ -9,6 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): setup.py package.xml stable_ds_ros/learning/_activations.c stable_ds_ros/learning/_rollout.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	rm -f stable_ds_ros/learning/_*.so  # a failed (optional) rebuild must not leave an old one
 	$(PY) -m pip install -q -e ".[test]"
 	touch $(STAMP)
 

@@ -83,14 +83,17 @@ class develop(_develop):
         if _ros_lib(getattr(self, "script_dir", None)) and not self.uninstall:
             write_short_names(self.script_dir)
 
+# IEEE arithmetic as written: no contraction into FMAs the code does not spell out (a
+# CFLAGS=-march=native build would otherwise fuse the rollout's sums).
+COMPILE = ["-O2", "-ffp-contract=off"]
 # The fused float32 activations of candidate scoring (stable_ds_ros/learning/elm.py). Optional:
 # where it cannot be built (no C compiler) the package runs the same formula in numpy passes.
 ACTIVATIONS = Extension(f"{PACKAGE}.learning._activations",
                         [f"{PACKAGE}/learning/_activations.c"],
-                        extra_compile_args=["-O2"], optional=True)
+                        extra_compile_args=COMPILE, optional=True)
 # RK4 rollouts of one ELM field without the GIL (learning/metrics.py); optional likewise.
 ROLLOUT = Extension(f"{PACKAGE}.learning._rollout", [f"{PACKAGE}/learning/_rollout.c"],
-                    extra_compile_args=["-O2"], libraries=["m"], optional=True)
+                    extra_compile_args=COMPILE, libraries=["m"], optional=True)
 
 setup(
     name=PACKAGE,

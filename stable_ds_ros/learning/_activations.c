@@ -63,7 +63,9 @@ TARGET static inline __m256 exp_lanes(__m256 z)
 TARGET static inline __m256 tanh_lanes(__m256 z)
 {
     const __m256 one = _mm256_set1_ps(1.0f);
-    z = _mm256_min_ps(_mm256_max_ps(z, _mm256_set1_ps(-87.0f)), _mm256_set1_ps(87.0f));
+    /* max_ps and min_ps return their second operand where one is NaN: constants first, so
+     * that NaN stays NaN (as in elm.tanh_from_exp) */
+    z = _mm256_min_ps(_mm256_set1_ps(87.0f), _mm256_max_ps(_mm256_set1_ps(-87.0f), z));
     __m256 e = exp_lanes(z);
     return _mm256_sub_ps(_mm256_div_ps(_mm256_set1_ps(2.0f), _mm256_add_ps(one, e)), one);
 }

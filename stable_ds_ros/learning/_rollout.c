@@ -1,9 +1,11 @@
 /* RK4 rollouts of one ELM field (Eq. 3) in float64, with the GIL released.
  *
  * The compiled form of stable_ds_ros.learning.metrics.rollout for the closure of
- * StableDS.velocity_function: v(x) = tanh(x inner + shift) outer + offset, the same products,
- * tanh (libm's, which numpy's float64 tanh also calls on CPUs without AVX-512) and step rule,
- * the sums in the order numpy forms them. A rollout of a few starts calls the field thousands
+ * StableDS.velocity_function: v(x) = tanh(x inner + shift) outer + offset with the same step
+ * rule and the same order of the RK4 sums. It equals the numpy loop to rounding, not bit for
+ * bit: libm's tanh differs from numpy's SIMD tanh by up to 3 ulp, and BLAS sums the products
+ * in another order (measured: 2e-15 relative on paths). A rollout of a few starts calls the
+ * field thousands
  * of times on a handful of points: in numpy each call costs microseconds of interpreter, and
  * holds the GIL that the certificate beside it (learn_job) needs.
  */
@@ -118,14 +120,14 @@ static PyObject *rk4_py(PyObject *self, PyObject *args)
     if (got == 7) {
         Py_ssize_t d = v[0].shape[0], R = v[0].shape[1];
         Py_ssize_t steps = v[6].shape[0] - 1, n = v[6].shape[1];
-        int ok = d >= 1 && R >= 1 && v[1].shape[0] == R && v[2].shape[0] == R
+        int ok = d >= 1 && R >= 0 && v[1].shape[0] == R && v[2].shape[0] == R
             && v[2].shape[1] == d && v[3].shape[0] == d && v[4].shape[0] == n
             && (!has_max || v[5].shape[0] == n) && steps >= 0 && v[6].shape[2] == d;
         double *work = NULL;
         if (!ok) {
             PyErr_SetString(PyExc_ValueError, "rk4: shapes must be inner (d, R), shift (R,), "
                             "outer (R, d), offset (d,), dt and max_step (n,), path (m, n, d)");
-        } else if (!(work = malloc(sizeof(double) * (size_t)(5 * n * d + n + R)))) {
+        } else if (!(work = malloc(sizeof(double) * (size_t)(5 * n * d + n + R + 1)))) {
             PyErr_NoMemory();
         } else {
             Py_BEGIN_ALLOW_THREADS

@@ -170,6 +170,12 @@ class TanhStates:
         return out
 
 
+#: Limits of one call of the compiled kernel (``_activations.c``): terms of a preactivation
+#: (input dimension + 1; a layer with more inputs is scored by the numpy passes) and sums of
+#: one read-out pass (more rows of ``C`` take several passes).
+KERNEL_TERMS, KERNEL_SUMS = 16, 8
+
+
 class KernelStates:
     """The read-outs of :class:`TanhStates` from the compiled kernel (``_activations.c``).
 
@@ -197,8 +203,10 @@ class KernelStates:
 
     def _sums(self, C: np.ndarray, squares: bool) -> np.ndarray:
         out = np.empty((C.shape[0], self.Xb.shape[0] * self.Xb.shape[2]), dtype=np.float32)
-        _kernel.combine(self.Wz, self.Xb, np.ascontiguousarray(C, dtype=np.float32), squares,
-                        out)
+        C = np.ascontiguousarray(C, dtype=np.float32)
+        for i in range(0, C.shape[0], KERNEL_SUMS):  # the kernel keeps its sums in registers
+            _kernel.combine(self.Wz, self.Xb, C[i:i + KERNEL_SUMS], squares,
+                            out[i:i + KERNEL_SUMS])
         return out[:, :self.n]
 
     def combine(self, C: np.ndarray) -> np.ndarray:
@@ -299,7 +307,7 @@ class InputLayer:
         Xb = np.empty((blocks, d + 1, BLOCK), dtype=np.float32)
         Xb[:, :d] = padded.reshape(blocks, BLOCK, d).transpose(0, 2, 1)
         Xb[:, d] = 1.0
-        if _kernel is not None:
+        if _kernel is not None and d + 1 <= KERNEL_TERMS:
             return KernelStates(Wb, Xb, n)
         space = Workspace() if workspace is None else workspace
         t = space.get("t", (blocks, R, BLOCK))

@@ -1,5 +1,6 @@
 """The compiled float32 read-outs of candidate scoring (learning/_activations.c) against numpy's
 passes and the float64 Fermi function (Eq. 3)."""
+import os
 import platform
 from pathlib import Path
 
@@ -38,7 +39,8 @@ def dense_arguments() -> np.ndarray:
 def test_the_kernel_is_built_and_chosen_where_the_cpu_runs_it():
     # setup.py builds it optionally: a failed build would leave the numpy passes, silently
     runs = platform.machine() == "x86_64" and {"avx2", "fma"} <= cpu_flags()
-    assert elm.activation_backend() == ("compiled" if runs else "numpy")
+    forced = os.environ.get("STABLE_DS_ACTIVATIONS", "").lower() == "numpy"
+    assert elm.activation_backend() == ("compiled" if runs and not forced else "numpy")
 
 
 needs_kernel = pytest.mark.skipif(elm._kernel is None, reason="no compiled kernel on this CPU")
@@ -51,6 +53,9 @@ def test_kernel_tanh_stays_within_the_bound_and_saturates_without_nan():
     elm._kernel.tanh_values(z, t)
     assert np.all(np.isfinite(t))
     err = np.abs(t - np.tanh(-0.5 * z.astype(np.float64)))
+    nan, out = np.array([np.nan, 1.0, -np.nan, 0, 0, 0, 0, 0], np.float32), np.empty(8, np.float32)
+    elm._kernel.tanh_values(nan, out)
+    assert np.isnan(out[[0, 2]]).all() and np.isfinite(out[[1, 3]]).all()  # NaN stays NaN
     assert err.max() <= TANH_FROM_EXP_ERROR
     assert err.max() > 0  # an approximation: the bound is not vacuous
     assert t[z == np.inf][0] == -1.0 and t[z == -np.inf][0] == 1.0
@@ -98,10 +103,32 @@ def test_kernel_refuses_wrong_types_and_shapes():
         k.combine(Wz, np.ones((2, 3, 12), np.float32), C, False, np.empty((1, 24), np.float32))
     with pytest.raises(ValueError, match="shapes"):
         k.combine(Wz, X, np.ones((9, 4), np.float32), False, np.empty((9, 32), np.float32))
+    with pytest.raises(ValueError, match="contiguous"):
+        k.combine(Wz, X, C, False, np.empty((1, 64), np.float32)[:, ::2])  # right shape
     with pytest.raises(ValueError):
-        k.combine(Wz, X, C, False, out[:, ::2])  # not contiguous
+        k.combine(Wz, X, C, False, np.empty((1, 32), np.float32)[:, ::-1])  # negative stride
+    read_only = np.empty((1, 32), np.float32)
+    read_only.flags.writeable = False
+    with pytest.raises(ValueError):
+        k.combine(Wz, X, C, False, read_only)
     with pytest.raises(ValueError, match="shapes"):
         k.tanh_blocks(Wz, X, np.empty((2, 4, 16), np.float32), np.empty((2, 3, 16), np.float32))
+
+
+@needs_kernel
+@pytest.mark.parametrize("d, m", [(8, 9), (15, 3), (16, 2)])
+def test_wide_layers_and_many_sums_read_out_alike(d, m, monkeypatch):
+    # beyond the kernel's 8 sums per pass (several passes) and its 16 preactivation terms
+    # (the numpy passes)
+    region = np.array([-np.ones(d), np.ones(d)])
+    layer = random_input_layer(region, 24, 4.0, 4.0, np.random.default_rng(d))
+    X = sample_region(region, 1500, np.random.default_rng(d + 1))
+    C = np.random.default_rng(d + 2).uniform(-1, 1, (m, layer.n_hidden))
+    states = layer.tanh_states(X, squares=True)
+    assert isinstance(states, elm.KernelStates if d + 1 <= elm.KERNEL_TERMS else elm.TanhStates)
+    h = layer.hidden(X)
+    np.testing.assert_allclose(states.combine(C), C @ h.T, atol=1e-5)
+    np.testing.assert_allclose(states.slope_combine(C), C @ (h * (1 - h)).T, atol=1e-5)
 
 
 @needs_kernel

@@ -1,4 +1,5 @@
 """The compiled RK4 of one ELM field (learning/_rollout.c) against metrics.rollout in numpy."""
+import os
 import platform
 
 import numpy as np
@@ -23,8 +24,8 @@ def numpy_rollout(monkeypatch, *args, **kwargs):
 
 def test_the_rollout_is_built_where_the_package_compiles():
     # setup.py builds it optionally: a failed build would leave the numpy loop, silently
-    if platform.system() == "Linux":
-        assert tanh_field._rk4 is not None
+    forced = os.environ.get("STABLE_DS_ROLLOUT", "").lower() == "numpy"
+    assert (tanh_field._rk4 is None) == (forced or platform.system() != "Linux")
 
 
 @pytest.mark.parametrize("limited", [False, True])
@@ -49,8 +50,24 @@ def test_compiled_rk4_carries_nan_as_numpy_does(model, monkeypatch):
     starts = np.array([[np.nan, 0.0], [1.0, 2.0]])
     fast = rollout(field, starts, 0.01, 5, max_step=1.0)
     slow = numpy_rollout(monkeypatch, field, starts, 0.01, 5, max_step=1.0)
-    assert np.isnan(fast[1:, 0]).all() and np.isnan(slow[1:, 0]).all()
+    for path in (fast, slow):
+        assert np.isnan(path[1:, 0]).all() and np.isfinite(path[:, 1]).all()
     np.testing.assert_allclose(fast[:, 1], slow[:, 1], atol=1e-12)
+    # the step rule itself carries NaN like np.minimum / np.maximum (fmin would take dt):
+    # rollout() refuses a NaN limit, so the kernel is called directly
+    path = np.zeros((4, 2, 2))
+    path[0] = [[1.0, 2.0], [1.0, 2.0]]
+    tanh_field._rk4(field.inner, field.shift, field.outer, field.offset, np.full(2, 0.01),
+                    np.array([1.0, np.nan]), path)
+    assert np.isfinite(path[:, 0]).all() and np.isnan(path[1:, 1]).all()
+
+
+def test_compiled_rk4_of_a_field_without_neurons(monkeypatch):
+    field = tanh_field.TanhField(np.zeros((2, 0)), np.zeros(0), np.zeros((0, 2)),
+                                 np.array([1.0, -2.0]))
+    fast = rollout(field, np.zeros((1, 2)), 0.5, 4)
+    np.testing.assert_allclose(fast, numpy_rollout(monkeypatch, field, np.zeros((1, 2)), 0.5, 4))
+    np.testing.assert_allclose(fast[-1, 0], [2.0, -4.0])
 
 
 def test_e_traj_is_the_same_with_either_rollout(model, monkeypatch):
@@ -68,6 +85,12 @@ def test_compiled_rk4_refuses_wrong_arrays(model):
     m, _ = model
     f = m.velocity_function()
     rk4 = tanh_field._rk4
+    read_only = np.zeros((3, 2, 2))
+    read_only.flags.writeable = False
+    with pytest.raises(ValueError):
+        rk4(f.inner, f.shift, f.outer, f.offset, np.ones(2), None, read_only)
+    with pytest.raises(ValueError):
+        rk4(f.inner, f.shift, f.outer, f.offset, np.ones(4)[::2], None, np.zeros((3, 2, 2)))
     path = np.zeros((3, 2, 2))
     with pytest.raises(ValueError, match="shapes"):
         rk4(f.inner, f.shift, f.outer, f.offset, np.ones(3), None, path)
