@@ -7,7 +7,6 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .demonstration import Demonstration, check_demonstrations, mean_duration, stack
-from .tanh_field import TanhField
 
 VectorField = Callable[[np.ndarray], np.ndarray]
 
@@ -75,8 +74,10 @@ def rollout(velocity: VectorField, x0, dt, n_steps: int, max_step=None) -> np.nd
         data a ridge read-out with eps_RR = 1e-8 can be hundreds of times faster than the
         demonstrations).
 
-    A :class:`.tanh_field.TanhField` (``StableDS.velocity_function``) is integrated by the
-    compiled RK4 where it is built: the same steps, without the GIL.
+    A field with an ``rk4(x0, dt, n_steps, max_step)`` method (:class:`.tanh_field.TanhField`
+    from ``StableDS.velocity_function``, :class:`.tune_tasks.StackedField`) is integrated by
+    it, compiled where it is built (it returns None elsewhere): the same steps, without the
+    GIL, equal to this loop to rounding.
 
     Returns
     -------
@@ -92,8 +93,9 @@ def rollout(velocity: VectorField, x0, dt, n_steps: int, max_step=None) -> np.nd
         max_step = _per_start(max_step, n, "max_step")
         if not np.all(max_step > 0):
             raise ValueError(f"max_step must be > 0, got {max_step.ravel()}")
-    if isinstance(velocity, TanhField):
-        path = velocity.rk4(x, dt[:, 0], n_steps, None if max_step is None else max_step[:, 0])
+    own = getattr(velocity, "rk4", None)  # a field that integrates itself, compiled
+    if own is not None:
+        path = own(x, dt[:, 0], n_steps, None if max_step is None else max_step[:, 0])
         if path is not None:
             return path
     path = np.empty((n_steps + 1,) + x.shape)
@@ -176,6 +178,11 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
         Call ``velocity(x, rows)`` with the indices of the starts the rows of ``x`` belong
         to (one field per start, e.g. several models integrated together).
 
+    A field with a ``dopri(x0, times, rtol, atol, escape, max_steps, out)`` method
+    (:class:`.tune_tasks.StackedField`) integrates itself into ``out`` when it returns True
+    (compiled: the same steps, start by start, without the GIL; equal to this loop to
+    rounding).
+
     Returns
     -------
     ndarray, shape (len(times), n, d)
@@ -186,6 +193,9 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
         raise ValueError(f"times must be increasing and positive, got {times}")
     n, d = x.shape
     out = np.full((times.size, n, d), np.inf)
+    own = getattr(velocity, "dopri", None)  # a field that integrates itself, compiled
+    if own is not None and own(x, times, rtol, atol, escape, max_steps, out):
+        return out
     t = np.zeros(n)
     field = velocity if indexed else (lambda y, rows: velocity(y))
     k1 = np.asarray(field(x, np.arange(n)), dtype=float)

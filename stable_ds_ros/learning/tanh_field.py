@@ -7,20 +7,32 @@ import os
 import numpy as np
 
 
-def _load_rk4():
-    """The compiled RK4 of :class:`TanhField` (built by setup.py where a C compiler is found),
+def _load_rollout():
+    """The compiled RK4 module (``_rollout.c``, built by setup.py where a C compiler is found:
+    ``rk4`` for :class:`TanhField`, ``rk4_stacked`` for :class:`.tune_tasks.StackedField`),
     else None: :func:`.metrics.rollout` integrates in numpy. ``STABLE_DS_ROLLOUT=numpy``
     chooses numpy (to compare both)."""
     if os.environ.get("STABLE_DS_ROLLOUT", "").lower() == "numpy":
         return None
     try:
-        from ._rollout import rk4
+        from . import _rollout
     except ImportError:
         return None
-    return rk4
+    return _rollout
 
 
-_rk4 = _load_rk4()
+_compiled = _load_rollout()
+
+
+def compiled_path(x0: np.ndarray, n_steps: int, call) -> np.ndarray | None:
+    """The path ``(n_steps + 1, n, d)`` from ``x0`` that ``call(module, path)`` integrates
+    in place with the compiled module, or None where it is not built."""
+    if _compiled is None:
+        return None
+    path = np.empty((n_steps + 1,) + x0.shape)
+    path[0] = x0
+    call(_compiled, path)
+    return path
 
 
 class TanhField:
@@ -47,10 +59,6 @@ class TanhField:
             max_step: np.ndarray | None) -> np.ndarray | None:
         """RK4 path ``(n_steps + 1, n, d)`` from ``x0`` (n, d) with steps ``dt`` (n,) and
         ``max_step`` (n,) or None, compiled; None where the extension is not built."""
-        if _rk4 is None:
-            return None
-        path = np.empty((n_steps + 1,) + x0.shape)
-        path[0] = x0
-        _rk4(self.inner, self.shift, self.outer, self.offset, np.ascontiguousarray(dt),
-             None if max_step is None else np.ascontiguousarray(max_step), path)
-        return path
+        return compiled_path(x0, n_steps, lambda module, path: module.rk4(
+            self.inner, self.shift, self.outer, self.offset, np.ascontiguousarray(dt),
+            None if max_step is None else np.ascontiguousarray(max_step), path))

@@ -19,10 +19,12 @@ import numpy as np
 from scipy.special import expit
 from threadpoolctl import threadpool_limits
 
+from . import tanh_field
 from .config import LearnerConfig
 from .demonstration import Demonstration
 from .metrics import convergence, e_traj, reproduce
 from .stable_ds import StableDS, learn_many
+from .tanh_field import compiled_path
 
 #: ``progress(line)``: one human-readable line per finished fit and per stage.
 TuneProgress = Callable[[str], None]
@@ -107,6 +109,34 @@ class StackedField:
             arrays = self._arrays(self.owner[rows])
             self._rows = (rows, arrays)
         return arrays
+
+    def rk4(self, x0: np.ndarray, dt: np.ndarray, n_steps: int,
+            max_step: np.ndarray | None) -> np.ndarray | None:
+        """RK4 path ``(n_steps + 1, n, d)`` of all rows from ``x0`` (``metrics.rollout``'s
+        steps), compiled (``_rollout.c``: the same products, ``1 / (1 + exp(-a))`` with
+        libm's ``exp``, equal to this class's calls to rounding); None where the extension
+        is not built."""
+        owner = np.ascontiguousarray(self.owner, dtype=np.int64)
+        limit = None if max_step is None else np.ascontiguousarray(max_step)
+        return compiled_path(x0, n_steps, lambda module, path: module.rk4_stacked(
+            self.offset, self.scale, self.weights, self.biases, self.readout, self.speed,
+            owner, np.ascontiguousarray(dt), limit, path))
+
+    def dopri(self, x0: np.ndarray, times: np.ndarray, rtol: float, atol: float,
+              escape: np.ndarray | None, max_steps: int, out: np.ndarray) -> bool:
+        """``metrics.integrate`` of all rows from ``x0`` into ``out`` (filled with inf),
+        compiled (``_rollout.c``, start by start, the same steps); False where the extension
+        is not built."""
+        if tanh_field._compiled is None:
+            return False
+        tanh_field._compiled.dopri_stacked(
+            self.offset, self.scale, self.weights, self.biases, self.readout, self.speed,
+            # start i follows owner[i], as integrate's calls with rows = the starts' indices
+            np.ascontiguousarray(self.owner[:len(x0)], dtype=np.int64), np.ascontiguousarray(x0),
+            np.ascontiguousarray(times, dtype=float), float(rtol), float(atol),
+            None if escape is None else np.ascontiguousarray(escape, dtype=float),
+            int(max_steps), out)
+        return True
 
     def __call__(self, X: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Velocities ``(n, d)`` of ``X`` (n, d): all rows of ``owner``, or ``owner[rows]``."""

@@ -18,14 +18,14 @@ def model():
 
 def numpy_rollout(monkeypatch, *args, **kwargs):
     with monkeypatch.context() as patch:
-        patch.setattr(tanh_field, "_rk4", None)
+        patch.setattr(tanh_field, "_compiled", None)
         return rollout(*args, **kwargs)
 
 
 def test_the_rollout_is_built_where_the_package_compiles():
     # setup.py builds it optionally: a failed build would leave the numpy loop, silently
     forced = os.environ.get("STABLE_DS_ROLLOUT", "").lower() == "numpy"
-    assert (tanh_field._rk4 is None) == (forced or platform.system() != "Linux")
+    assert (tanh_field._compiled is None) == (forced or platform.system() != "Linux")
 
 
 @pytest.mark.parametrize("limited", [False, True])
@@ -57,7 +57,7 @@ def test_compiled_rk4_carries_nan_as_numpy_does(model, monkeypatch):
     # rollout() refuses a NaN limit, so the kernel is called directly
     path = np.zeros((4, 2, 2))
     path[0] = [[1.0, 2.0], [1.0, 2.0]]
-    tanh_field._rk4(field.inner, field.shift, field.outer, field.offset, np.full(2, 0.01),
+    tanh_field._compiled.rk4(field.inner, field.shift, field.outer, field.offset, np.full(2, 0.01),
                     np.array([1.0, np.nan]), path)
     assert np.isfinite(path[:, 0]).all() and np.isnan(path[1:, 1]).all()
 
@@ -75,7 +75,7 @@ def test_e_traj_is_the_same_with_either_rollout(model, monkeypatch):
     field = m.velocity_function()
     fast = e_traj(field, demos, reproductions=reproduce(field, demos))
     with monkeypatch.context() as patch:
-        patch.setattr(tanh_field, "_rk4", None)
+        patch.setattr(tanh_field, "_compiled", None)
         slow = e_traj(field, demos, reproductions=reproduce(field, demos))
     assert fast == pytest.approx(slow, rel=1e-9)
     assert fast == pytest.approx(e_traj(m.velocity, demos), rel=1e-6)
@@ -84,7 +84,7 @@ def test_e_traj_is_the_same_with_either_rollout(model, monkeypatch):
 def test_compiled_rk4_refuses_wrong_arrays(model):
     m, _ = model
     f = m.velocity_function()
-    rk4 = tanh_field._rk4
+    rk4 = tanh_field._compiled.rk4
     read_only = np.zeros((3, 2, 2))
     read_only.flags.writeable = False
     with pytest.raises(ValueError):
@@ -98,3 +98,76 @@ def test_compiled_rk4_refuses_wrong_arrays(model):
         rk4(f.inner.astype(np.float32), f.shift, f.outer, f.offset, np.ones(2), None, path)
     with pytest.raises(ValueError, match="shapes"):
         rk4(f.inner, f.shift[:-1], f.outer, f.offset, np.ones(2), None, path)
+
+
+@pytest.mark.parametrize("limited", [False, True])
+def test_compiled_rk4_of_stacked_models_follows_the_numpy_steps(model, limited, monkeypatch):
+    from stable_ds_ros.learning.tune_tasks import StackedField
+
+    m, demos = model
+    other = learn(demos, candidate="elm", seed=3,
+                  config=LearnerConfig(n_candidates=20_000, n_hidden=60))  # padded to 100
+    stacked = StackedField([m, other, m], np.array([0, 1, 2, 1, 0]))
+    starts = np.array([d.positions[0] for d in demos] + [m.region[0], m.region[1]])
+    dt = np.array([0.01, 0.02, 0.015, 0.05, 0.03])
+    max_step = np.full(5, 0.5) if limited else None
+    fast = rollout(stacked, starts, dt, 300, max_step)
+    slow = numpy_rollout(monkeypatch, stacked, starts, dt, 300, max_step)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(slow).max())
+    # each row follows its own model, as the model alone would
+    alone = numpy_rollout(monkeypatch, other.velocity, starts[1:2], dt[1], 300,
+                          None if max_step is None else max_step[1])
+    np.testing.assert_allclose(fast[:, 1:2], alone, rtol=0, atol=1e-12 * np.abs(alone).max())
+
+
+def test_compiled_rk4_of_stacked_models_refuses_a_wrong_owner(model):
+    from stable_ds_ros.learning.tune_tasks import StackedField
+
+    m, _ = model
+    stacked = StackedField([m], np.array([0, 0]))
+    path = np.zeros((3, 2, 2))
+    args = (stacked.offset, stacked.scale, stacked.weights, stacked.biases, stacked.readout,
+            stacked.speed)
+    with pytest.raises(ValueError, match="owner"):
+        tanh_field._compiled.rk4_stacked(*args, np.array([0, 1]), np.ones(2), None, path)
+    with pytest.raises(ValueError, match="owner"):
+        tanh_field._compiled.rk4_stacked(*args, np.array([0, -1]), np.ones(2), None, path)
+    with pytest.raises(ValueError, match="int64"):
+        tanh_field._compiled.rk4_stacked(*args, np.array([0, 0], np.int32), np.ones(2), None,
+                                         path)
+
+
+def test_compiled_dopri_of_stacked_models_follows_the_numpy_steps(model, monkeypatch):
+    from stable_ds_ros.learning.metrics import flow, integrate
+    from stable_ds_ros.learning.tune_tasks import StackedField
+
+    m, demos = model
+    other = learn(demos, candidate="elm", seed=3,
+                  config=LearnerConfig(n_candidates=20_000, n_hidden=60))
+    rng = np.random.default_rng(0)
+    extent = m.region[1] - m.region[0]
+    # starts in and around Omega, two far outside the escape box (10 extents beyond Omega)
+    starts = rng.uniform(m.region[0] - 0.5 * extent, m.region[1] + 0.5 * extent, (30, 2))
+    starts[:2] = m.region[1] + 20 * extent
+    stacked = StackedField([m, other], rng.integers(0, 2, 30))
+    times = [5.0, 20.0, 80.0]
+    fast = flow(stacked, starts, times, m.region, indexed=True)
+    with monkeypatch.context() as patch:
+        patch.setattr(tanh_field, "_compiled", None)
+        slow = flow(stacked, starts, times, m.region, indexed=True)
+    assert np.array_equal(np.isfinite(fast), np.isfinite(slow))
+    assert np.isinf(fast[:, :2]).all() and np.isfinite(fast[:, 2:]).any()
+    finite = np.isfinite(slow)
+    gap = np.abs(fast[finite] - slow[finite])
+    # rounding can flip an accept/reject decision near the error ratio 1: such a path
+    # differs by up to the integrator's tolerance (atol = 1e-6 of the extent); the others
+    # to rounding
+    assert gap.max() <= 10 * 1e-6 * float(np.max(extent))
+    assert np.mean(gap <= 1e-9 * np.abs(slow[finite]).max()) >= 0.8
+    # the step budget ends a start the same way (inf from there on)
+    short = integrate(stacked, starts[2:8], [80.0], atol=1e-3, max_steps=6, indexed=True)
+    with monkeypatch.context() as patch:
+        patch.setattr(tanh_field, "_compiled", None)
+        short_numpy = integrate(stacked, starts[2:8], [80.0], atol=1e-3, max_steps=6,
+                                indexed=True)
+    assert np.array_equal(np.isfinite(short), np.isfinite(short_numpy))
