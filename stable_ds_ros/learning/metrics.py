@@ -178,8 +178,8 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
         Call ``velocity(x, rows)`` with the indices of the starts the rows of ``x`` belong
         to (one field per start, e.g. several models integrated together).
 
-    A field with a ``dopri(x0, times, rtol, atol, escape, max_steps, out)`` method
-    (:class:`.tune_tasks.StackedField`) integrates itself into ``out`` when it returns True
+    With ``indexed``, a field with a ``dopri(x0, times, rtol, atol, escape, max_steps, out)``
+    method (:class:`.tune_tasks.StackedField`) integrates itself into ``out`` when it returns True
     (compiled: the same steps, start by start, without the GIL; equal to this loop to
     rounding).
 
@@ -193,7 +193,7 @@ def integrate(velocity: VectorField, x0, times, rtol: float = 1e-6, atol: float 
         raise ValueError(f"times must be increasing and positive, got {times}")
     n, d = x.shape
     out = np.full((times.size, n, d), np.inf)
-    own = getattr(velocity, "dopri", None)  # a field that integrates itself, compiled
+    own = getattr(velocity, "dopri", None) if indexed else None  # it integrates itself
     if own is not None and own(x, times, rtol, atol, escape, max_steps, out):
         return out
     t = np.zeros(n)

@@ -16,6 +16,10 @@ def model():
     return learn(demos, candidate="elm", config=LearnerConfig(n_candidates=20_000), seed=1), demos
 
 
+def no_numpy_field(self, *args):
+    raise AssertionError("the numpy field was called where the compiled path should run")
+
+
 def numpy_rollout(monkeypatch, *args, **kwargs):
     with monkeypatch.context() as patch:
         patch.setattr(tanh_field, "_compiled", None)
@@ -36,7 +40,9 @@ def test_compiled_rk4_follows_the_numpy_steps(model, limited, monkeypatch):
     dt = np.array([0.01, 0.02, 0.015, 0.05])
     # a step limit that binds on part of every path (the field is fastest far from x*)
     max_step = np.full(4, 0.5) if limited else None
-    fast = rollout(field, starts, dt, 400, max_step)
+    with monkeypatch.context() as patch:  # the compiled path never calls the numpy field
+        patch.setattr(tanh_field.TanhField, "__call__", no_numpy_field)
+        fast = rollout(field, starts, dt, 400, max_step)
     slow = numpy_rollout(monkeypatch, field, starts, dt, 400, max_step)
     assert fast.shape == slow.shape == (401, 4, 2)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(slow).max())
@@ -111,7 +117,9 @@ def test_compiled_rk4_of_stacked_models_follows_the_numpy_steps(model, limited, 
     starts = np.array([d.positions[0] for d in demos] + [m.region[0], m.region[1]])
     dt = np.array([0.01, 0.02, 0.015, 0.05, 0.03])
     max_step = np.full(5, 0.5) if limited else None
-    fast = rollout(stacked, starts, dt, 300, max_step)
+    with monkeypatch.context() as patch:  # the compiled path never calls the numpy field
+        patch.setattr(StackedField, "__call__", no_numpy_field)
+        fast = rollout(stacked, starts, dt, 300, max_step)
     slow = numpy_rollout(monkeypatch, stacked, starts, dt, 300, max_step)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(slow).max())
     # each row follows its own model, as the model alone would
@@ -151,7 +159,9 @@ def test_compiled_dopri_of_stacked_models_follows_the_numpy_steps(model, monkeyp
     starts[:2] = m.region[1] + 20 * extent
     stacked = StackedField([m, other], rng.integers(0, 2, 30))
     times = [5.0, 20.0, 80.0]
-    fast = flow(stacked, starts, times, m.region, indexed=True)
+    with monkeypatch.context() as patch:  # the compiled path never calls the numpy field
+        patch.setattr(StackedField, "__call__", no_numpy_field)
+        fast = flow(stacked, starts, times, m.region, indexed=True)
     with monkeypatch.context() as patch:
         patch.setattr(tanh_field, "_compiled", None)
         slow = flow(stacked, starts, times, m.region, indexed=True)
@@ -164,10 +174,14 @@ def test_compiled_dopri_of_stacked_models_follows_the_numpy_steps(model, monkeyp
     # to rounding
     assert gap.max() <= 10 * 1e-6 * float(np.max(extent))
     assert np.mean(gap <= 1e-9 * np.abs(slow[finite]).max()) >= 0.8
-    # the step budget ends a start the same way (inf from there on)
-    short = integrate(stacked, starts[2:8], [80.0], atol=1e-3, max_steps=6, indexed=True)
-    with monkeypatch.context() as patch:
-        patch.setattr(tanh_field, "_compiled", None)
-        short_numpy = integrate(stacked, starts[2:8], [80.0], atol=1e-3, max_steps=6,
-                                indexed=True)
-    assert np.array_equal(np.isfinite(short), np.isfinite(short_numpy))
+    # the step budget ends a start the same way (inf from there on), budget by budget
+    finite = []
+    for budget in range(1, 41):
+        short = integrate(stacked, starts[2:10], [2.0], max_steps=budget, indexed=True)
+        with monkeypatch.context() as patch:
+            patch.setattr(tanh_field, "_compiled", None)
+            short_numpy = integrate(stacked, starts[2:10], [2.0], max_steps=budget,
+                                    indexed=True)
+        assert np.array_equal(np.isfinite(short), np.isfinite(short_numpy)), budget
+        finite.append(int(np.isfinite(short[0, :, 0]).sum()))
+    assert finite[0] == 0 and finite == sorted(finite) and len(set(finite)) >= 3  # a mix
