@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test venv bytecode bench clean
 
-$(STAMP): setup.py package.xml stable_ds_ros/learning/_activations.c stable_ds_ros/learning/_rollout.c
+$(STAMP): setup.py package.xml $(wildcard stable_ds_ros/learning/_*.c stable_ds_ros/learning/_*.h)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	rm -f stable_ds_ros/learning/_*.so  # a failed (optional) rebuild must not leave an old one

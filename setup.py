@@ -88,12 +88,14 @@ class develop(_develop):
 COMPILE = ["-O2", "-ffp-contract=off"]
 # The fused float32 activations of candidate scoring (stable_ds_ros/learning/elm.py). Optional:
 # where it cannot be built (no C compiler) the package runs the same formula in numpy passes.
+BUFFERS = [f"{PACKAGE}/learning/_buffers.h"]  # the array checks both extensions share
 ACTIVATIONS = Extension(f"{PACKAGE}.learning._activations",
-                        [f"{PACKAGE}/learning/_activations.c"],
+                        [f"{PACKAGE}/learning/_activations.c"], depends=BUFFERS,
                         extra_compile_args=COMPILE, optional=True)
 # RK4 rollouts of one ELM field without the GIL (learning/metrics.py); optional likewise.
 ROLLOUT = Extension(f"{PACKAGE}.learning._rollout", [f"{PACKAGE}/learning/_rollout.c"],
-                    extra_compile_args=COMPILE, libraries=["m"], optional=True)
+                    depends=BUFFERS, extra_compile_args=COMPILE, libraries=["m"],
+                    optional=True)
 
 setup(
     name=PACKAGE,

@@ -25,18 +25,18 @@
  * In all about 2.1 u relative, within the 8 u that elm.tanh_from_exp's analysis assumes of
  * numpy's exp; the rest of that analysis (the sum, the quotient, the - 1) is the same here.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_buffers.h"
 
 #include <stddef.h>
+
+#define MAX_M 8   /* sums of one combine call (outputs of a read-out) */
+#define MAX_K 16  /* terms of a preactivation (input dimension + 1) */
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define HAVE_KERNEL 1
 #include <immintrin.h>
 
 #define TARGET __attribute__((target("avx2,fma")))
-#define MAX_M 8   /* sums of one combine call (outputs of a read-out) */
-#define MAX_K 16  /* terms of a preactivation (input dimension + 1) */
 
 TARGET static inline __m256 exp_lanes(__m256 z)
 {
@@ -172,20 +172,13 @@ static int cpu_ok(void)
 static int cpu_ok(void) { return 0; }
 #endif
 
-/* A C-contiguous float32 buffer of ndim dimensions (writable if asked). */
-static int get_floats(PyObject *obj, Py_buffer *view, int ndim, int writable, const char *name)
+/* 0 where this CPU runs the kernel, else -1 with RuntimeError set */
+static int kernel_ready(void)
 {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0)
-        return -1;
-    if (view->ndim != ndim || view->itemsize != 4 || view->format == NULL
-        || !(view->format[0] == 'f' && view->format[1] == '\0')) {
-        PyErr_Format(PyExc_ValueError, "%s must be a C-contiguous float32 array of %d "
-                     "dimensions", name, ndim);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
+    if (HAVE_KERNEL && cpu_ok())
+        return 0;
+    PyErr_SetString(PyExc_RuntimeError, "this CPU has no AVX2 and FMA");
+    return -1;
 }
 
 PyDoc_STRVAR(tanh_blocks_doc,
@@ -195,45 +188,28 @@ PyDoc_STRVAR(tanh_blocks_doc,
 
 static PyObject *tanh_blocks(PyObject *self, PyObject *args)
 {
-    PyObject *ow, *ox, *ot, *oq;
-    if (!PyArg_ParseTuple(args, "OOOO", &ow, &ox, &ot, &oq))
+    static const ArraySpec specs[4] = {{"Wz", 2, 'f', 0, 0}, {"X", 3, 'f', 0, 0},
+                                       {"t", 3, 'f', 1, 0}, {"q", 3, 'f', 1, 0}};
+    PyObject *o[4];
+    Py_buffer v[4];
+    if (!PyArg_ParseTuple(args, "OOOO", &o[0], &o[1], &o[2], &o[3]) || kernel_ready() < 0
+        || acquire(specs, o, v, 4) < 0)
         return NULL;
-    if (!HAVE_KERNEL || !cpu_ok()) {
-        PyErr_SetString(PyExc_RuntimeError, "this CPU has no AVX2 and FMA");
-        return NULL;
-    }
-    Py_buffer w, x, t, q;
-    if (get_floats(ow, &w, 2, 0, "Wz") < 0)
-        return NULL;
-    if (get_floats(ox, &x, 3, 0, "X") < 0)
-        goto release_w;
-    if (get_floats(ot, &t, 3, 1, "t") < 0)
-        goto release_x;
-    if (get_floats(oq, &q, 3, 1, "q") < 0)
-        goto release_t;
-    Py_ssize_t R = w.shape[0], K = w.shape[1], nb = x.shape[0], B = x.shape[2];
-    int ok = K >= 1 && x.shape[1] == K && B % 16 == 0 && t.shape[0] == nb && t.shape[1] == R
-        && t.shape[2] == B && q.shape[0] == nb && q.shape[1] == R && q.shape[2] == B;
+    Py_ssize_t R = v[0].shape[0], K = v[0].shape[1], nb = v[1].shape[0], B = v[1].shape[2];
+    int ok = K >= 1 && v[1].shape[1] == K && B % 16 == 0;
+    for (int i = 2; i < 4; i++)
+        ok = ok && v[i].shape[0] == nb && v[i].shape[1] == R && v[i].shape[2] == B;
     if (!ok) {
         PyErr_SetString(PyExc_ValueError, "tanh_blocks: shapes must be Wz (R, K), X (nb, K, B),"
                         " t and q (nb, R, B) with B a multiple of 16");
     } else {
 #if HAVE_KERNEL
         Py_BEGIN_ALLOW_THREADS
-        blocks_avx2(w.buf, x.buf, t.buf, q.buf, nb, R, K, B);
+        blocks_avx2(v[0].buf, v[1].buf, v[2].buf, v[3].buf, nb, R, K, B);
         Py_END_ALLOW_THREADS
 #endif
     }
-    PyBuffer_Release(&q);
-release_t:
-    PyBuffer_Release(&t);
-release_x:
-    PyBuffer_Release(&x);
-release_w:
-    PyBuffer_Release(&w);
-    if (PyErr_Occurred())
-        return NULL;
-    Py_RETURN_NONE;
+    return finish(v, 4);
 }
 
 PyDoc_STRVAR(combine_doc,
@@ -245,47 +221,29 @@ PyDoc_STRVAR(combine_doc,
 
 static PyObject *combine(PyObject *self, PyObject *args)
 {
-    PyObject *ow, *ox, *oc, *oo;
+    static const ArraySpec specs[4] = {{"Wz", 2, 'f', 0, 0}, {"X", 3, 'f', 0, 0},
+                                       {"C", 2, 'f', 0, 0}, {"out", 2, 'f', 1, 0}};
+    PyObject *o[4];
+    Py_buffer v[4];
     int squares;
-    if (!PyArg_ParseTuple(args, "OOOpO", &ow, &ox, &oc, &squares, &oo))
+    if (!PyArg_ParseTuple(args, "OOOpO", &o[0], &o[1], &o[2], &squares, &o[3])
+        || kernel_ready() < 0 || acquire(specs, o, v, 4) < 0)
         return NULL;
-    if (!HAVE_KERNEL || !cpu_ok()) {
-        PyErr_SetString(PyExc_RuntimeError, "this CPU has no AVX2 and FMA");
-        return NULL;
-    }
-    Py_buffer w, x, c, o;
-    if (get_floats(ow, &w, 2, 0, "Wz") < 0)
-        return NULL;
-    if (get_floats(ox, &x, 3, 0, "X") < 0)
-        goto release_w;
-    if (get_floats(oc, &c, 2, 0, "C") < 0)
-        goto release_x;
-    if (get_floats(oo, &o, 2, 1, "out") < 0)
-        goto release_c;
-    Py_ssize_t R = w.shape[0], K = w.shape[1], nb = x.shape[0], B = x.shape[2];
-    Py_ssize_t m = c.shape[0];
-    int ok = K >= 1 && K <= 16 && x.shape[1] == K && B % 16 == 0 && c.shape[1] == R && m >= 1
-        && m <= 8 && o.shape[0] == m && o.shape[1] == nb * B;
+    Py_ssize_t R = v[0].shape[0], K = v[0].shape[1], nb = v[1].shape[0], B = v[1].shape[2];
+    Py_ssize_t m = v[2].shape[0];
+    int ok = K >= 1 && K <= MAX_K && v[1].shape[1] == K && B % 16 == 0 && v[2].shape[1] == R
+        && m >= 1 && m <= MAX_M && v[3].shape[0] == m && v[3].shape[1] == nb * B;
     if (!ok) {
         PyErr_SetString(PyExc_ValueError, "combine: shapes must be Wz (R, K), X (nb, K, B), "
                         "C (m, R), out (m, nb B) with B a multiple of 16, K <= 16, m <= 8");
     } else {
 #if HAVE_KERNEL
         Py_BEGIN_ALLOW_THREADS
-        combine_avx2(w.buf, x.buf, c.buf, o.buf, nb, R, K, B, squares, (int)m);
+        combine_avx2(v[0].buf, v[1].buf, v[2].buf, v[3].buf, nb, R, K, B, squares, (int)m);
         Py_END_ALLOW_THREADS
 #endif
     }
-    PyBuffer_Release(&o);
-release_c:
-    PyBuffer_Release(&c);
-release_x:
-    PyBuffer_Release(&x);
-release_w:
-    PyBuffer_Release(&w);
-    if (PyErr_Occurred())
-        return NULL;
-    Py_RETURN_NONE;
+    return finish(v, 4);
 }
 
 PyDoc_STRVAR(tanh_values_doc,
@@ -294,34 +252,22 @@ PyDoc_STRVAR(tanh_values_doc,
 
 static PyObject *tanh_values(PyObject *self, PyObject *args)
 {
-    PyObject *oz, *oo;
-    if (!PyArg_ParseTuple(args, "OO", &oz, &oo))
+    static const ArraySpec specs[2] = {{"z", 1, 'f', 0, 0}, {"out", 1, 'f', 1, 0}};
+    PyObject *o[2];
+    Py_buffer v[2];
+    if (!PyArg_ParseTuple(args, "OO", &o[0], &o[1]) || kernel_ready() < 0
+        || acquire(specs, o, v, 2) < 0)
         return NULL;
-    if (!HAVE_KERNEL || !cpu_ok()) {
-        PyErr_SetString(PyExc_RuntimeError, "this CPU has no AVX2 and FMA");
-        return NULL;
-    }
-    Py_buffer z, o;
-    if (get_floats(oz, &z, 1, 0, "z") < 0)
-        return NULL;
-    if (get_floats(oo, &o, 1, 1, "out") < 0) {
-        PyBuffer_Release(&z);
-        return NULL;
-    }
-    if (z.shape[0] != o.shape[0] || z.shape[0] % 8) {
+    if (v[0].shape[0] != v[1].shape[0] || v[0].shape[0] % 8) {
         PyErr_SetString(PyExc_ValueError, "tanh_values: z and out of one size, a multiple of 8");
     } else {
 #if HAVE_KERNEL
         Py_BEGIN_ALLOW_THREADS
-        values_avx2(z.buf, o.buf, z.shape[0]);
+        values_avx2(v[0].buf, v[1].buf, v[0].shape[0]);
         Py_END_ALLOW_THREADS
 #endif
     }
-    PyBuffer_Release(&o);
-    PyBuffer_Release(&z);
-    if (PyErr_Occurred())
-        return NULL;
-    Py_RETURN_NONE;
+    return finish(v, 2);
 }
 
 static PyObject *available(PyObject *self, PyObject *unused)

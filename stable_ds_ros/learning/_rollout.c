@@ -10,8 +10,7 @@
  * of times on a handful of points: in numpy each call costs microseconds of interpreter, and
  * holds the GIL that the certificate beside it (learn_job) needs.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_buffers.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -85,12 +84,6 @@ typedef struct {
     const double *inner, *shift, *outer, *offset;
 } Folded;
 
-static void folded_field(const Folded *f, Py_ssize_t d, Py_ssize_t R, const double *x,
-                         Py_ssize_t n, double *v, double *a)
-{
-    field(f->inner, f->shift, f->outer, f->offset, d, R, x, n, v, a);
-}
-
 /* one field of either kind */
 typedef struct {
     const Folded *folded;
@@ -101,7 +94,8 @@ static void eval(const Field *f, Py_ssize_t d, Py_ssize_t R, const double *x, Py
                  double *v, double *a)
 {
     if (f->folded)
-        folded_field(f->folded, d, R, x, n, v, a);
+        field(f->folded->inner, f->folded->shift, f->folded->outer, f->folded->offset, d, R, x,
+              n, v, a);
     else
         stacked_field(f->stacked, d, R, x, n, v, a);
 }
@@ -262,19 +256,46 @@ static void dopri_start(const Stacked *m, Py_ssize_t i, Py_ssize_t d, Py_ssize_t
     }
 }
 
-static int get_doubles(PyObject *obj, Py_buffer *view, int ndim, int writable, const char *name)
+/* The seven arrays of a tune task's models, from v[0..7) (offset, scale, weights, biases,
+ * readout, speed, owner) for n rows: 1 with m, d and R set if their shapes agree and every
+ * owner is in range, else 0. */
+static int stacked_from(const Py_buffer *v, Py_ssize_t n, Stacked *m, Py_ssize_t *d,
+                        Py_ssize_t *R)
 {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0)
-        return -1;
-    if (view->ndim != ndim || view->itemsize != 8 || view->format == NULL
-        || !(view->format[0] == 'd' && view->format[1] == '\0')) {
-        PyErr_Format(PyExc_ValueError, "%s must be a C-contiguous float64 array of %d "
-                     "dimensions", name, ndim);
-        PyBuffer_Release(view);
-        return -1;
+    Py_ssize_t M = v[0].shape[0];
+    *d = v[0].shape[1];
+    *R = v[2].shape[2];
+    int ok = M >= 1 && *d >= 1 && v[1].shape[0] == M && v[1].shape[1] == *d
+        && v[2].shape[0] == M && v[2].shape[1] == *d && v[3].shape[0] == M
+        && v[3].shape[1] == *R && v[4].shape[0] == M && v[4].shape[1] == *R
+        && v[4].shape[2] == *d && v[5].shape[0] == M && v[6].shape[0] == n;
+    const long long *owner = v[6].buf;
+    for (Py_ssize_t i = 0; ok && i < n; i++)
+        ok = owner[i] >= 0 && owner[i] < M;
+    *m = (Stacked){v[0].buf, v[1].buf, v[2].buf, v[3].buf, v[4].buf, v[5].buf, owner};
+    return ok;
+}
+
+#define STACKED_SPECS                                                                     \
+    {"offset", 2, 'd', 0, 0}, {"scale", 2, 'd', 0, 0}, {"weights", 3, 'd', 0, 0},         \
+    {"biases", 2, 'd', 0, 0}, {"readout", 3, 'd', 0, 0}, {"speed", 1, 'd', 0, 0},         \
+    {"owner", 1, 'q', 0, 0}
+
+/* rk4 of field f over the paths of v[path] (steps + 1, n, d), steps dt and max_step (or NULL);
+ * MemoryError where its work space cannot be had */
+static void run_rk4(const Field *f, Py_ssize_t d, Py_ssize_t R, const Py_buffer *dt,
+                    const Py_buffer *max_step, const Py_buffer *path)
+{
+    Py_ssize_t steps = path->shape[0] - 1, n = path->shape[1];
+    double *work = malloc(sizeof(double) * (size_t)(5 * n * d + n + R + 1));
+    if (!work) {
+        PyErr_NoMemory();
+        return;
     }
-    return 0;
+    Py_BEGIN_ALLOW_THREADS
+    rk4(f, d, R, dt->buf, max_step->buf, n, steps, path->buf, work);
+    Py_END_ALLOW_THREADS
+    free(work);
 }
 
 PyDoc_STRVAR(rk4_doc,
@@ -286,62 +307,28 @@ PyDoc_STRVAR(rk4_doc,
 
 static PyObject *rk4_py(PyObject *self, PyObject *args)
 {
-    PyObject *objs[7];
-    if (!PyArg_ParseTuple(args, "OOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
-                          &objs[5], &objs[6]))
-        return NULL;
-    static const char *names[7] = {"inner", "shift", "outer", "offset", "dt", "max_step",
-                                   "path"};
-    static const int dims[7] = {2, 1, 2, 1, 1, 1, 3};
+    static const ArraySpec specs[7] = {
+        {"inner", 2, 'd', 0, 0}, {"shift", 1, 'd', 0, 0}, {"outer", 2, 'd', 0, 0},
+        {"offset", 1, 'd', 0, 0}, {"dt", 1, 'd', 0, 0}, {"max_step", 1, 'd', 0, 1},
+        {"path", 3, 'd', 1, 0}};
+    PyObject *o[7];
     Py_buffer v[7];
-    int got = 0, has_max = objs[5] != Py_None;
-    for (; got < 7; got++) {
-        if (got == 5 && !has_max)
-            continue;
-        if (get_doubles(objs[got], &v[got], dims[got], got == 6, names[got]) < 0)
-            break;
-    }
-    if (got == 7) {
-        Py_ssize_t d = v[0].shape[0], R = v[0].shape[1];
-        Py_ssize_t steps = v[6].shape[0] - 1, n = v[6].shape[1];
-        int ok = d >= 1 && R >= 0 && v[1].shape[0] == R && v[2].shape[0] == R
-            && v[2].shape[1] == d && v[3].shape[0] == d && v[4].shape[0] == n
-            && (!has_max || v[5].shape[0] == n) && steps >= 0 && v[6].shape[2] == d;
-        double *work = NULL;
-        if (!ok) {
-            PyErr_SetString(PyExc_ValueError, "rk4: shapes must be inner (d, R), shift (R,), "
-                            "outer (R, d), offset (d,), dt and max_step (n,), path (m, n, d)");
-        } else if (!(work = malloc(sizeof(double) * (size_t)(5 * n * d + n + R + 1)))) {
-            PyErr_NoMemory();
-        } else {
-            Folded folded = {v[0].buf, v[1].buf, v[2].buf, v[3].buf};
-            Field f = {&folded, NULL};
-            Py_BEGIN_ALLOW_THREADS
-            rk4(&f, d, R, v[4].buf, has_max ? v[5].buf : NULL, n, steps, v[6].buf, work);
-            Py_END_ALLOW_THREADS
-            free(work);
-        }
-    }
-    for (int i = 0; i < got; i++)
-        if (i != 5 || has_max)
-            PyBuffer_Release(&v[i]);
-    if (PyErr_Occurred())
+    if (!PyArg_ParseTuple(args, "OOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6])
+        || acquire(specs, o, v, 7) < 0)
         return NULL;
-    Py_RETURN_NONE;
-}
-
-static int get_owner(PyObject *obj, Py_buffer *view)
-{
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
-        return -1;
-    if (view->ndim != 1 || view->itemsize != 8 || view->format == NULL
-        || !((view->format[0] == 'q' || view->format[0] == 'l') && view->format[1] == '\0')) {
-        PyErr_SetString(PyExc_ValueError, "owner must be a C-contiguous int64 array of 1 "
-                        "dimension");
-        PyBuffer_Release(view);
-        return -1;
+    Py_ssize_t d = v[0].shape[0], R = v[0].shape[1], n = v[6].shape[1];
+    int ok = d >= 1 && v[1].shape[0] == R && v[2].shape[0] == R && v[2].shape[1] == d
+        && v[3].shape[0] == d && v[4].shape[0] == n && (!v[5].buf || v[5].shape[0] == n)
+        && v[6].shape[0] >= 1 && v[6].shape[2] == d;
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "rk4: shapes must be inner (d, R), shift (R,), "
+                        "outer (R, d), offset (d,), dt and max_step (n,), path (m, n, d)");
+    } else {
+        Folded folded = {v[0].buf, v[1].buf, v[2].buf, v[3].buf};
+        Field f = {&folded, NULL};
+        run_rk4(&f, d, R, &v[4], &v[5], &v[6]);
     }
-    return 0;
+    return finish(v, 7);
 }
 
 PyDoc_STRVAR(rk4_stacked_doc,
@@ -353,59 +340,27 @@ PyDoc_STRVAR(rk4_stacked_doc,
 
 static PyObject *rk4_stacked_py(PyObject *self, PyObject *args)
 {
-    PyObject *objs[10];
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3],
-                          &objs[4], &objs[5], &objs[6], &objs[7], &objs[8], &objs[9]))
-        return NULL;
-    static const char *names[10] = {"offset", "scale", "weights", "biases", "readout",
-                                    "speed", "owner", "dt", "max_step", "path"};
-    static const int dims[10] = {2, 2, 3, 2, 3, 1, 1, 1, 1, 3};
+    static const ArraySpec specs[10] = {STACKED_SPECS, {"dt", 1, 'd', 0, 0},
+                                        {"max_step", 1, 'd', 0, 1}, {"path", 3, 'd', 1, 0}};
+    PyObject *o[10];
     Py_buffer v[10];
-    int got = 0, has_max = objs[8] != Py_None;
-    for (; got < 10; got++) {
-        if (got == 8 && !has_max)
-            continue;
-        int status = got == 6 ? get_owner(objs[6], &v[6])
-            : get_doubles(objs[got], &v[got], dims[got], got == 9, names[got]);
-        if (status < 0)
-            break;
-    }
-    if (got == 10) {
-        Py_ssize_t M = v[0].shape[0], d = v[0].shape[1], R = v[2].shape[2];
-        Py_ssize_t steps = v[9].shape[0] - 1, n = v[9].shape[1];
-        int ok = M >= 1 && d >= 1 && R >= 0 && v[1].shape[0] == M && v[1].shape[1] == d
-            && v[2].shape[0] == M && v[2].shape[1] == d && v[3].shape[0] == M
-            && v[3].shape[1] == R && v[4].shape[0] == M && v[4].shape[1] == R
-            && v[4].shape[2] == d && v[5].shape[0] == M && v[6].shape[0] == n
-            && v[7].shape[0] == n && (!has_max || v[8].shape[0] == n) && steps >= 0
-            && v[9].shape[2] == d;
-        const long long *owner = v[6].buf;
-        for (Py_ssize_t i = 0; ok && i < n; i++)
-            ok = owner[i] >= 0 && owner[i] < M;
-        double *work = NULL;
-        if (!ok) {
-            PyErr_SetString(PyExc_ValueError, "rk4_stacked: shapes must be offset and scale "
-                            "(M, d), weights (M, d, R), biases (M, R), readout (M, R, d), "
-                            "speed (M,), owner (n,) in [0, M), dt and max_step (n,), path "
-                            "(m, n, d)");
-        } else if (!(work = malloc(sizeof(double) * (size_t)(5 * n * d + n + R + 1)))) {
-            PyErr_NoMemory();
-        } else {
-            Stacked stacked = {v[0].buf, v[1].buf, v[2].buf, v[3].buf, v[4].buf, v[5].buf,
-                               owner};
-            Field f = {NULL, &stacked};
-            Py_BEGIN_ALLOW_THREADS
-            rk4(&f, d, R, v[7].buf, has_max ? v[8].buf : NULL, n, steps, v[9].buf, work);
-            Py_END_ALLOW_THREADS
-            free(work);
-        }
-    }
-    for (int i = 0; i < got; i++)
-        if (i != 8 || has_max)
-            PyBuffer_Release(&v[i]);
-    if (PyErr_Occurred())
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &o[7], &o[8], &o[9]) || acquire(specs, o, v, 10) < 0)
         return NULL;
-    Py_RETURN_NONE;
+    Py_ssize_t d, R, n = v[9].shape[1];
+    Stacked stacked;
+    int ok = stacked_from(v, n, &stacked, &d, &R) && v[7].shape[0] == n
+        && (!v[8].buf || v[8].shape[0] == n) && v[9].shape[0] >= 1 && v[9].shape[2] == d;
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "rk4_stacked: shapes must be offset and scale "
+                        "(M, d), weights (M, d, R), biases (M, R), readout (M, R, d), "
+                        "speed (M,), owner (n,) in [0, M), dt and max_step (n,), path "
+                        "(m, n, d)");
+    } else {
+        Field f = {NULL, &stacked};
+        run_rk4(&f, d, R, &v[7], &v[8], &v[9]);
+    }
+    return finish(v, 10);
 }
 
 PyDoc_STRVAR(dopri_stacked_doc,
@@ -417,69 +372,41 @@ PyDoc_STRVAR(dopri_stacked_doc,
 
 static PyObject *dopri_stacked_py(PyObject *self, PyObject *args)
 {
-    PyObject *objs[14];
+    static const ArraySpec specs[11] = {STACKED_SPECS, {"x0", 2, 'd', 0, 0},
+                                        {"times", 1, 'd', 0, 0}, {"escape", 2, 'd', 0, 1},
+                                        {"out", 3, 'd', 1, 0}};
+    PyObject *o[11];
+    Py_buffer v[11];
     double rtol, atol;
     long long max_steps;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOddOLO", &objs[0], &objs[1], &objs[2], &objs[3],
-                          &objs[4], &objs[5], &objs[6], &objs[7], &objs[8], &rtol, &atol,
-                          &objs[11], &max_steps, &objs[13]))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOddOLO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &rtol, &atol, &o[9], &max_steps, &o[10])
+        || acquire(specs, o, v, 11) < 0)
         return NULL;
-    static const char *names[14] = {"offset", "scale", "weights", "biases", "readout", "speed",
-                                    "owner", "x0", "times", "", "", "escape", "", "out"};
-    static const int dims[14] = {2, 2, 3, 2, 3, 1, 1, 2, 1, 0, 0, 2, 0, 3};
-    static const int used[] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 13};
-    Py_buffer v[14];
-    int got = 0, has_escape = objs[11] != Py_None;
-    for (; got < 11; got++) {
-        int k = used[got];
-        if (k == 11 && !has_escape)
-            continue;
-        int status = k == 6 ? get_owner(objs[6], &v[6])
-            : get_doubles(objs[k], &v[k], dims[k], k == 13, names[k]);
-        if (status < 0)
-            break;
+    Py_ssize_t d, R, n = v[7].shape[0], T = v[8].shape[0];
+    Stacked stacked;
+    int ok = stacked_from(v, n, &stacked, &d, &R) && v[7].shape[1] == d && T >= 1
+        && v[10].shape[0] == T && v[10].shape[1] == n && v[10].shape[2] == d
+        && (!v[9].buf || (v[9].shape[0] == 2 && v[9].shape[1] == d));
+    const double *times = v[8].buf;
+    for (Py_ssize_t k = 0; ok && k < T; k++)
+        ok = times[k] > (k ? times[k - 1] : 0.0);
+    double *work = NULL;
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "dopri_stacked: shapes must be as rk4_stacked's, "
+                        "x0 (n, d), times (T,) increasing and > 0, escape (2, d), out "
+                        "(T, n, d)");
+    } else if (!(work = malloc(sizeof(double) * (size_t)(11 * d + R + 1)))) {
+        PyErr_NoMemory();
+    } else {
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++)
+            dopri_start(&stacked, i, d, R, v[7].buf, times, T, rtol, atol, v[9].buf,
+                        max_steps, v[10].buf, n, work);
+        Py_END_ALLOW_THREADS
+        free(work);
     }
-    if (got == 11) {
-        Py_ssize_t M = v[0].shape[0], d = v[0].shape[1], R = v[2].shape[2];
-        Py_ssize_t n = v[7].shape[0], T = v[8].shape[0];
-        int ok = M >= 1 && d >= 1 && R >= 0 && v[1].shape[0] == M && v[1].shape[1] == d
-            && v[2].shape[0] == M && v[2].shape[1] == d && v[3].shape[0] == M
-            && v[3].shape[1] == R && v[4].shape[0] == M && v[4].shape[1] == R
-            && v[4].shape[2] == d && v[5].shape[0] == M && v[6].shape[0] == n
-            && v[7].shape[1] == d && T >= 1 && v[13].shape[0] == T && v[13].shape[1] == n
-            && v[13].shape[2] == d && (!has_escape || (v[11].shape[0] == 2
-                                                       && v[11].shape[1] == d));
-        const long long *owner = v[6].buf;
-        const double *times = v[8].buf;
-        for (Py_ssize_t i = 0; ok && i < n; i++)
-            ok = owner[i] >= 0 && owner[i] < M;
-        for (Py_ssize_t k = 0; ok && k < T; k++)
-            ok = times[k] > (k ? times[k - 1] : 0.0);
-        double *work = NULL;
-        if (!ok) {
-            PyErr_SetString(PyExc_ValueError, "dopri_stacked: shapes must be as rk4_stacked's, "
-                            "x0 (n, d), times (T,) increasing and > 0, escape (2, d), out "
-                            "(T, n, d)");
-        } else if (!(work = malloc(sizeof(double) * (size_t)(11 * d + R + 1)))) {
-            PyErr_NoMemory();
-        } else {
-            Stacked stacked = {v[0].buf, v[1].buf, v[2].buf, v[3].buf, v[4].buf, v[5].buf,
-                               owner};
-            const double *escape = has_escape ? v[11].buf : NULL;
-            Py_BEGIN_ALLOW_THREADS
-            for (Py_ssize_t i = 0; i < n; i++)
-                dopri_start(&stacked, i, d, R, v[7].buf, times, T, rtol, atol, escape,
-                            max_steps, v[13].buf, n, work);
-            Py_END_ALLOW_THREADS
-            free(work);
-        }
-    }
-    for (int g = 0; g < got; g++)
-        if (used[g] != 11 || has_escape)
-            PyBuffer_Release(&v[used[g]]);
-    if (PyErr_Occurred())
-        return NULL;
-    Py_RETURN_NONE;
+    return finish(v, 11);
 }
 
 static PyMethodDef methods[] = {

@@ -139,35 +139,42 @@ def tanh_from_exp(minus_2y: np.ndarray) -> np.ndarray:
     return minus_2y
 
 
-class TanhStates:
-    """``t = tanh(a / 2)`` of ``n`` points in float32, for scoring many candidates (Alg. 1, 2).
+class _ReadOuts:
+    """Read-outs of ``t = tanh(a / 2)``: ``f(a) = (1 + t) / 2`` and
+    ``f'(a) = f (1 - f) = (1 - t^2) / 4`` (Eq. 3), so every read-out of ``f`` or ``f'`` is a
+    constant plus a product with ``t`` or ``t^2`` (:meth:`_product`), and neither is ever
+    formed."""
 
-    ``f(a) = (1 + t) / 2`` and ``f'(a) = f (1 - f) = (1 - t^2) / 4`` (Eq. 3): every read-out of
-    ``f`` or ``f'`` is a constant plus a matrix product with ``t`` or ``t^2``, so neither is
-    ever formed. The states are stored in column blocks of :data:`BLOCK` points, shape
-    ``(n_blocks, R, BLOCK)``, the last one padded.
-    """
-
-    def __init__(self, t: np.ndarray, n: int, squares: np.ndarray | None = None):
-        self.t, self.n, self.squares = t, int(n), squares
-
-    def _columns(self, blocks: np.ndarray) -> np.ndarray:
-        # (n_blocks, m, B) -> (m, n)
-        return blocks.transpose(1, 0, 2).reshape(blocks.shape[1], -1)[:, :self.n]
+    def _product(self, C: np.ndarray, squares: bool) -> np.ndarray:
+        """``C @ t`` (or ``C @ t^2``) for ``C`` (m, R) in float32: shape (m, n)."""
+        raise NotImplementedError
 
     def combine(self, C: np.ndarray) -> np.ndarray:
         """``C @ f(a)`` for ``C`` of shape (m, R): shape (m, n), float32."""
         C = np.asarray(C, dtype=float)
-        out = self._columns(np.matmul((0.5 * C).astype(np.float32), self.t))
+        out = self._product((0.5 * C).astype(np.float32), False)
         out += (0.5 * C.sum(axis=1)).astype(np.float32)[:, None]
         return out
 
     def slope_combine(self, C: np.ndarray) -> np.ndarray:
-        """``C @ f'(a)`` for ``C`` of shape (m, R): shape (m, n), float32 (needs ``squares``)."""
+        """``C @ f'(a)`` for ``C`` of shape (m, R): shape (m, n), float32."""
         C = np.asarray(C, dtype=float)
-        out = self._columns(np.matmul((-0.25 * C).astype(np.float32), self.squares))
+        out = self._product((-0.25 * C).astype(np.float32), True)
         out += (0.25 * C.sum(axis=1)).astype(np.float32)[:, None]
         return out
+
+
+class TanhStates(_ReadOuts):
+    """``t = tanh(a / 2)`` of ``n`` points in float32, for scoring many candidates (Alg. 1, 2),
+    stored in column blocks of :data:`BLOCK` points, shape ``(n_blocks, R, BLOCK)``, the last
+    one padded; ``squares`` (``t^2``, same shape) for :meth:`slope_combine`."""
+
+    def __init__(self, t: np.ndarray, n: int, squares: np.ndarray | None = None):
+        self.t, self.n, self.squares = t, int(n), squares
+
+    def _product(self, C: np.ndarray, squares: bool) -> np.ndarray:
+        blocks = np.matmul(C, self.squares if squares else self.t)  # (n_blocks, m, B)
+        return blocks.transpose(1, 0, 2).reshape(blocks.shape[1], -1)[:, :self.n]
 
 
 #: Limits of one call of the compiled kernel (``_activations.c``): terms of a preactivation
@@ -176,7 +183,7 @@ class TanhStates:
 KERNEL_TERMS, KERNEL_SUMS = 16, 8
 
 
-class KernelStates:
+class KernelStates(_ReadOuts):
     """The read-outs of :class:`TanhStates` from the compiled kernel (``_activations.c``).
 
     The first read-out computes the preactivations, their tanh and the sums for its ``C`` in
@@ -192,42 +199,21 @@ class KernelStates:
         self.Wz, self.Xb, self.n = Wz, Xb, int(n)
         self._calls, self._stored = 0, None
 
-    def _states(self) -> TanhStates | None:
+    def _product(self, C: np.ndarray, squares: bool) -> np.ndarray:
         self._calls += 1
         if self._stored is None and self._calls > 1:
             shape = (self.Xb.shape[0], self.Wz.shape[0], self.Xb.shape[2])
             t, q = np.empty(shape, dtype=np.float32), np.empty(shape, dtype=np.float32)
             _kernel.tanh_blocks(self.Wz, self.Xb, t, q)
             self._stored = TanhStates(t, self.n, q)
-        return self._stored
-
-    def _sums(self, C: np.ndarray, squares: bool) -> np.ndarray:
+        if self._stored is not None:
+            return self._stored._product(C, squares)
         out = np.empty((C.shape[0], self.Xb.shape[0] * self.Xb.shape[2]), dtype=np.float32)
-        C = np.ascontiguousarray(C, dtype=np.float32)
+        C = np.ascontiguousarray(C)
         for i in range(0, C.shape[0], KERNEL_SUMS):  # the kernel keeps its sums in registers
             _kernel.combine(self.Wz, self.Xb, C[i:i + KERNEL_SUMS], squares,
                             out[i:i + KERNEL_SUMS])
         return out[:, :self.n]
-
-    def combine(self, C: np.ndarray) -> np.ndarray:
-        """``C @ f(a)`` for ``C`` of shape (m, R): shape (m, n), float32."""
-        stored = self._states()
-        if stored is not None:
-            return stored.combine(C)
-        C = np.asarray(C, dtype=float)
-        out = self._sums(0.5 * C, False)
-        out += (0.5 * C.sum(axis=1)).astype(np.float32)[:, None]
-        return out
-
-    def slope_combine(self, C: np.ndarray) -> np.ndarray:
-        """``C @ f'(a)`` for ``C`` of shape (m, R): shape (m, n), float32."""
-        stored = self._states()
-        if stored is not None:
-            return stored.slope_combine(C)
-        C = np.asarray(C, dtype=float)
-        out = self._sums(-0.25 * C, True)
-        out += (0.25 * C.sum(axis=1)).astype(np.float32)[:, None]
-        return out
 
 
 @dataclass(frozen=True)

@@ -110,17 +110,21 @@ class StackedField:
             self._rows = (rows, arrays)
         return arrays
 
+    def _models(self, n: int) -> tuple:
+        """The arrays ``_rollout.c`` takes for rows ``0..n``: the models and ``owner[:n]``
+        (start i follows ``owner[i]``, as in ``integrate``'s calls with the starts' indices)."""
+        return (self.offset, self.scale, self.weights, self.biases, self.readout, self.speed,
+                np.ascontiguousarray(self.owner[:n], dtype=np.int64))
+
     def rk4(self, x0: np.ndarray, dt: np.ndarray, n_steps: int,
             max_step: np.ndarray | None) -> np.ndarray | None:
         """RK4 path ``(n_steps + 1, n, d)`` of all rows from ``x0`` (``metrics.rollout``'s
         steps), compiled (``_rollout.c``: the same products, ``1 / (1 + exp(-a))`` with
         libm's ``exp``, equal to this class's calls to rounding); None where the extension
         is not built."""
-        owner = np.ascontiguousarray(self.owner, dtype=np.int64)
         limit = None if max_step is None else np.ascontiguousarray(max_step)
         return compiled_path(x0, n_steps, lambda module, path: module.rk4_stacked(
-            self.offset, self.scale, self.weights, self.biases, self.readout, self.speed,
-            owner, np.ascontiguousarray(dt), limit, path))
+            *self._models(len(self.owner)), np.ascontiguousarray(dt), limit, path))
 
     def dopri(self, x0: np.ndarray, times: np.ndarray, rtol: float, atol: float,
               escape: np.ndarray | None, max_steps: int, out: np.ndarray) -> bool:
@@ -130,9 +134,7 @@ class StackedField:
         if tanh_field._compiled is None:
             return False
         tanh_field._compiled.dopri_stacked(
-            self.offset, self.scale, self.weights, self.biases, self.readout, self.speed,
-            # start i follows owner[i], as integrate's calls with rows = the starts' indices
-            np.ascontiguousarray(self.owner[:len(x0)], dtype=np.int64), np.ascontiguousarray(x0),
+            *self._models(len(x0)), np.ascontiguousarray(x0),
             np.ascontiguousarray(times, dtype=float), float(rtol), float(atol),
             None if escape is None else np.ascontiguousarray(escape, dtype=float),
             int(max_steps), out)
